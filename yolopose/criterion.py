@@ -1,0 +1,184 @@
+"""Hungarian loss of YOLOPose (paper Sec. "Loss Function"), DETR-style ``SetCriterion``.
+
+After matching (:class:`yolopose.matcher.HungarianMatcher`) every matched pair contributes
+the paper's per-object formula; each sum over matched objects is divided by ``num_boxes``
+(the number of ground-truth objects, averaged over ``torch.distributed`` ranks when running
+distributed). With the default :class:`yolopose.config.LossConfig` weights the terms are::
+
+    loss_ce          1    * NLL of the class, no-object class weighted 0.4 (weighted mean over queries)
+    loss_bbox        5    * ||b - b^||_1 (cxcywh, normalised)
+    loss_giou        2    * (1 - GIoU(b, b^))
+    loss_keypoints   10   * ||K - K^||_1 over the 32 x 2 normalised keypoint coordinates
+    loss_cross_ratio 1    * sum over the 12 IBB edges of smoothL1(CR^2_pred - 16/9)
+    loss_rotation    0.02 * PLoss (mean_x ||R x - R^ x||_1) or, for symmetric classes,
+                            SLoss (mean_x1 min_x2 ||R x1 - R^ x2||_1), model points in metres
+    loss_translation 0.02 * ||t - t^||_1 on the (u/W, v/H, z[m]) encoding
+
+Cross-ratio scale: the squared cross-ratio of four collinear points is invariant to any
+scaling of the image plane, even an anisotropic one, so exact projections give 16/9 in
+normalised as well as pixel coordinates. Predicted points are not exactly collinear,
+though, and then the (W, H) aspect matters; the criterion therefore evaluates the ratio in
+pixel units (normalised keypoints times (W, H) of ``image_size``), the image-plane geometry
+of the paper's formula. The overall scale does not change the value.
+
+With ``aux_loss`` every entry of ``outputs["aux_outputs"]`` (one per earlier decoder layer)
+is matched and scored the same way; its terms get the suffix ``_<layer index>``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+
+from yolopose.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
+from yolopose.config import LossConfig, YOLOPoseConfig
+from yolopose.keypoints import CROSS_RATIO_SQ, cross_ratio_sq
+from yolopose.matcher import HungarianMatcher, Indices
+
+OUTPUT_KEYS = ("pred_logits", "pred_boxes", "pred_keypoints", "pred_translation", "pred_rotation")
+TARGET_KEYS = ("labels", "boxes", "keypoints", "translation", "rotation")
+SLOSS_CHUNK = 512  # rows of the (P, P) SLoss distance matrix computed at once
+
+
+def stack_model_points(points_by_id: Mapping[int, np.ndarray], num_classes: int = 21) -> torch.Tensor:
+    """obj_id (1..C) -> (P, 3) model points (model frame, m) into the (C, P, 3) tensor the criterion takes."""
+    missing = [i for i in range(1, num_classes + 1) if i not in points_by_id]
+    if missing:
+        raise ValueError(f"model points missing for obj_ids {missing}; the criterion needs all {num_classes} classes")
+    sizes = {len(points_by_id[i]) for i in range(1, num_classes + 1)}
+    if len(sizes) != 1:
+        raise ValueError(f"every class needs the same number of model points, got sizes {sorted(sizes)}")
+    return torch.as_tensor(np.stack([points_by_id[i] for i in range(1, num_classes + 1)]), dtype=torch.float32)
+
+
+def rotation_loss(R_gt: torch.Tensor, R_pred: torch.Tensor, points: torch.Tensor, symmetric: torch.Tensor) -> torch.Tensor:
+    """PoseCNN's PLoss / SLoss per object (metres).
+
+    Args:
+        R_gt, R_pred: (M, 3, 3) rotations.
+        points: (M, P, 3) model points of each object's class (model frame, m).
+        symmetric: (M,) bool; True selects SLoss.
+
+    Returns:
+        (M,) mean over model points of the L1 distance (to the closest point for SLoss).
+    """
+    gt = points @ R_gt.transpose(1, 2)  # (M, P, 3)
+    pred = points @ R_pred.transpose(1, 2)  # (M, P, 3)
+    loss = (gt - pred).abs().sum(-1).mean(-1)  # (M,) PLoss
+    if symmetric.any():
+        gt_s, pred_s = gt[symmetric], pred[symmetric]  # (S, P, 3)
+        nearest = [torch.cdist(chunk, pred_s, p=1).min(-1).values for chunk in gt_s.split(SLOSS_CHUNK, dim=1)]
+        loss = loss.masked_scatter(symmetric, torch.cat(nearest, dim=1).mean(-1))  # SLoss rows
+    return loss
+
+
+def cross_ratio_loss(keypoints: torch.Tensor, image_hw: tuple[int, int]) -> torch.Tensor:
+    """(M, 32, 2) normalised keypoints -> (M,) sum over the 12 edges of smoothL1(CR^2 - 16/9)."""
+    H, W = image_hw
+    scale = keypoints.new_tensor([W, H])
+    cr = cross_ratio_sq(keypoints * scale)  # (M, 12)
+    return F.smooth_l1_loss(cr, torch.full_like(cr, CROSS_RATIO_SQ), reduction="none").sum(-1)
+
+
+def num_boxes_across_ranks(targets: list[dict], device: torch.device) -> float:
+    """Number of target objects per rank (summed over ranks / world size when distributed), at least 1."""
+    n = torch.tensor([float(sum(len(t["labels"]) for t in targets))], device=device)
+    if dist.is_available() and dist.is_initialized():
+        dist.all_reduce(n)
+        n = n / dist.get_world_size()
+    return max(float(n.item()), 1.0)
+
+
+class SetCriterion(torch.nn.Module):
+    """All YOLOPose loss terms, weighted by :class:`LossConfig` (see the module docstring)."""
+
+    def __init__(self, model_points: torch.Tensor, symmetric: torch.Tensor, loss_config: LossConfig | None = None,
+                 num_classes: int = 21, image_size: tuple[int, int] = (480, 640),
+                 matcher: HungarianMatcher | None = None) -> None:
+        """
+        Args:
+            model_points: (C, P, 3) points per class (index = label = obj_id - 1), model frame, metres.
+            symmetric: (C,) bool; True = symmetric class (SLoss).
+            image_size: (H, W) of the network input; only used to measure cross-ratios in pixels.
+        """
+        super().__init__()
+        self.cfg = loss_config or LossConfig()
+        if model_points.ndim != 3 or model_points.shape[0] != num_classes or model_points.shape[2] != 3:
+            raise ValueError(f"model_points must be (num_classes={num_classes}, P, 3), got {tuple(model_points.shape)}")
+        if model_points.shape[1] != self.cfg.n_model_points:
+            raise ValueError(f"model_points has {model_points.shape[1]} points per class but LossConfig.n_model_points "
+                             f"is {self.cfg.n_model_points}; sample that many or change the config")
+        if symmetric.shape != (num_classes,):
+            raise ValueError(f"symmetric must be a (num_classes={num_classes},) bool tensor, got {tuple(symmetric.shape)}")
+        self.num_classes = num_classes
+        self.image_size = tuple(image_size)
+        self.matcher = matcher or HungarianMatcher(self.cfg)
+        self.register_buffer("model_points", model_points.float())
+        self.register_buffer("symmetric", symmetric.bool())
+        empty_weight = torch.ones(num_classes + 1)
+        empty_weight[-1] = self.cfg.no_object_weight
+        self.register_buffer("empty_weight", empty_weight)
+
+    @classmethod
+    def from_config(cls, config: YOLOPoseConfig, model_points: torch.Tensor, symmetric: torch.Tensor) -> "SetCriterion":
+        return cls(model_points, symmetric, config.loss, config.num_classes, config.image_size)
+
+    def loss_labels(self, outputs: dict, targets: list[dict], indices: Indices) -> torch.Tensor:
+        logits = outputs["pred_logits"]  # (B, N, C+1)
+        classes = torch.full(logits.shape[:2], self.num_classes, dtype=torch.int64, device=logits.device)
+        classes[_batch_idx(indices)] = torch.cat([t["labels"][j] for t, (_, j) in zip(targets, indices)]).to(logits.device)
+        return F.cross_entropy(logits.transpose(1, 2), classes, self.empty_weight)
+
+    def layer_losses(self, outputs: dict, targets: list[dict], num_boxes: float) -> dict[str, torch.Tensor]:
+        """Weighted loss terms of one decoder layer's outputs."""
+        cfg = self.cfg
+        indices = self.matcher(outputs, targets)
+        idx = _batch_idx(indices)
+        tgt = {k: torch.cat([t[k][j] for t, (_, j) in zip(targets, indices)]).to(outputs["pred_boxes"].device)
+               for k in TARGET_KEYS}
+        boxes = outputs["pred_boxes"][idx]  # (M, 4)
+        kps = outputs["pred_keypoints"][idx]  # (M, 32, 2)
+        giou = torch.diag(generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(tgt["boxes"])))
+        rot = rotation_loss(tgt["rotation"], outputs["pred_rotation"][idx], self.model_points[tgt["labels"]],
+                            self.symmetric[tgt["labels"]])
+        return {
+            "loss_ce": cfg.ce * self.loss_labels(outputs, targets, indices),
+            "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().sum() / num_boxes,
+            "loss_giou": cfg.bbox_giou * (1 - giou).sum() / num_boxes,
+            "loss_keypoints": cfg.keypoint_l1 * (kps - tgt["keypoints"]).abs().sum() / num_boxes,
+            "loss_cross_ratio": cfg.cross_ratio * cross_ratio_loss(kps, self.image_size).sum() / num_boxes,
+            "loss_rotation": cfg.pose * rot.sum() / num_boxes,
+            "loss_translation": cfg.pose * (outputs["pred_translation"][idx] - tgt["translation"]).abs().sum() / num_boxes,
+        }
+
+    def forward(self, outputs: dict, targets: list[dict]) -> dict[str, torch.Tensor]:
+        """Weighted terms of the last layer (and of each aux layer, suffixed ``_i``) plus their sum ``loss``."""
+        _check(outputs, targets)
+        num_boxes = num_boxes_across_ranks(targets, outputs["pred_logits"].device)
+        losses = self.layer_losses(outputs, targets, num_boxes)
+        if self.cfg.aux_loss:
+            for i, aux in enumerate(outputs.get("aux_outputs", [])):
+                _check(aux, targets)
+                losses.update({f"{k}_{i}": v for k, v in self.layer_losses(aux, targets, num_boxes).items()})
+        losses["loss"] = torch.stack(list(losses.values())).sum()
+        return losses
+
+
+def _batch_idx(indices: Indices) -> tuple[torch.Tensor, torch.Tensor]:
+    """(image index, query index) of every matched prediction."""
+    batch = torch.cat([torch.full_like(src, b) for b, (src, _) in enumerate(indices)])
+    return batch, torch.cat([src for src, _ in indices])
+
+
+def _check(outputs: dict, targets: list[dict]) -> None:
+    missing = [k for k in OUTPUT_KEYS if k not in outputs]
+    if missing:
+        raise KeyError(f"model outputs lack {missing}; the criterion needs {list(OUTPUT_KEYS)}")
+    for i, t in enumerate(targets):
+        lacking = [k for k in TARGET_KEYS if k not in t]
+        if lacking:
+            raise KeyError(f"targets[{i}] lacks {lacking}; build targets with yolopose.targets.build_target")
