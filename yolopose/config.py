@@ -39,6 +39,9 @@ class YOLOPoseConfig:
     """Model sizes. Defaults are the paper's (ResNet50, d=256, 6+6 layers, 8 heads, N=20)."""
 
     backbone: str = "resnet50"
+    # "frozen": FrozenBatchNorm2d + frozen stem/layer1 (DETR; for ImageNet-pretrained weights).
+    # "batch": trainable BatchNorm2d, everything trains (for training from scratch).
+    backbone_norm: str = "frozen"
     d_model: int = 256
     n_heads: int = 8
     enc_layers: int = 6
@@ -80,6 +83,7 @@ PRESETS = {
     "paper": YOLOPoseConfig,
     "small": lambda: YOLOPoseConfig(
         backbone="resnet18",
+        backbone_norm="batch",
         d_model=128,
         n_heads=8,
         enc_layers=3,

@@ -1,0 +1,164 @@
+"""Inference: uint8 camera images + intrinsics -> detections with 6D poses.
+
+Images of any size are resized (aspect ratio not kept) to the network input
+``config.image_size``. All network outputs are normalised image coordinates, which a resize
+does not change, so boxes, keypoints and translations are decoded directly with the ORIGINAL
+image size and camera matrix ``K``. Depth ``z`` is read from the image as the training camera
+saw it: a camera with a very different focal length (in pixels of the resized input) than
+the training data gives proportionally wrong depths.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from yolopose.box_ops import box_cxcywh_to_xyxy
+from yolopose.pose_coding import decode_translation
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected object; pixels are those of the original image, poses in the camera frame.
+
+    Attributes:
+        obj_id: 1-based object id (YCB-V obj_id order of the checkpoint's class list).
+        name: class name from the checkpoint, or None for a model without class names.
+        score: softmax probability of ``obj_id``, in (0, 1].
+        bbox: (4,) x1, y1, x2, y2 in pixels.
+        R: (3, 3) rotation model frame (bbox-centred) -> camera frame.
+        t: (3,) translation of the model-frame origin in the camera frame, metres.
+        keypoints: (32, 2) predicted IBB keypoints in pixels (x, y).
+    """
+
+    obj_id: int
+    name: str | None
+    score: float
+    bbox: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    keypoints: np.ndarray
+
+
+def as_image_list(images: np.ndarray | Sequence[np.ndarray]) -> tuple[list[np.ndarray], bool]:
+    """Validate ``images``: one (H, W, 3), a (B, H, W, 3) batch, or a list of (H, W, 3) uint8 RGB.
+
+    Returns the list of images and whether a single image was given.
+    """
+    single = isinstance(images, np.ndarray) and images.ndim == 3
+    if isinstance(images, np.ndarray):
+        items = [images] if single else list(images) if images.ndim == 4 else None
+        if items is None:
+            raise ValueError(f"images must be (H, W, 3) or (B, H, W, 3), got an array of shape {images.shape}")
+    elif isinstance(images, (list, tuple)) and images:
+        items = list(images)
+    else:
+        raise ValueError(f"images must be a uint8 numpy array or a non-empty list of them, got {type(images).__name__}")
+    for i, img in enumerate(items):
+        if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] != 3:
+            raise ValueError(f"image {i} must be an (H, W, 3) RGB array, got {getattr(img, 'shape', type(img).__name__)}")
+        if img.dtype != np.uint8:
+            raise ValueError(f"image {i} must be uint8 (0..255), got {img.dtype}; convert with (img * 255).round().astype(np.uint8) if it is in [0, 1]")
+        if min(img.shape[:2]) < 1:
+            raise ValueError(f"image {i} is empty: shape {img.shape}")
+    return items, single
+
+
+def as_camera_list(K: np.ndarray | Sequence[np.ndarray], n: int) -> list[np.ndarray]:
+    """Validate ``K``: one (3, 3) matrix for all ``n`` images, an (n, 3, 3) array or a list of n."""
+    Ks = np.asarray(K, dtype=np.float64)
+    if Ks.shape == (3, 3):
+        Ks = np.broadcast_to(Ks, (n, 3, 3))
+    if Ks.shape != (n, 3, 3):
+        raise ValueError(f"K must be (3, 3) or one (3, 3) per image ({n}, 3, 3), got shape {Ks.shape}")
+    for i, k in enumerate(Ks):
+        if not np.isfinite(k).all() or k[0, 0] <= 0 or k[1, 1] <= 0 or not np.allclose(k[2], [0, 0, 1]):
+            raise ValueError(f"K[{i}] is not a pinhole camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 (pixels): {k.tolist()}")
+    return list(Ks)
+
+
+def preprocess(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> torch.Tensor:
+    """uint8 (H, W, 3) RGB images -> (B, 3, h, w) float32, resized to ``image_hw`` = (h, w), ImageNet-normalised.
+
+    Shrinking uses area interpolation, enlarging bilinear.
+    """
+    h, w = image_hw
+    batch = np.empty((len(images), h, w, 3), dtype=np.float32)
+    for i, img in enumerate(images):
+        shrink = img.shape[0] > h or img.shape[1] > w
+        resized = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        batch[i] = (resized.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(batch).permute(0, 3, 1, 2).contiguous()
+
+
+def select(logits: torch.Tensor, score_threshold: float) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """(B, N, C + 1) logits -> per image (query indices, class indices 0..C-1, scores) above the threshold.
+
+    Score = softmax probability of the best real class (the no-object class never wins).
+    """
+    scores, labels = logits.softmax(-1)[..., :-1].max(-1)  # (B, N)
+    keep = scores > score_threshold
+    return [(k.nonzero()[:, 0], labels[b, k], scores[b, k]) for b, k in enumerate(keep)]
+
+
+@torch.inference_mode()
+def predict(model: torch.nn.Module, images, K, score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
+    """Run ``model`` (a YOLOPose) on uint8 RGB images with original-image intrinsics ``K`` (pixels).
+
+    Args:
+        images: one (H, W, 3) uint8 RGB image, a (B, H, W, 3) batch, or a list of images of any sizes.
+        K: (3, 3) camera matrix of the original images, or one per image ((B, 3, 3) or a list).
+        score_threshold: keep detections whose class probability exceeds this, in [0, 1).
+        bf16: on CUDA, run under bfloat16 autocast (ignored on CPU, which runs float32).
+
+    Returns:
+        For a single image, its list of :class:`Detection`; otherwise one list per image.
+    """
+    if not 0.0 <= score_threshold < 1.0:
+        raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
+    items, single = as_image_list(images)
+    Ks = as_camera_list(K, len(items))
+    device = next(model.parameters()).device
+    x = preprocess(items, model.config.image_size).to(device)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=bf16 and device.type == "cuda"):
+            out = model(x)
+    finally:
+        model.train(was_training)
+    out = {k: v.float().cpu() for k, v in out.items() if k != "aux_outputs"}
+    results = [
+        _detections(out, b, idx, labels, scores, items[b].shape[:2], Ks[b], model.class_names)
+        for b, (idx, labels, scores) in enumerate(select(out["pred_logits"], score_threshold))
+    ]
+    return results[0] if single else results
+
+
+def _detections(out: dict, b: int, idx: torch.Tensor, labels: torch.Tensor, scores: torch.Tensor,
+                image_hw: tuple[int, int], K: np.ndarray, class_names: tuple[str, ...] | None) -> list[Detection]:
+    """Decode the kept queries ``idx`` of image ``b`` to pixels of the (H, W) original image and metres."""
+    H, W = image_hw
+    boxes = (box_cxcywh_to_xyxy(out["pred_boxes"][b, idx]) * torch.tensor([W, H, W, H])).numpy()  # (n, 4)
+    kps = (out["pred_keypoints"][b, idx] * torch.tensor([W, H])).numpy()  # (n, K, 2)
+    t = decode_translation(out["pred_translation"][b, idx].double(), torch.from_numpy(K), (H, W)).numpy()  # (n, 3)
+    R = out["pred_rotation"][b, idx].double().numpy()  # (n, 3, 3)
+    return [
+        Detection(
+            obj_id=int(c) + 1,
+            name=class_names[int(c)] if class_names is not None else None,
+            score=float(s),
+            bbox=boxes[i],
+            R=R[i],
+            t=t[i],
+            keypoints=kps[i],
+        )
+        for i, (c, s) in enumerate(zip(labels, scores))
+    ]

@@ -1,0 +1,98 @@
+"""Post-norm Transformer encoder-decoder of DETR, batch-first.
+
+* Encoder layer: self-attention with the fixed positional encoding added to queries and keys
+  (not values) in every layer, then a ReLU feed-forward block; residual + LayerNorm after each.
+* Decoder layer: self-attention among the N object slots with the learnable object queries
+  (``query_pos``) added to queries and keys, cross-attention to the encoder memory (queries +
+  ``query_pos``, keys + positional encoding), then the feed-forward block. The decoder input is
+  zeros; the object queries enter only through ``query_pos``, in every layer.
+* The decoder returns the output of every layer after a shared final LayerNorm, stacked, so
+  that the heads can be applied to each for the auxiliary losses.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class FeedForward(nn.Module):
+    """x -> LayerNorm(x + Dropout(W2 Dropout(ReLU(W1 x)))), (..., d) -> (..., d)."""
+
+    def __init__(self, d_model: int, dim_feedforward: int, dropout: float):
+        super().__init__()
+        self.linear1 = nn.Linear(d_model, dim_feedforward)
+        self.linear2 = nn.Linear(dim_feedforward, d_model)
+        self.dropout = nn.Dropout(dropout)
+        self.dropout_out = nn.Dropout(dropout)
+        self.norm = nn.LayerNorm(d_model)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x + self.dropout_out(self.linear2(self.dropout(torch.relu(self.linear1(x))))))
+
+
+class Attention(nn.Module):
+    """Multi-head attention with residual + LayerNorm: (B, Lq, d) query -> (B, Lq, d)."""
+
+    def __init__(self, d_model: int, n_heads: int, dropout: float):
+        super().__init__()
+        self.attn = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
+        self.dropout = nn.Dropout(dropout)
+        self.norm = nn.LayerNorm(d_model)
+
+    def forward(self, x: torch.Tensor, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
+        out = self.attn(q, k, v, key_padding_mask=key_padding_mask, need_weights=False)[0]
+        return self.norm(x + self.dropout(out))
+
+
+class EncoderLayer(nn.Module):
+    def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float):
+        super().__init__()
+        self.self_attn = Attention(d_model, n_heads, dropout)
+        self.ffn = FeedForward(d_model, dim_feedforward, dropout)
+
+    def forward(self, src: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        qk = src + pos  # (B, HW, d)
+        return self.ffn(self.self_attn(src, qk, qk, src, key_padding_mask=mask))
+
+
+class DecoderLayer(nn.Module):
+    def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float):
+        super().__init__()
+        self.self_attn = Attention(d_model, n_heads, dropout)
+        self.cross_attn = Attention(d_model, n_heads, dropout)
+        self.ffn = FeedForward(d_model, dim_feedforward, dropout)
+
+    def forward(self, tgt: torch.Tensor, memory: torch.Tensor, pos: torch.Tensor, query_pos: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        qk = tgt + query_pos  # (B, N, d)
+        tgt = self.self_attn(tgt, qk, qk, tgt)
+        tgt = self.cross_attn(tgt, tgt + query_pos, memory + pos, memory, key_padding_mask=mask)
+        return self.ffn(tgt)
+
+
+class Transformer(nn.Module):
+    """Encoder-decoder: (B, HW, d) features + (B, HW, d) positions + (N, d) queries -> (L, B, N, d)."""
+
+    def __init__(self, d_model: int = 256, n_heads: int = 8, enc_layers: int = 6, dec_layers: int = 6, dim_feedforward: int = 2048, dropout: float = 0.1):
+        super().__init__()
+        if d_model % n_heads:
+            raise ValueError(f"d_model {d_model} must be divisible by n_heads {n_heads}")
+        self.encoder = nn.ModuleList(EncoderLayer(d_model, n_heads, dim_feedforward, dropout) for _ in range(enc_layers))
+        self.decoder = nn.ModuleList(DecoderLayer(d_model, n_heads, dim_feedforward, dropout) for _ in range(dec_layers))
+        self.decoder_norm = nn.LayerNorm(d_model)
+        for p in self.parameters():
+            if p.dim() > 1:
+                nn.init.xavier_uniform_(p)
+
+    def forward(self, src: torch.Tensor, pos: torch.Tensor, query_embed: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """``mask`` (B, HW) is True at padded positions, which attention ignores."""
+        memory = src
+        for layer in self.encoder:
+            memory = layer(memory, pos, mask)  # (B, HW, d)
+        query_pos = query_embed.unsqueeze(0).expand(src.shape[0], -1, -1)  # (B, N, d)
+        tgt = torch.zeros_like(query_pos)
+        outputs = []
+        for layer in self.decoder:
+            tgt = layer(tgt, memory, pos, query_pos, mask)
+            outputs.append(self.decoder_norm(tgt))
+        return torch.stack(outputs)  # (L, B, N, d)
