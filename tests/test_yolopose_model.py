@@ -1,0 +1,401 @@
+"""YOLOPose network: backbone names, parts, output contract, gradients, inference and ONNX."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from yolopose import OUTPUT_KEYS, Detection, YOLOPose, get_config
+from yolopose.backbone import FrozenBatchNorm2d, ResNet, load_backbone_weights
+from yolopose.heads import PredictionHeads
+from yolopose.inference import preprocess, select
+from yolopose.pose_coding import decode_translation
+from yolopose.position_encoding import PositionEmbeddingSine
+from yolopose.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
+from yolopose.transformer import Transformer
+
+# ---------------------------------------------------------------- torchvision state dict layout
+
+TV_DEPTHS = {"resnet18": ("basic", (2, 2, 2, 2)), "resnet34": ("basic", (3, 4, 6, 3)), "resnet50": ("bottleneck", (3, 4, 6, 3))}
+
+
+def torchvision_resnet_keys(name: str) -> dict[str, tuple[int, ...]]:
+    """Keys and shapes of torchvision.models.<name>().state_dict(), written from its architecture."""
+    kind, depths = TV_DEPTHS[name]
+    exp = 1 if kind == "basic" else 4
+    keys: dict[str, tuple[int, ...]] = {}
+
+    def bn(prefix: str, c: int) -> None:
+        for k in ("weight", "bias", "running_mean", "running_var"):
+            keys[f"{prefix}.{k}"] = (c,)
+        keys[f"{prefix}.num_batches_tracked"] = ()
+
+    keys["conv1.weight"] = (64, 3, 7, 7)
+    bn("bn1", 64)
+    cin = 64
+    for i, planes in enumerate((64, 128, 256, 512)):
+        for j in range(depths[i]):
+            p = f"layer{i + 1}.{j}"
+            if kind == "basic":
+                keys[f"{p}.conv1.weight"] = (planes, cin, 3, 3)
+                bn(f"{p}.bn1", planes)
+                keys[f"{p}.conv2.weight"] = (planes, planes, 3, 3)
+                bn(f"{p}.bn2", planes)
+            else:
+                keys[f"{p}.conv1.weight"] = (planes, cin, 1, 1)
+                bn(f"{p}.bn1", planes)
+                keys[f"{p}.conv2.weight"] = (planes, planes, 3, 3)
+                bn(f"{p}.bn2", planes)
+                keys[f"{p}.conv3.weight"] = (planes * exp, planes, 1, 1)
+                bn(f"{p}.bn3", planes * exp)
+            if j == 0 and (i > 0 or cin != planes * exp):
+                keys[f"{p}.downsample.0.weight"] = (planes * exp, cin, 1, 1)
+                bn(f"{p}.downsample.1", planes * exp)
+            cin = planes * exp
+    keys["fc.weight"] = (1000, cin)
+    keys["fc.bias"] = (1000,)
+    return keys
+
+
+def fake_torchvision_state(name: str, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    state = {}
+    for k, shape in torchvision_resnet_keys(name).items():
+        if k.endswith("num_batches_tracked"):
+            state[k] = torch.tensor(7)
+        elif k.endswith("running_var"):
+            state[k] = torch.rand(shape, generator=g) + 0.5
+        else:
+            state[k] = torch.randn(shape, generator=g) * 0.05
+    return state
+
+
+def test_torchvision_key_generator_matches_known_counts():
+    keys = torchvision_resnet_keys("resnet50")
+    assert len(keys) == 320
+    assert keys["layer3.5.bn3.running_var"] == (1024,)
+    assert keys["layer1.0.downsample.0.weight"] == (256, 64, 1, 1)
+    assert keys["layer4.0.conv2.weight"] == (512, 512, 3, 3)
+    assert len(torchvision_resnet_keys("resnet18")) == 122
+    assert len(torchvision_resnet_keys("resnet34")) == 218
+    assert "layer1.0.downsample.0.weight" not in torchvision_resnet_keys("resnet18")
+
+
+@pytest.mark.parametrize("name,norm", [("resnet18", "frozen"), ("resnet18", "batch"), ("resnet34", "frozen"), ("resnet50", "frozen"), ("resnet50", "batch")])
+def test_backbone_has_torchvision_names_and_loads_its_state(name, norm):
+    net = ResNet(name, norm)
+    expected = {k: s for k, s in torchvision_resnet_keys(name).items() if not k.startswith("fc.")}
+    if norm == "frozen":
+        expected = {k: s for k, s in expected.items() if not k.endswith("num_batches_tracked")}
+    own = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    assert own == expected
+    state = fake_torchvision_state(name)
+    net.load_torchvision_state_dict(state)
+    loaded = net.state_dict()
+    for k in ("conv1.weight", "layer4.1.bn2.running_var", "layer2.0.downsample.0.weight"):
+        assert torch.equal(loaded[k], state[k])
+
+
+def test_backbone_rejects_other_state_dicts():
+    net = ResNet("resnet18", "frozen")
+    state = fake_torchvision_state("resnet34")
+    with pytest.raises(ValueError, match="not a torchvision resnet18 state dict"):
+        net.load_torchvision_state_dict(state, source="r34.pth")
+    state = fake_torchvision_state("resnet18")
+    del state["layer3.1.conv2.weight"]
+    with pytest.raises(ValueError, match=r"missing \['layer3.1.conv2.weight'\]"):
+        net.load_torchvision_state_dict(state)
+
+
+@pytest.mark.parametrize("name,channels", [("resnet18", 512), ("resnet50", 2048)])
+def test_backbone_stride_32(name, channels):
+    net = ResNet(name, "frozen").eval()
+    with torch.no_grad():
+        out = net(torch.randn(1, 3, 96, 160))
+    assert out.shape == (1, channels, 3, 5) and net.num_channels == channels
+
+
+def test_frozen_backbone_freezes_stem_and_layer1_only():
+    frozen = ResNet("resnet18", "frozen")
+    trainable = {n for n, p in frozen.named_parameters() if p.requires_grad}
+    assert trainable and all(n.startswith(("layer2", "layer3", "layer4")) for n in trainable)
+    assert all(p.requires_grad for p in ResNet("resnet18", "batch").parameters())
+
+
+def test_frozen_batchnorm_matches_batchnorm_eval():
+    torch.manual_seed(0)
+    bn = torch.nn.BatchNorm2d(8)
+    bn.running_mean.normal_()
+    bn.running_var.uniform_(0.5, 2.0)
+    bn.weight.data.normal_()
+    bn.bias.data.normal_()
+    frozen = FrozenBatchNorm2d(8)
+    frozen.load_state_dict(bn.state_dict())  # num_batches_tracked is dropped
+    x = torch.randn(2, 8, 5, 5)
+    torch.testing.assert_close(frozen(x), bn.eval()(x))
+
+
+def test_backbone_weights_files(tmp_path):
+    from safetensors.torch import save_file
+
+    state = fake_torchvision_state("resnet18")
+    save_file(state, tmp_path / "r18.safetensors")
+    torch.save({"state_dict": state}, tmp_path / "r18.pth")
+    for f in ("r18.safetensors", "r18.pth"):
+        net = ResNet("resnet18", "frozen")
+        load_backbone_weights(net, tmp_path / f)
+        assert torch.equal(net.state_dict()["layer4.1.conv2.weight"], state["layer4.1.conv2.weight"])
+    torch.save({"state_dict": state, "hook": Detection}, tmp_path / "code.pth")  # a pickled class
+    with pytest.raises(ValueError, match="weights_only=True"):
+        load_backbone_weights(ResNet("resnet18", "frozen"), tmp_path / "code.pth")
+    (tmp_path / "bad.safetensors").write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{not json")
+    with pytest.raises(ValueError, match="bad.safetensors is not a valid safetensors"):
+        load_backbone_weights(ResNet("resnet18", "frozen"), tmp_path / "bad.safetensors")
+    with pytest.raises(FileNotFoundError, match="missing.pth"):
+        load_backbone_weights(ResNet("resnet18", "frozen"), tmp_path / "missing.pth")
+
+
+# ---------------------------------------------------------------- positional encoding, transformer
+
+
+def test_sine_position_encoding_values_and_mask():
+    pe = PositionEmbeddingSine(num_pos_feats=16)
+    mask = torch.zeros(1, 4, 6, dtype=torch.bool)
+    pos = pe(mask)
+    assert pos.shape == (1, 32, 4, 6)
+    # channel 0 = sin(normalised y), channel 16 = sin(normalised x); y, x count from 1.
+    torch.testing.assert_close(pos[0, 0, 2, 3], torch.tensor(math.sin(3 / 4 * 2 * math.pi)), atol=1e-5, rtol=0)
+    torch.testing.assert_close(pos[0, 16, 2, 3], torch.tensor(math.sin(4 / 6 * 2 * math.pi)), atol=1e-5, rtol=0)
+    # Padding on the right/bottom: the valid region is encoded as if it were the whole image.
+    padded = torch.ones(1, 6, 9, dtype=torch.bool)
+    padded[:, :4, :6] = False
+    torch.testing.assert_close(pe(padded)[..., :4, :6], pos)
+
+
+def test_transformer_outputs_every_layer_normed_and_ignores_padding():
+    torch.manual_seed(0)
+    tr = Transformer(d_model=32, n_heads=4, enc_layers=2, dec_layers=3, dim_feedforward=64, dropout=0.1).eval()
+    src, pos, queries = torch.randn(2, 12, 32), torch.randn(2, 12, 32), torch.randn(5, 32)
+    mask = torch.zeros(2, 12, dtype=torch.bool)
+    mask[:, 8:] = True
+    with torch.no_grad():
+        hs = tr(src, pos, queries, mask)
+        perturbed = src.clone()
+        perturbed[:, 8:] += 10.0
+        hs2 = tr(perturbed, pos, queries, mask)
+    assert hs.shape == (3, 2, 5, 32)
+    torch.testing.assert_close(hs.mean(-1), torch.zeros(3, 2, 5), atol=1e-5, rtol=0)  # final LayerNorm per layer
+    torch.testing.assert_close(hs, hs2)
+
+
+# ---------------------------------------------------------------- heads and RotEst
+
+
+def test_heads_parametrisation():
+    heads = PredictionHeads(d_model=16, hidden=8, num_layers=3, num_classes=4, num_keypoints=32)
+    with torch.no_grad():
+        heads.keypoint_head.layers[-1].bias.fill_(-2.0)
+        heads.translation_head.layers[-1].bias.fill_(-50.0)
+        out = heads(torch.randn(3, 7, 16))
+    assert out["pred_logits"].shape == (3, 7, 5)
+    assert out["pred_keypoints"].shape == (3, 7, 32, 2)
+    assert (out["pred_keypoints"] < 0).all()  # linear: keypoints may leave the image
+    assert (out["pred_translation"][..., 2] > 0).all()  # softplus depth stays positive
+    assert ((out["pred_boxes"] >= 0) & (out["pred_boxes"] <= 1)).all()
+
+
+def test_rotation_6d_gram_schmidt():
+    torch.manual_seed(0)
+    R = rotation_6d_to_matrix(torch.randn(4, 5, 6, dtype=torch.float64))
+    assert R.shape == (4, 5, 3, 3)
+    torch.testing.assert_close(R.transpose(-1, -2) @ R, torch.eye(3, dtype=torch.float64).expand(4, 5, 3, 3))
+    torch.testing.assert_close(torch.linalg.det(R), torch.ones(4, 5, dtype=torch.float64))
+    torch.testing.assert_close(rotation_6d_to_matrix(matrix_to_rotation_6d(R)), R)
+    # the first column is the normalised first 3-vector
+    d6 = torch.tensor([2.0, 0, 0, 1, 3, 0])
+    torch.testing.assert_close(rotation_6d_to_matrix(d6), torch.eye(3))
+
+
+# ---------------------------------------------------------------- full model
+
+
+@pytest.fixture(scope="module")
+def small_model() -> YOLOPose:
+    torch.manual_seed(0)
+    return YOLOPose(get_config("small"), class_names=[f"obj{i}" for i in range(1, 22)]).eval()
+
+
+def check_outputs(out: dict, B: int, N: int, C: int, K: int) -> None:
+    shapes = {"pred_logits": (B, N, C + 1), "pred_boxes": (B, N, 4), "pred_translation": (B, N, 3),
+              "pred_keypoints": (B, N, K, 2), "pred_rotation": (B, N, 3, 3)}
+    assert {k: tuple(out[k].shape) for k in OUTPUT_KEYS} == shapes
+    for aux in out["aux_outputs"]:
+        assert {k: tuple(aux[k].shape) for k in aux} == shapes
+
+
+@pytest.fixture(scope="module")
+def paper_model() -> YOLOPose:
+    torch.manual_seed(0)
+    return YOLOPose(get_config("paper")).eval()
+
+
+@pytest.mark.parametrize("preset", ["small", "paper"])
+def test_output_contract(preset, small_model, paper_model):
+    model = {"small": small_model, "paper": paper_model}[preset]
+    cfg = model.config
+    with torch.no_grad():
+        out = model(torch.randn(2, 3, 128, 160))
+    check_outputs(out, 2, cfg.num_queries, cfg.num_classes, cfg.num_keypoints)
+    assert len(out["aux_outputs"]) == cfg.dec_layers - 1
+    no_aux = get_config(preset)
+    no_aux.loss.aux_loss = False
+    with torch.no_grad():
+        assert "aux_outputs" not in YOLOPose(no_aux).eval()(torch.randn(1, 3, 64, 64))
+
+
+def test_paper_preset_at_640x480(paper_model):
+    with torch.no_grad():
+        out = paper_model(torch.randn(1, 3, 480, 640))
+    check_outputs(out, 1, 20, 21, 32)
+
+
+def test_mask_forward(small_model):
+    x = torch.randn(2, 3, 128, 160)
+    mask = torch.zeros(2, 128, 160, dtype=torch.bool)
+    mask[1, :, 96:] = True
+    with torch.no_grad():
+        out = small_model(x, mask)
+    assert all(torch.isfinite(out[k]).all() for k in OUTPUT_KEYS)
+    with pytest.raises(ValueError, match="bool"):
+        small_model(x, mask.float())
+    with pytest.raises(ValueError, match="every pixel"):
+        small_model(x, torch.ones_like(mask))
+
+
+def test_forward_rejects_bad_images(small_model):
+    with pytest.raises(ValueError, match=r"\(B, 3, H, W\)"):
+        small_model(torch.randn(3, 128, 160))
+    with pytest.raises(ValueError, match="float"):
+        small_model(torch.zeros(1, 3, 64, 64, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="32x32"):
+        small_model(torch.randn(1, 3, 16, 64))
+
+
+@pytest.mark.parametrize("preset", ["small", "paper"])
+def test_gradient_reaches_every_trainable_parameter(preset):
+    torch.manual_seed(0)
+    model = YOLOPose(get_config(preset)).train()
+    out = model(torch.randn(2, 3, 64, 96))
+    total = sum(out[k].sum() for k in OUTPUT_KEYS) + sum(a[k].sum() for a in out["aux_outputs"] for k in OUTPUT_KEYS)
+    total.backward()
+    no_grad = [n for n, p in model.named_parameters() if p.requires_grad and (p.grad is None or not p.grad.abs().sum() > 0)]
+    # DETR's first decoder self-attention sees the all-zero decoder input: its values are the
+    # (zero-initialised) bias, so these weights start with an exactly zero gradient.
+    assert no_grad == [f"transformer.decoder.0.self_attn.{n}" for n in ("attn.in_proj_weight", "attn.out_proj.weight", "norm.weight")]
+    parts = {n.split(".")[0] for n, p in model.named_parameters() if p.requires_grad}
+    assert parts == {"backbone", "input_proj", "query_embed", "transformer", "heads", "rotest"}
+    frozen = [n for n, p in model.named_parameters() if not p.requires_grad]
+    assert all(n.startswith(("backbone.conv1", "backbone.layer1")) for n in frozen)
+    assert bool(frozen) == (model.config.backbone_norm == "frozen")
+
+
+def test_rotest_input_is_not_detached(small_model):
+    model = YOLOPose(small_model.config).train()
+    model(torch.randn(1, 3, 64, 64))["pred_rotation"].sum().backward()
+    assert model.heads.keypoint_head.layers[0].weight.grad.abs().sum() > 0
+    assert model.heads.class_head.layers[0].weight.grad is None
+
+
+# ---------------------------------------------------------------- inference
+
+
+K_640 = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]])
+
+
+def test_select_postprocessing():
+    logits = torch.full((2, 3, 5), -10.0)
+    logits[0, 1, 2] = 10.0  # confident class 2
+    logits[0, 2, 4] = 10.0  # confident no-object
+    logits[1, 0, 0], logits[1, 0, 4] = 5.0, 6.0  # no-object wins, but class 0 still has p ~ 0.27
+    (idx0, lab0, sc0), (idx1, lab1, sc1) = select(logits, 0.2)
+    assert idx0.tolist() == [1] and lab0.tolist() == [2] and sc0.item() == pytest.approx(1.0, abs=1e-6)
+    assert idx1.tolist() == [0] and lab1.tolist() == [0]
+    assert sc1.item() == pytest.approx(math.exp(5) / (math.exp(5) + math.exp(6) + 3 * math.exp(-10)), rel=1e-5)
+    assert select(logits, 0.3)[1][0].numel() == 0
+
+
+def test_predict_decodes_outputs_in_original_pixels(small_model):
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    dets = small_model.predict(img, K_640, score_threshold=0.0)
+    assert len(dets) == small_model.config.num_queries and all(isinstance(d, Detection) for d in dets)
+    with torch.no_grad():
+        out = small_model(preprocess([img], small_model.config.image_size))
+    scores, labels = out["pred_logits"][0].softmax(-1)[:, :-1].max(-1)
+    for q, d in enumerate(dets):
+        assert d.obj_id == labels[q].item() + 1 and d.name == f"obj{d.obj_id}"
+        assert d.score == pytest.approx(scores[q].item(), rel=1e-5)
+        assert d.bbox.shape == (4,) and d.bbox[0] <= d.bbox[2] and d.bbox[1] <= d.bbox[3]
+        np.testing.assert_allclose(d.keypoints, out["pred_keypoints"][0, q].numpy() * [640, 480], rtol=1e-5)
+        np.testing.assert_allclose(d.R @ d.R.T, np.eye(3), atol=1e-5)
+        uvw = K_640 @ d.t  # the translation re-projects to the predicted centre at the predicted depth
+        code = out["pred_translation"][0, q].double().numpy()
+        np.testing.assert_allclose([uvw[0] / uvw[2] / 640, uvw[1] / uvw[2] / 480, d.t[2]], code, rtol=1e-5)
+    assert small_model.training is False
+
+
+def test_predict_batches_and_sizes(small_model):
+    rng = np.random.default_rng(1)
+    a = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    b = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
+    K_320 = K_640 * [[0.5], [0.5], [1.0]]
+    batched = small_model.predict([a, b], [K_640, K_320], score_threshold=0.0)
+    assert len(batched) == 2
+    single = small_model.predict(b, K_320, score_threshold=0.0)
+    np.testing.assert_allclose(batched[1][0].t, single[0].t, rtol=1e-4)
+    stacked = small_model.predict(np.stack([a, a]), K_640, score_threshold=0.0)
+    np.testing.assert_allclose(stacked[0][3].keypoints, stacked[1][3].keypoints, rtol=1e-4)
+    assert small_model.predict(a, K_640, score_threshold=0.999) == []
+
+
+@pytest.mark.parametrize(
+    "images,K,match",
+    [
+        (np.zeros((480, 640, 3), np.float32), K_640, "uint8"),
+        (np.zeros((480, 640), np.uint8), K_640, r"\(H, W, 3\)"),
+        (np.zeros((480, 640, 4), np.uint8), K_640, "RGB"),
+        ([], K_640, "non-empty"),
+        (np.zeros((480, 640, 3), np.uint8), np.eye(4), r"K must be \(3, 3\)"),
+        ([np.zeros((48, 64, 3), np.uint8)] * 2, np.stack([K_640] * 3), "one \\(3, 3\\) per image"),
+        (np.zeros((480, 640, 3), np.uint8), np.full((3, 3), np.nan), "pinhole"),
+    ],
+)
+def test_predict_rejects_bad_input(small_model, images, K, match):
+    with pytest.raises(ValueError, match=match):
+        small_model.predict(images, K)
+
+
+def test_predict_rejects_bad_threshold(small_model):
+    with pytest.raises(ValueError, match="score_threshold"):
+        small_model.predict(np.zeros((48, 64, 3), np.uint8), K_640, score_threshold=1.5)
+
+
+# ---------------------------------------------------------------- ONNX
+
+
+def test_onnx_matches_eager(small_model, tmp_path):
+    from yolopose.export import OnnxYOLOPose, export_onnx
+
+    path = export_onnx(small_model, tmp_path / "small.onnx", image_hw=(96, 128))
+    session = OnnxYOLOPose(path, num_threads=2)
+    x = torch.randn(2, 3, 96, 128)  # exported at batch 1: the batch axis is dynamic
+    with torch.no_grad():
+        ref = small_model(x)
+    got = session(x.numpy())
+    for k in OUTPUT_KEYS:
+        np.testing.assert_allclose(got[k], ref[k].numpy(), atol=1e-4, rtol=0, err_msg=k)
+    with pytest.raises(ValueError, match="float32"):
+        session(np.zeros((1, 3, 240, 320), np.float32))
