@@ -10,9 +10,9 @@
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
 
   <asset>
-    <texture name="table_wood" type="2d" builtin="flat" rgb1="0.56 0.42 0.30" rgb2="0.45 0.33 0.23"
-             mark="random" random="0.25" width="512" height="512"/>
-    <material name="table" texture="table_wood" texrepeat="3 3" specular="0.15" shininess="0.2"/>
+    <texture name="table_wood" type="2d" builtin="gradient" rgb1="0.60 0.47 0.34" rgb2="0.50 0.38 0.26"
+             width="512" height="512"/>
+    <material name="table" texture="table_wood" texrepeat="1 1" specular="0.15" shininess="0.2"/>
     <texture name="floor_tiles" type="2d" builtin="checker" rgb1="0.32 0.33 0.35" rgb2="0.26 0.27 0.29"
              width="512" height="512"/>
     <material name="floor" texture="floor_tiles" texrepeat="8 8" specular="0.05"/>
@@ -26,7 +26,7 @@
            specular="0.2 0.2 0.2" castshadow="true" cutoff="60" exponent="1"/>
     <light name="fill" pos="-0.6 0.5 1.4" dir="0.4 -0.3 -1" directional="true" diffuse="0.3 0.3 0.33"
            specular="0.05 0.05 0.05" castshadow="false"/>
-    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor" contype="0" conaffinity="0"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor" friction="0.8 0.005 0.0001"/>
     <body name="table">
       <geom name="table_top" type="box" pos="0 0 -0.02" size="0.5 0.5 0.02" material="table"
             friction="0.6 0.005 0.0001" condim="3" solref="0.004 1" solimp="0.95 0.99 0.001"/>

@@ -1,9 +1,21 @@
 """YCBGrasp: a MuJoCo tabletop with the 21 YCB-Video objects and a parallel-jaw gripper.
 
-Importing this package registers ``YCBGrasp-v0`` with Gymnasium.
+Importing this package registers ``YCBGrasp-v0`` with Gymnasium; ``gym.make("ycb_grasp:YCBGrasp-v0")``
+imports it on demand. The env class is :class:`ycb_grasp.env.YCBGraspEnv` (imported lazily, so
+importing the package stays cheap).
 """
 
-from ycb_grasp.objects import CATALOG, NAMES, ObjectModel, load_model, load_models, spec
+import gymnasium
 
-__all__ = ["CATALOG", "NAMES", "ObjectModel", "load_model", "load_models", "spec"]
+from ycb_grasp.objects import CATALOG, NAMES, ModelsNotFoundError, ObjectModel, load_model, load_models, spec
+
+ENV_ID = "YCBGrasp-v0"
+#: TimeLimit of ee_delta episodes (20 s of simulated time at 10 Hz); grasp-mode episodes end after 1 step.
+MAX_EPISODE_STEPS = 200
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="ycb_grasp.env:YCBGraspEnv", max_episode_steps=MAX_EPISODE_STEPS)
+
+__all__ = ["CATALOG", "ENV_ID", "MAX_EPISODE_STEPS", "NAMES", "ModelsNotFoundError", "ObjectModel",
+           "load_model", "load_models", "spec"]
 __version__ = "0.1.0"

@@ -1,0 +1,585 @@
+"""``YCBGrasp-v0``: grasp a target YCB-Video object from a cluttered table with a parallel-jaw gripper.
+
+Frames and units
+----------------
+* Table frame = world frame: origin at the centre of the table top, z up, metres. The table
+  surface is ``z = table_height`` (0.0).
+* Camera frame: OpenCV convention (x right, y down, z forward), metres. ``K`` (3x3) and
+  ``T_world_cam`` (4x4, camera -> world) are in ``info`` and on the env
+  (``env.unwrapped.K``, ``env.unwrapped.T_world_cam``).
+* Object frame = model frame of :class:`ycb_grasp.objects.ObjectModel` (bbox-centred,
+  the BOP YCB-V convention). Object poses are camera-frame ``R`` (row-major 9 floats) and ``t``.
+
+Observations (``obs_mode``)
+---------------------------
+``"state"`` (Dict), 5 slots sorted by obj_id, padded with zeros:
+  ``obj_ids`` (5,) int64 (0 = empty slot), ``obj_mask`` (5,) int8, ``obj_rot`` (5, 9) float32
+  (R_cam_obj row-major), ``obj_pos`` (5, 3) float32 (t_cam_obj, m), ``target_slot`` int,
+  ``target_obj_id`` int, ``proprio`` (6,) float32.
+``"rgb"`` (Dict): ``image`` (H, W, 3) uint8 (row 0 at the top), ``proprio``, ``target_obj_id``.
+``proprio`` = [tcp_x, tcp_y, tcp_z (table frame, m), yaw (rad), opening (m), is_grasped (0/1)].
+
+Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf raise ValueError
+------------------------------------------------------------------------------------------------
+``"ee_delta"``: Box(-1, 1, (5,)): dx, dy, dz (x ``MAX_DELTA_POS`` = 0.02 m per step), dyaw
+  (x ``MAX_DELTA_YAW`` = 0.2 rad per step), gripper (absolute: -1 fully open 0.14 m, +1 closed;
+  opening = 0.07 * (1 - a)). The TCP target moves by the delta (table frame) and is clipped to the
+  workspace; the force-limited servos track it for ``N_SUBSTEPS`` x 2 ms = 0.1 s (10 Hz control).
+``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.2 a0, y = 0.16 a1 (m, table frame),
+  yaw = (pi/2) a2, height = 0.022 + 0.114 (a3 + 1) m (TCP above the table: 0.022..0.25). One
+  step runs open -> move above at safe height -> descend -> close -> lift 0.2 m -> hold 1 s, and
+  the episode terminates.
+
+Reward (``reward_mode``)
+------------------------
+``"sparse"``: 1 on the success step, else 0.
+``"dense"``: 1 on the success step; otherwise ``(reach + grasped + lift) / 3 - 1`` in [-1, 0):
+  reach = 1 - tanh(10 d) with d the TCP-to-target-centre distance (m), grasped = is_grasped,
+  lift = clip(height gain / 0.10, 0, 1) while grasped. Every unsuccessful step costs, so
+  finishing the task is always better than hovering.
+
+Success
+-------
+The target is lifted >= 0.10 m above its resting height (body origin z after settling) while
+grasped (both pads touch it, no other object touches the gripper), continuously for 1.0 s of
+simulated time (checked at every control step). The episode then terminates.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from scipy.spatial import ConvexHull
+
+from ycb_grasp import camera as cam
+from ycb_grasp.collision import DecompositionSettings, collision_geometries
+from ycb_grasp.health import HealthMonitor
+from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
+from ycb_grasp.render import OffscreenRenderer
+from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
+from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
+from ycb_grasp.spawn import deepest_penetration, max_speeds, sample_layout
+
+MAX_SLOTS = 5
+N_SUBSTEPS = 50
+MAX_DELTA_POS = 0.02
+MAX_DELTA_YAW = 0.2
+LIFT_SUCCESS = 0.10
+HOLD_TIME = 1.0
+PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
+#: grasp-mode mapping of the normalised action (see the module docstring)
+GRASP_X_HALF, GRASP_Y_HALF = 0.20, 0.16
+GRASP_HEIGHT = (0.022, 0.25)
+GRASP_LIFT = 0.20
+#: settling at reset
+SETTLE_MAX_TIME = 3.0
+SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05
+MAX_PENETRATION = 0.003
+MAX_LAYOUT_ATTEMPTS = 20
+#: domain randomisation magnitudes
+DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)
+
+
+def _parse_count(num_objects: int | tuple[int, int], n_available: int) -> tuple[int, int]:
+    lo, hi = (num_objects, num_objects) if np.isscalar(num_objects) else tuple(num_objects)
+    if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 1 <= lo <= hi <= MAX_SLOTS):
+        raise ValueError(f"num_objects must be an int or (lo, hi) with 1 <= lo <= hi <= {MAX_SLOTS}; got {num_objects!r}")
+    if hi > n_available:
+        raise ValueError(f"num_objects={num_objects!r} needs at least {hi} objects but the objects list has {n_available}")
+    return int(lo), int(hi)
+
+
+class YCBGraspEnv(gym.Env):
+    """Tabletop grasping of YCB-Video objects (see the module docstring for spaces and rules).
+
+    Args:
+        objects: names or obj_ids the episodes draw from (default: all 21).
+        num_objects: objects per episode, an int or an inclusive range (lo, hi), 1..5.
+        target: name/obj_id of the object to grasp (must be in ``objects``; it is always spawned),
+            or None for a random spawned object.
+        obs_mode: ``"state"`` or ``"rgb"``.
+        control_mode: ``"ee_delta"`` or ``"grasp"``.
+        reward_mode: ``"sparse"`` or ``"dense"``.
+        camera_size: (W, H) of the camera image; K is the YCB-V K scaled to it.
+        render_mode: None or ``"rgb_array"`` (the camera image).
+        render_settings: ``"fast"`` (default), ``"realistic"`` or a :class:`RenderSettings`.
+        domain_randomization: vary lighting, table look and camera pose (1 cm, 1 deg) per episode.
+        models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
+        collision_settings: CoACD settings for the concave objects.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        objects: list[str | int] | None = None,
+        num_objects: int | tuple[int, int] = (1, 5),
+        target: str | int | None = None,
+        obs_mode: str = "state",
+        control_mode: str = "ee_delta",
+        reward_mode: str = "sparse",
+        camera_size: tuple[int, int] = cam.YCBV_SIZE,
+        render_mode: str | None = None,
+        render_settings: str | RenderSettings = "fast",
+        domain_randomization: bool = False,
+        models_root: str | os.PathLike | None = None,
+        collision_settings: DecompositionSettings | None = None,
+    ) -> None:
+        for arg, value, allowed in (("obs_mode", obs_mode, self._OBS_MODES),
+                                    ("control_mode", control_mode, ("ee_delta", "grasp")),
+                                    ("reward_mode", reward_mode, ("sparse", "dense"))):
+            if value not in allowed:
+                raise ValueError(f"{arg}={value!r} is not supported; use one of {list(allowed)}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode={render_mode!r} is not supported; use None or 'rgb_array' (headless)")
+        self.obs_mode, self.control_mode, self.reward_mode = obs_mode, control_mode, reward_mode
+        self.render_mode = render_mode
+        self.camera_size = cam.validate_size(camera_size)
+        self.render_settings = RenderSettings.from_name(render_settings)
+        self.domain_randomization = bool(domain_randomization)
+        self.workspace = Workspace()
+
+        names = resolve_names(objects)
+        if len(set(names)) != len(names):
+            raise ValueError(f"the objects list names an object twice: {names}")
+        self.num_objects = _parse_count(num_objects, len(names))
+        self.target_name = None if target is None else spec(target).name
+        if self.target_name is not None and self.target_name not in names:
+            raise ValueError(f"target {self.target_name} is not in the objects list {names}")
+
+        self.object_models: list[ObjectModel] = [load_model(n, models_root) for n in names]
+        geometry = collision_geometries(self.object_models, collision_settings)
+        self.model, self.index = build_model(
+            [(m, geometry[m.name]) for m in self.object_models], self.camera_size, self.render_settings,
+            workspace=self.workspace)
+        self.data = mujoco.MjData(self.model)
+        self.gripper = Gripper(self.model, self.index, self.workspace)
+        self.health = HealthMonitor()
+        self._hulls = [m.vertices[ConvexHull(m.vertices).vertices] for m in self.object_models]
+        self._nominal = {
+            "cam_pos": self.model.cam_pos[self.index.camera].copy(),
+            "cam_quat": self.model.cam_quat[self.index.camera].copy(),
+            "light_pos": self.model.light_pos.copy(), "light_dir": self.model.light_dir.copy(),
+            "light_diffuse": self.model.light_diffuse.copy(),
+            "mat_rgba": self.model.mat_rgba.copy(),
+            "table_matid": int(self.model.geom_matid[self.index.table_geom]),
+        }
+        self.K = cam.intrinsics(self.camera_size)
+        self._renderer = OffscreenRenderer(self.camera_size)
+
+        self.observation_space = self._observation_space()
+        if control_mode == "ee_delta":
+            self.action_space = spaces.Box(-1.0, 1.0, (5,), np.float32)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+        # episode state (set by reset)
+        self.active: np.ndarray = np.zeros(0, dtype=int)  # object indices spawned, sorted by obj_id
+        self.target_index = -1
+        self.rest_height = 0.0
+        self.hold_time = 0.0
+        self.success = False
+        self.physics_error: str | None = None
+        self.T_world_cam = np.eye(4)
+        self._last_obs: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------ spaces and observations
+    _OBS_MODES = ("state", "rgb")
+
+    def _common_spaces(self) -> dict[str, spaces.Space]:
+        ws = self.workspace
+        lo = np.array([ws.tcp_x[0] - 0.05, ws.tcp_y[0] - 0.05, ws.tcp_z[0] - 0.05, ws.yaw[0] - 0.5, -0.01, 0.0])
+        hi = np.array([ws.tcp_x[1] + 0.05, ws.tcp_y[1] + 0.05, ws.tcp_z[1] + 0.05, ws.yaw[1] + 0.5, MAX_OPENING + 0.01, 1.0])
+        return {"proprio": spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32),
+                "target_obj_id": spaces.Discrete(22)}
+
+    def _observation_space(self) -> spaces.Dict:
+        """Observation space of ``obs_mode``: common keys plus the mode's own (``_space_<mode>``)."""
+        return spaces.Dict({**self._common_spaces(), **getattr(self, f"_space_{self.obs_mode}")()})
+
+    def _space_state(self) -> dict[str, spaces.Space]:
+        return {
+            "obj_ids": spaces.Box(0, 21, (MAX_SLOTS,), np.int64),
+            "obj_mask": spaces.MultiBinary(MAX_SLOTS),
+            "obj_rot": spaces.Box(-1.0, 1.0, (MAX_SLOTS, 9), np.float32),
+            "obj_pos": spaces.Box(-3.0, 3.0, (MAX_SLOTS, 3), np.float32),
+            "target_slot": spaces.Discrete(MAX_SLOTS),
+        }
+
+    def _space_rgb(self) -> dict[str, spaces.Space]:
+        w, h = self.camera_size
+        return {"image": spaces.Box(0, 255, (h, w, 3), np.uint8)}
+
+    def _get_obs(self) -> dict[str, Any]:
+        """Common keys plus the mode's own (``_obs_<mode>``); every value lies in its space."""
+        st = self.gripper_state()
+        proprio = np.array([*st.pos, st.yaw, st.opening, float(self.is_grasped())], dtype=np.float64)
+        box = self.observation_space["proprio"]
+        obs = {"proprio": np.clip(proprio, box.low, box.high).astype(np.float32),
+               "target_obj_id": int(self.object_models[self.target_index].obj_id)}
+        obs.update(getattr(self, f"_obs_{self.obs_mode}")())
+        return obs
+
+    def _obs_state(self) -> dict[str, Any]:
+        ids = np.zeros(MAX_SLOTS, np.int64)
+        mask = np.zeros(MAX_SLOTS, np.int8)
+        rot = np.zeros((MAX_SLOTS, 9), np.float32)
+        pos = np.zeros((MAX_SLOTS, 3), np.float32)
+        for slot, i in enumerate(self.active):
+            T = self.object_pose_cam(i)
+            ids[slot], mask[slot] = self.object_models[i].obj_id, 1
+            rot[slot] = np.clip(T[:3, :3].reshape(9), -1.0, 1.0)
+            pos[slot] = np.clip(T[:3, 3], -3.0, 3.0)
+        return {"obj_ids": ids, "obj_mask": mask, "obj_rot": rot, "obj_pos": pos,
+                "target_slot": int(np.nonzero(self.active == self.target_index)[0][0])}
+
+    def _obs_rgb(self) -> dict[str, Any]:
+        return {"image": self.render_camera()}
+
+    # ------------------------------------------------------------------ public helpers (scripted policies, tests)
+    @property
+    def control_dt(self) -> float:
+        """Simulated seconds per env step in ee_delta mode."""
+        return N_SUBSTEPS * self.model.opt.timestep
+
+    @property
+    def table_height(self) -> float:
+        """z of the table surface in the world (= table) frame, metres."""
+        return self.workspace.table_height
+
+    @property
+    def T_cam_world(self) -> np.ndarray:
+        """(4, 4) world -> OpenCV camera transform."""
+        return cam.invert(self.T_world_cam)
+
+    @property
+    def models(self) -> dict[int, ObjectModel]:
+        """ObjectModel of each spawned object, keyed by obj_id."""
+        return {self.object_models[i].obj_id: self.object_models[i] for i in self.active}
+
+    @property
+    def target_obj_id(self) -> int:
+        return int(self.object_models[self.target_index].obj_id)
+
+    def object_pose_world(self, i: int) -> np.ndarray:
+        """(4, 4) model frame -> world of object index ``i`` (index into ``object_models``)."""
+        T = np.eye(4)
+        T[:3, :3] = self.data.xmat[self.index.obj_body[i]].reshape(3, 3)
+        T[:3, 3] = self.data.xpos[self.index.obj_body[i]]
+        return T
+
+    def object_pose_cam(self, i: int) -> np.ndarray:
+        """(4, 4) model frame -> OpenCV camera frame of object index ``i``."""
+        return self.T_cam_world @ self.object_pose_world(i)
+
+    def target_pose_cam(self) -> np.ndarray:
+        """(4, 4) ground-truth pose of the target in the camera frame (what a pose estimator returns)."""
+        return self.object_pose_cam(self.target_index)
+
+    def gripper_state(self) -> GripperState:
+        """Measured TCP position (table frame, m), yaw (rad) and jaw opening (m)."""
+        return self.gripper.state(self.data)
+
+    def is_grasped(self) -> bool:
+        """Both pads touch the target and no other object touches the gripper."""
+        return self.target_index >= 0 and self.gripper.is_grasping(self.data, self.target_index)
+
+    def target_lift(self) -> float:
+        """Height of the target's body origin above its resting height after settling, metres."""
+        return float(self.data.xpos[self.index.obj_body[self.target_index], 2] - self.rest_height)
+
+    def action_towards(self, pos: np.ndarray, yaw: float, opening: float) -> np.ndarray:
+        """ee_delta action (5,) that moves the servo targets towards a TCP pose (table frame).
+
+        The position/yaw deltas are clipped to one step's maximum, so calling this every step
+        drives the gripper to ``pos``/``yaw`` at full speed; the jaw is commanded to ``opening``
+        (metres, 0..0.14) directly.
+        """
+        tpos, tyaw, _ = self.gripper.target(self.data)
+        dpos = np.clip((np.asarray(pos, float) - tpos) / MAX_DELTA_POS, -1.0, 1.0)
+        dyaw = float(np.clip((yaw - tyaw) / MAX_DELTA_YAW, -1.0, 1.0))
+        grip = float(np.clip(1.0 - 2.0 * opening / MAX_OPENING, -1.0, 1.0))
+        return np.array([*dpos, dyaw, grip], dtype=np.float32)
+
+    def grasp_action(self, x: float, y: float, yaw: float, height: float) -> np.ndarray:
+        """Normalised grasp-mode action (4,) for a grasp at (x, y) m, yaw rad, TCP height m above the table."""
+        yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2  # a parallel jaw is symmetric under 180 degrees
+        h_lo, h_hi = GRASP_HEIGHT
+        a = np.array([x / GRASP_X_HALF, y / GRASP_Y_HALF, yaw / (np.pi / 2), 2 * (height - h_lo) / (h_hi - h_lo) - 1])
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def render_camera(self) -> np.ndarray:
+        """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention)."""
+        return self._renderer.rgb(self.model, self.data, self.index.camera)
+
+    def segmentation(self) -> np.ndarray:
+        """(H, W) int32 obj_id of the object seen at each pixel (0 = no object)."""
+        geom = self._renderer.segmentation(self.model, self.data, self.index.camera)  # geom ids, -1 = none
+        owner = np.where(geom >= 0, self.index.geom_object[np.maximum(geom, 0)], -1)
+        ids = np.array([m.obj_id for m in self.object_models] + [0], dtype=np.int32)
+        return ids[owner]  # owner -1 picks the trailing 0
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        m, d, idx = self.model, self.data, self.index
+        lo, hi = self.num_objects
+        n = int(rng.integers(lo, hi + 1))
+        for _ in range(MAX_LAYOUT_ATTEMPTS):
+            chosen = self._choose_objects(rng, n)
+            self._restore_nominal()
+            if self.domain_randomization:
+                self._randomize(rng)
+            mujoco.mj_resetData(m, d)
+            self._park_all()
+            layout = sample_layout(rng, [self._hulls[i] for i in chosen], self.workspace.spawn_x,
+                                   self.workspace.spawn_y, self.table_height)
+            if layout is None:
+                continue
+            for i, p in zip(chosen, layout):
+                self._activate(i, p.pos, p.quat)
+            self.gripper.teleport(d, np.array(self.workspace.home), 0.0, MAX_OPENING)
+            self.active = np.array(sorted(chosen, key=lambda i: self.object_models[i].obj_id), dtype=int)
+            if self._settle():
+                break
+        else:
+            raise RuntimeError(
+                f"could not settle a layout of {n} objects in {MAX_LAYOUT_ATTEMPTS} attempts; "
+                "use fewer or smaller objects")
+        if self.target_name is not None:
+            self.target_index = self.index.object_names.index(self.target_name)
+        else:
+            self.target_index = int(rng.choice(self.active))
+        self.rest_height = float(d.xpos[idx.obj_body[self.target_index], 2])
+        self.hold_time, self.success, self.physics_error = 0.0, False, None
+        self.health.reset(d)
+        self._update_camera_pose()
+        obs = self._get_obs()
+        self._last_obs = obs
+        return obs, self._info()
+
+    def _choose_objects(self, rng: np.random.Generator, n: int) -> list[int]:
+        pool = list(range(len(self.object_models)))
+        if self.target_name is None:
+            return [int(i) for i in rng.choice(pool, n, replace=False)]
+        t = self.index.object_names.index(self.target_name)
+        rest = [i for i in pool if i != t]
+        return [t] + [int(i) for i in rng.choice(rest, n - 1, replace=False)]
+
+    def _park_all(self) -> None:
+        """Hide every object below the floor: no collisions, gravity-compensated, at rest."""
+        m, d, idx = self.model, self.data, self.index
+        for i in range(len(self.object_models)):
+            col = idx.obj_collision_geoms[i]
+            m.geom_contype[col] = 0
+            m.geom_conaffinity[col] = 0
+            m.geom_group[idx.obj_visual_geoms[i]] = GROUP_HIDDEN
+            m.body_gravcomp[idx.obj_body[i]] = 1.0
+            a = idx.obj_qpos[i]
+            d.qpos[a:a + 7] = [0.0, 0.0, -2.0 - 0.5 * i, 1.0, 0.0, 0.0, 0.0]
+            d.qvel[idx.obj_qvel[i]:idx.obj_qvel[i] + 6] = 0.0
+
+    def _activate(self, i: int, pos: np.ndarray, quat: np.ndarray) -> None:
+        m, d, idx = self.model, self.data, self.index
+        for g in idx.obj_collision_geoms[i]:
+            m.geom_contype[g], m.geom_conaffinity[g] = idx.contype[int(g)]
+        m.geom_group[idx.obj_visual_geoms[i]] = GROUP_VISUAL
+        m.body_gravcomp[idx.obj_body[i]] = 0.0
+        a = idx.obj_qpos[i]
+        d.qpos[a:a + 3] = pos
+        d.qpos[a + 3:a + 7] = quat
+
+    def _settle(self) -> bool:
+        """Simulate until the active objects rest; False if they do not, leave the table or interpenetrate."""
+        m, d, idx = self.model, self.data, self.index
+        qvel = idx.obj_qvel[self.active]
+        qpos = idx.obj_qpos[self.active]
+        self.health.reset(d)
+        mujoco.mj_forward(m, d)
+        steps = 0
+        at_rest = False
+        while steps * m.opt.timestep < SETTLE_MAX_TIME:
+            mujoco.mj_step(m, d, nstep=25)
+            steps += 25
+            speed, spin = max_speeds(d, qvel)
+            if speed < SETTLE_SPEED and spin < SETTLE_SPIN and steps * m.opt.timestep >= 0.2:
+                at_rest = True
+                break
+        if not at_rest or self.health.check(d, qpos, qvel) is not None:
+            return False
+        xyz = d.qpos[qpos[:, None] + np.arange(3)]
+        ws = self.workspace
+        inside = ((xyz[:, 0] > ws.spawn_x[0] - 0.06) & (xyz[:, 0] < ws.spawn_x[1] + 0.06)
+                  & (xyz[:, 1] > ws.spawn_y[0] - 0.06) & (xyz[:, 1] < ws.spawn_y[1] + 0.06)
+                  & (xyz[:, 2] > self.table_height))
+        if not inside.all():
+            return False
+        return deepest_penetration(d, idx.geom_object, self.active) <= MAX_PENETRATION
+
+    def _restore_nominal(self) -> None:
+        m, nom, idx = self.model, self._nominal, self.index
+        m.cam_pos[idx.camera], m.cam_quat[idx.camera] = nom["cam_pos"], nom["cam_quat"]
+        m.light_pos[:], m.light_dir[:], m.light_diffuse[:] = nom["light_pos"], nom["light_dir"], nom["light_diffuse"]
+        m.mat_rgba[:] = nom["mat_rgba"]
+        m.geom_matid[idx.table_geom] = nom["table_matid"]
+
+    def _randomize(self, rng: np.random.Generator) -> None:
+        """Domain randomisation: light intensity/placement, table look, small camera jitter."""
+        m, idx, nom = self.model, self.index, self._nominal
+        m.light_diffuse[:] = nom["light_diffuse"] * rng.uniform(0.6, 1.3, (m.nlight, 1))
+        m.light_pos[:] = nom["light_pos"] + rng.uniform(-0.25, 0.25, nom["light_pos"].shape)
+        m.light_dir[:] = nom["light_dir"] + rng.uniform(-0.2, 0.2, nom["light_dir"].shape)
+        mat = int(rng.choice(idx.table_materials))
+        m.geom_matid[idx.table_geom] = mat
+        m.mat_rgba[mat, :3] = rng.uniform(0.4, 1.0, 3)
+        m.cam_pos[idx.camera] = nom["cam_pos"] + rng.uniform(-DR_CAMERA_POS, DR_CAMERA_POS, 3)
+        axis = rng.normal(size=3)
+        dq = np.zeros(4)
+        mujoco.mju_axisAngle2Quat(dq, axis / np.linalg.norm(axis), rng.uniform(0, DR_CAMERA_ROT))
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, nom["cam_quat"], dq)
+        m.cam_quat[idx.camera] = q
+
+    def _update_camera_pose(self) -> None:
+        c = self.index.camera
+        self.T_world_cam = cam.T_world_cam_cv(self.data.cam_xpos[c], self.data.cam_xmat[c])
+
+    # ------------------------------------------------------------------ step
+    def _validate_action(self, action: Any) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape} for control_mode="
+                             f"{self.control_mode!r}; got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a.tolist()}; actions must be finite numbers in [-1, 1]")
+        return np.clip(a, -1.0, 1.0)
+
+    def step(self, action: Any):
+        if self._last_obs is None:
+            raise RuntimeError("call reset() before step()")
+        if self.physics_error is not None:
+            raise RuntimeError(f"the episode was truncated by a physics error ({self.physics_error}); call reset()")
+        a = self._validate_action(action)
+        if self.control_mode == "ee_delta":
+            self._apply_delta(a)
+            self.physics_error = self._simulate(N_SUBSTEPS)
+            if self.physics_error is None:
+                self._update_hold(self.control_dt)
+        else:
+            self.physics_error = self._execute_grasp(a)
+        if self.physics_error is not None:
+            info = self._info()
+            return self._last_obs, 0.0, False, True, info
+        obs = self._get_obs()
+        self._last_obs = obs
+        terminated = self.success or self.control_mode == "grasp"
+        return obs, self._reward(), terminated, False, self._info()
+
+    def _apply_delta(self, a: np.ndarray) -> None:
+        tpos, tyaw, _ = self.gripper.target(self.data)
+        st = self.gripper_state()
+        pos = tpos + a[:3] * MAX_DELTA_POS
+        # anti-windup: the target never runs more than 2 steps ahead of the measured TCP
+        pos = np.clip(pos, st.pos - 2 * MAX_DELTA_POS, st.pos + 2 * MAX_DELTA_POS)
+        yaw = float(np.clip(tyaw + a[3] * MAX_DELTA_YAW, st.yaw - 2 * MAX_DELTA_YAW, st.yaw + 2 * MAX_DELTA_YAW))
+        self.gripper.command(self.data, pos, yaw, MAX_OPENING * (1.0 - a[4]) / 2.0)
+
+    def _simulate(self, nstep: int) -> str | None:
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+        return self.health.check(self.data, self.index.obj_qpos[self.active], self.index.obj_qvel[self.active])
+
+    def _holding(self) -> bool:
+        return self.is_grasped() and self.target_lift() >= LIFT_SUCCESS
+
+    def _update_hold(self, dt: float) -> None:
+        self.hold_time = self.hold_time + dt if self._holding() else 0.0
+        if self.hold_time >= HOLD_TIME - 1e-9:
+            self.success = True
+
+    def _drive(self, pos: np.ndarray, yaw: float, opening: float, speed: float, settle: float) -> str | None:
+        """Move the servo targets in a straight line at ``speed`` (m/s) to a pose, then wait ``settle`` s."""
+        tpos, tyaw, _ = self.gripper.target(self.data)
+        pos, yaw, opening = self.gripper.clip_pose(np.asarray(pos, float), yaw, opening)
+        dist = max(np.linalg.norm(pos - tpos), abs(yaw - tyaw) * 0.1)
+        chunk = 10  # physics steps per target update (20 ms)
+        n = max(1, int(np.ceil(dist / (speed * chunk * self.model.opt.timestep))))
+        for k in range(1, n + 1):
+            f = k / n
+            self.gripper.command(self.data, tpos + f * (pos - tpos), tyaw + f * (yaw - tyaw), opening)
+            err = self._simulate(chunk)
+            if err:
+                return err
+        return self._simulate(max(1, int(round(settle / self.model.opt.timestep)))) if settle > 0 else None
+
+    def _execute_grasp(self, a: np.ndarray) -> str | None:
+        """Grasp-mode primitive: open, approach from above, descend, close, lift, hold (see module docstring)."""
+        x, y = a[0] * GRASP_X_HALF, a[1] * GRASP_Y_HALF
+        yaw = a[2] * np.pi / 2
+        h_lo, h_hi = GRASP_HEIGHT
+        z = self.table_height + h_lo + (a[3] + 1) / 2 * (h_hi - h_lo)
+        safe = self.table_height + self.workspace.safe_z
+        cur = self.gripper_state()
+        plan = [
+            (np.array([*cur.pos[:2], safe]), cur.yaw, MAX_OPENING, 0.4, 0.0),
+            (np.array([x, y, safe]), yaw, MAX_OPENING, 0.4, 0.2),
+            (np.array([x, y, z]), yaw, MAX_OPENING, 0.2, 0.2),
+            (np.array([x, y, z]), yaw, 0.0, 0.2, 0.6),
+            (np.array([x, y, z + GRASP_LIFT]), yaw, 0.0, 0.2, 0.2),
+        ]
+        for pos, yw, opening, speed, settle in plan:
+            err = self._drive(pos, yw, opening, speed, settle)
+            if err:
+                return err
+        for _ in range(int(round(HOLD_TIME / self.control_dt))):
+            err = self._simulate(N_SUBSTEPS)
+            if err:
+                return err
+            self._update_hold(self.control_dt)
+        return None
+
+    def _reward(self) -> float:
+        if self.success:
+            return 1.0
+        if self.reward_mode == "sparse":
+            return 0.0
+        tcp = self.gripper_state().pos
+        centre = self.data.xpos[self.index.obj_body[self.target_index]]
+        reach = 1.0 - np.tanh(10.0 * np.linalg.norm(tcp - centre))
+        grasped = float(self.is_grasped())
+        lift = grasped * float(np.clip(self.target_lift() / LIFT_SUCCESS, 0.0, 1.0))
+        return float((reach + grasped + lift) / 3.0 - 1.0)
+
+    def _info(self) -> dict[str, Any]:
+        info = {
+            "success": bool(self.success),
+            "is_grasped": bool(self.physics_error is None and self.is_grasped()),
+            "target_obj_id": self.target_obj_id,
+            "K": self.K.copy(),
+            "T_world_cam": self.T_world_cam.copy(),
+            "lift": self.target_lift() if self.physics_error is None else 0.0,
+            "hold_time": float(self.hold_time),
+        }
+        if self.physics_error is not None:
+            info["physics_error"] = self.physics_error
+        return info
+
+    # ------------------------------------------------------------------ rendering and lifetime
+    def render(self) -> np.ndarray | None:
+        if self.render_mode == "rgb_array":
+            return self.render_camera()
+        return None
+
+    def close(self) -> None:
+        self._renderer.close()
+        super().close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = OffscreenRenderer(self.camera_size)  # GL contexts do not pickle
+        return state
