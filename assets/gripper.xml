@@ -16,6 +16,7 @@
   bodies collide too. All gripper bodies are gravity-compensated.
 -->
 <mujoco model="ycb_grasp_gripper">
+  <compiler angle="radian"/>
   <default>
     <default class="gripper">
       <geom contype="1" conaffinity="1" condim="4" friction="1.0 0.01 0.0001" solref="0.005 1" solimp="0.95 0.99 0.001"/>
@@ -36,7 +37,7 @@
   </asset>
 
   <worldbody>
-    <body name="gripper" pos="0 0.3 0.35" gravcomp="1" childclass="gripper">
+    <body name="gripper" gravcomp="1" childclass="gripper">
       <joint name="gripper_x" type="slide" axis="1 0 0" range="-0.3 0.3" damping="5" armature="0.05"/>
       <joint name="gripper_y" type="slide" axis="0 1 0" range="-0.3 0.35" damping="5" armature="0.05"/>
       <joint name="gripper_z" type="slide" axis="0 0 1" range="0.022 0.45" damping="5" armature="0.05"/>

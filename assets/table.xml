@@ -6,6 +6,7 @@
   ycb_grasp.scene, which also sets the render quality (RenderSettings).
 -->
 <mujoco model="ycb_grasp_table">
+  <compiler angle="radian"/>
   <!-- multi-point convex-convex contacts (multiccd) are on by default in MuJoCo 4 -->
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
 

@@ -186,7 +186,6 @@ def _configure_gripper(spec: mujoco.MjSpec, ws: Workspace) -> None:
     for axis, rng in ranges.items():
         spec.joint(f"gripper_{axis}").range = list(rng)
         spec.actuator(f"act_{axis}").ctrlrange = list(rng)
-    spec.body("gripper").pos = list(ws.home)
 
 
 def build_model(
