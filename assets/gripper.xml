@@ -7,8 +7,8 @@
     world axes; gripper_yaw turns the hand about the world z axis. So qpos of these four
     joints IS the TCP position (world frame) and yaw.
   * The fingers slide along the hand's local y axis. finger_left/right qpos is the distance
-    of each pad's inner face from the TCP (0 = closed, 0.07 = fully open), so the jaw
-    opening (pad to pad) is their sum, 0..0.14 m. An equality keeps them symmetric; one
+    of each pad's inner face from the TCP (0 = closed, 0.09 = fully open), so the jaw
+    opening (pad to pad) is their sum, 0..0.18 m (wide enough for the cracker box lying flat). An equality keeps them symmetric; one
     position actuator on the tendon "jaw" (length = opening) drives both, force-limited.
   * Joint ranges of x/y/z are placeholders here: the scene builder sets them to the
     workspace limits (table frame) so the hand cannot reach the camera or cut the table.
@@ -25,7 +25,7 @@
       </default>
       <default class="finger">
         <geom type="box" rgba="0.65 0.67 0.7 1" material="gripper_metal"/>
-        <joint type="slide" axis="0 1 0" range="0 0.07" damping="150" armature="0.01"/>
+        <joint type="slide" axis="0 1 0" range="0 0.09" damping="150" armature="0.01"/>
       </default>
     </default>
   </default>
@@ -45,7 +45,7 @@
       <inertial pos="0 0 0.12" mass="0.6" diaginertia="0.0025 0.0006 0.0025"/>
       <site name="tcp" pos="0 0 0" size="0.004" rgba="1 0 0 1" group="4"/>
       <!-- palm: bottom face 0.075 m above the TCP; wrist column above it -->
-      <geom name="palm" type="box" pos="0 0 0.09" size="0.025 0.095 0.015" material="gripper_dark"/>
+      <geom name="palm" type="box" pos="0 0 0.09" size="0.025 0.115 0.015" material="gripper_dark"/>
       <geom name="wrist" type="cylinder" pos="0 0 0.135" size="0.03 0.03" material="gripper_metal"/>
       <body name="finger_left" gravcomp="1">
         <joint name="finger_left" class="finger"/>
@@ -82,6 +82,6 @@
     <position name="act_y" joint="gripper_y" kp="2000" kv="120" forcerange="-60 60" ctrlrange="-0.3 0.35"/>
     <position name="act_z" joint="gripper_z" kp="2000" kv="120" forcerange="-100 100" ctrlrange="0.022 0.45"/>
     <position name="act_yaw" joint="gripper_yaw" kp="40" kv="2" forcerange="-8 8" ctrlrange="-3.2 3.2"/>
-    <position name="act_jaw" tendon="jaw" kp="2000" kv="0" forcerange="-40 40" ctrlrange="0 0.14"/>
+    <position name="act_jaw" tendon="jaw" kp="2000" kv="0" forcerange="-40 40" ctrlrange="0 0.18"/>
   </actuator>
 </mujoco>

@@ -22,8 +22,8 @@ Observations (``obs_mode``)
 Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf raise ValueError
 ------------------------------------------------------------------------------------------------
 ``"ee_delta"``: Box(-1, 1, (5,)): dx, dy, dz (x ``MAX_DELTA_POS`` = 0.02 m per step), dyaw
-  (x ``MAX_DELTA_YAW`` = 0.2 rad per step), gripper (absolute: -1 fully open 0.14 m, +1 closed;
-  opening = 0.07 * (1 - a)). The TCP target moves by the delta (table frame) and is clipped to the
+  (x ``MAX_DELTA_YAW`` = 0.2 rad per step), gripper (absolute: -1 fully open 0.18 m, +1 closed;
+  opening = 0.09 * (1 - a)). The TCP target moves by the delta (table frame) and is clipped to the
   workspace; the force-limited servos track it for ``N_SUBSTEPS`` x 2 ms = 0.1 s (10 Hz control).
 ``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.2 a0, y = 0.16 a1 (m, table frame),
   yaw = (pi/2) a2, height = 0.022 + 0.114 (a3 + 1) m (TCP above the table: 0.022..0.25). One
@@ -298,7 +298,7 @@ class YCBGraspEnv(gym.Env):
 
         The position/yaw deltas are clipped to one step's maximum, so calling this every step
         drives the gripper to ``pos``/``yaw`` at full speed; the jaw is commanded to ``opening``
-        (metres, 0..0.14) directly.
+        (metres, 0..0.18) directly.
         """
         tpos, tyaw, _ = self.gripper.target(self.data)
         dpos = np.clip((np.asarray(pos, float) - tpos) / MAX_DELTA_POS, -1.0, 1.0)
@@ -316,6 +316,10 @@ class YCBGraspEnv(gym.Env):
     def render_camera(self) -> np.ndarray:
         """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention)."""
         return self._renderer.rgb(self.model, self.data, self.index.camera)
+
+    def render_depth(self) -> np.ndarray:
+        """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
+        return self._renderer.depth(self.model, self.data, self.index.camera)
 
     def segmentation(self) -> np.ndarray:
         """(H, W) int32 obj_id of the object seen at each pixel (0 = no object)."""

@@ -1,4 +1,4 @@
-"""Lazily created off-screen renderer (RGB and segmentation) for one model.
+"""Lazily created off-screen renderer (RGB, depth and segmentation) for one model.
 
 The GL context is created on first use, in the process that renders, so an env can be built
 in one process and used in another (``gymnasium.vector.AsyncVectorEnv``); EGL/OSMesa contexts
@@ -48,6 +48,15 @@ class OffscreenRenderer:
         r.disable_segmentation_rendering()
         geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
         return geom.astype(np.int32)
+
+    def depth(self, model: mujoco.MjModel, data: mujoco.MjData, camera: int) -> np.ndarray:
+        """(H, W) float32 depth along the optical axis (camera z), metres."""
+        r = self._get(model)
+        r.enable_depth_rendering()
+        r.update_scene(data, camera)
+        depth = r.render().astype(np.float32)
+        r.disable_depth_rendering()
+        return depth
 
     def close(self) -> None:
         if self._renderer is not None:

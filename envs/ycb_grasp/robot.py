@@ -3,7 +3,7 @@
 Frames and units: positions are the tool centre point (TCP, midway between the finger pads)
 in the table frame (= world frame; origin at the table-top centre, z up), metres; yaw is the
 rotation of the hand about the world z axis, radians (yaw 0: fingers close along world y);
-the opening is the pad-to-pad distance, metres (0 closed .. 0.14 fully open).
+the opening is the pad-to-pad distance, metres (0 closed .. 0.18 fully open).
 
 The gripper is driven by force-limited position actuators (see ``assets/gripper.xml``):
 targets are set here and MuJoCo's servos track them, so the hand stops when it meets
@@ -19,7 +19,7 @@ import numpy as np
 
 from ycb_grasp.scene import SceneIndex, Workspace
 
-MAX_OPENING = 0.14
+MAX_OPENING = 0.18
 
 
 @dataclass(frozen=True)

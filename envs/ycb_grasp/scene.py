@@ -1,7 +1,7 @@
 """Builds the MuJoCo model: table, lights, fixed camera, gripper and YCB objects.
 
-The base scene comes from the project's MJCF files (``assets/table.xml``,
-``assets/gripper.xml``); the camera (its intrinsics depend on the image size), the objects
+The base scene comes from the project's MJCF files (``assets/scene.xml``, which includes
+``assets/table.xml`` and ``assets/gripper.xml``); the camera (its intrinsics depend on the image size), the objects
 and the render quality are added here with ``mujoco.MjSpec``.
 
 Objects
@@ -33,8 +33,7 @@ from ycb_grasp.collision import CollisionGeometry
 from ycb_grasp.objects import ObjectModel
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
-TABLE_XML = ASSETS / "table.xml"
-GRIPPER_XML = ASSETS / "gripper.xml"
+SCENE_XML = ASSETS / "scene.xml"
 
 #: Geom groups: 0 scene/gripper, 1 object visuals, 3 object collision parts, 5 parked (hidden).
 GROUP_VISUAL, GROUP_COLLISION, GROUP_HIDDEN = 1, 3, 5
@@ -209,9 +208,7 @@ def build_model(
     ws = workspace or Workspace()
     w, h = cam.validate_size(camera_size)
 
-    spec = mujoco.MjSpec.from_file(str(TABLE_XML))
-    gripper = mujoco.MjSpec.from_file(str(GRIPPER_XML))
-    spec.worldbody.add_frame().attach_body(gripper.body("gripper"), "", "")
+    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
     _configure_gripper(spec, ws)
     _add_table_materials(spec)
 

@@ -1,0 +1,71 @@
+"""Camera: K and T_world_cam project model points onto the rendered object pixels."""
+
+import numpy as np
+import pytest
+
+from ycb_grasp import camera as cam
+from ycb_grasp.env import YCBGraspEnv
+
+CONVEX = ["003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
+          "010_potted_meat_can", "061_foam_brick"]
+
+
+def test_intrinsics_default_and_scaled():
+    K = cam.intrinsics((640, 480))
+    assert np.allclose(K, [[1066.778, 0, 312.9869], [0, 1067.487, 241.3109], [0, 0, 1]])
+    K2 = cam.intrinsics((320, 240))
+    assert np.isclose(K2[0, 0], 1066.778 / 2) and np.isclose(K2[1, 2], (241.3109 + 0.5) / 2 - 0.5)
+
+
+@pytest.mark.parametrize("size", [(640, 480), (320, 240)])
+def test_projection_lands_on_object_pixels(ycb_root, size):
+    env = YCBGraspEnv(objects=CONVEX, num_objects=3, camera_size=size)
+    try:
+        obs, info = env.reset(seed=3)
+        K, T_world_cam = info["K"], info["T_world_cam"]
+        assert np.allclose(K, cam.intrinsics(size))
+        seg = env.segmentation()
+        depth = env.render_depth()
+        h, w = seg.shape
+        assert (w, h) == size
+        for slot in range(int(obs["obj_mask"].sum())):
+            obj_id = int(obs["obj_ids"][slot])
+            R = obs["obj_rot"][slot].reshape(3, 3).astype(float)
+            t = obs["obj_pos"][slot].astype(float)
+            # the observation's camera-frame pose agrees with world pose and T_world_cam
+            i = env.index.object_names.index(env.models[obj_id].name)
+            T_cam_obj = np.linalg.inv(T_world_cam) @ env.object_pose_world(i)
+            assert np.allclose(T_cam_obj[:3, :3], R, atol=1e-5) and np.allclose(T_cam_obj[:3, 3], t, atol=1e-5)
+            # the centre of a convex object projects onto its pixels (unless another object hides it)
+            u, v = np.round(cam.project(K, t[None])[0]).astype(int)
+            assert 0 <= u < w and 0 <= v < h
+            assert seg[v, u] == obj_id or depth[v, u] < t[2] - 0.02
+            # visible surface points (rendered depth matches) land on the object's pixels
+            pts = env.models[obj_id].sample_points(400, seed=1) @ R.T + t
+            uv = np.round(cam.project(K, pts)).astype(int)
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+            uv, z = uv[inside], pts[inside, 2]
+            visible = np.abs(depth[uv[:, 1], uv[:, 0]] - z) < 0.003
+            assert visible.sum() > 40
+            hit = seg[uv[visible, 1], uv[visible, 0]] == obj_id
+            assert hit.mean() > 0.95, (obj_id, hit.mean())
+    finally:
+        env.close()
+
+
+def test_camera_looks_down_from_expected_distance(ycb_root):
+    env = YCBGraspEnv(objects=["061_foam_brick"], num_objects=1, camera_size=(64, 48))
+    try:
+        _, info = env.reset(seed=0)
+        T = info["T_world_cam"]
+        assert np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
+        assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
+        dist = np.linalg.norm(T[:3, 3])  # the camera looks at the table centre
+        assert 0.7 <= dist <= 1.0
+        z_axis = T[:3, 2]  # optical axis in the world: pointing down, slightly oblique
+        assert z_axis[2] < -0.85
+        # the table centre lies on the optical axis: it projects to the principal point
+        p = (np.linalg.inv(T) @ [0, 0, 0, 1])[:3]
+        assert np.allclose(cam.project(info["K"], p[None])[0], info["K"][:2, 2], atol=1e-6)
+    finally:
+        env.close()
