@@ -224,7 +224,11 @@ def _fetch(url: str, fname: str, downloads: Path, known_hash: str | None, progre
             last = err
         except ValueError as err:  # pooch: hash mismatch (the bad file is already deleted)
             raise CorruptArchiveError(f"{url}: {err}") from err
-    raise AssetDownloadError(f"could not download {url} in {MAX_TRANSFERS} attempts: {last}")
+    raise AssetDownloadError(f"could not download {url} in {MAX_TRANSFERS} attempts: {_one_line(last)}")
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split())
 
 
 def _check_member_name(archive: Path, name: str) -> None:
@@ -250,7 +254,7 @@ def _extract_tar(archive: Path, into: Path) -> None:
     except tarfile.TarError as err:
         if _HAS_DATA_FILTER and isinstance(err, tarfile.FilterError):
             raise UnsafeArchiveError(f"{archive.name}: {err}") from err
-        raise CorruptArchiveError(f"{archive.name} is not a readable tar archive: {err}") from err
+        raise CorruptArchiveError(f"{archive.name} is not a readable tar archive: {_one_line(err)}") from err
     except (EOFError, zlib.error) as err:
         raise CorruptArchiveError(f"{archive.name} is truncated or damaged: {err}") from err
 
@@ -261,9 +265,9 @@ def _extract_zip(archive: Path, into: Path) -> None:
             infos = zf.infolist()
             for info in infos:
                 _check_member_name(archive, info.filename)
-                mode = info.external_attr >> 16
-                if info.create_system == 3 and mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-                    kind = "link" if stat.S_ISLNK(mode) else "special file"
+                file_type = stat.S_IFMT(info.external_attr >> 16) if info.create_system == 3 else 0
+                if file_type not in (0, stat.S_IFREG, stat.S_IFDIR):  # 0: no Unix type recorded
+                    kind = "link" if file_type == stat.S_IFLNK else "special file"
                     raise UnsafeArchiveError(f"{archive.name}: member {info.filename!r} is a {kind}; "
                                              f"archives with links or special files are refused")
             zf.extractall(into, members=infos)
@@ -403,18 +407,20 @@ def download_assets(objects: list[int | str] | None = None, dest: str | os.PathL
     report = DownloadReport(dest)
     missing = [n for n in names if not _is_present(dest, n)]
     report.status.update({n: "already-present" for n in names if n not in missing})
-    if bop_archive is not None and missing:
-        _install_bop_archive(str(bop_archive), dest, downloads, registry, progressbar)
-        report.status.update({n: "bop-archive" for n in missing if _is_present(dest, n)})
-        missing = [n for n in missing if n not in report.status]
-    for name in tqdm(missing, desc="objects", unit="obj", disable=not progressbar or len(missing) < 2):
-        url = f"{base}/{ycb_archive_name(name)}"
-        fname = ycb_archive_name(name)
-        _with_retry(lambda: _fetch(url, fname, downloads, registry.get(fname), progressbar),
-                    lambda a, name=name: _install(a, dest, _pick_ycb(name, a, dest)), url)
-        report.status[name] = "downloaded"
-    if not any(downloads.iterdir()):
-        downloads.rmdir()
+    try:
+        if bop_archive is not None and missing:
+            _install_bop_archive(str(bop_archive), dest, downloads, registry, progressbar)
+            report.status.update({n: "bop-archive" for n in missing if _is_present(dest, n)})
+            missing = [n for n in missing if n not in report.status]
+        for name in tqdm(missing, desc="objects", unit="obj", disable=not progressbar or len(missing) < 2):
+            url = f"{base}/{ycb_archive_name(name)}"
+            fname = ycb_archive_name(name)
+            _with_retry(lambda: _fetch(url, fname, downloads, registry.get(fname), progressbar),
+                        lambda a, name=name: _install(a, dest, _pick_ycb(name, a, dest)), url)
+            report.status[name] = "downloaded"
+    finally:
+        if not any(downloads.iterdir()):  # part files stay for a resume
+            downloads.rmdir()
     return report
 
 
