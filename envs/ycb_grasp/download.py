@@ -374,7 +374,7 @@ def _install_bop_archive(source: str, dest: Path, downloads: Path,
         raise AssetDownloadError(f"BOP archive {path} does not exist; pass a path or an http(s) URL "
                                  f"(e.g. {BOP_MODELS_URL})")
     known = hashes.get(path.name)
-    if known is not None and not pooch.file_hash(str(path)) == known.split(":", 1)[1].lower():
+    if known is not None and pooch.file_hash(str(path)) != known.split(":", 1)[1].lower():
         raise CorruptArchiveError(f"{path}: sha256 does not match the registry entry {known}")
     _install(path, dest, _pick_bop(str(path), dest))
 
