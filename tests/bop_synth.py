@@ -4,6 +4,7 @@ Objects are drawn by projection: every YCB mesh (from ``../shared/ycb`` through
 ``ycb_grasp.objects``) is posed in front of the camera and its triangles are filled with a
 per-class colour, back to front by object depth, over a random background. The visible masks
 and ``scene_gt_info.json`` come from the drawn pixels, so annotations and images agree exactly.
+The ``models/`` folder is written by the environment's :func:`ycb_grasp.bop_models.write_bop_models`.
 
 Layout written (BOP, millimetres)::
 
@@ -20,29 +21,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ycb_grasp.bop_models import write_bop_models
 from ycb_grasp.objects import load_model
-
-SYMMETRIC_INFO = {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}
-
-
-def write_models(root: Path, obj_ids: list[int]) -> dict[int, object]:
-    """Write ``models/`` (ply in mm, bbox-centred, models_info.json); return obj_id -> ObjectModel."""
-    folder = root / "models"
-    folder.mkdir(parents=True, exist_ok=True)
-    models, info = {}, {}
-    for obj_id in obj_ids:
-        model = load_model(obj_id)
-        mesh = model.trimesh()
-        mesh.apply_scale(1000.0)
-        mesh.export(folder / f"obj_{obj_id:06d}.ply")
-        lo, hi = mesh.bounds
-        info[str(obj_id)] = {"diameter": model.diameter * 1000.0, "min_x": lo[0], "min_y": lo[1], "min_z": lo[2],
-                             "size_x": hi[0] - lo[0], "size_y": hi[1] - lo[1], "size_z": hi[2] - lo[2],
-                             **(SYMMETRIC_INFO if model.symmetric else {})}
-        models[obj_id] = model
-    (folder / "models_info.json").write_text(json.dumps(info, indent=1))
-    return models
-
 
 def _bbox(mask: np.ndarray) -> list[int]:
     ys, xs = np.nonzero(mask)
@@ -109,7 +89,8 @@ def write_split(root: Path, split: str, models: dict[int, object], n_scenes: int
 def write_tiny_bop(root: Path, obj_ids: list[int], hw: tuple[int, int] = (96, 128), seed: int = 0,
                    train_images: tuple[int, int] = (2, 4), test_images: tuple[int, int] = (1, 3)) -> Path:
     """Write models, ``train`` and ``test`` splits ((scenes, images per scene) each); return ``root``."""
-    models = write_models(root, obj_ids)
+    write_bop_models(root, obj_ids, symmetries=False, progressbar=False)
+    models = {i: load_model(i) for i in obj_ids}
     write_split(root, "train", models, *train_images, hw, seed)
     write_split(root, "test", models, *test_images, hw, seed + 1)
     return root

@@ -1,0 +1,141 @@
+"""The ``yolopose`` command line: ``yolopose train`` and ``yolopose eval``.
+
+``--config`` takes a preset (``small``, ``paper``) or a JSON file of
+:meth:`yolopose.config.YOLOPoseConfig.to_dict`; ``--set KEY=VALUE`` overrides single fields
+(JSON values, dotted keys for the loss: ``--set image_size=[96,128] loss.aux_loss=false``).
+Run under ``torchrun`` for multi-process training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from yolopose.config import PRESETS, YOLOPoseConfig, get_config
+
+
+def load_config(name: str, overrides: list[str]) -> YOLOPoseConfig:
+    """Preset name or JSON file, then ``KEY=VALUE`` overrides (values parsed as JSON, else kept as strings)."""
+    if name in PRESETS:
+        data = get_config(name).to_dict()
+    elif Path(name).suffix == ".json" and Path(name).is_file():
+        data = json.loads(Path(name).read_text())
+    else:
+        raise ValueError(f"--config must be one of {sorted(PRESETS)} or an existing .json file, got {name!r}")
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node, parts = data, key.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ValueError(f"--set {item!r}: {part!r} is not a config section")
+            node = node[part]
+        if parts[-1] not in node:
+            raise ValueError(f"--set {item!r}: unknown config key {key!r}; known: {sorted(data)}")
+        node[parts[-1]] = value
+    return YOLOPoseConfig.from_dict(data)
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train YOLOPose on BOP datasets", description=__doc__,
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--data", type=Path, nargs="+", required=True,
+                   help="BOP split folders, e.g. ycbv/train_real ycbv/train_synt (models/ next to them)")
+    p.add_argument("--config", default="small", help="preset (small, paper) or a config .json")
+    p.add_argument("--set", dest="overrides", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
+    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--iters", type=int, default=10_000, help="total iterations of the schedule")
+    p.add_argument("--batch", type=int, default=8, help="images per process and iteration")
+    p.add_argument("--lr", type=float, default=2e-4)
+    p.add_argument("--lr-backbone", type=float, default=1e-5)
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--lr-drop", type=float, default=271 / 335, help="fraction of --iters after which lr drops 10x")
+    p.add_argument("--clip", type=float, default=0.1, help="gradient clipping max-norm")
+    p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes per training process")
+    p.add_argument("--ckpt-every", type=int, default=1000, help="iterations between checkpoints")
+    p.add_argument("--keep-checkpoints", type=int, default=2, help="newest checkpoints kept")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--stop-at", type=int, default=None, help="end this session after this iteration (schedule unchanged)")
+    p.add_argument("--backbone-weights", type=Path, default=None,
+                   help="torchvision ResNet state dict (.pth or .safetensors) to start the backbone from")
+    p.add_argument("--no-augment", action="store_true", help="disable photometric augmentation")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--log-every", type=int, default=10, help="iterations between logged scalars")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_train)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from yolopose.train import TrainOptions, train
+
+    options = TrainOptions(
+        data=args.data, out=args.out, config=load_config(args.config, args.overrides), iters=args.iters,
+        batch=args.batch, lr=args.lr, lr_backbone=args.lr_backbone, weight_decay=args.weight_decay,
+        lr_drop_fraction=args.lr_drop, clip_max_norm=args.clip, workers=args.workers, ckpt_every=args.ckpt_every,
+        keep_checkpoints=args.keep_checkpoints, resume=args.resume, stop_at=args.stop_at,
+        backbone_weights=args.backbone_weights, device=args.device, seed=args.seed, augment=not args.no_augment,
+        log_every=args.log_every, progress=not args.no_progress)
+    last = train(options)
+    if last is not None:
+        print(f"checkpoint: {last}")
+    return 0
+
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="evaluate a checkpoint on a BOP split (Table 1 / Table 3 report, BOP CSV)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--data", type=Path, required=True, help="BOP dataset folder holding models/ and the split")
+    p.add_argument("--checkpoint", type=Path, required=True, help="checkpoint folder/prefix, or a run folder (latest)")
+    p.add_argument("--split", default="test", help="split folder inside --data")
+    p.add_argument("--out", type=Path, default=None, help="report folder (default: <checkpoint folder>/eval_<split>)")
+    p.add_argument("--visualize", type=int, default=0, metavar="N", help="save N overlays like the paper's Fig. 4")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--batch", type=int, default=1, help="images per forward pass (1 gives per-image latency)")
+    p.add_argument("--score-threshold", type=float, default=0.0,
+                   help="keep detections above this class probability (then the best per class is used)")
+    p.add_argument("--targets", default=None,
+                   help="only these images: 'bop19' (test_targets_bop19.json) or a target .json / YCB-V keyframe.txt")
+    p.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_eval)
+
+
+def _run_eval(args: argparse.Namespace) -> int:
+    from yolopose.evaluate import EvalOptions, evaluate
+
+    report = evaluate(EvalOptions(
+        data=args.data, checkpoint=args.checkpoint, split=args.split, out=args.out, visualize=args.visualize,
+        device=args.device, batch=args.batch, score_threshold=args.score_threshold, max_images=args.max_images,
+        targets=args.targets, progress=not args.no_progress))
+    print(report.markdown)
+    print(f"\nreport: {report.out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="yolopose", description="YOLOPose 6D pose estimation: train and evaluate")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_train(sub)
+    _add_eval(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, FileExistsError) as err:
+        print(f"yolopose {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""Training and evaluation data: BOP images -> (network input, target dict, metadata).
+
+One :class:`PoseDataset` mixes the images of one or several BOP split folders (read by
+:class:`yolopose.bop.BopDataset`, which drops objects below the visibility threshold, 0.1).
+An item is
+
+* ``image``: (3, H, W) float32, resized to ``config.image_size`` and ImageNet-normalised by
+  :func:`yolopose.inference.preprocess`, the same code inference runs;
+* ``target``: the dict of :func:`yolopose.targets.build_target`, built with the ORIGINAL camera
+  matrix and image size (targets are normalised image coordinates, which the resize does not
+  change); the 2D box is BOP's ``bbox_visib``;
+* ``meta``: ``split``, ``scene_id``, ``im_id``, ``K`` (3, 3) and ``image_hw`` of the original.
+
+Keys are ``index`` (no augmentation) or ``(index, seed)`` from :class:`yolopose.sampling.DrawSampler`
+(photometric augmentation drawn from ``seed``, so a draw is the same in every worker and after
+a resume). Only photometric augmentation is applied: geometric changes would alter K and the
+poses.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from yolopose.augment import PhotometricAugment
+from yolopose.config import YOLOPoseConfig
+from yolopose.inference import preprocess
+from yolopose.bop import BopDataset, BopSample
+from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
+from yolopose.targets import build_target
+from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+
+
+def xywh_to_xyxy(boxes: np.ndarray) -> np.ndarray:
+    """(n, 4) BOP boxes (x, y, width, height) in pixels -> (n, 4) (x1, y1, x2, y2)."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return np.concatenate([boxes[:, :2], boxes[:, :2] + boxes[:, 2:]], axis=1)
+
+
+class PoseDataset(Dataset):
+    """Images of BOP splits with their targets (see the module docstring).
+
+    Args:
+        samples: BOP samples (metres, visibility-filtered) in a fixed order.
+        objects: the object models (metres) every annotated object must have.
+        config: network config (``image_size``, ``num_classes``).
+        augment: photometric augmentation for keyed ``(index, seed)`` access, or None.
+    """
+
+    def __init__(self, samples: Sequence[BopSample], objects: ObjectModels, config: YOLOPoseConfig,
+                 augment: PhotometricAugment | None = None) -> None:
+        self.samples = list(samples)
+        self.objects, self.config, self.augment = objects, config, augment
+        self.class_names = YCBV_CLASS_NAMES if config.num_classes == len(YCBV_CLASS_NAMES) else tuple(
+            f"obj_{i:06d}" for i in range(1, config.num_classes + 1))
+        unknown = sorted({o.obj_id for s in self.samples for o in s.objects} - set(objects.points))
+        if unknown:
+            raise ValueError(f"annotations mention obj_ids {unknown} that have no model in models/ "
+                             f"(models for {objects.obj_ids})")
+        too_big = sorted(i for i in objects.points if i > config.num_classes)
+        if too_big:
+            raise ValueError(f"obj_ids {too_big} exceed num_classes={config.num_classes} of the config")
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, key: int | tuple[int, int]) -> tuple[torch.Tensor, dict, dict]:
+        index, seed = (key, None) if isinstance(key, (int, np.integer)) else key
+        sample = self.samples[index]
+        image = sample.load_image()
+        if self.augment is not None and seed is not None:
+            jittered = self.augment(image.astype(np.float32) / 255.0, np.random.default_rng(seed))
+            image = np.round(jittered * 255.0).astype(np.uint8)
+        x = preprocess([image], self.config.image_size)[0]  # (3, H, W)
+        hw = image.shape[:2]
+        objs = sample.objects
+        target = build_target(
+            [o.obj_id for o in objs],
+            np.array([o.R for o in objs]).reshape(-1, 3, 3),
+            np.array([o.t for o in objs]).reshape(-1, 3),
+            sample.K, hw, self.objects.extents,
+            boxes_xyxy=xywh_to_xyxy([o.bbox_visib for o in objs]),
+            num_classes=self.config.num_classes)
+        meta = {"split": sample.split, "scene_id": sample.scene_id, "im_id": sample.im_id, "K": sample.K, "image_hw": hw}
+        return x, target, meta
+
+
+def collate(batch: list[tuple[torch.Tensor, dict, dict]]) -> tuple[torch.Tensor, list[dict], list[dict]]:
+    """Stack images to (B, 3, H, W); targets and metadata stay lists (object counts vary)."""
+    images, targets, metas = zip(*batch)
+    return torch.stack(images), list(targets), list(metas)
+
+
+def open_objects(split_dirs: Sequence[str | os.PathLike], n_points: int = 1500) -> ObjectModels:
+    """The object models shared by all ``split_dirs`` (their ``models/`` folders must be identical)."""
+    loaded: dict[Path, ObjectModels] = {}
+    for d in split_dirs:
+        models_dir = models_dir_of_split(d).resolve()
+        if models_dir not in loaded:
+            loaded[models_dir] = load_object_models(models_dir, YCBV_SYMMETRIC_IDS, n_points)
+    hashes = {m.models_hash for m in loaded.values()}
+    if len(hashes) > 1:
+        raise ValueError(f"the datasets use different object models ({', '.join(map(str, loaded))}); "
+                         "train on datasets that share one models/ folder")
+    return next(iter(loaded.values()))
+
+
+def open_datasets(split_dirs: Sequence[str | os.PathLike], config: YOLOPoseConfig, augment: bool = False) -> PoseDataset:
+    """A :class:`PoseDataset` over one or several BOP split folders (e.g. ``ycbv/train_real``).
+
+    Each folder is ``<dataset root>/<split>``; the object models are read from ``<root>/models``.
+    """
+    if not split_dirs:
+        raise ValueError("give at least one BOP split folder (--data)")
+    objects = open_objects(split_dirs, config.loss.n_model_points)
+    samples = [s for d in split_dirs for s in BopDataset(Path(d).parent, Path(d).name)]
+    return PoseDataset(samples, objects, config, PhotometricAugment() if augment else None)

@@ -1,0 +1,213 @@
+"""``yolopose eval``: YCB-Video evaluation of a checkpoint on a BOP split.
+
+Protocol (PoseCNN / YOLOPose on YCB-V): for every annotated object of an image (visibility at
+least the reader's threshold, 0.1 by default) the detection of its class with the highest score
+is scored; a class without detection counts as a miss (infinite error). Three pose variants of
+the same detections give the paper's Table 3 rows:
+
+* ``ibb_epnp``: R and t from RANSAC EPnP on the 32 predicted keypoints;
+* ``ibb_epnp_r_head_t``: R from EPnP, t from the translation head;
+* ``ibb_rotest_r_head_t``: R from RotEst, t from the head (the network's pose, Table 1).
+
+Outputs in ``--out``: ``results.md`` and ``results.json`` (per-class Table 1 layout of the
+RotEst variant with AUC of ADD-S, AUC of ADD(-S) and ADD(-S) 0.1d, the Table 3 rows, mean
+inference time per image), the BOP results file ``yolopose_<dataset>-<split>.csv``
+(translations in mm, per-image time in s), and with ``--visualize N`` the first N overlays in
+``vis/``. Inference time is the wall time of :func:`yolopose.inference.predict` (resize,
+network, decoding) per image, after one warm-up batch; EPnP time is reported separately.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from yolopose.bop import BopDataset
+from yolopose.bop_results import PoseEstimate, write_bop_csv
+from yolopose.checkpoint import load
+from yolopose.inference import Detection, predict
+from yolopose.metrics import COLUMNS, PoseEvaluator, ResultsTable
+from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
+from yolopose.pnp import VARIANTS, PnPError, pose_for_variant
+from yolopose.run_state import resolve_model_checkpoint
+from yolopose.visualize import PosedObject, pose_overlay, save_overlay
+from yolopose.ycbv import YCBV_SYMMETRIC_IDS
+
+MAIN_VARIANT = "ibb_rotest_r_head_t"
+VARIANT_LABELS = {
+    "ibb_epnp": "IBB + EPnP",
+    "ibb_epnp_r_head_t": "IBB + EPnP for R; head for t",
+    "ibb_rotest_r_head_t": "IBB + RotEst for R and head for t",
+}
+
+
+@dataclass
+class EvalOptions:
+    """Settings of ``yolopose eval`` (see the CLI help).
+
+    ``out`` None = ``<checkpoint folder>/eval_<split>``; ``targets`` restricts the images to a
+    target list (``"bop19"`` or a path to a BOP target JSON / YCB-Video ``keyframe.txt``).
+    """
+
+    data: Path
+    checkpoint: Path
+    split: str = "test"
+    out: Path | None = None
+    visualize: int = 0
+    device: str = "cpu"
+    batch: int = 1
+    score_threshold: float = 0.0
+    max_images: int | None = None
+    targets: str | None = None
+    progress: bool = True
+
+
+@dataclass
+class EvalReport:
+    """What :func:`evaluate` produced: the tables, the Markdown text and the written files."""
+
+    table: ResultsTable
+    ablation: dict[str, dict[str, float | None]]
+    inference_time_s: float
+    epnp_time_s: float
+    markdown: str
+    out: Path
+    csv_path: Path
+    json_path: Path
+    markdown_path: Path
+    overlays: list[Path]
+
+
+def best_per_class(detections: list[Detection]) -> dict[int, Detection]:
+    """The highest-scoring detection of every class present (YCB-V protocol)."""
+    best: dict[int, Detection] = {}
+    for d in detections:
+        if d.obj_id not in best or d.score > best[d.obj_id].score:
+            best[d.obj_id] = d
+    return best
+
+
+def _evaluators(objects: ObjectModels, class_names: tuple[str, ...]) -> dict[str, PoseEvaluator]:
+    names = {i: class_names[i - 1] for i in objects.obj_ids if i <= len(class_names)}
+    return {v: PoseEvaluator(objects.points, objects.diameters, objects.symmetric_ids, names) for v in VARIANTS}
+
+
+def _ablation_rows(evaluators: dict[str, PoseEvaluator]) -> dict[str, dict[str, float | None]]:
+    """Table 3: per variant the class means of ADD(-S) 0.1d, AUC ADD-S and AUC ADD(-S)."""
+    return {v: evaluators[v].table().mean() for v in VARIANTS}
+
+
+def _markdown(title: str, table: ResultsTable, ablation: dict, inference_s: float, epnp_s: float, info: dict) -> str:
+    def fmt(v: float | None) -> str:
+        return "-" if v is None else f"{v:.1f}"
+
+    lines = [f"# YOLOPose evaluation: {title}", "",
+             f"Checkpoint `{info['checkpoint']}`, {info['images']} images, {info['instances']} object instances, "
+             f"device {info['device']}, batch {info['batch']}.", "",
+             "## Per-class results (Table 1 layout; IBB + RotEst for R and head for t)", "",
+             "Percentages; `*` = symmetric (ADD-S inside ADD(-S)); AUC over thresholds 0-0.1 m.", "",
+             table.to_markdown(), "",
+             "## Ablation (Table 3 layout; class means)", "",
+             "| Method | " + " | ".join(h for _, h in COLUMNS) + " |",
+             "|---|" + "---:|" * len(COLUMNS)]
+    for v in VARIANTS:
+        lines.append(f"| {VARIANT_LABELS[v]} | " + " | ".join(fmt(ablation[v][k]) for k, _ in COLUMNS) + " |")
+    lines += ["", "## Inference time", "",
+              "| Stage | Mean time per image [s] |", "|---|---:|",
+              f"| YOLOPose (resize, network, decoding) | {inference_s:.4f} |",
+              f"| EPnP on the detections (ablation rows only) | {epnp_s:.4f} |"]
+    if not info["models_hash_matches"]:
+        lines += ["", "Note: the checkpoint was trained on other object model files than this dataset's models/ "
+                      "(different models hash)."]
+    return "\n".join(lines) + "\n"
+
+
+def evaluate(options: EvalOptions) -> EvalReport:
+    """Evaluate a checkpoint on ``options.data / options.split`` and write the report (module docstring)."""
+    if options.batch < 1:
+        raise ValueError(f"--batch must be >= 1, got {options.batch}")
+    if options.visualize < 0:
+        raise ValueError(f"--visualize must be >= 0, got {options.visualize}")
+    split_dir = Path(options.data) / options.split
+    if not split_dir.is_dir():
+        raise FileNotFoundError(f"split folder {split_dir} does not exist (--data DATASET --split NAME)")
+    ckpt_path = resolve_model_checkpoint(options.checkpoint)
+    ckpt = load(ckpt_path, device=options.device)
+    model = ckpt.model
+    objects = load_object_models(models_dir_of_split(split_dir), YCBV_SYMMETRIC_IDS)
+    samples = list(BopDataset(options.data, options.split, targets=options.targets))
+    if options.max_images is not None:
+        samples = samples[: options.max_images]
+    if not samples:
+        raise ValueError(f"{split_dir} holds no images to evaluate")
+    ckpt_dir = Path(ckpt_path) if Path(ckpt_path).is_dir() else Path(ckpt_path).parent
+    out = Path(options.out) if options.out is not None else ckpt_dir / f"eval_{options.split}"
+    out.mkdir(parents=True, exist_ok=True)
+    evaluators = _evaluators(objects, ckpt.class_names)
+    estimates: list[PoseEstimate] = []
+    overlays: list[Path] = []
+    net_times, epnp_times, instances = [], [], 0
+
+    def run(images, Ks):
+        return predict(model, images, Ks, score_threshold=options.score_threshold)
+
+    first = samples[: options.batch]
+    run([s.load_image() for s in first], [s.K for s in first])  # warm-up, not timed
+    bar = tqdm(total=len(samples), desc="eval", unit="img", disable=not options.progress)
+    for start in range(0, len(samples), options.batch):
+        chunk = samples[start:start + options.batch]
+        images = [s.load_image() for s in chunk]
+        tic = time.perf_counter()
+        detections = run(images, [s.K for s in chunk])
+        per_image = (time.perf_counter() - tic) / len(chunk)
+        for sample, image, dets in zip(chunk, images, detections):
+            net_times.append(per_image)
+            best = best_per_class(dets)
+            estimates += [PoseEstimate(sample.scene_id, sample.im_id, d.obj_id, d.score, d.R, d.t, per_image)
+                          for d in best.values()]
+            tic = time.perf_counter()
+            for obj in sample.objects:
+                instances += 1
+                det = best.get(obj.obj_id)
+                for variant in VARIANTS:
+                    pose = (None, None)
+                    if det is not None:
+                        try:
+                            pose = pose_for_variant(variant, det.keypoints, objects.extents[obj.obj_id], sample.K,
+                                                    det.R, det.t)
+                        except PnPError:
+                            pass  # EPnP found no pose: a miss, as the protocol counts it
+                    evaluators[variant].add(obj.obj_id, obj.R, obj.t, *pose)
+            epnp_times.append(time.perf_counter() - tic)
+            if len(overlays) < options.visualize:
+                matched = [best[o.obj_id] for o in sample.objects if o.obj_id in best]
+                preds = [PosedObject(d.obj_id, d.R, d.t, d.keypoints) for d in matched]
+                gts = [PosedObject(o.obj_id, o.R, o.t) for o in sample.objects]
+                overlay = pose_overlay(image, sample.K, preds, gts, objects.meshes)
+                overlays.append(save_overlay(out / "vis" / f"{sample.scene_id:06d}_{sample.im_id:06d}.png", overlay))
+        bar.update(len(chunk))
+    bar.close()
+
+    table = evaluators[MAIN_VARIANT].table()
+    ablation = _ablation_rows(evaluators)
+    inference_s, epnp_s = float(np.mean(net_times)), float(np.mean(epnp_times))
+    dataset_name = Path(options.data).resolve().name
+    csv_path = write_bop_csv(out / f"yolopose_{dataset_name}-{options.split}.csv", estimates)
+    info = {"checkpoint": str(ckpt_path), "data": str(options.data), "split": options.split, "images": len(samples),
+            "instances": instances, "device": options.device, "batch": options.batch,
+            "score_threshold": options.score_threshold, "models_hash_matches": ckpt.models_hash == objects.models_hash}
+    markdown = _markdown(f"{dataset_name}/{options.split}", table, ablation, inference_s, epnp_s, info)
+    json_path = out / "results.json"
+    json_path.write_text(json.dumps({**info, "table1": table.to_dict(),
+                                     "table3": {VARIANT_LABELS[v]: ablation[v] for v in VARIANTS},
+                                     "inference_time_s": inference_s, "epnp_time_s": epnp_s,
+                                     "bop_csv": csv_path.name}, indent=2))
+    markdown_path = out / "results.md"
+    markdown_path.write_text(markdown)
+    return EvalReport(table, ablation, inference_s, epnp_s, markdown, out, csv_path, json_path, markdown_path, overlays)
+

@@ -1,0 +1,294 @@
+"""``yolopose train``: iteration-based training of YOLOPose on BOP datasets.
+
+Schedule (paper, Sec. Hyperparameters; DETR for what the paper leaves open):
+
+* AdamW, lr 2e-4 for the transformer and heads, 1e-5 for the backbone (DETR), weight decay
+  1e-4 (DETR); the learning rate drops 10x after ``lr_drop_fraction`` of the iterations
+  (paper: 271K of 335K, 0.809);
+* gradient clipping at max-norm 0.1;
+* batch 32 in the paper: ``--batch`` is per process, so 8 processes x 4 reproduce it.
+
+The learning rate is a pure function of the iteration and the data order a pure function of
+(seed, iteration) (:mod:`yolopose.sampling`), and checkpoints carry the optimiser and the
+per-rank RNG state (:mod:`yolopose.run_state`); a run resumed from iteration ``k`` therefore
+continues exactly as if it had never stopped.
+
+Distributed: under ``torchrun`` every process trains a DistributedDataParallel replica on its
+own shard of each global batch (gloo on CPU, nccl on GPU). On CUDA the forward pass runs under
+bfloat16 autocast; the losses are computed in float32.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from yolopose.backbone import load_backbone_weights
+from yolopose.config import YOLOPoseConfig
+from yolopose.criterion import SetCriterion
+from yolopose.dataset import PoseDataset, collate, open_datasets
+from yolopose.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
+from yolopose.model import YOLOPose
+from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, save_checkpoint
+from yolopose.sampling import DrawSampler
+
+PAPER_LR_DROP = 271_000 / 335_000
+LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
+                "loss_rotation", "loss_translation")
+
+
+@dataclass
+class TrainOptions:
+    """Settings of one training run (the ``yolopose train`` flags).
+
+    Attributes:
+        data: BOP split folders (e.g. ``ycbv/train_real``) whose images are mixed.
+        out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``).
+        iters: total iterations of the schedule.
+        batch: images per process and iteration.
+        stop_at: end this session after this iteration (checkpointed); the schedule stays
+            that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
+        keep_checkpoints: newest checkpoints kept on disk.
+        log_every: iterations between tensorboard / ``log.jsonl`` entries.
+    """
+
+    data: list[Path]
+    out: Path
+    config: YOLOPoseConfig
+    iters: int = 10_000
+    batch: int = 8
+    lr: float = 2e-4
+    lr_backbone: float = 1e-5
+    weight_decay: float = 1e-4
+    lr_drop_fraction: float = PAPER_LR_DROP
+    clip_max_norm: float = 0.1
+    workers: int = 2
+    ckpt_every: int = 1000
+    keep_checkpoints: int = 2
+    resume: bool = False
+    stop_at: int | None = None
+    backbone_weights: Path | None = None
+    device: str = "cpu"
+    seed: int = 0
+    augment: bool = True
+    log_every: int = 10
+    progress: bool = True
+
+    def validate(self) -> None:
+        for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.workers < 0:
+            raise ValueError(f"--workers must be >= 0, got {self.workers}")
+        if not 0.0 < self.lr_drop_fraction <= 1.0:
+            raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
+        if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
+            raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
+
+    @property
+    def lr_drop_iteration(self) -> int:
+        """First iteration (0-based) trained with the dropped learning rate."""
+        return round(self.lr_drop_fraction * self.iters)
+
+    def resume_key(self) -> dict:
+        """The settings a resumed run must share with the original one."""
+        return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.lr_backbone,
+                "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
+                "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
+                "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
+
+
+def lr_factor(options: TrainOptions, iteration: int) -> float:
+    """Learning-rate multiplier of 0-based ``iteration``: 1, then 0.1 from the drop on."""
+    return 0.1 if iteration >= options.lr_drop_iteration else 1.0
+
+
+def param_groups(model: YOLOPose, options: TrainOptions) -> list[dict]:
+    """Backbone parameters at ``lr_backbone``, the rest at ``lr`` (DETR); frozen ones left out."""
+    backbone = [p for n, p in model.named_parameters() if n.startswith("backbone.") and p.requires_grad]
+    rest = [p for n, p in model.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
+    return [{"params": rest, "lr": options.lr, "base_lr": options.lr},
+            {"params": backbone, "lr": options.lr_backbone, "base_lr": options.lr_backbone}]
+
+
+def _float_outputs(outputs: dict) -> dict:
+    """Network outputs (maybe bf16 under autocast) -> float32, aux layers included."""
+    out = {k: v.float() for k, v in outputs.items() if k != "aux_outputs"}
+    if "aux_outputs" in outputs:
+        out["aux_outputs"] = [{k: v.float() for k, v in aux.items()} for aux in outputs["aux_outputs"]]
+    return out
+
+
+def _rank_seed(seed: int, rank: int) -> int:
+    return int.from_bytes(hashlib.sha256(f"yolopose-train:{seed}:{rank}".encode()).digest()[:8], "little")
+
+
+class Trainer:
+    """One process of a training run; :meth:`run` trains from the start or the last checkpoint."""
+
+    def __init__(self, options: TrainOptions, world: World) -> None:
+        options.validate()
+        self.options, self.world = options, world
+        self.out = Path(options.out)
+        self.dataset: PoseDataset = open_datasets(options.data, options.config, augment=options.augment)
+        torch.manual_seed(options.seed)  # identical initial weights on every rank
+        self.model = YOLOPose(options.config, self.dataset.class_names).to(world.device)
+        if options.backbone_weights is not None:
+            load_backbone_weights(self.model.backbone, options.backbone_weights)
+        objects = self.dataset.objects
+        self.criterion = SetCriterion.from_config(options.config, objects.stacked_points(options.config.num_classes),
+                                                  objects.symmetric_mask(options.config.num_classes)).to(world.device)
+        self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
+                                           weight_decay=options.weight_decay)
+        self.start_iteration = 0
+        torch.manual_seed(_rank_seed(options.seed, world.rank))  # dropout streams differ per rank
+        if world.device.type == "cuda":
+            torch.cuda.manual_seed(_rank_seed(options.seed, world.rank))
+        if options.resume:
+            self._resume()
+        elif latest_checkpoint(self.out) is not None:
+            raise FileExistsError(f"{self.out} already holds checkpoints; pass --resume to continue that run "
+                                  "or choose a new --out")
+        self.ddp = (DistributedDataParallel(self.model, device_ids=[world.local_rank] if world.device.type == "cuda" else None)
+                    if world.distributed else self.model)
+
+    def _resume(self) -> None:
+        folder = latest_checkpoint(self.out)
+        if folder is None:
+            raise FileNotFoundError(f"--resume: {self.out} has no checkpoint yet; start the run without --resume")
+        state = load_train_state(folder)
+        expected = self._run_key()
+        changed = {k: (state.run.get(k), v) for k, v in expected.items() if state.run.get(k) != v}
+        if changed:
+            details = "; ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in changed.items())
+            raise ValueError(f"--resume from {folder}: the run settings differ ({details}); "
+                             "resume with the original settings so the schedule and data order stay the same")
+        from yolopose.checkpoint import load
+
+        self.model.load_state_dict(load(folder).model.state_dict())
+        self.optimizer.load_state_dict(state.optimizer)
+        torch.set_rng_state(state.rng_cpu[self.world.rank])
+        if state.rng_cuda is not None and self.world.device.type == "cuda":
+            torch.cuda.set_rng_state(state.rng_cuda[self.world.rank])
+        self.start_iteration = state.iteration
+
+    def _run_key(self) -> dict:
+        """Settings a resumed run must share with this one: options, world size, dataset size."""
+        return self.options.resume_key() | {"world_size": self.world.size, "images": len(self.dataset)}
+
+    def _loader(self) -> DataLoader:
+        o = self.options
+        sampler = DrawSampler(len(self.dataset), o.batch, o.seed, self.start_iteration, self.world.rank, self.world.size)
+        return DataLoader(self.dataset, batch_size=o.batch, sampler=sampler, num_workers=o.workers, collate_fn=collate,
+                          pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed))
+
+    def _save(self, iteration: int) -> Path | None:
+        """Checkpoint after ``iteration`` completed iterations (all ranks take part, rank 0 writes)."""
+        cuda = self.world.device.type == "cuda"
+        rng_cpu = all_gather_tensor(self.world, torch.get_rng_state())
+        rng_cuda = all_gather_tensor(self.world, torch.cuda.get_rng_state().to(self.world.device)).cpu() if cuda else None
+        path = None
+        if self.world.is_main:
+            state = TrainState(iteration, self.optimizer.state_dict(), rng_cpu, rng_cuda,
+                               self._run_key())
+            path = save_checkpoint(self.out, self.model, self.options.config, self.dataset.class_names,
+                                   self.dataset.objects.models_hash, state, {"iteration": iteration},
+                                   self.options.keep_checkpoints)
+        barrier(self.world)
+        return path
+
+    def _write_run_file(self) -> None:
+        o = self.options
+        info = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(o).items() if k != "config"}
+        info.update(config=o.config.to_dict(), data=[str(d) for d in o.data], world_size=self.world.size,
+                    images=len(self.dataset), class_names=list(self.dataset.class_names))
+        (self.out / "run.json").write_text(json.dumps(info, indent=2))
+
+    def step(self, iteration: int, images: torch.Tensor, targets: list[dict]) -> dict[str, torch.Tensor]:
+        """One optimiser step at 0-based ``iteration``; returns the detached loss terms."""
+        o, dev = self.options, self.world.device
+        for group in self.optimizer.param_groups:
+            group["lr"] = group["base_lr"] * lr_factor(o, iteration)
+        images = images.to(dev, non_blocking=True)
+        targets = [{k: v.to(dev, non_blocking=True) for k, v in t.items()} for t in targets]
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=dev.type == "cuda"):
+            outputs = self.ddp(images)
+        losses = self.criterion(_float_outputs(outputs), targets)
+        if not torch.isfinite(losses["loss"]):
+            bad = {k: float(v) for k, v in losses.items() if not torch.isfinite(v)}
+            raise FloatingPointError(f"non-finite loss at iteration {iteration}: {bad}; lower --lr or check the data")
+        self.optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), o.clip_max_norm)
+        self.optimizer.step()
+        return {k: v.detach() for k, v in losses.items() if k in LOGGED_TERMS}
+
+    def run(self) -> Path | None:
+        """Train to ``stop_at`` (or ``iters``); returns the last checkpoint folder (on rank 0)."""
+        o, main = self.options, self.world.is_main
+        end = o.stop_at or o.iters
+        last = latest_checkpoint(self.out) if o.resume else None
+        if self.start_iteration >= end:
+            return last
+        if main:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self._write_run_file()
+        writer = SummaryWriter(str(self.out / "tensorboard"), purge_step=self.start_iteration) if main else None
+        log = (self.out / "log.jsonl").open("a") if main else None
+        bar = tqdm(total=o.iters, initial=self.start_iteration, desc="train", unit="it", dynamic_ncols=True,
+                   disable=not (main and o.progress))
+        self.model.train()
+        batches = iter(self._loader())
+        started, seen = time.perf_counter(), 0
+        try:
+            for iteration in range(self.start_iteration, end):
+                images, targets, _ = next(batches)
+                losses = self.step(iteration, images, targets)
+                seen += len(images) * self.world.size
+                done = iteration + 1
+                if done % o.log_every == 0 or done == end:
+                    terms = dict(zip(losses, all_reduce_mean(self.world, torch.stack(list(losses.values()))).tolist()))
+                    if main:
+                        rate = seen / (time.perf_counter() - started)
+                        self._log(writer, log, done, terms, rate)
+                        bar.set_postfix(loss=f"{terms['loss']:.3f}", img_s=f"{rate:.1f}")
+                bar.update(1)
+                if done % o.ckpt_every == 0 or done == end:
+                    last = self._save(done)
+        finally:
+            bar.close()
+            if main:
+                writer.close()
+                log.close()
+        return last
+
+    def _log(self, writer: SummaryWriter, log, iteration: int, terms: dict[str, float], images_per_s: float) -> None:
+        lrs = {f"lr/group{i}": g["lr"] for i, g in enumerate(self.optimizer.param_groups)}
+        for k, v in terms.items():
+            writer.add_scalar(f"train/{k}", v, iteration)
+        for k, v in lrs.items():
+            writer.add_scalar(k, v, iteration)
+        writer.add_scalar("train/images_per_s", images_per_s, iteration)
+        log.write(json.dumps({"iteration": iteration, **terms, **lrs, "images_per_s": images_per_s}) + "\n")
+        log.flush()
+
+
+def train(options: TrainOptions) -> Path | None:
+    """Run training in this process (one rank of a ``torchrun`` world, or alone).
+
+    Returns the newest checkpoint folder on rank 0 (None on other ranks).
+    """
+    world = init_world(options.device)
+    try:
+        return Trainer(options, world).run()
+    finally:
+        shutdown(world)
