@@ -75,7 +75,7 @@ def as_camera_list(K: np.ndarray | Sequence[np.ndarray], n: int) -> list[np.ndar
     """Validate ``K``: one (3, 3) matrix for all ``n`` images, an (n, 3, 3) array or a list of n."""
     Ks = np.asarray(K, dtype=np.float64)
     if Ks.shape == (3, 3):
-        Ks = np.broadcast_to(Ks, (n, 3, 3))
+        Ks = np.repeat(Ks[None], n, axis=0)
     if Ks.shape != (n, 3, 3):
         raise ValueError(f"K must be (3, 3) or one (3, 3) per image ({n}, 3, 3), got shape {Ks.shape}")
     for i, k in enumerate(Ks):

@@ -1,0 +1,136 @@
+"""YOLOPose forward latency and FLOPs per camera frame on this CPU, eager PyTorch and onnxruntime.
+
+For each preset it times batch-1 inference (median and min of ``--repeats`` after warm-up) of
+
+* the 640x480 camera frame resized to the preset's input size (the deployed path; for
+  ``paper`` this is 640x480 itself), network only and end to end with ``predict()``
+  (resize, normalise, network, decoding);
+* the raw 640x480 frame fed to the network without resizing (``small`` only, for comparison).
+
+It also measures the machine's fp32 matmul throughput (square 1024 and 2048 matmuls) in the same
+run, so that latencies can be compared across machines, and counts FLOPs with
+``torch.utils.flop_counter.FlopCounterMode``. Prints a Markdown table and writes it to
+``benchmarks/results/model_latency.md``.
+
+    python benchmarks/bench_model.py            # 2 threads, 20 repeats
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+from tqdm import tqdm
+
+from yolopose import YOLOPose, get_config
+from yolopose.export import OnnxYOLOPose, export_onnx
+
+CAMERA_HW = (480, 640)
+K_CAMERA = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]])
+RESULTS = Path(__file__).resolve().parent / "results" / "model_latency.md"
+
+
+def time_ms(fn, repeats: int, warmup: int = 3) -> tuple[float, float]:
+    """(median, min) wall time of ``fn()`` in ms over ``repeats`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1000.0 * statistics.median(times), 1000.0 * min(times)
+
+
+def matmul_gflops(n: int, repeats: int = 10) -> float:
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    return 2 * n**3 / (time_ms(lambda: a @ b, repeats)[0] / 1000.0) / 1e9
+
+
+def count_gflops(model: YOLOPose, x: torch.Tensor) -> float:
+    counter = FlopCounterMode(display=False)
+    with counter:  # FlopCounterMode's module tracker fails under no_grad
+        model(x)
+    return counter.get_total_flops() / 1e9
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int, tmp: Path, end_to_end: bool) -> dict:
+    x = torch.randn(1, 3, *hw)
+    with torch.no_grad():
+        eager = time_ms(lambda: model(x), repeats)
+    session = OnnxYOLOPose(export_onnx(model, tmp / f"{hw[0]}x{hw[1]}.onnx", image_hw=hw), num_threads=threads)
+    onnx = time_ms(lambda: session(x.numpy()), repeats)
+    row = {"input": f"{hw[1]}x{hw[0]}", "gflops": count_gflops(model, x), "eager_ms": eager, "onnx_ms": onnx, "predict_ms": None}
+    if end_to_end:
+        frame = np.random.default_rng(0).integers(0, 256, (*CAMERA_HW, 3), dtype=np.uint8)
+        row["predict_ms"] = time_ms(lambda: model.predict(frame, K_CAMERA), repeats)
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--presets", nargs="+", default=["small", "paper"])
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    load_before = os.getloadavg()
+    gflops_mm = {n: matmul_gflops(n) for n in (1024, 2048)}
+    cases = []
+    for preset in args.presets:
+        cfg = get_config(preset)
+        cases.append((preset, tuple(cfg.image_size), "640x480 frame resized to the preset input", True))
+        if tuple(cfg.image_size) != CAMERA_HW:
+            cases.append((preset, CAMERA_HW, "raw 640x480 frame, not resized", False))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset, hw, what, e2e in tqdm(cases, desc="benchmark"):
+            model = YOLOPose(get_config(preset)).eval()
+            rows.append({"preset": preset, "what": what, **bench_case(model, hw, args.repeats, args.threads, Path(tmp), e2e)})
+    load_after = os.getloadavg()
+
+    lines = [
+        f"Machine: {cpu_name()}, {args.threads} threads (torch.set_num_threads({args.threads}); onnxruntime intra-op {args.threads}), no GPU.",
+        f"torch {torch.__version__}, onnxruntime {ort.__version__}; batch 1, median of {args.repeats} after 3 warm-up runs.",
+        f"fp32 matmul in the same run: 1024^3 {gflops_mm[1024]:.0f} GFLOP/s, 2048^3 {gflops_mm[2048]:.0f} GFLOP/s.",
+        f"1-min load average before / after: {load_before[0]:.1f} / {load_after[0]:.1f} (other jobs on the machine slow every number).",
+        "",
+        "Latencies are median (min) in ms; the min is the better estimate for an otherwise idle machine.",
+        "",
+        "| preset | case | network input (WxH) | GFLOPs | eager PyTorch | onnxruntime | predict() end to end (eager) |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: |",
+    ]
+    def fmt(t: tuple[float, float] | None) -> str:
+        return "-" if t is None else f"{t[0]:.1f} ({t[1]:.1f})"
+
+    for r in rows:
+        lines.append(f"| {r['preset']} | {r['what']} | {r['input']} | {r['gflops']:.1f} | {fmt(r['eager_ms'])} | {fmt(r['onnx_ms'])} | {fmt(r['predict_ms'])} |")
+    table = "\n".join(lines)
+    print(table)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(table + "\n\nCommand: `python benchmarks/bench_model.py`\n")
+
+
+if __name__ == "__main__":
+    main()
