@@ -41,6 +41,7 @@ import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import cv2
 import numpy as np
@@ -161,7 +162,7 @@ def _read_json(path: Path):
 def _numbers(value, count: int, where: str, key: str) -> np.ndarray:
     """A list of ``count`` finite numbers as float64, or BopFormatError."""
     if not isinstance(value, list) or len(value) != count or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+        isinstance(v, (int, float)) and math.isfinite(v) for v in value
     ):
         raise BopFormatError(f"{where}: '{key}' must be a list of {count} finite numbers, got {value!r:.80}")
     return np.asarray(value, dtype=np.float64)
@@ -260,10 +261,9 @@ class _Scene:
     folder: Path
     im_ids: list[int]
     images: dict[int, Path]
-    K: dict[int, np.ndarray]
-    depth_scale: dict[int, float | None]
-    start: dict[int, int]  # im_id -> first row of its objects in the arrays below
-    stop: dict[int, int]
+    K: np.ndarray  # (M, 3, 3), row i for im_ids[i]
+    depth_scale: list[float | None]
+    start: np.ndarray  # (M + 1,) rows of image i are start[i]:start[i + 1]
     obj_id: np.ndarray  # (N,) int
     gt_index: np.ndarray  # (N,) int
     R: np.ndarray  # (N, 3, 3)
@@ -275,29 +275,62 @@ class _Scene:
     has_masks: bool
 
 
-def _parse_camera(entry, where: str) -> tuple[np.ndarray, float | None]:
+def _check_camera(entry, where: str) -> None:
+    """Full check of one scene_camera.json entry (raises BopFormatError)."""
     K = _numbers(_field(entry, "cam_K", where), 9, where, "cam_K").reshape(3, 3)
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
         raise BopFormatError(f"{where}: 'cam_K' is not an intrinsics matrix (fx, fy > 0, last row 0 0 1): "
                              f"{K.reshape(-1).tolist()}")
-    scale = entry.get("depth_scale")
-    if scale is not None:
-        scale = float(_numbers([scale], 1, where, "depth_scale")[0])
-    return K, scale
+    if entry.get("depth_scale") is not None:
+        _numbers([entry["depth_scale"]], 1, where, "depth_scale")
+
+
+def _check_annotation(gt, info, gt_where: str, info_where: str) -> None:
+    """Full check of one scene_gt.json / scene_gt_info.json pair (raises BopFormatError)."""
+    R = _numbers(_field(gt, "cam_R_m2c", gt_where), 9, gt_where, "cam_R_m2c").reshape(3, 3)
+    _numbers(_field(gt, "cam_t_m2c", gt_where), 3, gt_where, "cam_t_m2c")
+    _int(_field(gt, "obj_id", gt_where), gt_where, "obj_id", 1)
+    if np.abs(R @ R.T - np.eye(3)).max() > _ROTATION_TOL or np.linalg.det(R) < 0:
+        raise BopFormatError(f"{gt_where}: 'cam_R_m2c' is not a rotation matrix")
+    _numbers(_field(info, "bbox_obj", info_where), 4, info_where, "bbox_obj")
+    _numbers(_field(info, "bbox_visib", info_where), 4, info_where, "bbox_visib")
+    visib = float(_numbers([_field(info, "visib_fract", info_where)], 1, info_where, "visib_fract")[0])
+    if not 0.0 <= visib <= 1.0:
+        raise BopFormatError(f"{info_where}: 'visib_fract' must be in [0, 1], got {visib}")
+    _int(info.get("px_count_visib", -1), info_where, "px_count_visib", -1)
+
+
+def _as_array(rows: list, dtype, width: int | None) -> np.ndarray | None:
+    """Rows as an array of the given width, or None when they do not form one."""
+    expected = (len(rows),) if width is None else (len(rows), width)
+    if not rows:
+        return np.zeros(expected, dtype=dtype)
+    try:
+        arr = np.asarray(rows, dtype=dtype)
+    except (ValueError, TypeError):
+        return None
+    return arr if arr.shape == expected else None
+
+
+def _all_ints(values: list, minimum: int) -> np.ndarray | None:
+    if not all(type(v) is int for v in values):
+        return None
+    arr = np.asarray(values, dtype=np.int64).reshape(-1)
+    return arr if arr.size == 0 or arr.min() >= minimum else None
 
 
 def _read_scene(folder: Path, visib_threshold: float, obj_ids: set[int] | None,
                 wanted_images: set[int] | None) -> _Scene:
+    """Parse one scene. Numbers are checked in bulk; when a check fails, every entry is checked
+    one by one to name the first bad file, image, object and field."""
     cam_path, gt_path, info_path = (folder / f for f in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json"))
     cams = _image_ids(_read_json(cam_path), cam_path)
     gts = _image_ids(_read_json(gt_path), gt_path)
     infos = _image_ids(_read_json(info_path), info_path)
     rgb_dir = folder / "rgb"
-    files = {p.stem: p for p in sorted(rgb_dir.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES} \
-        if rgb_dir.is_dir() else {}
-    mask_dir = folder / "mask_visib"
-    rows: list[tuple] = []
-    im_ids, images, Ks, scales, start, stop = [], {}, {}, {}, {}, {}
+    files = {p.stem: p for p in rgb_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES} if rgb_dir.is_dir() else {}
+    im_ids, images, counts = [], {}, []
+    pairs: list[tuple[dict, dict]] = []
     for im_id in sorted(gts):
         if wanted_images is not None and im_id not in wanted_images:
             continue
@@ -308,7 +341,6 @@ def _read_scene(folder: Path, visib_threshold: float, obj_ids: set[int] | None,
         image = files.get(f"{im_id:06d}")
         if image is None:
             raise BopFormatError(f"{rgb_dir}: no {im_id:06d}.png or .jpg for image {im_id} of scene_gt.json")
-        Ks[im_id], scales[im_id] = _parse_camera(cams[im_id], f"{cam_path.name}: image {im_id}")
         gt_list, info_list = gts[im_id], infos[im_id]
         if not isinstance(gt_list, list):
             raise BopFormatError(f"{gt_path.name}: image {im_id}: expected a list of objects")
@@ -316,38 +348,66 @@ def _read_scene(folder: Path, visib_threshold: float, obj_ids: set[int] | None,
             n = len(info_list) if isinstance(info_list, list) else "no list of"
             raise BopFormatError(f"{info_path.name}: image {im_id} has {n} entries but scene_gt.json has "
                                  f"{len(gt_list)}")
-        start[im_id] = len(rows)
-        for gt_index, (gt, info) in enumerate(zip(gt_list, info_list)):
-            where = f"{gt_path.name}: image {im_id}, object {gt_index}"
-            R = _numbers(_field(gt, "cam_R_m2c", where), 9, where, "cam_R_m2c").reshape(3, 3)
-            t = _numbers(_field(gt, "cam_t_m2c", where), 3, where, "cam_t_m2c") * MM_TO_M
-            obj_id = _int(_field(gt, "obj_id", where), where, "obj_id", 1)
-            if np.abs(R @ R.T - np.eye(3)).max() > _ROTATION_TOL or np.linalg.det(R) < 0:
-                raise BopFormatError(f"{where}: 'cam_R_m2c' is not a rotation matrix")
-            iw = f"{info_path.name}: image {im_id}, object {gt_index}"
-            bbox_obj = _numbers(_field(info, "bbox_obj", iw), 4, iw, "bbox_obj")
-            bbox_visib = _numbers(_field(info, "bbox_visib", iw), 4, iw, "bbox_visib")
-            visib = float(_numbers([_field(info, "visib_fract", iw)], 1, iw, "visib_fract")[0])
-            if not 0.0 <= visib <= 1.0:
-                raise BopFormatError(f"{iw}: 'visib_fract' must be in [0, 1], got {visib}")
-            px = info.get("px_count_visib", -1)
-            px = _int(px, iw, "px_count_visib", -1)
-            if visib < visib_threshold or (obj_ids is not None and obj_id not in obj_ids):
-                continue
-            rows.append((obj_id, gt_index, R, t, bbox_obj, bbox_visib, visib, px))
-        stop[im_id] = len(rows)
         im_ids.append(im_id)
         images[im_id] = image
-    cols = list(zip(*rows)) if rows else [[] for _ in range(8)]
+        counts.append(len(gt_list))
+        pairs.extend(zip(gt_list, info_list))
+    where = [(im_id, k) for im_id, n in zip(im_ids, counts) for k in range(n)]  # (N,) image, gt index
+
+    def check_cameras() -> None:
+        for im_id in im_ids:
+            _check_camera(cams[im_id], f"{cam_path.name}: image {im_id}")
+
+    def check_annotations() -> None:
+        for (im_id, k), (gt, info) in zip(where, pairs):
+            _check_annotation(gt, info, f"{gt_path.name}: image {im_id}, object {k}",
+                              f"{info_path.name}: image {im_id}, object {k}")
+
+    def fail(*checks) -> NoReturn:
+        """A bulk check failed: find and report the first bad entry."""
+        for check in checks:
+            check()
+        raise BopFormatError(f"{folder}: malformed scene files")
+
+    try:
+        K = _as_array([cams[i]["cam_K"] for i in im_ids], np.float64, 9)
+        scales = [cams[i].get("depth_scale") for i in im_ids]
+        scale_arr = _as_array([1.0 if v is None else v for v in scales], np.float64, None)
+        gt_cols = [[gt[key] for gt, _ in pairs] for key in ("cam_R_m2c", "cam_t_m2c", "obj_id")]
+        info_cols = [[info[key] for _, info in pairs] for key in ("bbox_obj", "bbox_visib", "visib_fract")]
+        px_col = [info.get("px_count_visib", -1) for _, info in pairs]
+    except (KeyError, TypeError, AttributeError):
+        fail(check_cameras, check_annotations)
+    if K is None or scale_arr is None or not np.isfinite(K).all() or not np.isfinite(scale_arr).all() \
+            or (K[:, [0, 4]] <= 0).any() or not np.allclose(K[:, 6:], [0, 0, 1]):
+        fail(check_cameras)
+    R = _as_array(gt_cols[0], np.float64, 9)
+    t = _as_array(gt_cols[1], np.float64, 3)
+    obj = _all_ints(gt_cols[2], 1)
+    bbox_obj = _as_array(info_cols[0], np.float64, 4)
+    bbox_visib = _as_array(info_cols[1], np.float64, 4)
+    visib = _as_array(info_cols[2], np.float64, None)
+    px = _all_ints(px_col, -1)
+    if any(a is None for a in (R, t, obj, bbox_obj, bbox_visib, visib, px)):
+        fail(check_annotations)
+    R = R.reshape(-1, 3, 3)
+    orthogonal = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2)) <= _ROTATION_TOL
+    if not (np.isfinite(R).all() and np.isfinite(t).all() and np.isfinite(bbox_obj).all()
+            and np.isfinite(bbox_visib).all() and orthogonal.all() and (np.linalg.det(R) >= 0).all()
+            and ((visib >= 0) & (visib <= 1)).all()):
+        fail(check_annotations)
+    keep = visib >= visib_threshold
+    if obj_ids is not None:
+        keep &= np.isin(obj, sorted(obj_ids))
+    image_of_row = np.repeat(np.arange(len(im_ids)), counts)
+    start = np.concatenate([[0], np.cumsum(np.bincount(image_of_row[keep], minlength=len(im_ids)))])
     return _Scene(
-        scene_id=int(folder.name), folder=folder, im_ids=im_ids, images=images, K=Ks, depth_scale=scales,
-        start=start, stop=stop,
-        obj_id=np.asarray(cols[0], dtype=np.int64), gt_index=np.asarray(cols[1], dtype=np.int64),
-        R=np.asarray(cols[2], dtype=np.float64).reshape(-1, 3, 3), t=np.asarray(cols[3], dtype=np.float64).reshape(-1, 3),
-        bbox_obj=np.asarray(cols[4], dtype=np.int64).reshape(-1, 4),
-        bbox_visib=np.asarray(cols[5], dtype=np.int64).reshape(-1, 4),
-        visib_fract=np.asarray(cols[6], dtype=np.float64), px_count_visib=np.asarray(cols[7], dtype=np.int64),
-        has_masks=mask_dir.is_dir(),
+        scene_id=int(folder.name), folder=folder, im_ids=im_ids, images=images,
+        K=K.reshape(-1, 3, 3), depth_scale=[None if v is None else float(v) for v in scales], start=start,
+        obj_id=obj[keep], gt_index=np.array([k for _, k in where], dtype=np.int64).reshape(-1)[keep],
+        R=R[keep], t=t[keep] * MM_TO_M, bbox_obj=bbox_obj[keep].astype(np.int64),
+        bbox_visib=bbox_visib[keep].astype(np.int64), visib_fract=visib[keep], px_count_visib=px[keep],
+        has_masks=(folder / "mask_visib").is_dir(),
     )
 
 
@@ -401,9 +461,9 @@ class BopDataset(Sequence[BopSample]):
             if images is not None and not images:
                 continue
             self._scenes.append(_read_scene(folder, self.visib_threshold, keep, images))
-        self._index = [(k, im_id) for k, scene in enumerate(self._scenes) for im_id in scene.im_ids]
+        self._index = [(k, row) for k, scene in enumerate(self._scenes) for row in range(len(scene.im_ids))]
         if wanted is not None:
-            have = {(self._scenes[k].scene_id, im) for k, im in self._index}
+            have = {(scene.scene_id, im) for scene in self._scenes for im in scene.im_ids}
             read = {int(p.name) for p in folders}
             absent = sorted(p for p in wanted if p not in have and (scene_ids is None or p[0] in read))
             if absent:
@@ -417,8 +477,9 @@ class BopDataset(Sequence[BopSample]):
     def __getitem__(self, index: int) -> BopSample:  # type: ignore[override]
         if not -len(self) <= index < len(self):
             raise IndexError(f"sample {index} out of range for {len(self)} samples")
-        k, im_id = self._index[index]
+        k, row = self._index[index]
         s = self._scenes[k]
+        im_id = s.im_ids[row]
         objects = tuple(
             BopObject(
                 obj_id=int(s.obj_id[r]), gt_index=int(s.gt_index[r]), R=s.R[r].copy(), t=s.t[r].copy(),
@@ -427,10 +488,10 @@ class BopDataset(Sequence[BopSample]):
                 px_count_visib=int(s.px_count_visib[r]) if s.px_count_visib[r] >= 0 else None,
                 mask_visib_path=self._mask_path(s, im_id, int(s.gt_index[r])),
             )
-            for r in range(s.start[im_id], s.stop[im_id])
+            for r in range(s.start[row], s.start[row + 1])
         )
-        return BopSample(self.split, s.scene_id, im_id, s.images[im_id], s.K[im_id].copy(),
-                         s.depth_scale[im_id], objects)
+        return BopSample(self.split, s.scene_id, im_id, s.images[im_id], s.K[row].copy(),
+                         s.depth_scale[row], objects)
 
     def __iter__(self) -> Iterator[BopSample]:
         return (self[i] for i in range(len(self)))
