@@ -57,6 +57,7 @@ from pathlib import Path, PurePosixPath
 
 import pooch
 import requests
+import urllib3
 from tqdm.auto import tqdm
 
 from ycb_grasp import objects as catalog
@@ -138,9 +139,12 @@ class ResumableHTTPDownloader(pooch.HTTPDownloader):
                 total=total, initial=offset, unit="B", unit_scale=True, desc=self.part_path.stem,
                 disable=not self.progressbar, leave=False,
             ) as bar:
-                for chunk in resp.iter_content(chunk_size=self.chunk_size):
-                    out.write(chunk)
-                    bar.update(len(chunk))
+                try:  # raw bytes as served: no transparent decompression, so sizes compare exactly
+                    for chunk in resp.raw.stream(self.chunk_size, decode_content=False):
+                        out.write(chunk)
+                        bar.update(len(chunk))
+                except urllib3.exceptions.HTTPError as err:
+                    raise IncompleteTransferError(f"{url}: transfer broken ({_one_line(err)})") from err
         size = self.part_path.stat().st_size
         if total is not None and size != total:
             raise IncompleteTransferError(f"{url}: received {size} of {total} bytes")
