@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from tqdm.auto import tqdm
 
-from ycb_grasp.objects import ObjectModel, load_model
+from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
 
 SYMMETRY_TOLERANCE = 0.018  # mean surface deviation / diameter below which a transform is a symmetry
 MAX_ICP_ROTATION_DEG = 10.0
@@ -231,8 +231,6 @@ def write_bop_models(out_dir: str | os.PathLike, obj_ids: list[int | str] | None
         symmetries: measure and record the symmetric objects' symmetries (a few seconds each).
         progressbar: show a tqdm bar over the objects.
     """
-    from ycb_grasp.objects import resolve_names, spec
-
     folder = Path(out_dir) / "models"
     folder.mkdir(parents=True, exist_ok=True)
     info_path = folder / "models_info.json"
