@@ -207,7 +207,7 @@ def load_hashes(hashes: Mapping[str, str] | str | os.PathLike | None) -> dict[st
 
 def _is_present(root: Path, name: str) -> bool:
     try:
-        catalog._find_files(root, catalog.spec(name))
+        catalog.find_model_files(root, catalog.spec(name))
     except catalog.ModelsNotFoundError:
         return False
     return True

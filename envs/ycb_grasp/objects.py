@@ -4,7 +4,7 @@ Frames and units
 ----------------
 Every mesh is used in its *model frame*: the source mesh's axes, re-centred on the
 centre of its axis-aligned bounding box (the BOP YCB-V convention). All lengths here are
-metres; :func:`ObjectModel.models_info` converts to the BOP millimetres.
+metres; :func:`ycb_grasp.bop_models.models_info_entry` converts to the BOP millimetres.
 
 Where models are found (first hit wins)
 ---------------------------------------
@@ -126,7 +126,7 @@ def models_root(root: str | os.PathLike | None = None) -> Path:
     return path
 
 
-def _find_files(root: Path, s: ObjectSpec) -> tuple[Path, Path | None, str]:
+def find_model_files(root: Path, s: ObjectSpec) -> tuple[Path, Path | None, str]:
     """Locate the mesh and texture of one object in either layout; returns (mesh, texture, layout)."""
     ycb = root / s.name / "google_16k" / "textured.obj"
     if ycb.is_file():
@@ -225,7 +225,7 @@ def load_model(key: int | str, root: str | os.PathLike | None = None) -> ObjectM
         root: models folder; defaults as described in the module docstring.
     """
     s = spec(key)
-    mesh_path, tex, layout = _find_files(models_root(root), s)
+    mesh_path, tex, layout = find_model_files(models_root(root), s)
     mesh = trimesh.load(mesh_path, force="mesh", process=False)
     if layout == "bop":
         mesh.apply_scale(1e-3)
