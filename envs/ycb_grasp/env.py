@@ -85,7 +85,9 @@ MAX_LAYOUT_ATTEMPTS = 20
 DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)
 
 
-def _parse_count(num_objects: int | tuple[int, int], n_available: int) -> tuple[int, int]:
+def _parse_count(num_objects: int | tuple[int, int] | None, n_available: int) -> tuple[int, int]:
+    if num_objects is None:
+        return 1, min(MAX_SLOTS, n_available)
     lo, hi = (num_objects, num_objects) if np.isscalar(num_objects) else tuple(num_objects)
     if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 1 <= lo <= hi <= MAX_SLOTS):
         raise ValueError(f"num_objects must be an int or (lo, hi) with 1 <= lo <= hi <= {MAX_SLOTS}; got {num_objects!r}")
@@ -99,7 +101,8 @@ class YCBGraspEnv(gym.Env):
 
     Args:
         objects: names or obj_ids the episodes draw from (default: all 21).
-        num_objects: objects per episode, an int or an inclusive range (lo, hi), 1..5.
+        num_objects: objects per episode, an int or an inclusive range (lo, hi), 1..5
+            (default: (1, min(5, len(objects)))).
         target: name/obj_id of the object to grasp (must be in ``objects``; it is always spawned),
             or None for a random spawned object.
         obs_mode: ``"state"`` or ``"rgb"``.
@@ -118,7 +121,7 @@ class YCBGraspEnv(gym.Env):
     def __init__(
         self,
         objects: list[str | int] | None = None,
-        num_objects: int | tuple[int, int] = (1, 5),
+        num_objects: int | tuple[int, int] | None = None,
         target: str | int | None = None,
         obs_mode: str = "state",
         control_mode: str = "ee_delta",
