@@ -176,9 +176,10 @@ class Trainer:
 
         self.model.load_state_dict(load(folder).model.state_dict())
         self.optimizer.load_state_dict(state.optimizer)
-        torch.set_rng_state(state.rng_cpu[self.world.rank])
+        # clone(): set_rng_state reads a row view's storage from its start, not from the row
+        torch.set_rng_state(state.rng_cpu[self.world.rank].clone())
         if state.rng_cuda is not None and self.world.device.type == "cuda":
-            torch.cuda.set_rng_state(state.rng_cuda[self.world.rank])
+            torch.cuda.set_rng_state(state.rng_cuda[self.world.rank].clone())
         self.start_iteration = state.iteration
 
     def _run_key(self) -> dict:

@@ -64,8 +64,12 @@ def draw_contour(image: np.ndarray, mask: np.ndarray, colour: tuple[int, int, in
     cv2.drawContours(image, contours, -1, colour, thickness)
 
 
-def draw_keypoints(image: np.ndarray, keypoints: np.ndarray, radius: int = 2) -> None:
-    """Draw (32, 2) pixel IBB keypoints and the 12 box edges on ``image`` in place."""
+def draw_keypoints(image: np.ndarray, keypoints: np.ndarray, radius: int | None = None) -> None:
+    """Draw (32, 2) pixel IBB keypoints and the 12 box edges on ``image`` in place.
+
+    ``radius`` of the dots in pixels; None scales it with the image (3 px at 640 x 480).
+    """
+    radius = radius if radius is not None else max(1, round(min(image.shape[:2]) / 160))
     kp = np.asarray(keypoints, dtype=np.float64)
     if not np.isfinite(kp).all():
         return

@@ -1,0 +1,159 @@
+"""yolopose eval: report files, BOP CSV columns and units, metric wiring with an oracle, overlays."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from bop_synth import write_tiny_bop
+from yolopose import evaluate as evaluate_module
+from yolopose.bop import BopDataset
+from yolopose.bop_results import HEADER, PoseEstimate, read_bop_csv, write_bop_csv
+from yolopose.checkpoint import save
+from yolopose.cli import load_config, main
+from yolopose.evaluate import VARIANT_LABELS, best_per_class
+from yolopose.inference import Detection, predict
+from yolopose.keypoints import ibb_keypoints_3d, project
+from yolopose.model import YOLOPose
+from yolopose.object_models import load_object_models
+from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+
+OBJ_IDS = [2, 5, 13]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory, ycb_root) -> Path:
+    return write_tiny_bop(tmp_path_factory.mktemp("bop") / "tiny", OBJ_IDS, test_images=(2, 3))
+
+
+@pytest.fixture(scope="module")
+def objects(tiny):
+    return load_object_models(tiny / "models", YCBV_SYMMETRIC_IDS)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tiny, objects, tmp_path_factory) -> Path:
+    """An untrained small network saved as a checkpoint (eval mechanics do not need accuracy)."""
+    config = load_config("small", ["image_size=[64,96]"])
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "untrained"
+    save(path, YOLOPose(config, YCBV_CLASS_NAMES), config, YCBV_CLASS_NAMES, objects.models_hash)
+    return path
+
+
+def _csv_rows(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_eval_writes_table_json_markdown_and_bop_csv_in_mm(tiny, checkpoint, tmp_path):
+    out = tmp_path / "report"
+    assert main(["eval", "--data", str(tiny), "--checkpoint", str(checkpoint), "--out", str(out),
+                 "--visualize", "2", "--no-progress"]) == 0
+    md = (out / "results.md").read_text()
+    for row in ("| cracker_box |", "| mustard_bottle |", "| bowl* |", "| MEAN |", *VARIANT_LABELS.values()):
+        assert row in md
+    report = json.loads((out / "results.json").read_text())
+    samples = list(BopDataset(tiny, "test"))
+    assert report["images"] == len(samples) == 6
+    assert [c["obj_id"] for c in report["table1"]["classes"]] == OBJ_IDS
+    assert sum(c["count"] for c in report["table1"]["classes"]) == report["instances"] == sum(len(s.objects) for s in samples)
+    assert set(report["table3"]) == set(VARIANT_LABELS.values())
+    assert report["inference_time_s"] > 0 and report["models_hash_matches"] is True
+
+    csv_path = out / "yolopose_tiny-test.csv"
+    with csv_path.open() as f:
+        assert f.readline().strip() == ",".join(HEADER)
+    rows = _csv_rows(csv_path)
+    model = YOLOPose.from_pretrained(checkpoint)
+    expected = {}
+    for s in samples:
+        for obj_id, d in best_per_class(predict(model, s.load_image(), s.K, score_threshold=0.0)).items():
+            expected[(s.scene_id, s.im_id, obj_id)] = d
+    assert len(rows) == len(expected)
+    times = {}
+    for row in rows:
+        d = expected[(int(row["scene_id"]), int(row["im_id"]), int(row["obj_id"]))]
+        np.testing.assert_allclose(np.array(row["t"].split(), float), d.t * 1000.0, atol=1e-3)  # millimetres
+        np.testing.assert_allclose(np.array(row["R"].split(), float).reshape(3, 3), d.R, atol=1e-5)  # row-major
+        assert float(row["score"]) == pytest.approx(d.score, abs=1e-5)
+        times.setdefault((row["scene_id"], row["im_id"]), set()).add(row["time"])
+    assert all(len(t) == 1 and float(next(iter(t))) > 0 for t in times.values())  # one time per image
+    pngs = sorted((out / "vis").glob("*.png"))
+    assert len(pngs) == 2
+    image = cv2.imread(str(pngs[0]))
+    assert image.shape == (96, 256, 3)  # keypoints panel | contours panel
+
+
+def _oracle(samples, objects, drop: tuple[int, int, int] | None = None):
+    """A stand-in for predict() returning every ground-truth object as a perfect detection."""
+    by_image = {s.load_image().tobytes(): s for s in samples}
+
+    def fake_predict(model, images, Ks, score_threshold):
+        out = []
+        for image, K in zip(images, Ks):
+            s = by_image[image.tobytes()]
+            dets = []
+            for o in s.objects:
+                if drop == (s.scene_id, s.im_id, o.obj_id):
+                    continue
+                kps = project(ibb_keypoints_3d(objects.extents[o.obj_id]), o.R, o.t, K)
+                dets.append(Detection(o.obj_id, None, 0.9, np.zeros(4), o.R, o.t, kps))
+                dets.append(Detection(o.obj_id, None, 0.2, np.zeros(4), o.R.T, o.t + 0.3, kps))  # lower score: ignored
+            out.append(dets)
+        return out
+
+    return fake_predict
+
+
+def test_eval_scores_a_perfect_estimator_100_and_counts_misses(tiny, checkpoint, objects, tmp_path, monkeypatch):
+    samples = list(BopDataset(tiny, "test"))
+    first = samples[0]
+    dropped = (first.scene_id, first.im_id, first.objects[0].obj_id)
+    monkeypatch.setattr(evaluate_module, "predict", _oracle(samples, objects, drop=dropped))
+    report = evaluate_module.evaluate(evaluate_module.EvalOptions(
+        data=tiny, checkpoint=checkpoint, out=tmp_path / "oracle", visualize=1, progress=False))
+    for row in report.table.rows:
+        n = sum(o.obj_id == row.obj_id for s in samples for o in s.objects)
+        expected = 100.0 * (n - 1) / n if row.obj_id == dropped[2] else 100.0
+        assert row.count == n
+        assert row.add_or_s_01d == pytest.approx(expected)
+        assert row.auc_add_s == pytest.approx(expected, abs=1e-3) and row.auc_add_or_s == pytest.approx(expected, abs=1e-3)
+    for variant, means in report.ablation.items():  # EPnP on exact keypoints recovers the exact pose
+        assert means == pytest.approx(report.table.mean(), abs=1e-3), variant
+    estimates = read_bop_csv(report.csv_path)
+    gt = {(s.scene_id, s.im_id, o.obj_id): o for s in samples for o in s.objects}
+    assert len(estimates) == len(gt) - 1
+    for e in estimates:
+        np.testing.assert_allclose(e.t, gt[(e.scene_id, e.im_id, e.obj_id)].t, atol=1e-6)
+        assert e.score == pytest.approx(0.9)
+    overlay = cv2.cvtColor(cv2.imread(str(report.overlays[0])), cv2.COLOR_BGR2RGB)
+    right = overlay[:, overlay.shape[1] // 2:]
+    assert ((right == (0, 0, 255)).all(-1)).sum() > 20  # predicted contours in blue (drawn over the green GT)
+    assert ((overlay[:, : overlay.shape[1] // 2] == (255, 0, 0)).all(-1)).sum() > 5  # keypoint corners in red
+
+
+def test_bop_csv_round_trip_and_millimetres(tmp_path):
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    path = write_bop_csv(tmp_path / "m_ycbv-test.csv", [PoseEstimate(48, 1, 13, 0.75, R, np.array([0.1, -0.02, 0.8]), 0.02)])
+    line = path.read_text().splitlines()[1]
+    assert line == ("48,1,13,0.750000,0.000000 -1.000000 0.000000 1.000000 0.000000 0.000000 0.000000 0.000000 1.000000,"
+                    "100.000000 -20.000000 800.000000,0.020000")
+    (back,) = read_bop_csv(path)
+    np.testing.assert_allclose(back.R, R)
+    np.testing.assert_allclose(back.t, [0.1, -0.02, 0.8])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("scene_id,im_id\n1,2\n")
+    with pytest.raises(ValueError, match="header"):
+        read_bop_csv(bad)
+
+
+def test_eval_reports_a_missing_split(tiny, checkpoint, capsys):
+    assert main(["eval", "--data", str(tiny), "--checkpoint", str(checkpoint), "--split", "nope", "--no-progress"]) == 2
+    assert "nope" in capsys.readouterr().err

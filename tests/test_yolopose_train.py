@@ -1,0 +1,236 @@
+"""yolopose train: data order, augmentation, dataset items, loss falls, exact resume, torchrun.
+
+Runs the ``small`` preset at a 64 x 96 input on a tiny projected BOP set (tests/bop_synth.py).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from bop_synth import write_tiny_bop
+from yolopose.augment import AugmentConfig, PhotometricAugment
+from yolopose.cli import load_config, main
+from yolopose.dataset import collate, open_datasets
+from yolopose.keypoints import ibb_keypoints_3d, project
+from yolopose.run_state import latest_checkpoint, load_train_state, save_checkpoint
+from yolopose.sampling import DrawSampler
+from yolopose.model import YOLOPose
+from yolopose.train import TrainOptions, lr_factor, param_groups
+
+REPO = Path(__file__).resolve().parents[1]
+OBJ_IDS = [2, 5, 13]  # cracker box, mustard bottle, bowl (symmetric: exercises SLoss)
+OVERRIDES = ["image_size=[64,96]"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory, ycb_root) -> Path:
+    return write_tiny_bop(tmp_path_factory.mktemp("bop") / "tiny", OBJ_IDS)
+
+
+def _train_args(data: Path, out: Path, iters: int, *extra: str) -> list[str]:
+    return ["train", "--data", str(data / "train"), "--config", "small", "--set", *OVERRIDES, "--out", str(out),
+            "--iters", str(iters), "--batch", "2", "--no-progress", *extra]
+
+
+def _log(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+
+
+# --- data order -----------------------------------------------------------------------------
+
+def _take(sampler: DrawSampler, n: int) -> list[tuple[int, int]]:
+    it = iter(sampler)
+    return [next(it) for _ in range(n)]
+
+
+def test_draw_order_is_a_function_of_seed_and_iteration():
+    straight = _take(DrawSampler(7, 3, seed=5), 3 * 10)
+    resumed = _take(DrawSampler(7, 3, seed=5, start_iteration=4), 3 * 6)
+    assert resumed == straight[12:]
+    assert _take(DrawSampler(7, 3, seed=6), 30) != straight
+    for epoch in range(3):  # every epoch is a permutation of the samples
+        assert sorted(i for i, _ in straight[7 * epoch: 7 * epoch + 7]) == list(range(7))
+    assert len({s for _, s in straight}) == len(straight)  # one augmentation seed per draw
+
+
+def test_ranks_split_each_global_batch_without_overlap():
+    single = _take(DrawSampler(10, 4, seed=1), 4 * 5)
+    ranks = [_take(DrawSampler(10, 2, seed=1, rank=r, world_size=2), 2 * 5) for r in range(2)]
+    for it in range(5):  # iteration it: rank 0 takes draws 4it..4it+1, rank 1 takes 4it+2..4it+3
+        assert ranks[0][2 * it: 2 * it + 2] + ranks[1][2 * it: 2 * it + 2] == single[4 * it: 4 * it + 4]
+
+
+def test_sampler_rejects_bad_settings():
+    with pytest.raises(ValueError, match="empty"):
+        DrawSampler(0, 2, seed=0)
+    with pytest.raises(ValueError, match="rank"):
+        DrawSampler(5, 2, seed=0, rank=2, world_size=2)
+
+
+# --- augmentation and dataset ---------------------------------------------------------------
+
+def test_photometric_augment_is_seeded_and_changes_only_colours():
+    image = np.random.default_rng(0).random((24, 32, 3), dtype=np.float32)
+    aug = PhotometricAugment()
+    a, b = aug(image, np.random.default_rng(3)), aug(image, np.random.default_rng(3))
+    c = aug(image, np.random.default_rng(4))
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 1e-3
+    assert a.dtype == np.float32 and a.shape == image.shape and a.min() >= 0 and a.max() <= 1
+    neutral = PhotometricAugment(AugmentConfig(brightness=0, contrast=0, saturation=0, hue=0, blur_prob=0, noise_prob=0))
+    np.testing.assert_allclose(neutral(image, np.random.default_rng(0)), image, atol=1e-5)
+    with pytest.raises(ValueError, match="brightness"):
+        AugmentConfig(brightness=1.5)
+
+
+def test_dataset_items_match_the_annotations(tiny):
+    config = load_config("small", OVERRIDES)
+    ds = open_datasets([tiny / "train"], config, augment=True)
+    assert len(ds) == 8 and ds.objects.obj_ids == OBJ_IDS
+    assert ds.class_names[12] == "024_bowl" and ds.objects.symmetric_ids >= {13}
+    image, target, meta = ds[0]
+    assert image.shape == (3, 64, 96) and image.dtype == torch.float32
+    sample = ds.samples[0]
+    o = sample.objects[0]
+    H, W = meta["image_hw"]
+    expected = project(ibb_keypoints_3d(ds.objects.extents[o.obj_id]), o.R, o.t, sample.K) / [W, H]
+    np.testing.assert_allclose(target["keypoints"][0].numpy(), expected, atol=1e-5)
+    assert target["labels"].tolist() == [x.obj_id - 1 for x in sample.objects]
+    x, y, w, h = o.bbox_visib
+    np.testing.assert_allclose(target["boxes"][0].numpy(), [(x + w / 2) / W, (y + h / 2) / H, w / W, h / H], atol=1e-6)
+    same, other = ds[(0, 11)][0], ds[(0, 12)][0]
+    assert torch.equal(same, ds[(0, 11)][0]) and not torch.equal(same, other)
+    assert not torch.equal(same, image)  # keyed access augments, plain index does not
+    images, targets, metas = collate([ds[0], ds[1]])
+    assert images.shape == (2, 3, 64, 96) and len(targets) == 2 and len(metas) == 2
+
+
+def test_dataset_refuses_objects_without_models(tiny, tmp_path):
+    import shutil
+
+    root = tmp_path / "partial"
+    shutil.copytree(tiny, root)
+    info_path = root / "models" / "models_info.json"
+    info = json.loads(info_path.read_text())
+    del info["5"]
+    info_path.write_text(json.dumps(info))
+    with pytest.raises(ValueError, match=r"obj_ids \[5\].*no model"):
+        open_datasets([root / "train"], load_config("small", OVERRIDES))
+
+
+# --- schedule and checkpoints ---------------------------------------------------------------
+
+def test_schedule_drops_lr_tenfold_at_81_percent_and_backbone_gets_its_own_lr(tmp_path):
+    options = TrainOptions(data=[tmp_path], out=tmp_path, config=load_config("small", OVERRIDES), iters=335_000)
+    assert options.lr_drop_iteration == 271_000
+    assert lr_factor(options, 270_999) == 1.0 and lr_factor(options, 271_000) == pytest.approx(0.1)
+    model = YOLOPose(options.config)
+    groups = param_groups(model, options)
+    assert [g["lr"] for g in groups] == [2e-4, 1e-5]
+    trainable = {n: id(p) for n, p in model.named_parameters() if p.requires_grad}
+    backbone = {i for n, i in trainable.items() if n.startswith("backbone.")}
+    assert backbone and {id(p) for p in groups[1]["params"]} == backbone
+    assert {id(p) for p in groups[0]["params"]} == set(trainable.values()) - backbone
+
+
+def test_config_overrides_are_validated():
+    assert load_config("small", ["image_size=[64,96]", "loss.aux_loss=false"]).loss.aux_loss is False
+    with pytest.raises(ValueError, match="unknown config key"):
+        load_config("small", ["imagesize=[64,96]"])
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        load_config("small", ["image_size"])
+
+
+# --- training runs --------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def trained(tiny, tmp_path_factory) -> Path:
+    """8 seeded iterations with augmentation and one DataLoader worker."""
+    out = tmp_path_factory.mktemp("runs") / "smoke"
+    assert main(_train_args(tiny, out, 8, "--log-every", "1", "--ckpt-every", "4", "--workers", "1")) == 0
+    return out
+
+
+def test_training_loss_falls_and_run_folder_is_complete(trained):
+    losses = [e["loss"] for e in _log(trained)]
+    assert len(losses) == 8 and all(np.isfinite(losses))
+    assert np.mean(losses[-3:]) < 0.75 * losses[0], losses
+    assert latest_checkpoint(trained).name == "iter_0000008"
+    assert sorted(p.name for p in (trained / "checkpoints").glob("iter_*")) == ["iter_0000004", "iter_0000008"]
+    assert any((trained / "tensorboard").glob("events.out.tfevents.*"))
+    state = load_train_state(latest_checkpoint(trained))
+    assert state.iteration == 8 and state.rng_cpu.shape[0] == 1 and state.run["batch"] == 2
+    run = json.loads((trained / "run.json").read_text())
+    assert run["world_size"] == 1 and run["images"] == 8
+
+
+def _weights(run: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(latest_checkpoint(run) / "yolopose.safetensors"))
+
+
+def test_resume_continues_exactly(tiny, tmp_path):
+    args = ("--ckpt-every", "2", "--workers", "1", "--log-every", "1")
+    assert main(_train_args(tiny, tmp_path / "straight", 4, *args)) == 0
+    assert main(_train_args(tiny, tmp_path / "split", 4, *args, "--stop-at", "2")) == 0
+    assert latest_checkpoint(tmp_path / "split").name == "iter_0000002"
+    assert main(_train_args(tiny, tmp_path / "split", 4, *args, "--resume")) == 0
+    a, b = _weights(tmp_path / "straight"), _weights(tmp_path / "split")
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-7, msg=k)
+    assert [e["loss"] for e in _log(tmp_path / "split")] == pytest.approx([e["loss"] for e in _log(tmp_path / "straight")],
+                                                                          rel=1e-5)
+
+
+def test_resume_refuses_other_settings_and_fresh_runs_refuse_old_folders(tiny, trained, capsys):
+    assert main(_train_args(tiny, trained, 8, "--batch", "3", "--resume")) == 2
+    assert "batch: checkpoint 2 vs now 3" in capsys.readouterr().err
+    assert main(_train_args(tiny, trained, 8)) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_interrupted_checkpoint_write_leaves_the_previous_one(trained, tmp_path):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(trained, run)
+    (run / "checkpoints" / ".tmp_iter_0000012_999").mkdir()  # what a crash mid-write leaves
+    assert latest_checkpoint(run).name == "iter_0000008"
+    from yolopose.checkpoint import load
+
+    ckpt = load(latest_checkpoint(run))
+    state = load_train_state(latest_checkpoint(run))
+    with pytest.raises(FileExistsError, match="already exists"):
+        save_checkpoint(run, ckpt.model, ckpt.config, ckpt.class_names, ckpt.models_hash, state, {}, keep=2)
+
+
+def _torchrun(tiny: Path, out: Path, *extra: str) -> None:
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m", "yolopose.cli",
+           *_train_args(tiny, out, 2, "--ckpt-every", "1", "--workers", "0", "--log-every", "1", "--batch", "1", *extra)]
+    proc = subprocess.run(cmd, cwd=REPO, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_torchrun_two_process_gloo_training_resumes_exactly(tiny, tmp_path):
+    _torchrun(tiny, tmp_path / "straight")
+    run = json.loads((tmp_path / "straight" / "run.json").read_text())
+    assert run["world_size"] == 2
+    state = load_train_state(latest_checkpoint(tmp_path / "straight"))
+    assert state.iteration == 2 and state.rng_cpu.shape[0] == 2
+    assert not torch.equal(state.rng_cpu[0], state.rng_cpu[1])  # each rank has its own dropout stream
+    assert len(_log(tmp_path / "straight")) == 2
+    _torchrun(tiny, tmp_path / "split", "--stop-at", "1")
+    _torchrun(tiny, tmp_path / "split", "--resume")  # every rank restores its own RNG state
+    a, b = _weights(tmp_path / "straight"), _weights(tmp_path / "split")
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-7, msg=k)
