@@ -186,7 +186,7 @@ class Trainer:
         """Settings a resumed run must share with this one: options, world size, dataset size."""
         return self.options.resume_key() | {"world_size": self.world.size, "images": len(self.dataset)}
 
-    def _loader(self) -> DataLoader:
+    def loader(self) -> DataLoader:
         o = self.options
         sampler = DrawSampler(len(self.dataset), o.batch, o.seed, self.start_iteration, self.world.rank, self.world.size)
         return DataLoader(self.dataset, batch_size=o.batch, sampler=sampler, num_workers=o.workers, collate_fn=collate,
@@ -248,7 +248,7 @@ class Trainer:
         bar = tqdm(total=o.iters, initial=self.start_iteration, desc="train", unit="it", dynamic_ncols=True,
                    disable=not (main and o.progress))
         self.model.train()
-        batches = iter(self._loader())
+        batches = iter(self.loader())
         started, seen = time.perf_counter(), 0
         try:
             for iteration in range(self.start_iteration, end):
