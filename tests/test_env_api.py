@@ -116,3 +116,28 @@ def test_async_vector_env_and_pickle(ycb_root):
         assert obs["image"].std() > 0
     finally:
         venv.close()
+
+
+def test_default_env_passes_checkers(ycb_root):
+    """The Done criterion: gym.make("YCBGrasp-v0") with every default (21 objects, 640x480)."""
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(ycb_grasp.ENV_ID)
+    try:
+        base = env.unwrapped
+        assert len(base.object_models) == 21 and base.num_objects == (1, 5)
+        assert base.obs_mode == "state" and base.control_mode == "ee_delta" and base.camera_size == (640, 480)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", category=UserWarning)
+            gym_check_env(base)
+            warnings.filterwarnings("ignore", message=".*unconventional shape.*")
+            sb3_check_env(base, warn=True)
+        obs, _ = env.reset(seed=11)
+        # the gripper waits outside the camera view: the first image shows the objects unoccluded
+        geoms = base._renderer.segmentation(base.model, base.data, base.index.camera)
+        assert not np.isin(geoms, base.index.gripper_geoms).any()
+        seg = base.segmentation()
+        for obj_id in obs["obj_ids"][obs["obj_mask"] == 1]:
+            assert (seg == obj_id).sum() > 50  # every spawned object is in view
+    finally:
+        env.close()

@@ -17,9 +17,10 @@ def test_intrinsics_default_and_scaled():
     assert np.isclose(K2[0, 0], 1066.778 / 2) and np.isclose(K2[1, 2], (241.3109 + 0.5) / 2 - 0.5)
 
 
-@pytest.mark.parametrize("size", [(640, 480), (320, 240)])
-def test_projection_lands_on_object_pixels(ycb_root, size):
-    env = YCBGraspEnv(objects=CONVEX, num_objects=3, camera_size=size)
+@pytest.mark.parametrize("size,randomize", [((640, 480), False), ((320, 240), False), ((320, 240), True)],
+                         ids=["640x480", "320x240", "320x240-domain-randomized"])
+def test_projection_lands_on_object_pixels(ycb_root, size, randomize):
+    env = YCBGraspEnv(objects=CONVEX, num_objects=3, camera_size=size, domain_randomization=randomize)
     try:
         obs, info = env.reset(seed=3)
         K, T_world_cam = info["K"], info["T_world_cam"]
@@ -69,3 +70,20 @@ def test_camera_looks_down_from_expected_distance(ycb_root):
         assert np.allclose(cam.project(info["K"], p[None])[0], info["K"][:2, 2], atol=1e-6)
     finally:
         env.close()
+
+
+def test_domain_randomization_changes_look_not_geometry(ycb_root):
+    kw = dict(objects=CONVEX, num_objects=2, obs_mode="rgb", camera_size=(80, 60))
+    plain, dr = YCBGraspEnv(**kw), YCBGraspEnv(**kw, domain_randomization=True)
+    try:
+        obs_p, info_p = plain.reset(seed=5)
+        obs_d, info_d = dr.reset(seed=5)
+        assert np.array_equal(info_p["K"], info_d["K"])
+        jitter = np.linalg.norm(info_p["T_world_cam"][:3, 3] - info_d["T_world_cam"][:3, 3])
+        assert 0 < jitter <= np.sqrt(3) * 0.01
+        assert not np.array_equal(obs_p["image"], obs_d["image"])
+        obs_p2, info_p2 = plain.reset(seed=6)  # without randomisation the camera never moves
+        assert np.array_equal(info_p["T_world_cam"], info_p2["T_world_cam"])
+    finally:
+        plain.close()
+        dr.close()

@@ -25,7 +25,7 @@ Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf 
   (x ``MAX_DELTA_YAW`` = 0.2 rad per step), gripper (absolute: -1 fully open 0.18 m, +1 closed;
   opening = 0.09 * (1 - a)). The TCP target moves by the delta (table frame) and is clipped to the
   workspace; the force-limited servos track it for ``N_SUBSTEPS`` x 2 ms = 0.1 s (10 Hz control).
-``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.2 a0, y = 0.16 a1 (m, table frame),
+``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.22 a0, y = 0.22 a1 (m, table frame),
   yaw = (pi/2) a2, height = 0.022 + 0.114 (a3 + 1) m (TCP above the table: 0.022..0.25). One
   step runs open -> move above at safe height -> descend -> close -> lift 0.2 m -> hold 1 s, and
   the episode terminates.
@@ -73,14 +73,14 @@ LIFT_SUCCESS = 0.10
 HOLD_TIME = 1.0
 PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 #: grasp-mode mapping of the normalised action (see the module docstring)
-GRASP_X_HALF, GRASP_Y_HALF = 0.20, 0.16
+GRASP_X_HALF, GRASP_Y_HALF = 0.22, 0.22
 GRASP_HEIGHT = (0.022, 0.25)
 GRASP_LIFT = 0.20
 #: settling at reset
 SETTLE_MAX_TIME = 3.0
 SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05
 MAX_PENETRATION = 0.003
-MAX_LAYOUT_ATTEMPTS = 20
+MAX_LAYOUT_ATTEMPTS = 50
 #: domain randomisation magnitudes
 DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)
 
@@ -164,6 +164,7 @@ class YCBGraspEnv(gym.Env):
         self.gripper = Gripper(self.model, self.index, self.workspace)
         self.health = HealthMonitor()
         self._hulls = [m.vertices[ConvexHull(m.vertices).vertices] for m in self.object_models]
+        self._footprint = [float(np.prod(np.sort(m.extents)[1:])) for m in self.object_models]  # m^2
         self._nominal = {
             "cam_pos": self.model.cam_pos[self.index.camera].copy(),
             "cam_quat": self.model.cam_quat[self.index.camera].copy(),
@@ -345,6 +346,7 @@ class YCBGraspEnv(gym.Env):
                 self._randomize(rng)
             mujoco.mj_resetData(m, d)
             self._park_all()
+            chosen.sort(key=lambda i: -self._footprint[i])  # big objects first: they are hardest to fit
             layout = sample_layout(rng, [self._hulls[i] for i in chosen], self.workspace.spawn_x,
                                    self.workspace.spawn_y, self.table_height)
             if layout is None:
@@ -422,8 +424,9 @@ class YCBGraspEnv(gym.Env):
             return False
         xyz = d.qpos[qpos[:, None] + np.arange(3)]
         ws = self.workspace
-        inside = ((xyz[:, 0] > ws.spawn_x[0] - 0.06) & (xyz[:, 0] < ws.spawn_x[1] + 0.06)
-                  & (xyz[:, 1] > ws.spawn_y[0] - 0.06) & (xyz[:, 1] < ws.spawn_y[1] + 0.06)
+        e = ws.settled_margin
+        inside = ((xyz[:, 0] > ws.spawn_x[0] - e) & (xyz[:, 0] < ws.spawn_x[1] + e)
+                  & (xyz[:, 1] > ws.spawn_y[0] - e) & (xyz[:, 1] < ws.spawn_y[1] + e)
                   & (xyz[:, 2] > self.table_height))
         if not inside.all():
             return False

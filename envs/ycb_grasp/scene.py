@@ -93,7 +93,8 @@ class Workspace:
 
     ``tcp_*`` are the gripper joint ranges (the TCP, between the pads, can reach exactly this
     box; ``tcp_z[0]`` keeps the fingertips 2 mm above the table). ``spawn_*`` is where object
-    centres are dropped (inside the camera view). ``home`` is where the gripper waits at
+    centres are dropped; after settling every centre must lie within ``settled_margin`` of that
+    box (the camera sees x in [-0.27, 0.21], y in [-0.26, 0.27] at table height). ``home`` is where the gripper waits at
     reset, outside the camera view so the first image shows the objects unoccluded.
     """
 
@@ -101,8 +102,9 @@ class Workspace:
     tcp_y: tuple[float, float] = (-0.30, 0.36)
     tcp_z: tuple[float, float] = (0.022, 0.45)
     yaw: tuple[float, float] = (-np.pi, np.pi)
-    spawn_x: tuple[float, float] = (-0.15, 0.15)
-    spawn_y: tuple[float, float] = (-0.11, 0.11)
+    spawn_x: tuple[float, float] = (-0.17, 0.12)
+    spawn_y: tuple[float, float] = (-0.17, 0.17)
+    settled_margin: float = 0.05
     home: tuple[float, float, float] = (0.0, 0.34, 0.40)
     safe_z: float = 0.36
     table_height: float = 0.0

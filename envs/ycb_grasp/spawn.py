@@ -35,7 +35,7 @@ def sample_layout(
     spawn_x: tuple[float, float],
     spawn_y: tuple[float, float],
     table_height: float,
-    tries_per_object: int = 60,
+    tries_per_object: int = 200,
 ) -> list[Placement] | None:
     """Sample non-overlapping drop poses for objects given their (V, 3) model-frame hull vertices.
 
