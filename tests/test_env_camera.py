@@ -87,3 +87,23 @@ def test_domain_randomization_changes_look_not_geometry(ycb_root):
     finally:
         plain.close()
         dr.close()
+
+
+def test_bop_layout_models_render_like_the_official_layout(ycb_root, tmp_path, monkeypatch):
+    from ycb_grasp.bop_models import write_bop_models
+
+    monkeypatch.setenv("YCB_GRASP_CACHE", str(tmp_path / "cache"))
+    names = ["004_sugar_box", "006_mustard_bottle"]
+    write_bop_models(tmp_path / "bop", names, symmetries=False, progressbar=False)
+    kw = dict(objects=names, num_objects=2, obs_mode="rgb", camera_size=(160, 120))
+    bop, ycb = YCBGraspEnv(models_root=tmp_path / "bop", **kw), YCBGraspEnv(**kw)
+    try:
+        assert [m.layout for m in bop.object_models] == ["bop", "bop"]
+        obs_b, _ = bop.reset(seed=0)
+        obs_y, _ = ycb.reset(seed=0)
+        assert np.allclose(obs_b["obj_pos"], obs_y["obj_pos"], atol=1e-5)
+        diff = np.abs(obs_b["image"].astype(int) - obs_y["image"].astype(int)).max(-1)
+        assert (diff > 8).mean() < 0.001  # same geometry, same texture mapping
+    finally:
+        bop.close()
+        ycb.close()

@@ -11,7 +11,8 @@ Every object named in the env's ``objects`` list gets a free-joint body named
 
 * one visual geom (group 1, no collisions) from the original textured mesh, placed at
   ``pos = -ObjectModel.source_offset`` so that the file's vertices land in the model frame,
-  textured with ``texture_map.png``;
+  textured with ``texture_map.png`` (BOP PLY models go through a cached OBJ copy, see
+  :mod:`ycb_grasp.visual`);
 * one collision geom per convex part from :mod:`ycb_grasp.collision` (group 3, invisible),
   with density = mass / summed part volume, so the body mass equals ``ObjectSpec.mass``
   exactly and the inertia follows the parts' geometry.
@@ -31,6 +32,7 @@ import numpy as np
 from ycb_grasp import camera as cam
 from ycb_grasp.collision import CollisionGeometry
 from ycb_grasp.objects import ObjectModel
+from ycb_grasp.visual import visual_mesh
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
 SCENE_XML = ASSETS / "scene.xml"
@@ -140,8 +142,8 @@ class SceneIndex:
 
 def _add_object(spec: mujoco.MjSpec, model: ObjectModel, geometry: CollisionGeometry, index: int) -> None:
     name = model.name
-    scale = 1e-3 if model.layout == "bop" else 1.0
-    spec.add_mesh(name=f"{name}_visual", file=str(model.mesh_path), scale=[scale] * 3)
+    mesh_file, mesh_pos = visual_mesh(model)
+    spec.add_mesh(name=f"{name}_visual", file=str(mesh_file))
     material = spec.add_material(name=f"{name}_material", specular=0.15, shininess=0.2)
     if model.texture_path is not None:
         spec.add_texture(name=f"{name}_texture", type=mujoco.mjtTexture.mjTEXTURE_2D,
@@ -151,7 +153,7 @@ def _add_object(spec: mujoco.MjSpec, model: ObjectModel, geometry: CollisionGeom
     body.add_freejoint(name=f"obj_{name}")
     body.add_geom(
         name=f"{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_visual",
-        pos=-model.source_offset, material=f"{name}_material", contype=0, conaffinity=0,
+        pos=mesh_pos, material=f"{name}_material", contype=0, conaffinity=0,
         group=GROUP_VISUAL, density=0.0,
     )
     density = model.spec.mass / geometry.volume
