@@ -101,7 +101,7 @@ def test_bop_layout_models_render_like_the_official_layout(ycb_root, tmp_path, m
         assert [m.layout for m in bop.object_models] == ["bop", "bop"]
         obs_b, _ = bop.reset(seed=0)
         obs_y, _ = ycb.reset(seed=0)
-        assert np.allclose(obs_b["obj_pos"], obs_y["obj_pos"], atol=1e-5)
+        assert np.allclose(bop.target_pose_cam(), ycb.target_pose_cam(), atol=1e-5)
         diff = np.abs(obs_b["image"].astype(int) - obs_y["image"].astype(int)).max(-1)
         assert (diff > 8).mean() < 0.001  # same geometry, same texture mapping
     finally:
