@@ -16,10 +16,11 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from ycb_grasp import __version__, download
+from ycb_grasp import __version__, download, render_dataset_cli
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     download.add_subcommand,
+    render_dataset_cli.add_subcommand,
 )
 USER_ERROR_EXIT = 2
 
