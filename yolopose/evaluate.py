@@ -25,15 +25,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
-from yolopose.bop import BopDataset
+from yolopose.bop import BopDataset, BopSample
 from yolopose.bop_results import PoseEstimate, write_bop_csv
 from yolopose.checkpoint import load
 from yolopose.inference import Detection, predict
 from yolopose.metrics import COLUMNS, PoseEvaluator, ResultsTable
 from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
-from yolopose.pnp import VARIANTS, PnPError, pose_for_variant
+from yolopose.pnp import VARIANTS, PnPError, solve_ibb_epnp
 from yolopose.run_state import resolve_model_checkpoint
 from yolopose.visualize import PosedObject, pose_overlay, save_overlay
 from yolopose.ycbv import YCBV_SYMMETRIC_IDS
@@ -92,6 +93,35 @@ def best_per_class(detections: list[Detection]) -> dict[int, Detection]:
     return best
 
 
+def variant_poses(detection: Detection | None, extents: np.ndarray, K: np.ndarray) -> dict[str, tuple]:
+    """(R, t) of every Table 3 variant for one detection; (None, None) = miss.
+
+    One EPnP solve serves both EPnP rows; a failed solve is a miss for them (the protocol's
+    counting), while the RotEst row keeps the network's pose.
+    """
+    if detection is None:
+        return {v: (None, None) for v in VARIANTS}
+    try:
+        pnp = solve_ibb_epnp(detection.keypoints, extents, K)
+        epnp = {"ibb_epnp": (pnp.R, pnp.t), "ibb_epnp_r_head_t": (pnp.R, detection.t)}
+    except PnPError:
+        epnp = {"ibb_epnp": (None, None), "ibb_epnp_r_head_t": (None, None)}
+    return {**epnp, "ibb_rotest_r_head_t": (detection.R, detection.t)}
+
+
+def _score_image(sample: BopSample, best: dict[int, Detection], objects: ObjectModels,
+                 evaluators: dict[str, PoseEvaluator]) -> float:
+    """Add every annotated object of one image to the evaluators; returns the seconds spent in EPnP."""
+    seconds = 0.0
+    for obj in sample.objects:
+        tic = time.perf_counter()
+        poses = variant_poses(best.get(obj.obj_id), objects.extents[obj.obj_id], sample.K)
+        seconds += time.perf_counter() - tic
+        for variant, pose in poses.items():
+            evaluators[variant].add(obj.obj_id, obj.R, obj.t, *pose)
+    return seconds
+
+
 def _evaluators(objects: ObjectModels, class_names: tuple[str, ...]) -> dict[str, PoseEvaluator]:
     names = {i: class_names[i - 1] for i in objects.obj_ids if i <= len(class_names)}
     return {v: PoseEvaluator(objects.points, objects.diameters, objects.symmetric_ids, names) for v in VARIANTS}
@@ -133,18 +163,17 @@ def evaluate(options: EvalOptions) -> EvalReport:
         raise ValueError(f"--batch must be >= 1, got {options.batch}")
     if options.visualize < 0:
         raise ValueError(f"--visualize must be >= 0, got {options.visualize}")
-    split_dir = Path(options.data) / options.split
-    if not split_dir.is_dir():
-        raise FileNotFoundError(f"split folder {split_dir} does not exist (--data DATASET --split NAME)")
+    if options.device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda was asked for but CUDA is not available; use --device cpu")
+    samples = list(BopDataset(options.data, options.split, targets=options.targets))
+    objects = load_object_models(models_dir_of_split(Path(options.data) / options.split), YCBV_SYMMETRIC_IDS)
     ckpt_path = resolve_model_checkpoint(options.checkpoint)
     ckpt = load(ckpt_path, device=options.device)
     model = ckpt.model
-    objects = load_object_models(models_dir_of_split(split_dir), YCBV_SYMMETRIC_IDS)
-    samples = list(BopDataset(options.data, options.split, targets=options.targets))
     if options.max_images is not None:
         samples = samples[: options.max_images]
     if not samples:
-        raise ValueError(f"{split_dir} holds no images to evaluate")
+        raise ValueError(f"{Path(options.data) / options.split} holds no images to evaluate")
     ckpt_dir = Path(ckpt_path) if Path(ckpt_path).is_dir() else Path(ckpt_path).parent
     out = Path(options.out) if options.out is not None else ckpt_dir / f"eval_{options.split}"
     out.mkdir(parents=True, exist_ok=True)
@@ -153,37 +182,22 @@ def evaluate(options: EvalOptions) -> EvalReport:
     overlays: list[Path] = []
     net_times, epnp_times, instances = [], [], 0
 
-    def run(images, Ks):
-        return predict(model, images, Ks, score_threshold=options.score_threshold)
-
-    first = samples[: options.batch]
-    run([s.load_image() for s in first], [s.K for s in first])  # warm-up, not timed
+    first = samples[: options.batch]  # warm-up batch, not timed
+    predict(model, [s.load_image() for s in first], [s.K for s in first], score_threshold=options.score_threshold)
     bar = tqdm(total=len(samples), desc="eval", unit="img", disable=not options.progress)
     for start in range(0, len(samples), options.batch):
         chunk = samples[start:start + options.batch]
         images = [s.load_image() for s in chunk]
         tic = time.perf_counter()
-        detections = run(images, [s.K for s in chunk])
+        detections = predict(model, images, [s.K for s in chunk], score_threshold=options.score_threshold)
         per_image = (time.perf_counter() - tic) / len(chunk)
         for sample, image, dets in zip(chunk, images, detections):
             net_times.append(per_image)
             best = best_per_class(dets)
             estimates += [PoseEstimate(sample.scene_id, sample.im_id, d.obj_id, d.score, d.R, d.t, per_image)
                           for d in best.values()]
-            tic = time.perf_counter()
-            for obj in sample.objects:
-                instances += 1
-                det = best.get(obj.obj_id)
-                for variant in VARIANTS:
-                    pose = (None, None)
-                    if det is not None:
-                        try:
-                            pose = pose_for_variant(variant, det.keypoints, objects.extents[obj.obj_id], sample.K,
-                                                    det.R, det.t)
-                        except PnPError:
-                            pass  # EPnP found no pose: a miss, as the protocol counts it
-                    evaluators[variant].add(obj.obj_id, obj.R, obj.t, *pose)
-            epnp_times.append(time.perf_counter() - tic)
+            instances += len(sample.objects)
+            epnp_times.append(_score_image(sample, best, objects, evaluators))
             if len(overlays) < options.visualize:
                 matched = [best[o.obj_id] for o in sample.objects if o.obj_id in best]
                 preds = [PosedObject(d.obj_id, d.R, d.t, d.keypoints) for d in matched]

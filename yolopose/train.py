@@ -33,6 +33,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from yolopose.backbone import load_backbone_weights
+from yolopose.checkpoint import load as load_model_checkpoint
 from yolopose.config import YOLOPoseConfig
 from yolopose.criterion import SetCriterion
 from yolopose.dataset import PoseDataset, collate, open_datasets
@@ -172,9 +173,7 @@ class Trainer:
             details = "; ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in changed.items())
             raise ValueError(f"--resume from {folder}: the run settings differ ({details}); "
                              "resume with the original settings so the schedule and data order stay the same")
-        from yolopose.checkpoint import load
-
-        self.model.load_state_dict(load(folder).model.state_dict())
+        self.model.load_state_dict(load_model_checkpoint(folder).model.state_dict())
         self.optimizer.load_state_dict(state.optimizer)
         # clone(): set_rng_state reads a row view's storage from its start, not from the row
         torch.set_rng_state(state.rng_cpu[self.world.rank].clone())
@@ -243,9 +242,10 @@ class Trainer:
         if main:
             self.out.mkdir(parents=True, exist_ok=True)
             self._write_run_file()
+            self._truncate_log()
         writer = SummaryWriter(str(self.out / "tensorboard"), purge_step=self.start_iteration) if main else None
         log = (self.out / "log.jsonl").open("a") if main else None
-        bar = tqdm(total=o.iters, initial=self.start_iteration, desc="train", unit="it", dynamic_ncols=True,
+        bar = tqdm(total=end, initial=self.start_iteration, desc="train", unit="it", dynamic_ncols=True,
                    disable=not (main and o.progress))
         self.model.train()
         batches = iter(self.loader())
@@ -271,6 +271,14 @@ class Trainer:
                 writer.close()
                 log.close()
         return last
+
+    def _truncate_log(self) -> None:
+        """Drop ``log.jsonl`` entries past the checkpoint being resumed (left by a crashed session)."""
+        path = self.out / "log.jsonl"
+        if path.is_file():
+            keep = [line for line in path.read_text().splitlines()
+                    if line.strip() and json.loads(line)["iteration"] <= self.start_iteration]
+            path.write_text("".join(line + "\n" for line in keep))
 
     def _log(self, writer: SummaryWriter, log, iteration: int, terms: dict[str, float], images_per_s: float) -> None:
         lrs = {f"lr/group{i}": g["lr"] for i, g in enumerate(self.optimizer.param_groups)}
