@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,10 +19,12 @@ from safetensors.torch import load_file
 
 from bop_synth import write_tiny_bop
 from yolopose.augment import AugmentConfig, PhotometricAugment
+from yolopose.checkpoint import load
 from yolopose.cli import load_config, main
 from yolopose.dataset import collate, open_datasets
 from yolopose.keypoints import ibb_keypoints_3d, project
-from yolopose.run_state import latest_checkpoint, load_train_state, save_checkpoint
+from yolopose.run_state import (LATEST, checkpoint_name, checkpoints_dir, latest_checkpoint, load_train_state,
+                                save_checkpoint)
 from yolopose.sampling import DrawSampler
 from yolopose.model import YOLOPose
 from yolopose.train import TrainOptions, lr_factor, param_groups
@@ -115,8 +118,6 @@ def test_dataset_items_match_the_annotations(tiny):
 
 
 def test_dataset_refuses_objects_without_models(tiny, tmp_path):
-    import shutil
-
     root = tmp_path / "partial"
     shutil.copytree(tiny, root)
     info_path = root / "models" / "models_info.json"
@@ -199,14 +200,10 @@ def test_resume_refuses_other_settings_and_fresh_runs_refuse_old_folders(tiny, t
 
 
 def test_interrupted_checkpoint_write_leaves_the_previous_one(trained, tmp_path):
-    import shutil
-
     run = tmp_path / "copy"
     shutil.copytree(trained, run)
     (run / "checkpoints" / ".tmp_iter_0000012_999").mkdir()  # what a crash mid-write leaves
     assert latest_checkpoint(run).name == "iter_0000008"
-    from yolopose.checkpoint import load
-
     ckpt = load(latest_checkpoint(run))
     state = load_train_state(latest_checkpoint(run))
     with pytest.raises(FileExistsError, match="already exists"):
@@ -229,8 +226,11 @@ def test_torchrun_two_process_gloo_training_resumes_exactly(tiny, tmp_path):
     assert state.iteration == 2 and state.rng_cpu.shape[0] == 2
     assert not torch.equal(state.rng_cpu[0], state.rng_cpu[1])  # each rank has its own dropout stream
     assert len(_log(tmp_path / "straight")) == 2
-    _torchrun(tiny, tmp_path / "split", "--stop-at", "1")
-    _torchrun(tiny, tmp_path / "split", "--resume")  # every rank restores its own RNG state
+    split = tmp_path / "split"  # the straight run as a crash after iteration 1 would have left it
+    shutil.copytree(tmp_path / "straight", split)
+    shutil.rmtree(checkpoints_dir(split) / checkpoint_name(2))
+    (checkpoints_dir(split) / LATEST).write_text(checkpoint_name(1) + "\n")
+    _torchrun(tiny, split, "--resume")  # every rank restores its own RNG state
     a, b = _weights(tmp_path / "straight"), _weights(tmp_path / "split")
     for k in a:
         torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-7, msg=k)
