@@ -212,6 +212,10 @@ def build_model(
     ws = workspace or Workspace()
     w, h = cam.validate_size(camera_size)
 
+    if not SCENE_XML.is_file():
+        raise FileNotFoundError(
+            f"the project's MJCF assets are missing ({SCENE_XML}); install ycb-grasp from its source "
+            "tree (`pip install -e .`) so that assets/ sits next to envs/")
     spec = mujoco.MjSpec.from_file(str(SCENE_XML))
     _configure_gripper(spec, ws)
     _add_table_materials(spec)
