@@ -216,7 +216,7 @@ class RenderReport:
     def summary(self) -> str:
         i, n = self.shard
         skipped = f", {self.images_skipped} already there" if self.images_skipped else ""
-        return (f"shard {i}/{n}: rendered {self.images_rendered} images in {self.scenes_rendered} scenes "
+        return (f"shard {i}/{n}: rendered {self.images_rendered} images in {self.scenes_rendered} scene(s) "
                 f"to {self.split_dir}{skipped} in {self.seconds:.1f} s: {self.images_per_s:.2f} images/s "
                 f"(setup {self.setup_seconds:.1f} s)")
 
