@@ -43,6 +43,16 @@ Success
 The target is lifted >= 0.10 m above its resting height (body origin z after settling) while
 grasped (both pads touch it, no other object touches the gripper), continuously for 1.0 s of
 simulated time (checked at every control step). The episode then terminates.
+
+Helpers for scripted policies and data generation (on ``env.unwrapped``)
+-----------------------------------------------------------------------
+``K``, ``T_world_cam``, ``T_cam_world``, ``table_height``, ``workspace``, ``control_dt``;
+``models`` (obj_id -> ObjectModel of the spawned objects), ``target_obj_id``,
+``target_pose_cam()`` / ``object_pose_cam(i)`` / ``object_pose_world(i)`` (4x4),
+``gripper_state()``, ``is_grasped()``, ``target_lift()``; ``action_towards(pos, yaw, opening)``
+(the ee_delta action that drives the servo targets towards a TCP pose at full speed) and
+``grasp_action(x, y, yaw, height)`` (metric grasp -> normalised grasp-mode action);
+``render_camera()``, ``render_depth()``, ``segmentation()`` (per-pixel obj_id).
 """
 
 from __future__ import annotations
