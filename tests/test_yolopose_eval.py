@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from bop_synth import write_tiny_bop
+from yolopose_data import NETWORK_OVERRIDES, OBJ_IDS, tiny_dataset
 from yolopose import evaluate as evaluate_module
 from yolopose.bop import BopDataset
 from yolopose.bop_results import HEADER, PoseEstimate, read_bop_csv, write_bop_csv
@@ -24,12 +24,11 @@ from yolopose.model import YOLOPose
 from yolopose.object_models import load_object_models
 from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
 
-OBJ_IDS = [2, 5, 13]
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory, ycb_root) -> Path:
-    return write_tiny_bop(tmp_path_factory.mktemp("bop") / "tiny", OBJ_IDS, test_images=(2, 3))
+    return tiny_dataset(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +39,7 @@ def objects(tiny):
 @pytest.fixture(scope="module")
 def checkpoint(tiny, objects, tmp_path_factory) -> Path:
     """An untrained small network saved as a checkpoint (eval mechanics do not need accuracy)."""
-    config = load_config("small", ["image_size=[64,96]"])
+    config = load_config("small", NETWORK_OVERRIDES)
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "untrained"
     save(path, YOLOPose(config, YCBV_CLASS_NAMES), config, YCBV_CLASS_NAMES, objects.models_hash)
@@ -62,12 +61,12 @@ def test_eval_writes_table_json_markdown_and_bop_csv_in_mm(tiny, checkpoint, tmp
     report = json.loads((out / "results.json").read_text())
     samples = list(BopDataset(tiny, "test"))
     assert report["images"] == len(samples) == 6
-    assert [c["obj_id"] for c in report["table1"]["classes"]] == OBJ_IDS
+    assert [c["obj_id"] for c in report["table1"]["classes"]] == list(OBJ_IDS)
     assert sum(c["count"] for c in report["table1"]["classes"]) == report["instances"] == sum(len(s.objects) for s in samples)
     assert set(report["table3"]) == set(VARIANT_LABELS.values())
     assert report["inference_time_s"] > 0 and report["models_hash_matches"] is True
 
-    csv_path = out / "yolopose_tiny-test.csv"
+    csv_path = out / f"yolopose_{tiny.name}-test.csv"
     with csv_path.open() as f:
         assert f.readline().strip() == ",".join(HEADER)
     rows = _csv_rows(csv_path)
@@ -88,7 +87,7 @@ def test_eval_writes_table_json_markdown_and_bop_csv_in_mm(tiny, checkpoint, tmp
     pngs = sorted((out / "vis").glob("*.png"))
     assert len(pngs) == 2
     image = cv2.imread(str(pngs[0]))
-    assert image.shape == (96, 256, 3)  # keypoints panel | contours panel
+    assert image.shape == (72, 192, 3)  # keypoints panel | contours panel
 
 
 def _oracle(samples, objects, drop: tuple[int, int, int] | None = None):

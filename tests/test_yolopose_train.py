@@ -1,6 +1,7 @@
 """yolopose train: data order, augmentation, dataset items, loss falls, exact resume, torchrun.
 
-Runs the ``small`` preset at a 64 x 96 input on a tiny projected BOP set (tests/bop_synth.py).
+Runs the ``small`` preset at a 72 x 96 input on a tiny BOP set rendered by the environment
+(tests/yolopose_data.py).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from bop_synth import write_tiny_bop
+from yolopose_data import NETWORK_OVERRIDES, OBJ_IDS, tiny_dataset
 from yolopose.augment import AugmentConfig, PhotometricAugment
 from yolopose.checkpoint import load
 from yolopose.cli import load_config, main
@@ -30,13 +31,12 @@ from yolopose.model import YOLOPose
 from yolopose.train import TrainOptions, lr_factor, param_groups
 
 REPO = Path(__file__).resolve().parents[1]
-OBJ_IDS = [2, 5, 13]  # cracker box, mustard bottle, bowl (symmetric: exercises SLoss)
-OVERRIDES = ["image_size=[64,96]"]
+OVERRIDES = NETWORK_OVERRIDES
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory, ycb_root) -> Path:
-    return write_tiny_bop(tmp_path_factory.mktemp("bop") / "tiny", OBJ_IDS)
+    return tiny_dataset(tmp_path_factory)
 
 
 def _train_args(data: Path, out: Path, iters: int, *extra: str) -> list[str]:
@@ -98,11 +98,12 @@ def test_photometric_augment_is_seeded_and_changes_only_colours():
 def test_dataset_items_match_the_annotations(tiny):
     config = load_config("small", OVERRIDES)
     ds = open_datasets([tiny / "train"], config, augment=True)
-    assert len(ds) == 8 and ds.objects.obj_ids == OBJ_IDS
+    assert len(ds) == 8 and ds.objects.obj_ids == list(OBJ_IDS)
     assert ds.class_names[12] == "024_bowl" and ds.objects.symmetric_ids >= {13}
-    image, target, meta = ds[0]
-    assert image.shape == (3, 64, 96) and image.dtype == torch.float32
-    sample = ds.samples[0]
+    index = next(i for i, s in enumerate(ds.samples) if s.objects)
+    image, target, meta = ds[index]
+    assert image.shape == (3, 72, 96) and image.dtype == torch.float32
+    sample = ds.samples[index]
     o = sample.objects[0]
     H, W = meta["image_hw"]
     expected = project(ibb_keypoints_3d(ds.objects.extents[o.obj_id]), o.R, o.t, sample.K) / [W, H]
@@ -110,11 +111,11 @@ def test_dataset_items_match_the_annotations(tiny):
     assert target["labels"].tolist() == [x.obj_id - 1 for x in sample.objects]
     x, y, w, h = o.bbox_visib
     np.testing.assert_allclose(target["boxes"][0].numpy(), [(x + w / 2) / W, (y + h / 2) / H, w / W, h / H], atol=1e-6)
-    same, other = ds[(0, 11)][0], ds[(0, 12)][0]
-    assert torch.equal(same, ds[(0, 11)][0]) and not torch.equal(same, other)
+    same, other = ds[(index, 11)][0], ds[(index, 12)][0]
+    assert torch.equal(same, ds[(index, 11)][0]) and not torch.equal(same, other)
     assert not torch.equal(same, image)  # keyed access augments, plain index does not
     images, targets, metas = collate([ds[0], ds[1]])
-    assert images.shape == (2, 3, 64, 96) and len(targets) == 2 and len(metas) == 2
+    assert images.shape == (2, 3, 72, 96) and len(targets) == 2 and len(metas) == 2
 
 
 def test_dataset_refuses_objects_without_models(tiny, tmp_path):
