@@ -1,0 +1,50 @@
+"""``ycb-grasp demo``: the command line of :mod:`ycb_grasp.demo`.
+
+Kept apart from that module so that ``ycb-grasp --help`` does not import MuJoCo.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``ycb-grasp demo``."""
+    p = subparsers.add_parser(
+        "demo", help="grasp a few objects from ground-truth poses and save the camera frames",
+        description="Runs seeded grasp-mode episodes: a top-down grasp of the target planned from its "
+                    "ground-truth pose, executed in one step (approach, close, lift 0.2 m, hold 1 s). Saves "
+                    "the camera view before and after each grasp (PNG) and demo.gif, and prints the success "
+                    "of each episode.",
+    )
+    p.add_argument("--episodes", type=int, default=3, metavar="N", help="number of episodes (default: 3)")
+    p.add_argument("--out", type=Path, default=Path("ycb_grasp_demo"), metavar="DIR",
+                   help="folder for the PNGs and demo.gif (default: ./ycb_grasp_demo)")
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
+                   help="object names, short names or obj_ids the scenes draw from (default: all 21)")
+    p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
+                   help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode (default: 0)")
+    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
+                   help="image size in pixels (default: 640 480)")
+    p.add_argument("--render-quality", choices=("fast", "realistic"), default="realistic",
+                   help="render preset of the saved frames (default: realistic)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(handler=_run_cli)
+
+
+def _run_cli(args: argparse.Namespace) -> int:
+    from ycb_grasp.demo import run_demo
+
+    objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None
+    results = run_demo(args.out, episodes=args.episodes, objects=objects,
+                       num_objects=tuple(args.num_objects) if args.num_objects else None, seed=args.seed,
+                       camera_size=tuple(args.camera_size), render_settings=args.render_quality,
+                       progressbar=not args.no_progress)
+    for k, r in enumerate(results):
+        print(f"episode {k} (seed {r.seed}): target {r.target} among {len(r.objects)} objects: "
+              f"{'success' if r.success else 'failure'}, lifted {r.lift * 100:.1f} cm")
+    n_ok = sum(r.success for r in results)
+    print(f"success {n_ok}/{len(results)}; frames in {args.out} (demo.gif, episode_*_before/after.png)")
+    return 0

@@ -1,0 +1,56 @@
+"""``ycb-grasp bench`` and ``ycb-grasp demo`` end to end, with tiny settings."""
+
+import math
+
+import numpy as np
+from PIL import Image
+
+from ycb_grasp.cli import USER_ERROR_EXIT, main
+
+BENCH_ROWS = ["physics steps/s", "env steps/s (state obs)", "reset ms (median)", "env steps/s (rgb obs 160x120)",
+              "render ms/frame (fast)", "render ms/frame (realistic)"]
+
+
+def _table_rows(text):
+    """{measurement: cells} of the Markdown table's body rows."""
+    lines = [ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith("| measurement")]
+    return {cells[0]: cells[1:] for cells in ([c.strip() for c in ln.strip("|").split("|")] for ln in lines)}
+
+
+def test_bench_prints_and_writes_the_table(ycb_root, tmp_path, capsys):
+    out = tmp_path / "results" / "speed.md"
+    rc = main(["bench", "--episodes", "1", "--steps", "2", "--frames", "2", "--objects", "061_foam_brick",
+               "004_sugar_box", "--camera-size", "160", "120", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    text = out.read_text()
+    assert text in capsys.readouterr().out
+    rows = _table_rows(text)
+    assert list(rows) == BENCH_ROWS
+    for name, (env, bare, ratio, load) in rows.items():
+        env_value, bare_value = float(env.split()[0]), float(bare.split()[0])
+        assert env_value > 0 and bare_value > 0, name
+        assert math.isfinite(float(ratio)) and float(ratio) > 0, name
+        assert float(load) >= 0, name
+    assert "Load average (1/5/15 min)" in text and "`realistic` costs" in text
+
+
+def test_bench_rejects_bad_settings(ycb_root, capsys):
+    assert main(["bench", "--frames", "0", "--no-progress"]) == USER_ERROR_EXIT
+    assert "frames must be >= 1" in capsys.readouterr().err
+
+
+def test_demo_writes_frames_and_reports_success(ycb_root, tmp_path, capsys):
+    rc = main(["demo", "--episodes", "1", "--objects", "061_foam_brick", "--num-objects", "1", "1",
+               "--camera-size", "160", "120", "--render-quality", "fast", "--out", str(tmp_path), "--no-progress"])
+    assert rc == 0
+    stdout = capsys.readouterr().out
+    assert "episode 0 (seed 0): target 061_foam_brick among 1 objects: success" in stdout
+    assert "success 1/1" in stdout
+    frames = []
+    for name in ("episode_00_before.png", "episode_00_after.png"):
+        with Image.open(tmp_path / name) as im:
+            assert im.size == (160, 120) and im.mode == "RGB"
+            frames.append(np.asarray(im))
+    assert np.abs(frames[0].astype(int) - frames[1]).max() > 50  # the brick was lifted off the table
+    with Image.open(tmp_path / "demo.gif") as gif:
+        assert gif.n_frames == 2
