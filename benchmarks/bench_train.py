@@ -2,9 +2,10 @@
 
 Runs :class:`yolopose.train.Trainer` (the loop of ``yolopose train``: DataLoader with workers and
 photometric augmentation, forward, Hungarian loss, backward, clipping, AdamW) for ``--warmup``
-untimed and ``--iters`` timed iterations and reports images per second, and how much of an
-iteration went to waiting for data and to the optimisation step. Writes a Markdown table to
-``benchmarks/results/train_throughput.md``.
+untimed and ``--iters`` timed iterations and reports images per second (from the mean and from
+the fastest iteration, the better estimate on a machine shared with other jobs), and how much
+of an iteration went to waiting for data and to the optimisation step. Writes a Markdown table
+to ``benchmarks/results/train_throughput.md`` with the load average before and after.
 
     python benchmarks/bench_train.py --data data/ycbv_synth/train_pbr --config small --batch 8
 """
@@ -12,7 +13,9 @@ iteration went to waiting for data and to the optimisation step. Writes a Markdo
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -47,36 +50,37 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     config = load_config(args.config, args.overrides)
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         options = TrainOptions(data=args.data, out=Path(tmp), config=config, iters=args.warmup + args.iters,
                                batch=args.batch, workers=args.workers, device=args.device, progress=False)
         trainer = Trainer(options, init_world(args.device))
         trainer.model.train()
         batches = iter(trainer.loader())
-        split = {"data": 0.0, "step": 0.0}
+        data_s, step_s = [], []
         for iteration in range(args.warmup + args.iters):
-            if iteration == args.warmup:
-                start = time.perf_counter()
-                split = {"data": 0.0, "step": 0.0}
             tic = time.perf_counter()
             images, targets, _ = next(batches)
             toc = time.perf_counter()
             trainer.step(iteration, images, targets)
             if args.device == "cuda":
                 torch.cuda.synchronize()
-            split["data"] += toc - tic
-            split["step"] += time.perf_counter() - toc
-        elapsed = time.perf_counter() - start
-    rate = args.batch * args.iters / elapsed
+            data_s.append(toc - tic)
+            step_s.append(time.perf_counter() - toc)
+    data_s, step_s = data_s[args.warmup:], step_s[args.warmup:]
+    per_iter = [d + s for d, s in zip(data_s, step_s)]
     H, W = config.image_size
     lines = [
-        "| Preset | Input (H x W) | Batch | Workers | Images/s | s/iteration | data wait s/it | step s/it |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
-        f"| {args.config} | {H} x {W} | {args.batch} | {args.workers} | {rate:.2f} | {elapsed / args.iters:.2f} | "
-        f"{split['data'] / args.iters:.2f} | {split['step'] / args.iters:.2f} |",
+        "| Preset | Input (H x W) | Batch | Workers | Images/s (mean) | Images/s (fastest it.) | s/iteration "
+        "| data wait s/it | step s/it |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        f"| {args.config} | {H} x {W} | {args.batch} | {args.workers} | {args.batch / statistics.mean(per_iter):.2f} "
+        f"| {args.batch / min(per_iter):.2f} | {statistics.mean(per_iter):.2f} | {statistics.mean(data_s):.2f} "
+        f"| {statistics.mean(step_s):.2f} |",
         "",
-        f"Machine: {cpu_name()}, {args.threads} torch threads, device {args.device}; "
-        f"{args.iters} timed iterations after {args.warmup} warm-up.",
+        f"Machine: {cpu_name()}, {args.threads} torch threads, device {args.device}, torch {torch.__version__}; "
+        f"{args.iters} timed iterations after {args.warmup} warm-up. 1-min load average before / after: "
+        f"{load_before:.1f} / {os.getloadavg()[0]:.1f} (other jobs on the machine slow every number).",
     ]
     text = "\n".join(lines) + "\n"
     print(text)

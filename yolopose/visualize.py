@@ -87,6 +87,7 @@ def pose_overlay(image: np.ndarray, K: np.ndarray, predictions: Sequence[PosedOb
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image must be uint8 (H, W, 3) RGB, got {image.dtype} {image.shape}")
     hw = image.shape[:2]
+    thickness = max(1, round(min(hw) / 240))  # 2 px at 640 x 480
     left, right = image.copy(), image.copy()
     for p in predictions:
         if p.keypoints is not None:
@@ -95,7 +96,7 @@ def pose_overlay(image: np.ndarray, K: np.ndarray, predictions: Sequence[PosedOb
         for o in objects:
             if o.obj_id not in meshes:
                 raise KeyError(f"no mesh for obj_id {o.obj_id}; known: {sorted(meshes)}")
-            draw_contour(right, silhouette(meshes[o.obj_id], o.R, o.t, K, hw), colour)
+            draw_contour(right, silhouette(meshes[o.obj_id], o.R, o.t, K, hw), colour, thickness)
     return np.concatenate([left, right], axis=1)
 
 
