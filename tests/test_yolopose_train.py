@@ -136,8 +136,10 @@ def test_schedule_drops_lr_tenfold_at_81_percent_and_backbone_gets_its_own_lr(tm
     assert options.lr_drop_iteration == 271_000
     assert lr_factor(options, 270_999) == 1.0 and lr_factor(options, 271_000) == pytest.approx(0.1)
     model = YOLOPose(options.config)
+    assert [g["lr"] for g in param_groups(model, options)] == [2e-4, 2e-4]  # backbone from scratch
+    options.backbone_weights = tmp_path / "resnet18.pth"
     groups = param_groups(model, options)
-    assert [g["lr"] for g in groups] == [2e-4, 1e-5]
+    assert [g["lr"] for g in groups] == [2e-4, 1e-5]  # pretrained backbone: DETR's 1e-5
     trainable = {n: id(p) for n, p in model.named_parameters() if p.requires_grad}
     backbone = {i for n, i in trainable.items() if n.startswith("backbone.")}
     assert backbone and {id(p) for p in groups[1]["params"]} == backbone

@@ -54,7 +54,8 @@ def _add_train(sub) -> None:
     p.add_argument("--iters", type=int, default=10_000, help="total iterations of the schedule")
     p.add_argument("--batch", type=int, default=8, help="images per process and iteration")
     p.add_argument("--lr", type=float, default=2e-4)
-    p.add_argument("--lr-backbone", type=float, default=1e-5)
+    p.add_argument("--lr-backbone", type=float, default=None,
+                   help="backbone lr (default: 1e-5 as DETR with --backbone-weights, else --lr)")
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--lr-drop", type=float, default=271 / 335, help="fraction of --iters after which lr drops 10x")
     p.add_argument("--clip", type=float, default=0.1, help="gradient clipping max-norm")

@@ -2,9 +2,11 @@
 
 Schedule (paper, Sec. Hyperparameters; DETR for what the paper leaves open):
 
-* AdamW, lr 2e-4 for the transformer and heads, 1e-5 for the backbone (DETR), weight decay
-  1e-4 (DETR); the learning rate drops 10x after ``lr_drop_fraction`` of the iterations
-  (paper: 271K of 335K, 0.809);
+* AdamW, lr 2e-4 for the transformer and heads, weight decay 1e-4 (DETR); the backbone
+  trains at 1e-5 (DETR) when it starts from pretrained weights (``--backbone-weights``) and at
+  the main lr when it starts from scratch, where 1e-5 would leave it nearly untrained;
+* the learning rate drops 10x after ``lr_drop_fraction`` of the iterations (paper: 271K of
+  335K, 0.809);
 * gradient clipping at max-norm 0.1;
 * batch 32 in the paper: ``--batch`` is per process, so 8 processes x 4 reproduce it.
 
@@ -43,6 +45,7 @@ from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, 
 from yolopose.sampling import DrawSampler
 
 PAPER_LR_DROP = 271_000 / 335_000
+PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
                 "loss_rotation", "loss_translation")
 
@@ -56,6 +59,7 @@ class TrainOptions:
         out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``).
         iters: total iterations of the schedule.
         batch: images per process and iteration.
+        lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
         stop_at: end this session after this iteration (checkpointed); the schedule stays
             that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
         keep_checkpoints: newest checkpoints kept on disk.
@@ -68,7 +72,7 @@ class TrainOptions:
     iters: int = 10_000
     batch: int = 8
     lr: float = 2e-4
-    lr_backbone: float = 1e-5
+    lr_backbone: float | None = None
     weight_decay: float = 1e-4
     lr_drop_fraction: float = PAPER_LR_DROP
     clip_max_norm: float = 0.1
@@ -96,13 +100,20 @@ class TrainOptions:
             raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
 
     @property
+    def backbone_lr(self) -> float:
+        """The backbone's learning rate after resolving the ``lr_backbone=None`` default."""
+        if self.lr_backbone is not None:
+            return self.lr_backbone
+        return PRETRAINED_BACKBONE_LR if self.backbone_weights is not None else self.lr
+
+    @property
     def lr_drop_iteration(self) -> int:
         """First iteration (0-based) trained with the dropped learning rate."""
         return round(self.lr_drop_fraction * self.iters)
 
     def resume_key(self) -> dict:
         """The settings a resumed run must share with the original one."""
-        return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.lr_backbone,
+        return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
                 "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
@@ -114,11 +125,11 @@ def lr_factor(options: TrainOptions, iteration: int) -> float:
 
 
 def param_groups(model: YOLOPose, options: TrainOptions) -> list[dict]:
-    """Backbone parameters at ``lr_backbone``, the rest at ``lr`` (DETR); frozen ones left out."""
+    """Backbone parameters at ``options.backbone_lr``, the rest at ``lr`` (DETR); frozen ones left out."""
     backbone = [p for n, p in model.named_parameters() if n.startswith("backbone.") and p.requires_grad]
     rest = [p for n, p in model.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
     return [{"params": rest, "lr": options.lr, "base_lr": options.lr},
-            {"params": backbone, "lr": options.lr_backbone, "base_lr": options.lr_backbone}]
+            {"params": backbone, "lr": options.backbone_lr, "base_lr": options.backbone_lr}]
 
 
 def _float_outputs(outputs: dict) -> dict:
