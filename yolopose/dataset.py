@@ -28,9 +28,9 @@ import torch
 from torch.utils.data import Dataset
 
 from yolopose.augment import PhotometricAugment
+from yolopose.bop import BopDataset, BopSample
 from yolopose.config import YOLOPoseConfig
 from yolopose.inference import preprocess
-from yolopose.bop import BopDataset, BopSample
 from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.targets import build_target
 from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
@@ -50,6 +50,8 @@ class PoseDataset(Dataset):
         objects: the object models (metres) every annotated object must have.
         config: network config (``image_size``, ``num_classes``).
         augment: photometric augmentation for keyed ``(index, seed)`` access, or None.
+
+    ``class_names`` (obj_id order) are the YCB-V names for the 21-class config, else ``obj_NNNNNN``.
     """
 
     def __init__(self, samples: Sequence[BopSample], objects: ObjectModels, config: YOLOPoseConfig,
