@@ -20,15 +20,17 @@ from safetensors.torch import load_file
 
 from yolopose_data import NETWORK_OVERRIDES, OBJ_IDS, tiny_dataset
 from yolopose.augment import AugmentConfig, PhotometricAugment
+from yolopose.backbone import ResNet
 from yolopose.checkpoint import load
 from yolopose.cli import load_config, main
 from yolopose.dataset import collate, open_datasets
+from yolopose.distributed import init_world
 from yolopose.keypoints import ibb_keypoints_3d, project
 from yolopose.run_state import (LATEST, checkpoint_name, checkpoints_dir, latest_checkpoint, load_train_state,
                                 save_checkpoint)
 from yolopose.sampling import DrawSampler
 from yolopose.model import YOLOPose
-from yolopose.train import TrainOptions, lr_factor, param_groups
+from yolopose.train import Trainer, TrainOptions, lr_factor, param_groups
 
 REPO = Path(__file__).resolve().parents[1]
 OVERRIDES = NETWORK_OVERRIDES
@@ -144,6 +146,19 @@ def test_schedule_drops_lr_tenfold_at_81_percent_and_backbone_gets_its_own_lr(tm
     backbone = {i for n, i in trainable.items() if n.startswith("backbone.")}
     assert backbone and {id(p) for p in groups[1]["params"]} == backbone
     assert {id(p) for p in groups[0]["params"]} == set(trainable.values()) - backbone
+
+
+def test_backbone_weights_are_loaded_and_get_the_pretrained_lr(tiny, tmp_path):
+    config = load_config("small", OVERRIDES)
+    torch.manual_seed(123)
+    source = ResNet(config.backbone, config.backbone_norm).state_dict()
+    weights = tmp_path / "resnet18.pth"
+    torch.save({**source, "fc.weight": torch.zeros(1000, 512), "fc.bias": torch.zeros(1000)}, weights)
+    options = TrainOptions(data=[tiny / "train"], out=tmp_path / "run", config=config, backbone_weights=weights)
+    trainer = Trainer(options, init_world("cpu"))
+    for k, v in source.items():
+        torch.testing.assert_close(trainer.model.backbone.state_dict()[k], v, msg=k)
+    assert [g["lr"] for g in trainer.optimizer.param_groups] == [2e-4, 1e-5]
 
 
 def test_config_overrides_are_validated():
