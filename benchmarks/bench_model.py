@@ -1,16 +1,22 @@
 """YOLOPose forward latency and FLOPs per camera frame on this CPU, eager PyTorch and onnxruntime.
 
-For each preset it times batch-1 inference (median and min of ``--repeats`` after warm-up) of
+For each preset it times batch-1 inference of
 
 * the 640x480 camera frame resized to the preset's input size (the deployed path; for
   ``paper`` this is 640x480 itself), network only and end to end with ``predict()``
   (resize, normalise, network, decoding);
 * the raw 640x480 frame fed to the network without resizing (``small`` only, for comparison).
 
+Two measures per runtime:
+
+* wall time with ``--threads`` threads (median and min of ``--repeats`` after 3 warm-up runs);
+  other jobs on the machine inflate it, badly so for PyTorch's spinning OpenMP threads;
+* CPU time of the process with ONE thread (``time.process_time``), which other jobs
+  barely affect: the compute cost itself. Two idle cores give about this / 1.7-1.9.
+
 It also measures the machine's fp32 matmul throughput (square 1024 and 2048 matmuls) in the same
-run, so that latencies can be compared across machines, and counts FLOPs with
-``torch.utils.flop_counter.FlopCounterMode``. Prints a Markdown table and writes it to
-``benchmarks/results/model_latency.md``.
+run and counts FLOPs with ``torch.utils.flop_counter.FlopCounterMode``. Prints a Markdown table
+and writes it to ``benchmarks/results/model_latency.md``.
 
     python benchmarks/bench_model.py            # 2 threads, 20 repeats
 """
@@ -39,15 +45,15 @@ K_CAMERA = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.
 RESULTS = Path(__file__).resolve().parent / "results" / "model_latency.md"
 
 
-def time_ms(fn, repeats: int, warmup: int = 3) -> tuple[float, float]:
-    """(median, min) wall time of ``fn()`` in ms over ``repeats`` runs after ``warmup`` runs."""
+def time_ms(fn, repeats: int, clock=time.perf_counter, warmup: int = 3) -> tuple[float, float]:
+    """(median, min) of ``clock`` time spent in ``fn()``, in ms, over ``repeats`` runs after ``warmup`` runs."""
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return 1000.0 * statistics.median(times), 1000.0 * min(times)
 
 
@@ -73,17 +79,46 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int, tmp: Path, end_to_end: bool) -> dict:
+def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int, onnx_path: Path, end_to_end: bool) -> dict:
     x = torch.randn(1, 3, *hw)
+    export_onnx(model, onnx_path, image_hw=hw)
+    row = {"input": f"{hw[1]}x{hw[0]}", "gflops": count_gflops(model, x), "predict": None}
+    session = OnnxYOLOPose(onnx_path, num_threads=threads)
     with torch.no_grad():
-        eager = time_ms(lambda: model(x), repeats)
-    session = OnnxYOLOPose(export_onnx(model, tmp / f"{hw[0]}x{hw[1]}.onnx", image_hw=hw), num_threads=threads)
-    onnx = time_ms(lambda: session(x.numpy()), repeats)
-    row = {"input": f"{hw[1]}x{hw[0]}", "gflops": count_gflops(model, x), "eager_ms": eager, "onnx_ms": onnx, "predict_ms": None}
-    if end_to_end:
-        frame = np.random.default_rng(0).integers(0, 256, (*CAMERA_HW, 3), dtype=np.uint8)
-        row["predict_ms"] = time_ms(lambda: model.predict(frame, K_CAMERA), repeats)
+        row["eager"] = time_ms(lambda: model(x), repeats)
+        row["onnx"] = time_ms(lambda: session(x.numpy()), repeats)
+        if end_to_end:
+            frame = np.random.default_rng(0).integers(0, 256, (*CAMERA_HW, 3), dtype=np.uint8)
+            row["predict"] = time_ms(lambda: model.predict(frame, K_CAMERA), repeats)
+        torch.set_num_threads(1)
+        session1 = OnnxYOLOPose(onnx_path, num_threads=1)
+        row["eager_cpu1"] = time_ms(lambda: model(x), repeats, clock=time.process_time)[0]
+        row["onnx_cpu1"] = time_ms(lambda: session1(x.numpy()), repeats, clock=time.process_time)[0]
+        torch.set_num_threads(threads)
     return row
+
+
+def markdown(rows: list[dict], args, gflops_mm: dict, loads: tuple[float, float]) -> str:
+    def fmt(t: tuple[float, float] | None) -> str:
+        return "-" if t is None else f"{t[0]:.0f} ({t[1]:.0f})"
+
+    lines = [
+        f"Machine: {cpu_name()}, 2-core CPU, no GPU; torch {torch.__version__}, onnxruntime {ort.__version__}; batch 1.",
+        f"fp32 matmul in the same run ({args.threads} threads): 1024^3 {gflops_mm[1024]:.0f} GFLOP/s, 2048^3 {gflops_mm[2048]:.0f} GFLOP/s.",
+        f"1-min load average before / after: {loads[0]:.1f} / {loads[1]:.1f} (other jobs share the cores and inflate wall times).",
+        "",
+        f"Wall: median (min) ms of {args.repeats} runs with {args.threads} threads (torch.set_num_threads, onnxruntime intra-op).",
+        "CPU 1 thr: median CPU time (ms) of the process running with one thread; robust to other jobs.",
+        "",
+        "| preset | case | net input (WxH) | GFLOPs | eager wall | eager CPU 1 thr | onnxruntime wall | onnxruntime CPU 1 thr | predict() wall, eager |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['preset']} | {r['what']} | {r['input']} | {r['gflops']:.1f} | {fmt(r['eager'])} | {r['eager_cpu1']:.0f} "
+            f"| {fmt(r['onnx'])} | {r['onnx_cpu1']:.0f} | {fmt(r['predict'])} |"
+        )
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -95,38 +130,20 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    load_before = os.getloadavg()
+    load_before = os.getloadavg()[0]
     gflops_mm = {n: matmul_gflops(n) for n in (1024, 2048)}
     cases = []
     for preset in args.presets:
-        cfg = get_config(preset)
-        cases.append((preset, tuple(cfg.image_size), "640x480 frame resized to the preset input", True))
-        if tuple(cfg.image_size) != CAMERA_HW:
+        hw = tuple(get_config(preset).image_size)
+        cases.append((preset, hw, "640x480 frame resized to the preset input", True))
+        if hw != CAMERA_HW:
             cases.append((preset, CAMERA_HW, "raw 640x480 frame, not resized", False))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for preset, hw, what, e2e in tqdm(cases, desc="benchmark"):
+        for i, (preset, hw, what, e2e) in enumerate(tqdm(cases, desc="benchmark")):
             model = YOLOPose(get_config(preset)).eval()
-            rows.append({"preset": preset, "what": what, **bench_case(model, hw, args.repeats, args.threads, Path(tmp), e2e)})
-    load_after = os.getloadavg()
-
-    lines = [
-        f"Machine: {cpu_name()}, {args.threads} threads (torch.set_num_threads({args.threads}); onnxruntime intra-op {args.threads}), no GPU.",
-        f"torch {torch.__version__}, onnxruntime {ort.__version__}; batch 1, median of {args.repeats} after 3 warm-up runs.",
-        f"fp32 matmul in the same run: 1024^3 {gflops_mm[1024]:.0f} GFLOP/s, 2048^3 {gflops_mm[2048]:.0f} GFLOP/s.",
-        f"1-min load average before / after: {load_before[0]:.1f} / {load_after[0]:.1f} (other jobs on the machine slow every number).",
-        "",
-        "Latencies are median (min) in ms; the min is the better estimate for an otherwise idle machine.",
-        "",
-        "| preset | case | network input (WxH) | GFLOPs | eager PyTorch | onnxruntime | predict() end to end (eager) |",
-        "| --- | --- | --- | ---: | ---: | ---: | ---: |",
-    ]
-    def fmt(t: tuple[float, float] | None) -> str:
-        return "-" if t is None else f"{t[0]:.1f} ({t[1]:.1f})"
-
-    for r in rows:
-        lines.append(f"| {r['preset']} | {r['what']} | {r['input']} | {r['gflops']:.1f} | {fmt(r['eager_ms'])} | {fmt(r['onnx_ms'])} | {fmt(r['predict_ms'])} |")
-    table = "\n".join(lines)
+            rows.append({"preset": preset, "what": what, **bench_case(model, hw, args.repeats, args.threads, Path(tmp) / f"{i}.onnx", e2e)})
+    table = markdown(rows, args, gflops_mm, (load_before, os.getloadavg()[0]))
     print(table)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(table + "\n\nCommand: `python benchmarks/bench_model.py`\n")

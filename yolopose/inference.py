@@ -24,7 +24,7 @@ IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Detection:
     """One detected object; pixels are those of the original image, poses in the camera frame.
 
@@ -109,7 +109,8 @@ def select(logits: torch.Tensor, score_threshold: float) -> list[tuple[torch.Ten
 
 
 @torch.inference_mode()
-def predict(model: torch.nn.Module, images, K, score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
+def predict(model: torch.nn.Module, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
+            score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
     """Run ``model`` (a YOLOPose) on uint8 RGB images with original-image intrinsics ``K`` (pixels).
 
     Args:

@@ -15,7 +15,9 @@ criterion)::
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -86,7 +88,8 @@ class YOLOPose(nn.Module):
 
         return load(path, device=device).model
 
-    def predict(self, images, K, score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
+    def predict(self, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
+                score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
         """Detect objects and their 6D poses in uint8 RGB images; see :func:`yolopose.inference.predict`."""
         return predict(self, images, K, score_threshold=score_threshold, bf16=bf16)
 
