@@ -17,6 +17,17 @@ Observations (``obs_mode``)
   (R_cam_obj row-major), ``obj_pos`` (5, 3) float32 (t_cam_obj, m), ``target_slot`` int,
   ``target_obj_id`` int, ``proprio`` (6,) float32.
 ``"rgb"`` (Dict): ``image`` (H, W, 3) uint8 (row 0 at the top), ``proprio``, ``target_obj_id``.
+``"pose"`` (Dict): the output of a pose estimator (``estimator=``, see :mod:`ycb_grasp.estimators`)
+  run on the rendered camera image at reset (and after every step with ``estimate_every_step``),
+  5 slots sorted by obj_id, padded with zeros: ``obj_ids``, ``obj_mask``, ``obj_score`` (5,) float32,
+  ``obj_rot``, ``obj_pos`` (estimated, clipped to the space), ``target_slot`` (slot of the target's
+  estimate, 5 = the target was not detected), ``target_obj_id``, ``proprio``. The best-scoring
+  estimate per obj_id is kept (top 5 by score). ``info`` adds ``target_detected`` and
+  ``target_add`` / ``target_add_s`` (m) of the target's estimate against the ground truth at the
+  time of the estimate (inf when missed), and, in the info of a call that ran the estimator,
+  ``estimator_latency`` (s, the ``estimate`` call alone; wall-clock, so kept out of other infos
+  to leave them deterministic). The full-precision estimates are
+  ``env.unwrapped.pose_estimates`` / ``target_estimate``.
 ``proprio`` = [tcp_x, tcp_y, tcp_z (table frame, m), yaw (rad), opening (m), is_grasped (0/1)].
 
 Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf raise ValueError
@@ -58,7 +69,8 @@ Helpers for scripted policies and data generation (on ``env.unwrapped``)
 from __future__ import annotations
 
 import os
-from typing import Any
+import time
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import mujoco
@@ -74,6 +86,9 @@ from ycb_grasp.render import OffscreenRenderer
 from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
 from ycb_grasp.spawn import deepest_penetration, max_speeds, sample_layout
+
+if TYPE_CHECKING:
+    from ycb_grasp.estimators import Estimate, PoseEstimator
 
 MAX_SLOTS = 5
 N_SUBSTEPS = 50
@@ -115,7 +130,7 @@ class YCBGraspEnv(gym.Env):
             (default: (1, min(5, len(objects)))).
         target: name/obj_id of the object to grasp (must be in ``objects``; it is always spawned),
             or None for a random spawned object.
-        obs_mode: ``"state"`` or ``"rgb"``.
+        obs_mode: ``"state"``, ``"rgb"`` or ``"pose"``.
         control_mode: ``"ee_delta"`` or ``"grasp"``.
         reward_mode: ``"sparse"`` or ``"dense"``.
         camera_size: (W, H) of the camera image; K is the YCB-V K scaled to it.
@@ -124,6 +139,14 @@ class YCBGraspEnv(gym.Env):
         domain_randomization: vary lighting, table look and camera pose (1 cm, 1 deg) per episode.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
         collision_settings: CoACD settings for the concave objects.
+        estimator: ``obs_mode="pose"`` only: a name of :data:`ycb_grasp.estimators.ESTIMATORS`
+            (default ``"oracle"``) or a :class:`~ycb_grasp.estimators.PoseEstimator` instance.
+        estimator_kwargs: keyword arguments for ``make_estimator`` when ``estimator`` is a name.
+        estimate_every_step: ``obs_mode="pose"``: run the estimator after every step too (by default
+            it runs once per episode, at reset, before the gripper enters the view).
+
+    ``reset(options={"target": name_or_obj_id})`` picks the episode's target (it must be in
+    ``objects``), overriding ``target`` for that episode.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -142,6 +165,9 @@ class YCBGraspEnv(gym.Env):
         domain_randomization: bool = False,
         models_root: str | os.PathLike | None = None,
         collision_settings: DecompositionSettings | None = None,
+        estimator: str | PoseEstimator | None = None,
+        estimator_kwargs: dict[str, Any] | None = None,
+        estimate_every_step: bool = False,
     ) -> None:
         for arg, value, allowed in (("obs_mode", obs_mode, self._OBS_MODES),
                                     ("control_mode", control_mode, ("ee_delta", "grasp")),
@@ -186,6 +212,7 @@ class YCBGraspEnv(gym.Env):
         self.K = cam.intrinsics(self.camera_size)
         self._renderer = OffscreenRenderer(self.camera_size)
 
+        self._setup_estimator(estimator, estimator_kwargs, estimate_every_step)
         self.observation_space = self._observation_space()
         if control_mode == "ee_delta":
             self.action_space = spaces.Box(-1.0, 1.0, (5,), np.float32)
@@ -203,7 +230,7 @@ class YCBGraspEnv(gym.Env):
         self._last_obs: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ spaces and observations
-    _OBS_MODES = ("state", "rgb")
+    _OBS_MODES = ("state", "rgb", "pose")
 
     def _common_spaces(self) -> dict[str, spaces.Space]:
         ws = self.workspace
@@ -228,6 +255,12 @@ class YCBGraspEnv(gym.Env):
     def _space_rgb(self) -> dict[str, spaces.Space]:
         w, h = self.camera_size
         return {"image": spaces.Box(0, 255, (h, w, 3), np.uint8)}
+
+    def _space_pose(self) -> dict[str, spaces.Space]:
+        space = self._space_state()
+        space["obj_score"] = spaces.Box(0.0, 1.0, (MAX_SLOTS,), np.float32)
+        space["target_slot"] = spaces.Discrete(MAX_SLOTS + 1)  # MAX_SLOTS = target not detected
+        return space
 
     def _get_obs(self) -> dict[str, Any]:
         """Common keys plus the mode's own (``_obs_<mode>``); every value lies in its space."""
@@ -254,6 +287,69 @@ class YCBGraspEnv(gym.Env):
 
     def _obs_rgb(self) -> dict[str, Any]:
         return {"image": self.render_camera()}
+
+    def _obs_pose(self) -> dict[str, Any]:
+        ids = np.zeros(MAX_SLOTS, np.int64)
+        mask = np.zeros(MAX_SLOTS, np.int8)
+        score = np.zeros(MAX_SLOTS, np.float32)
+        rot = np.zeros((MAX_SLOTS, 9), np.float32)
+        pos = np.zeros((MAX_SLOTS, 3), np.float32)
+        target_slot = MAX_SLOTS
+        for slot, e in enumerate(self.pose_estimates):
+            ids[slot], mask[slot], score[slot] = e.obj_id, 1, e.score
+            rot[slot] = np.clip(e.R.reshape(9), -1.0, 1.0)
+            pos[slot] = np.clip(e.t, -3.0, 3.0)
+            if e is self.target_estimate:
+                target_slot = slot
+        return {"obj_ids": ids, "obj_mask": mask, "obj_score": score, "obj_rot": rot, "obj_pos": pos,
+                "target_slot": target_slot}
+
+    # ------------------------------------------------------------------ pose estimation (obs_mode="pose")
+    def _setup_estimator(self, estimator: "str | PoseEstimator | None", kwargs: dict[str, Any] | None,
+                         every_step: bool) -> None:
+        self.estimator: PoseEstimator | None = None
+        self.pose_estimates: list[Estimate] = []
+        self.target_estimate: Estimate | None = None
+        if self.obs_mode != "pose":
+            if estimator is not None or kwargs or every_step:
+                raise ValueError(f"estimator, estimator_kwargs and estimate_every_step need obs_mode='pose'; "
+                                 f"got obs_mode={self.obs_mode!r}")
+            return
+        from ycb_grasp.estimators import PoseEstimator, make_estimator
+
+        self._owns_estimator = not isinstance(estimator, PoseEstimator)
+        if isinstance(estimator, PoseEstimator):
+            if kwargs:
+                raise ValueError("estimator_kwargs only apply to an estimator given by name, not an instance")
+            self.estimator = estimator
+        elif estimator is None or isinstance(estimator, str):
+            self.estimator = make_estimator(estimator or "oracle", **(kwargs or {}))
+        else:
+            raise ValueError(f"estimator must be a name or a PoseEstimator instance, got {type(estimator).__name__}")
+        self.estimator.bind(self)
+        self.estimate_every_step = bool(every_step)
+        self._pose_info: dict[str, Any] = {}
+        self.estimator_latency = float("nan")  # seconds of the last estimate() call
+        self._model_points: dict[int, np.ndarray] = {}  # object index -> (P, 3) model points, m
+
+    def _estimate_poses(self) -> None:
+        """Run the estimator on the current camera image; fill the slots and the target's pose error."""
+        from ycb_grasp.estimators.observation import pose_errors, select_slots
+
+        rgb = self.render_camera()
+        start = time.perf_counter()
+        raw = self.estimator.estimate(rgb, self.K.copy())
+        latency = time.perf_counter() - start
+        self.pose_estimates = select_slots(raw, MAX_SLOTS)
+        self.target_estimate = next((e for e in self.pose_estimates if e.obj_id == self.target_obj_id), None)
+        i = self.target_index
+        if i not in self._model_points:
+            self._model_points[i] = self.object_models[i].sample_points(1500, seed=0)
+        T = self.target_pose_cam()
+        add_m, add_s_m = pose_errors(self._model_points[i], T[:3, :3], T[:3, 3], self.target_estimate)
+        self.estimator_latency = latency
+        self._pose_info = {"target_detected": self.target_estimate is not None, "target_add": add_m,
+                           "target_add_s": add_s_m}
 
     # ------------------------------------------------------------------ public helpers (scripted policies, tests)
     @property
@@ -345,12 +441,18 @@ class YCBGraspEnv(gym.Env):
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        options = options or {}
+        if set(options) - {"target"}:
+            raise ValueError(f"unknown reset options {sorted(set(options) - {'target'})}; the only option is 'target'")
+        target_name = spec(options["target"]).name if "target" in options else self.target_name
+        if target_name is not None and target_name not in self.index.object_names:
+            raise ValueError(f"reset target {target_name} is not in the objects list {list(self.index.object_names)}")
         rng = self.np_random
         m, d, idx = self.model, self.data, self.index
         lo, hi = self.num_objects
         n = int(rng.integers(lo, hi + 1))
         for _ in range(MAX_LAYOUT_ATTEMPTS):
-            chosen = self._choose_objects(rng, n)
+            chosen = self._choose_objects(rng, n, target_name)
             self._restore_nominal()
             if self.domain_randomization:
                 self._randomize(rng)
@@ -371,23 +473,26 @@ class YCBGraspEnv(gym.Env):
             raise RuntimeError(
                 f"could not settle a layout of {n} objects in {MAX_LAYOUT_ATTEMPTS} attempts; "
                 "use fewer or smaller objects")
-        if self.target_name is not None:
-            self.target_index = self.index.object_names.index(self.target_name)
+        if target_name is not None:
+            self.target_index = self.index.object_names.index(target_name)
         else:
             self.target_index = int(rng.choice(self.active))
         self.rest_height = float(d.xpos[idx.obj_body[self.target_index], 2])
         self.hold_time, self.success, self.physics_error = 0.0, False, None
         self.health.reset(d)
         self._update_camera_pose()
+        if self.estimator is not None:
+            self.estimator.reset(seed)
+            self._estimate_poses()
         obs = self._get_obs()
         self._last_obs = obs
-        return obs, self._info()
+        return obs, self._info(estimated=self.estimator is not None)
 
-    def _choose_objects(self, rng: np.random.Generator, n: int) -> list[int]:
+    def _choose_objects(self, rng: np.random.Generator, n: int, target_name: str | None) -> list[int]:
         pool = list(range(len(self.object_models)))
-        if self.target_name is None:
+        if target_name is None:
             return [int(i) for i in rng.choice(pool, n, replace=False)]
-        t = self.index.object_names.index(self.target_name)
+        t = self.index.object_names.index(target_name)
         rest = [i for i in pool if i != t]
         return [t] + [int(i) for i in rng.choice(rest, n - 1, replace=False)]
 
@@ -496,10 +601,13 @@ class YCBGraspEnv(gym.Env):
         if self.physics_error is not None:
             info = self._info()
             return self._last_obs, 0.0, False, True, info
+        estimated = self.estimator is not None and self.estimate_every_step
+        if estimated:
+            self._estimate_poses()
         obs = self._get_obs()
         self._last_obs = obs
         terminated = self.success or self.control_mode == "grasp"
-        return obs, self._reward(), terminated, False, self._info()
+        return obs, self._reward(), terminated, False, self._info(estimated)
 
     def _apply_delta(self, a: np.ndarray) -> None:
         tpos, tyaw, _ = self.gripper.target(self.data)
@@ -575,7 +683,8 @@ class YCBGraspEnv(gym.Env):
         lift = grasped * float(np.clip(self.target_lift() / LIFT_SUCCESS, 0.0, 1.0))
         return float((reach + grasped + lift) / 3.0 - 1.0)
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, estimated: bool = False) -> dict[str, Any]:
+        """The info dict; ``estimated``: the estimator ran in this call (its wall-clock latency is added)."""
         info = {
             "success": bool(self.success),
             "is_grasped": bool(self.physics_error is None and self.is_grasped()),
@@ -587,6 +696,10 @@ class YCBGraspEnv(gym.Env):
         }
         if self.physics_error is not None:
             info["physics_error"] = self.physics_error
+        if self.estimator is not None:
+            info.update(self._pose_info)
+        if estimated:
+            info["estimator_latency"] = self.estimator_latency
         return info
 
     # ------------------------------------------------------------------ rendering and lifetime
@@ -596,6 +709,8 @@ class YCBGraspEnv(gym.Env):
         return None
 
     def close(self) -> None:
+        if self.estimator is not None and self._owns_estimator:
+            self.estimator.close()
         self._renderer.close()
         super().close()
 

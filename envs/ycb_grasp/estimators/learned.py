@@ -1,0 +1,101 @@
+"""``yolopose`` and ``yolopose-epnp``: a trained YOLOPose network, from the image and K only.
+
+* ``yolopose``: the network's own pose, R from RotEst and t from the translation head (the
+  paper's full model);
+* ``yolopose-epnp``: R and t from RANSAC EPnP (:func:`yolopose.pnp.solve_ibb_epnp`) between the
+  32 predicted IBB keypoints and the object's interpolated bounding box (the paper's
+  "IBB + EPnP" ablation). A detection for which EPnP finds no pose is dropped (a miss).
+
+Several detections may share an obj_id; all are returned, best score first (the env keeps the
+best per object). The IBB needs each object's bounding-box size, read from the YCB models
+(:func:`ycb_grasp.objects.load_model`), the same models the checkpoint is trained on.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
+from ycb_grasp.objects import load_model
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+#: The shipped checkpoint (``.safetensors`` + ``.json``); the lead trains and commits it.
+DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "checkpoints" / "yolopose_small.safetensors"
+POSE_SOURCES = ("rotest", "epnp")
+
+
+def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
+    """The checkpoint's ``.safetensors`` path (default :data:`DEFAULT_CHECKPOINT`); raises if either file is missing."""
+    from yolopose.checkpoint import checkpoint_paths
+
+    weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT if path is None else path)
+    missing = [str(p) for p in (weights, meta) if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"YOLOPose checkpoint not found: {', '.join(missing)} missing. The repository ships "
+            f"{DEFAULT_CHECKPOINT.relative_to(REPO_ROOT)} (+ .json; fetch it with `git lfs pull` if it is a "
+            "pointer, or pull the latest main); or train one with `ycb-grasp render-dataset --out data/train "
+            "--images N` then `yolopose train --data data/train --config small --out runs/small` and pass "
+            "its checkpoint with --checkpoint / checkpoint=PATH")
+    return weights
+
+
+class YOLOPoseEstimator(PoseEstimator):
+    """6D poses from a YOLOPose checkpoint.
+
+    Args:
+        checkpoint: checkpoint directory, prefix or file (default: the shipped
+            ``assets/checkpoints/yolopose_small``).
+        pose: ``"rotest"`` (network R and t) or ``"epnp"`` (EPnP on the predicted keypoints).
+        score_threshold: keep detections whose class probability exceeds this, in [0, 1).
+        device: torch device of the network (``"cpu"``, ``"cuda"``).
+        models_root: folder of the YCB models (for the bounding boxes of ``"epnp"``).
+    """
+
+    def __init__(self, checkpoint: str | os.PathLike | None = None, pose: str = "rotest",
+                 score_threshold: float = 0.5, device: str = "cpu",
+                 models_root: str | os.PathLike | None = None) -> None:
+        if pose not in POSE_SOURCES:
+            raise ValueError(f"pose={pose!r} is not supported; use one of {list(POSE_SOURCES)}")
+        if not 0.0 <= score_threshold < 1.0:
+            raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
+        from yolopose.checkpoint import load
+
+        self.checkpoint = resolve_checkpoint(checkpoint)
+        self.model = load(self.checkpoint, device=device).model
+        self.pose, self.score_threshold, self.models_root = pose, float(score_threshold), models_root
+        self._extents: dict[int, np.ndarray] = {}
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return "yolopose" if self.pose == "rotest" else "yolopose-epnp"
+
+    def extents(self, obj_id: int) -> np.ndarray:
+        """(3,) bounding-box size of an object's model, metres (cached)."""
+        if obj_id not in self._extents:
+            self._extents[obj_id] = load_model(obj_id, self.models_root).extents
+        return self._extents[obj_id]
+
+    def estimate(self, rgb: np.ndarray, K: np.ndarray) -> list[Estimate]:
+        from yolopose.pnp import PnPError, solve_ibb_epnp
+
+        check_inputs(rgb, K)
+        detections = sorted(self.model.predict(rgb, K, score_threshold=self.score_threshold),
+                            key=lambda d: -d.score)
+        out = []
+        for d in detections:
+            if self.pose == "rotest":
+                out.append(Estimate(d.obj_id, d.score, d.R, d.t))
+                continue
+            try:
+                res = solve_ibb_epnp(d.keypoints, self.extents(d.obj_id), K)
+            except PnPError:
+                continue  # no consistent pose from the keypoints: this detection is a miss
+            out.append(Estimate(d.obj_id, d.score, res.R, res.t))
+        return out
+
+    def close(self) -> None:
+        self.model = None
