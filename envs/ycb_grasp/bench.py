@@ -90,6 +90,7 @@ class BenchReport:
     rows: list[Measurement] = field(default_factory=list)
     build_s: dict[str, float] = field(default_factory=dict)  # env construction time per env, s
     settle_steps: list[int] = field(default_factory=list)  # physics steps of each reset's final settle
+    reset_ms: list[float] = field(default_factory=list)  # each timed reset, ms
     gl_renderer: str = "unknown"
     load_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     load_end: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -124,7 +125,9 @@ class BenchReport:
             f"(env: {real.env:.1f} vs {fast.env:.1f} ms; bare: {real.bare:.1f} vs {fast.bare:.1f} ms).",
             f"Env construction (`gym.make`, mesh loading + compile, collision cache warm): "
             + ", ".join(f"{k} {v:.1f} s" for k, v in self.build_s.items()) + ".",
-            f"Physics steps of the final settle per reset: median {statistics.median(self.settle_steps):.0f} "
+            f"Reset: median {statistics.median(self.reset_ms):.1f} ms, mean {statistics.mean(self.reset_ms):.1f} ms, "
+            f"max {max(self.reset_ms):.1f} ms (a rejected layout is sampled and settled again); physics steps "
+            f"of the final settle: median {statistics.median(self.settle_steps):.0f} "
             f"(min {min(self.settle_steps)}, max {max(self.settle_steps)}).",
         ]
         return "\n".join(lines) + "\n"
@@ -258,6 +261,7 @@ def run_benchmark(config: BenchConfig = BenchConfig(), progressbar: bool = True,
             report.rows.append(Measurement("env steps/s (state obs)", "steps/s", n / t_env, n / t_bare,
                                            f"{N_SUBSTEPS} x `mj_step`", t_env / t_bare, load))
             report.settle_steps = settles
+            report.reset_ms = [t * 1e3 for t in resets]
             reset_ms = statistics.median(resets) * 1e3
             settle_ms = statistics.median(settle_s) * 1e3
             report.rows.append(Measurement("reset ms (median)", "ms", reset_ms, settle_ms,
@@ -276,6 +280,8 @@ def run_benchmark(config: BenchConfig = BenchConfig(), progressbar: bool = True,
             load = _load1()
             renderer = _bare_renderer(env.unwrapped)
             try:
+                renderer.update_scene(env.unwrapped.data, env.unwrapped.index.camera)
+                renderer.render()  # warm-up outside the timing: GL context and texture upload
                 t_env, t_bare, n, *_ = _measure_steps(env, config, renderer, bar)
             finally:
                 renderer.close()
