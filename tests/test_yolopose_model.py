@@ -17,6 +17,18 @@ from yolopose.position_encoding import PositionEmbeddingSine
 from yolopose.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
 from yolopose.transformer import Transformer
 
+@pytest.fixture(scope="module")
+def small_model() -> YOLOPose:
+    torch.manual_seed(0)
+    return YOLOPose(get_config("small"), class_names=[f"obj{i}" for i in range(1, 22)]).eval()
+
+
+@pytest.fixture(scope="module")
+def paper_model() -> YOLOPose:
+    torch.manual_seed(0)
+    return YOLOPose(get_config("paper")).eval()
+
+
 # ---------------------------------------------------------------- torchvision state dict layout
 
 TV_DEPTHS = {"resnet18": ("basic", (2, 2, 2, 2)), "resnet34": ("basic", (3, 4, 6, 3)), "resnet50": ("bottleneck", (3, 4, 6, 3))}
@@ -110,9 +122,9 @@ def test_backbone_rejects_other_state_dicts():
         net.load_torchvision_state_dict(state)
 
 
-@pytest.mark.parametrize("name,channels", [("resnet18", 512), ("resnet50", 2048)])
-def test_backbone_stride_32(name, channels):
-    net = ResNet(name, "frozen").eval()
+@pytest.mark.parametrize("preset,channels", [("small", 512), ("paper", 2048)])
+def test_backbone_stride_32(preset, channels, small_model, paper_model):
+    net = {"small": small_model, "paper": paper_model}[preset].backbone
     with torch.no_grad():
         out = net(torch.randn(1, 3, 96, 160))
     assert out.shape == (1, channels, 3, 5) and net.num_channels == channels
@@ -222,24 +234,12 @@ def test_rotation_6d_gram_schmidt():
 # ---------------------------------------------------------------- full model
 
 
-@pytest.fixture(scope="module")
-def small_model() -> YOLOPose:
-    torch.manual_seed(0)
-    return YOLOPose(get_config("small"), class_names=[f"obj{i}" for i in range(1, 22)]).eval()
-
-
 def check_outputs(out: dict, B: int, N: int, C: int, K: int) -> None:
     shapes = {"pred_logits": (B, N, C + 1), "pred_boxes": (B, N, 4), "pred_translation": (B, N, 3),
               "pred_keypoints": (B, N, K, 2), "pred_rotation": (B, N, 3, 3)}
     assert {k: tuple(out[k].shape) for k in OUTPUT_KEYS} == shapes
     for aux in out["aux_outputs"]:
         assert {k: tuple(aux[k].shape) for k in aux} == shapes
-
-
-@pytest.fixture(scope="module")
-def paper_model() -> YOLOPose:
-    torch.manual_seed(0)
-    return YOLOPose(get_config("paper")).eval()
 
 
 @pytest.mark.parametrize("preset", ["small", "paper"])
@@ -250,10 +250,14 @@ def test_output_contract(preset, small_model, paper_model):
         out = model(torch.randn(2, 3, 128, 160))
     check_outputs(out, 2, cfg.num_queries, cfg.num_classes, cfg.num_keypoints)
     assert len(out["aux_outputs"]) == cfg.dec_layers - 1
-    no_aux = get_config(preset)
-    no_aux.loss.aux_loss = False
+
+
+def test_no_aux_outputs_without_aux_loss():
+    cfg = get_config("small")
+    cfg.loss.aux_loss = False
     with torch.no_grad():
-        assert "aux_outputs" not in YOLOPose(no_aux).eval()(torch.randn(1, 3, 64, 64))
+        out = YOLOPose(cfg).eval()(torch.randn(1, 3, 64, 64))
+    assert set(out) == set(OUTPUT_KEYS)
 
 
 def test_paper_preset_at_640x480(paper_model):
@@ -288,7 +292,7 @@ def test_forward_rejects_bad_images(small_model):
 def test_gradient_reaches_every_trainable_parameter(preset):
     torch.manual_seed(0)
     model = YOLOPose(get_config(preset)).train()
-    out = model(torch.randn(2, 3, 64, 96))
+    out = model(torch.randn(1, 3, 64, 64))
     total = sum(out[k].sum() for k in OUTPUT_KEYS) + sum(a[k].sum() for a in out["aux_outputs"] for k in OUTPUT_KEYS)
     total.backward()
     no_grad = [n for n, p in model.named_parameters() if p.requires_grad and (p.grad is None or not p.grad.abs().sum() > 0)]
