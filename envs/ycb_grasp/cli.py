@@ -16,13 +16,14 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from ycb_grasp import __version__, bench_cli, demo_cli, download, render_dataset_cli
+from ycb_grasp import __version__, bench_cli, demo_cli, download, evaluate_cli, render_dataset_cli
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     download.add_subcommand,
     render_dataset_cli.add_subcommand,
     bench_cli.add_subcommand,
     demo_cli.add_subcommand,
+    evaluate_cli.add_subcommand,
 )
 USER_ERROR_EXIT = 2
 

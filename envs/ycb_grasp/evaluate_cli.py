@@ -1,0 +1,114 @@
+"""``ycb-grasp evaluate``: the command line of :mod:`ycb_grasp.evaluate` and :mod:`ycb_grasp.evaluate_report`.
+
+Kept apart from those modules so that ``ycb-grasp --help`` does not import MuJoCo or torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+ESTIMATOR_CHOICES = ("oracle", "noisy", "yolopose", "yolopose-epnp")
+DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
+DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
+
+
+def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``ycb-grasp evaluate``."""
+    p = subparsers.add_parser(
+        "evaluate", help="closed-loop grasp success of the scripted policy on estimated poses",
+        description="Runs seeded episodes (episode i: seed S+i, target objects[i %% n]) in which the scripted "
+                    "grasp policy sees only the estimator's pose of the target, and records per episode the "
+                    "pose error and the outcome (<out>/<label>/episodes.jsonl, appended as episodes finish). "
+                    "Writes a per-object table per run and, over every run in --out, summary.md/json and the "
+                    "plots success_by_estimator.png, success_vs_add.png and noise_sweep.png.",
+    )
+    p.add_argument("--estimator", choices=ESTIMATOR_CHOICES, default="yolopose",
+                   help="pose source (default: yolopose, the shipped checkpoint)")
+    p.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
+                   help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_small)")
+    p.add_argument("--score-threshold", type=float, default=None, metavar="P",
+                   help="yolopose*: keep detections with class probability above P (default: 0.5)")
+    p.add_argument("--device", default=None, help="yolopose*: torch device, cpu or cuda (default: cpu)")
+    p.add_argument("--noise-t", type=float, default=None, metavar="M",
+                   help=f"noisy: translation noise sigma per axis, metres (default: {DEFAULT_NOISE['noise_t']})")
+    p.add_argument("--noise-r", type=float, default=None, metavar="DEG",
+                   help=f"noisy: rotation noise sigma, degrees (default: {DEFAULT_NOISE['noise_r']})")
+    p.add_argument("--miss", type=float, default=None, metavar="P",
+                   help=f"noisy: probability that an object is missed (default: {DEFAULT_NOISE['miss']})")
+    p.add_argument("--noise-seed", type=int, default=0, help="noisy: seed of the noise (default: 0)")
+    p.add_argument("--sweep", action="store_true",
+                   help="noisy: one run per translation-noise level of --sweep-levels (same episodes)")
+    p.add_argument("--sweep-levels", type=float, nargs="+", default=list(DEFAULT_SWEEP_LEVELS), metavar="M",
+                   help=f"noisy --sweep: translation sigmas in metres (default: {' '.join(map(str, DEFAULT_SWEEP_LEVELS))})")
+    p.add_argument("--episodes", type=int, default=42, metavar="N", help="episodes per run (default: 42)")
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
+                   help="object names, short names or obj_ids; scenes draw from them and episodes cycle through "
+                        "them as targets (default: all 21)")
+    p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
+                   help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of episode 0 (default: 0)")
+    p.add_argument("--control-mode", choices=("ee_delta", "grasp"), default="ee_delta",
+                   help="ee_delta: closed-loop scripted state machine (default); grasp: one grasp primitive")
+    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
+                   help="camera image the estimator sees (default: 640 480)")
+    p.add_argument("--render-quality", choices=("fast", "realistic"), default="fast",
+                   help="render preset of that image (default: fast)")
+    p.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes (default: 1)")
+    p.add_argument("--out", type=Path, default=Path("eval_results"), metavar="DIR",
+                   help="results folder, one sub-folder per estimator run (default: ./eval_results)")
+    p.add_argument("--resume", action="store_true", help="continue the runs in --out, skipping finished episodes")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(handler=_run_cli)
+
+
+def estimator_specs(args: argparse.Namespace) -> list:
+    """The runs the arguments ask for (one, or one per sweep level); raises ValueError on inconsistent flags."""
+    from ycb_grasp.evaluate import EstimatorSpec
+
+    noise = {k: getattr(args, k) for k in DEFAULT_NOISE}
+    learned = {"checkpoint": args.checkpoint, "score_threshold": args.score_threshold, "device": args.device}
+    if args.estimator != "noisy":
+        given = [f"--{k.replace('_', '-')}" for k, v in noise.items() if v is not None] + (["--sweep"] if args.sweep else [])
+        if given:
+            raise ValueError(f"{', '.join(given)} only apply to --estimator noisy (got --estimator {args.estimator})")
+    if not args.estimator.startswith("yolopose"):
+        given = [f"--{k.replace('_', '-')}" for k, v in learned.items() if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} only apply to --estimator yolopose or yolopose-epnp")
+    if args.estimator.startswith("yolopose"):
+        from ycb_grasp.estimators.learned import resolve_checkpoint
+
+        kwargs = {k: v for k, v in learned.items() if v is not None}
+        kwargs["checkpoint"] = str(resolve_checkpoint(args.checkpoint).resolve())
+        return [EstimatorSpec(args.estimator, kwargs)]
+    if args.estimator == "oracle":
+        return [EstimatorSpec("oracle")]
+    noise = {k: DEFAULT_NOISE[k] if v is None else v for k, v in noise.items()}
+    kw = {"sigma_t": noise["noise_t"], "sigma_r": noise["noise_r"], "miss_rate": noise["miss"], "seed": args.noise_seed}
+    if not args.sweep:
+        return [EstimatorSpec("noisy", kw)]
+    if len(set(args.sweep_levels)) != len(args.sweep_levels):
+        raise ValueError(f"--sweep-levels repeats a level: {args.sweep_levels}")
+    return [EstimatorSpec("noisy", {**kw, "sigma_t": level}) for level in sorted(args.sweep_levels)]
+
+
+def _run_cli(args: argparse.Namespace) -> int:
+    from ycb_grasp.evaluate import EpisodeConfig, evaluate, object_table
+    from ycb_grasp.evaluate_report import write_report
+
+    objects = tuple(int(k) if k.isdigit() else k for k in args.objects) if args.objects else ()
+    config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,
+                           seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
+                           render_settings=args.render_quality)
+    for spec in estimator_specs(args):
+        records = evaluate(config, spec, args.episodes, args.out, workers=args.workers, resume=args.resume,
+                           progress=not args.no_progress)
+        t = object_table(records)["total"]
+        print(f"{spec.label}: success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
+              f"(95 % CI {t['ci95'][0]:.1f}-{t['ci95'][1]:.1f}), detected {t['detection_rate']:.1f} %, "
+              f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / spec.label}/table.md")
+    summary = write_report(args.out)
+    print(f"summary of {len(summary['runs'])} run(s) on {summary['common_episodes']} common episodes: "
+          f"{args.out / 'summary.md'}; plots: " + ", ".join(Path(f).name for f in summary["files"] if f.endswith(".png")))
+    return 0

@@ -1,0 +1,201 @@
+"""Report over every evaluation run in one ``--out`` folder: summary table and plots.
+
+Runs are the ``<out>/<label>/`` folders written by :func:`ycb_grasp.evaluate.evaluate`. They
+must share one episode configuration (objects, scene sizes, seed, control mode, camera), and
+the summary compares them on the (object, seed) episodes that all of them finished, so every
+estimator is scored on the same scenes.
+
+Files written into ``<out>``:
+
+* ``summary.json`` / ``summary.md``: per run the success rate (95 % Wilson interval), detection
+  rate, median ADD / ADD-S of the estimates used and mean estimator latency;
+* ``success_by_estimator.png``: success rate per run, with the interval;
+* ``success_vs_add.png``: success rate in bins of the ADD error of the estimate used (all runs
+  pooled; missed targets in their own bin);
+* ``noise_sweep.png`` (when ``noisy`` runs with two or more translation-noise levels exist):
+  success against the translation noise sigma, one line per (rotation noise, miss rate),
+  other estimators as horizontal references.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ycb_grasp.evaluate import RECORDS, RUN_FILE, group_stats, load_records, success_interval
+
+#: ADD bin edges of ``success_vs_add.png``, millimetres
+ADD_BINS_MM = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)
+ESTIMATOR_ORDER = ("oracle", "noisy", "yolopose", "yolopose-epnp")
+
+
+def load_runs(out: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """label -> {"info": run.json, "records": [...]} for every finished-episode run folder in ``out``."""
+    runs = {}
+    for run_file in sorted(Path(out).glob(f"*/{RUN_FILE}")):
+        records = load_records(run_file.parent / RECORDS)
+        if records:
+            runs[run_file.parent.name] = {"info": json.loads(run_file.read_text()), "records": records}
+    if not runs:
+        raise ValueError(f"{out} holds no evaluation runs (<label>/{RUN_FILE} with {RECORDS}); run ycb-grasp evaluate first")
+    configs = {label: r["info"]["episode_config"] for label, r in runs.items()}
+    first = next(iter(configs))
+    differ = [label for label, c in configs.items() if c != configs[first]]
+    if differ:
+        raise ValueError(f"runs in {out} used different episode configurations ({first}: {configs[first]} vs "
+                         f"{differ[0]}: {configs[differ[0]]}); use one --out folder per configuration")
+    return runs
+
+
+def _sort_key(label_run: tuple[str, dict[str, Any]]) -> tuple:
+    label, run = label_run
+    est = run["info"]["estimator"]
+    kw = est["kwargs"]
+    rank = ESTIMATOR_ORDER.index(est["name"]) if est["name"] in ESTIMATOR_ORDER else len(ESTIMATOR_ORDER)
+    return (rank, kw.get("sigma_t", 0.0), kw.get("sigma_r", 0.0), kw.get("miss_rate", 0.0), label)
+
+
+def common_episodes(runs: dict[str, dict[str, Any]]) -> set[tuple[str, int]]:
+    """(object, seed) pairs recorded by every run."""
+    common = set.intersection(*({(r["object"], r["seed"]) for r in run["records"]} for run in runs.values()))
+    if not common:
+        raise ValueError(f"the runs {sorted(runs)} share no (object, seed) episode; run them with the same --seed")
+    return common
+
+
+def summarize(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per-run statistics (runs of :func:`load_runs`) on the episodes common to all of them."""
+    runs = dict(sorted(runs.items(), key=_sort_key))
+    common = common_episodes(runs)
+    rows = []
+    for label, run in runs.items():
+        recs = [r for r in run["records"] if (r["object"], r["seed"]) in common]
+        rows.append({"label": label, "estimator": run["info"]["estimator"], **group_stats(recs)})
+    return {"episode_config": next(iter(runs.values()))["info"]["episode_config"], "common_episodes": len(common),
+            "runs": rows}
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    def mm(v: float | None) -> str:
+        return "-" if v is None else f"{v:.1f}"
+
+    cfg = summary["episode_config"]
+    lines = ["| Estimator | Success % (95 % CI) | Detected % | Median ADD (mm) | Median ADD-S (mm) | Latency (ms/frame) |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for r in summary["runs"]:
+        lines.append(f"| {r['label']} | {r['success_rate']:.1f} ({r['ci95'][0]:.0f}-{r['ci95'][1]:.0f}) | "
+                     f"{r['detection_rate']:.1f} | {mm(r['median_add_mm'])} | {mm(r['median_add_s_mm'])} | "
+                     f"{r['mean_latency_ms']:.1f} |")
+    lines += ["", f"{summary['common_episodes']} episodes common to all runs; {len(cfg['objects'])} target objects, "
+              f"control mode {cfg['control_mode']}, seed {cfg['seed']}, camera {cfg['camera_size'][0]}x"
+              f"{cfg['camera_size'][1]} ({cfg['render_settings']})."]
+    return "\n".join(lines) + "\n"
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_success_by_estimator(summary: dict[str, Any], path: Path) -> None:
+    plt = _plt()
+    rows = summary["runs"]
+    rates = np.array([r["success_rate"] for r in rows])
+    err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]] for r in rows]).T
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(rows) + 1.5), 4.0))
+    ax.bar(range(len(rows)), rates, yerr=err, capsize=4, color="tab:blue")
+    for i, r in enumerate(rows):
+        ax.text(i, 2, f"{r['successes']}/{r['episodes']}", ha="center", color="white", fontsize=8)
+    ax.set_xticks(range(len(rows)), [r["label"] for r in rows], rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("grasp success (%)")
+    ax.set_title(f"Closed-loop success per estimator ({summary['common_episodes']} episodes, 95 % CI)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_success_vs_add(runs: dict[str, dict[str, Any]], common: set, path: Path) -> None:
+    plt = _plt()
+    recs = [r for run in runs.values() for r in run["records"] if (r["object"], r["seed"]) in common]
+    edges = np.array(ADD_BINS_MM)
+    labels = [f"{a:g}-{b:g}" if np.isfinite(b) else f">{a:g}" for a, b in zip(edges[:-1], edges[1:])] + ["missed"]
+    groups: list[list[bool]] = [[] for _ in labels]
+    for r in recs:
+        k = len(labels) - 1 if r["add"] is None else int(np.searchsorted(edges, r["add"] * 1000.0, side="right") - 1)
+        groups[k].append(bool(r["success"]))
+    rates, err = [], []
+    for g in groups:
+        rate = 100.0 * sum(g) / len(g) if g else 0.0
+        lo, hi = success_interval(sum(g), len(g)) if g else (0.0, 0.0)
+        rates.append(rate)
+        err.append([rate - 100.0 * lo, 100.0 * hi - rate] if g else [0.0, 0.0])
+    err = np.array(err).T
+    fig, ax = plt.subplots(figsize=(6.5, 4.0))
+    ax.bar(range(len(labels)), rates, yerr=err, capsize=4, color="tab:green")
+    for i, g in enumerate(groups):
+        ax.text(i, 2, f"n={len(g)}", ha="center", fontsize=8)
+    ax.set_xticks(range(len(labels)), labels)
+    ax.set_xlabel("ADD of the target estimate used (mm)")
+    ax.set_ylabel("grasp success (%)")
+    ax.set_ylim(0, 110)
+    ax.set_title("Success against pose error (all runs pooled, 95 % CI)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_noise_sweep(summary: dict[str, Any], path: Path) -> bool:
+    """Success against noisy's sigma_t; returns False (no file) with fewer than two levels in a group."""
+    groups: dict[tuple[float, float], list[dict[str, Any]]] = {}
+    for r in summary["runs"]:
+        if r["estimator"]["name"] == "noisy":
+            kw = r["estimator"]["kwargs"]
+            groups.setdefault((kw["sigma_r"], kw["miss_rate"]), []).append(r)
+    groups = {k: v for k, v in groups.items() if len({r["estimator"]["kwargs"]["sigma_t"] for r in v}) >= 2}
+    if not groups:
+        return False
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for (sigma_r, miss), rows in sorted(groups.items()):
+        rows = sorted(rows, key=lambda r: r["estimator"]["kwargs"]["sigma_t"])
+        x = [1000.0 * r["estimator"]["kwargs"]["sigma_t"] for r in rows]
+        y = np.array([r["success_rate"] for r in rows])
+        err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]] for r in rows]).T
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=f"noisy, rotation {sigma_r:g} deg, miss {miss:g}")
+    for r, style in zip((r for r in summary["runs"] if r["estimator"]["name"] != "noisy"), ("--", ":", "-.", "-")):
+        ax.axhline(r["success_rate"], linestyle=style, color="gray", label=r["label"])
+    ax.set_xlabel("translation noise sigma per axis (mm)")
+    ax.set_ylabel("grasp success (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"Noise sweep ({summary['common_episodes']} episodes per point, 95 % CI)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
+def write_report(out: str | os.PathLike) -> dict[str, Any]:
+    """Write the summary files and plots into ``out``; returns the summary (with the written ``files``)."""
+    out = Path(out)
+    runs = load_runs(out)
+    summary = summarize(runs)
+    common = common_episodes(runs)
+    files = [out / "summary.json", out / "summary.md", out / "success_by_estimator.png", out / "success_vs_add.png"]
+    (out / "summary.md").write_text(summary_markdown(summary))
+    plot_success_by_estimator(summary, files[2])
+    plot_success_vs_add(runs, common, files[3])
+    if plot_noise_sweep(summary, out / "noise_sweep.png"):
+        files.append(out / "noise_sweep.png")
+    summary["files"] = [str(f) for f in files]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
