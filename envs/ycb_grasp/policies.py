@@ -1,0 +1,296 @@
+"""Scripted grasping of a target object from its estimated pose (no simulator ground truth inside).
+
+:class:`ScriptedGraspPolicy` receives, once per episode, the target's pose in the camera frame
+(``R`` (3, 3), ``t`` (3,) metres: what a 6D pose estimator returns), its
+:class:`~ycb_grasp.objects.ObjectModel` and optionally the other objects' poses. It plans an
+antipodal grasp with :class:`~ycb_grasp.grasp_planner.GraspPlanner` and then drives the
+``ee_delta`` controls with a small state machine:
+
+``approach`` (rise to the travel height, move above the grasp, turn the hand, open the jaw to
+the planned opening) -> ``descend`` (straight down to the grasp height) -> ``close``
+(squeeze until the jaw stops) -> ``lift`` -> ``hold`` (keep the object up until the episode ends).
+
+During the episode it reads only the proprioception of the observation (TCP pose and jaw
+opening); it never re-plans. The servo targets the env moves with each ``ee_delta`` action are
+tracked inside the policy with the env's own rule (delta scaling, workspace clip, and the
+2-step anti-windup limit around the measured pose), so commands converge without overshoot.
+
+Frames and units: world = table frame (z up, metres); camera = OpenCV frame, metres;
+``T_world_cam`` (4, 4) maps camera to world. Yaw in radians about world z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ycb_grasp.env import GRASP_HEIGHT, GRASP_X_HALF, GRASP_Y_HALF, MAX_DELTA_POS, MAX_DELTA_YAW
+from ycb_grasp.grasp_planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
+from ycb_grasp.objects import ObjectModel
+from ycb_grasp.robot import MAX_OPENING
+from ycb_grasp.scene import Workspace
+
+PHASES = ("approach", "descend", "close", "lift", "hold")
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """What the policy must know about the robot and camera (no object state).
+
+    Attributes:
+        workspace: TCP limits, travel height and table height (table frame, metres).
+        T_world_cam: (4, 4) camera -> world transform of the episode, or None to pass it to
+            :meth:`ScriptedGraspPolicy.reset` each episode.
+        max_delta_pos: metres per step of a full ee_delta position action.
+        max_delta_yaw: radians per step of a full ee_delta yaw action.
+        max_opening: jaw stroke, metres (gripper action -1 = fully open).
+        gripper: the hand's dimensions for the planner.
+    """
+
+    workspace: Workspace = field(default_factory=Workspace)
+    T_world_cam: np.ndarray | None = None
+    max_delta_pos: float = MAX_DELTA_POS
+    max_delta_yaw: float = MAX_DELTA_YAW
+    max_opening: float = MAX_OPENING
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)
+
+    @classmethod
+    def from_env(cls, env: gym.Env) -> "ControlSpec":
+        """Spec of a YCBGrasp env (its current ``T_world_cam``)."""
+        u = env.unwrapped
+        g = replace(GripperGeometry(), max_opening=MAX_OPENING, min_tcp_z=u.workspace.tcp_z[0] - u.table_height)
+        return cls(workspace=u.workspace, T_world_cam=np.array(u.T_world_cam), gripper=g)
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Timing and tolerances of the state machine (metres, radians, env steps).
+
+    Attributes:
+        position_tolerance: the measured TCP must be this close to a waypoint to move on.
+        yaw_tolerance: same for the yaw.
+        lift_height: how far the TCP rises after closing.
+        lift_speed: fraction of the full ee_delta speed used while lifting.
+        close_steps_min, close_steps_max: steps spent closing (at least / at most).
+        close_still: the jaw counts as stopped when its opening changes less than this per step.
+        phase_timeout: a motion phase moves on after this many steps even if not converged.
+    """
+
+    position_tolerance: float = 0.004
+    yaw_tolerance: float = 0.03
+    lift_height: float = 0.16
+    lift_speed: float = 0.5
+    close_steps_min: int = 3
+    close_steps_max: int = 12
+    close_still: float = 0.0005
+    phase_timeout: int = 60
+
+
+@dataclass
+class GraspPlan:
+    """The grasp an episode executes, world frame (see :class:`GraspCandidate`)."""
+
+    grasp: GraspCandidate
+    travel_z: float  # TCP height for the horizontal approach, metres
+
+
+class ScriptedGraspPolicy:
+    """Pick the target from its pose: plan once at :meth:`reset`, then :meth:`act` every step.
+
+    Args:
+        env_or_spec: a YCBGrasp env (its spec and, each episode, its current ``T_world_cam``
+            are read: camera calibration, never object state) or a :class:`ControlSpec`.
+        planner_config: the grasp planner's settings.
+        config: the state machine's settings.
+
+    Example::
+
+        policy = ScriptedGraspPolicy(env)
+        obs, info = env.reset(seed=0)
+        T = env.unwrapped.target_pose_cam()            # or a pose estimator's output
+        policy.reset(T[:3, :3], T[:3, 3], env.unwrapped.models[obs["target_obj_id"]])
+        while not (terminated or truncated):
+            obs, r, terminated, truncated, info = env.step(policy.act(obs))
+    """
+
+    def __init__(self, env_or_spec: gym.Env | ControlSpec, planner_config: PlannerConfig | None = None,
+                 config: PolicyConfig | None = None) -> None:
+        if isinstance(env_or_spec, ControlSpec):
+            self._env, self.spec = None, env_or_spec
+        elif isinstance(env_or_spec, gym.Env):
+            self._env, self.spec = env_or_spec.unwrapped, ControlSpec.from_env(env_or_spec)
+        else:
+            raise TypeError(f"env_or_spec must be a YCBGrasp env or a ControlSpec; got {type(env_or_spec).__name__}")
+        self.config = config or PolicyConfig()
+        ws = self.spec.workspace
+        self.planner = GraspPlanner(self.spec.gripper, planner_config, table_height=ws.table_height)
+        self._lo = np.array([ws.tcp_x[0], ws.tcp_y[0], ws.tcp_z[0]])
+        self._hi = np.array([ws.tcp_x[1], ws.tcp_y[1], ws.tcp_z[1]])
+        self.plan: GraspPlan | None = None
+        self.phase = "idle"
+        self._target_pos = np.zeros(3)
+        self._target_yaw = 0.0
+        self._steps_in_phase = 0
+        self._last_opening = np.inf
+        self._tracking = False
+
+    # ------------------------------------------------------------------ planning
+    def _T_world_cam(self, T_world_cam: np.ndarray | None) -> np.ndarray:
+        if T_world_cam is not None:
+            T = np.asarray(T_world_cam, dtype=np.float64)
+        elif self._env is not None:
+            T = np.asarray(self._env.T_world_cam, dtype=np.float64)
+        elif self.spec.T_world_cam is not None:
+            T = np.asarray(self.spec.T_world_cam, dtype=np.float64)
+        else:
+            raise ValueError("no camera pose: pass T_world_cam to reset() or set ControlSpec.T_world_cam")
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_cam must be (4, 4); got {T.shape}")
+        check_pose(T[:3, :3], T[:3, 3], "T_world_cam")
+        return T
+
+    @staticmethod
+    def _to_world(T_world_cam: np.ndarray, R_cam: np.ndarray, t_cam: np.ndarray, what: str) -> np.ndarray:
+        R, t = check_pose(R_cam, t_cam, what)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        return T_world_cam @ T
+
+    def reset(self, target_R_cam: np.ndarray, target_t_cam: np.ndarray, model: ObjectModel,
+              others: list[tuple[np.ndarray, np.ndarray, ObjectModel]] | None = None,
+              T_world_cam: np.ndarray | None = None, opening: float | None = None) -> GraspPlan:
+        """Plan the episode's grasp from the target pose (camera frame) and start the state machine.
+
+        Args:
+            target_R_cam: (3, 3) rotation model -> camera of the target.
+            target_t_cam: (3,) position of the target's model origin in the camera frame, metres.
+            model: the target's model.
+            others: (R_cam (3, 3), t_cam (3,), model) of other objects, for clutter-aware grasp choice.
+            T_world_cam: (4, 4) camera -> world; default: the env's current one (or the spec's).
+            opening: plan for a fixed jaw opening (metres), e.g. :data:`MAX_OPENING` for the
+                ``grasp`` control mode, whose primitive descends fully open.
+
+        Raises:
+            ValueError: on NaN/inf or malformed poses (the message names which one).
+            NoGraspError: if no parallel-jaw grasp fits the object in that pose.
+        """
+        T_wc = self._T_world_cam(T_world_cam)
+        T_target = self._to_world(T_wc, target_R_cam, target_t_cam, "target pose")
+        other_world = [(self._to_world(T_wc, R, t, f"pose of other object {k} ({m.name})"), m)
+                       for k, (R, t, m) in enumerate(others or [])]
+        grasp = self.planner.best(T_target, model, other_world, opening)
+        ws = self.spec.workspace
+        self.plan = GraspPlan(grasp, travel_z=float(np.clip(ws.table_height + ws.safe_z, *ws.tcp_z)))
+        self.phase = "approach"
+        self._steps_in_phase = 0
+        self._last_opening = np.inf
+        self._tracking = False
+        return self.plan
+
+    # ------------------------------------------------------------------ acting
+    def _sync(self, proprio: np.ndarray) -> None:
+        """On the first step, take the servo targets to be the measured pose (true right after reset)."""
+        if not self._tracking:
+            self._target_pos = np.array(proprio[:3], dtype=np.float64)
+            self._target_yaw = float(proprio[3])
+            self._tracking = True
+
+    def _drive(self, proprio: np.ndarray, pos: np.ndarray, yaw: float, opening: float, speed: float = 1.0) -> np.ndarray:
+        """ee_delta action towards a TCP pose; mirrors the env's servo-target update to stay exact."""
+        sp = self.spec
+        dpos = np.clip((np.asarray(pos, float) - self._target_pos) / sp.max_delta_pos, -speed, speed)
+        dyaw = float(np.clip((yaw - self._target_yaw) / sp.max_delta_yaw, -speed, speed))
+        measured = np.asarray(proprio[:3], dtype=np.float64)
+        new = np.clip(self._target_pos + dpos * sp.max_delta_pos,
+                      measured - 2 * sp.max_delta_pos, measured + 2 * sp.max_delta_pos)
+        self._target_pos = np.clip(new, self._lo, self._hi)
+        self._target_yaw = float(np.clip(self._target_yaw + dyaw * sp.max_delta_yaw,
+                                         proprio[3] - 2 * sp.max_delta_yaw, proprio[3] + 2 * sp.max_delta_yaw))
+        grip = float(np.clip(1.0 - 2.0 * opening / sp.max_opening, -1.0, 1.0))
+        return np.array([*dpos, dyaw, grip], dtype=np.float32)
+
+    def _arrived(self, proprio: np.ndarray, pos: np.ndarray, yaw: float) -> bool:
+        c = self.config
+        return bool(np.linalg.norm(proprio[:3] - pos) < c.position_tolerance and abs(proprio[3] - yaw) < c.yaw_tolerance)
+
+    def _next(self, phase: str) -> None:
+        self.phase, self._steps_in_phase = phase, 0
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        """The ee_delta action (5,) float32 for this step; uses only ``obs["proprio"]``.
+
+        Raises:
+            RuntimeError: if :meth:`reset` has not planned a grasp yet.
+        """
+        if self.plan is None:
+            raise RuntimeError("call reset(target_R_cam, target_t_cam, model) before act()")
+        proprio = np.asarray(obs["proprio"], dtype=np.float64)
+        self._sync(proprio)
+        g, c = self.plan.grasp, self.config
+        above = np.array([g.position[0], g.position[1], self.plan.travel_z])
+        lifted = np.array([g.position[0], g.position[1],
+                           min(g.position[2] + c.lift_height, self.spec.workspace.tcp_z[1])])
+        self._steps_in_phase += 1
+        timeout = self._steps_in_phase > c.phase_timeout
+        if self.phase == "approach":
+            # rise first, then travel: the hand never sweeps low over the table
+            high = proprio[2] >= self.plan.travel_z - 0.02
+            goal = above if high else np.array([proprio[0], proprio[1], self.plan.travel_z])
+            if (self._arrived(proprio, above, g.yaw) and abs(proprio[4] - g.opening) < 0.005) or timeout:
+                self._next("descend")
+            else:
+                return self._drive(proprio, goal, g.yaw if high else proprio[3], g.opening)
+        if self.phase == "descend":
+            if self._arrived(proprio, g.position, g.yaw) or timeout:
+                self._next("close")
+            else:
+                return self._drive(proprio, g.position, g.yaw, g.opening)
+        if self.phase == "close":
+            still = abs(proprio[4] - self._last_opening) < c.close_still
+            self._last_opening = float(proprio[4])
+            if (still and self._steps_in_phase > c.close_steps_min) or self._steps_in_phase > c.close_steps_max:
+                self._next("lift")
+            else:
+                return self._drive(proprio, g.position, g.yaw, 0.0)
+        if self.phase == "lift":
+            if self._arrived(proprio, lifted, g.yaw) or timeout:
+                self._next("hold")
+            else:
+                return self._drive(proprio, lifted, g.yaw, 0.0, speed=c.lift_speed)
+        return self._drive(proprio, lifted, g.yaw, 0.0)
+
+    # ------------------------------------------------------------------ grasp control mode
+    def grasp_mode_action(self) -> np.ndarray:
+        """The planned grasp as a normalised ``grasp``-mode action (4,): (x, y, yaw, TCP height).
+
+        Plan with ``reset(..., opening=MAX_OPENING)`` for this mode: its primitive descends with
+        the jaw fully open.
+
+        Raises:
+            RuntimeError: before :meth:`reset`.
+            ValueError: if the grasp lies outside what the grasp mode can express.
+        """
+        if self.plan is None:
+            raise RuntimeError("call reset(...) before grasp_mode_action()")
+        return grasp_mode_action(self.plan.grasp)
+
+
+def grasp_mode_action(grasp: GraspCandidate) -> np.ndarray:
+    """Normalised ``grasp``-mode action (4,) float32 of a grasp (the inverse of the env's mapping).
+
+    Raises:
+        ValueError: if x, y or the TCP height are outside the grasp mode's range
+            (x, y within +-0.22 m, height 0.022..0.25 m above the table).
+    """
+    x, y = float(grasp.position[0]), float(grasp.position[1])
+    h = grasp.tcp_height
+    h_lo, h_hi = GRASP_HEIGHT
+    if abs(x) > GRASP_X_HALF + 1e-9 or abs(y) > GRASP_Y_HALF + 1e-9 or not h_lo - 1e-9 <= h <= h_hi + 1e-9:
+        raise ValueError(f"grasp at x={x:.3f}, y={y:.3f}, height={h:.3f} m is outside the grasp mode's range "
+                         f"(|x| <= {GRASP_X_HALF}, |y| <= {GRASP_Y_HALF}, height {h_lo}..{h_hi}); use ee_delta control")
+    yaw = (grasp.yaw + np.pi / 2) % np.pi - np.pi / 2
+    a = [x / GRASP_X_HALF, y / GRASP_Y_HALF, yaw / (np.pi / 2), 2 * (h - h_lo) / (h_hi - h_lo) - 1]
+    return np.clip(np.array(a), -1.0, 1.0).astype(np.float32)
