@@ -266,6 +266,15 @@ def test_paper_preset_at_640x480(paper_model):
     check_outputs(out, 1, 20, 21, 32)
 
 
+def test_heads_run_in_full_precision_under_bf16_autocast(small_model):
+    # predict() uses bf16 autocast on CUDA; CPU autocast exercises the same code path here.
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = small_model(torch.randn(1, 3, 64, 64))
+    assert all(out[k].dtype == torch.float32 for k in OUTPUT_KEYS)
+    R = out["pred_rotation"]
+    torch.testing.assert_close(R.transpose(-1, -2) @ R, torch.eye(3).expand_as(R), atol=1e-5, rtol=0)
+
+
 def test_mask_forward(small_model):
     x = torch.randn(2, 3, 128, 160)
     mask = torch.zeros(2, 128, 160, dtype=torch.bool)

@@ -74,8 +74,9 @@ class YOLOPose(nn.Module):
             key_padding_mask = feat_mask.flatten(1)  # (B, hw)
         src = self.input_proj(features).flatten(2).transpose(1, 2)  # (B, hw, d)
         hs = self.transformer(src, pos.flatten(2).transpose(1, 2), self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
-        per_layer = self.heads(hs)
-        per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3)
+        with torch.autocast(images.device.type, enabled=False):  # heads in full precision under bf16 autocast
+            per_layer = self.heads(hs.to(self.query_embed.weight.dtype))
+            per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3)
         out: dict = {k: v[-1] for k, v in per_layer.items()}
         if self.config.loss.aux_loss:
             out["aux_outputs"] = [{k: v[i] for k, v in per_layer.items()} for i in range(hs.shape[0] - 1)]
