@@ -1,8 +1,10 @@
 """``ycb-grasp bench`` and ``ycb-grasp demo`` end to end, with tiny settings."""
 
 import math
+import re
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from ycb_grasp.cli import USER_ERROR_EXIT, main
@@ -39,12 +41,18 @@ def test_bench_rejects_bad_settings(ycb_root, capsys):
     assert "frames must be >= 1" in capsys.readouterr().err
 
 
-def test_demo_writes_frames_and_reports_success(ycb_root, tmp_path, capsys):
+@pytest.mark.parametrize("control", ["ee_delta", "grasp"])
+def test_demo_writes_frames_and_reports_success(ycb_root, tmp_path, capsys, control):
     rc = main(["demo", "--episodes", "1", "--objects", "061_foam_brick", "--num-objects", "1", "1",
-               "--camera-size", "160", "120", "--render-quality", "fast", "--out", str(tmp_path), "--no-progress"])
+               "--camera-size", "160", "120", "--render-quality", "fast", "--control", control, "--frame-every", "10",
+               "--out", str(tmp_path), "--no-progress"])
     assert rc == 0
     stdout = capsys.readouterr().out
-    assert "episode 0 (seed 0): target 061_foam_brick among 1 objects: success" in stdout
+    match = re.search(r"episode 0 \(seed 0\): target 061_foam_brick among 1 objects: success, lifted ([0-9.]+) cm "
+                      r"in (\d+) steps", stdout)
+    assert match, stdout
+    assert float(match.group(1)) >= 10.0  # the success rule: lifted >= 0.10 m
+    steps = int(match.group(2))
     assert "success 1/1" in stdout
     frames = []
     for name in ("episode_00_before.png", "episode_00_after.png"):
@@ -53,4 +61,6 @@ def test_demo_writes_frames_and_reports_success(ycb_root, tmp_path, capsys):
             frames.append(np.asarray(im))
     assert np.abs(frames[0].astype(int) - frames[1]).max() > 50  # the brick was lifted off the table
     with Image.open(tmp_path / "demo.gif") as gif:
-        assert gif.n_frames == 2
+        # first frame + every 10th step + the last step (ee_delta); before + after (grasp mode)
+        expected = 2 if control == "grasp" else 1 + steps // 10 + (steps % 10 != 0)
+        assert gif.n_frames == expected and gif.size == (80, 60)

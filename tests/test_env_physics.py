@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from ycb_grasp.demo import top_down_grasp
 from ycb_grasp.env import HOLD_TIME, LIFT_SUCCESS, YCBGraspEnv
 from ycb_grasp.objects import ModelsNotFoundError
 from ycb_grasp.spawn import deepest_penetration, max_speeds
@@ -11,6 +10,21 @@ from ycb_grasp.spawn import deepest_penetration, max_speeds
 CONVEX = ["002_master_chef_can", "003_cracker_box", "004_sugar_box", "005_tomato_soup_can",
           "006_mustard_bottle", "007_tuna_fish_can", "008_pudding_box", "010_potted_meat_can",
           "036_wood_block", "061_foam_brick"]
+
+
+def top_down_grasp(env):
+    """(x, y, yaw, tcp height) across the target's narrowest horizontal width, from its GT pose."""
+    i = env.target_index
+    T = env.object_pose_world(i)
+    pts = env.object_models[i].vertices @ T[:3, :3].T + T[:3, 3]
+    c = pts[:, :2].mean(0)
+    _, vecs = np.linalg.eigh(np.cov((pts[:, :2] - c).T))
+    minor = vecs[:, 0]
+    ext = (pts[:, :2] - c) @ minor
+    centre = c + minor * (ext.max() + ext.min()) / 2
+    top = pts[:, 2].max()
+    height = max(0.022, min(top - 0.035, top / 2 + 0.02))
+    return centre[0], centre[1], np.arctan2(minor[1], minor[0]) - np.pi / 2, height
 
 
 def test_reset_settles_without_interpenetration(ycb_root):

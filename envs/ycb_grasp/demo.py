@@ -1,10 +1,18 @@
-"""A short visible demo of YCBGrasp-v0 (``ycb-grasp demo``): grasp-mode episodes from ground-truth poses.
+"""A short visible demo of YCBGrasp-v0 (``ycb-grasp demo``): the scripted grasp from ground-truth poses.
 
-Each episode resets a seeded scene, plans a top-down grasp of the target from its ground-truth
-pose (:func:`top_down_grasp`), executes it with one ``grasp``-mode step (open, approach from
-above, descend, close, lift 0.2 m, hold 1 s) and saves the camera view before and after the
-grasp as PNGs plus one animated GIF of all episodes. The result of each episode (success,
-lift) is returned and printed.
+Each episode resets a seeded scene, hands the target's ground-truth pose in the camera frame
+(and the other objects', for a clutter-aware choice) to
+:class:`ycb_grasp.policies.ScriptedGraspPolicy`, and runs it:
+
+* ``control_mode="ee_delta"`` (default): the policy drives the gripper step by step (approach,
+  descend, close, lift, hold) until the episode ends; every ``frame_every``-th camera frame
+  goes into the GIF, at the simulated speed.
+* ``control_mode="grasp"``: the planned grasp is one grasp-mode step (open, approach from
+  above, descend, close, lift 0.2 m, hold 1 s); the GIF shows the view before and after it.
+
+Per episode the first and the last frame are saved as PNGs, and all episodes go into one
+half-size animated GIF (captioned with the target and the outcome). The results (success, lift, steps)
+are returned.
 """
 
 from __future__ import annotations
@@ -21,90 +29,114 @@ from tqdm import tqdm
 
 from ycb_grasp import ENV_ID
 from ycb_grasp.env import YCBGraspEnv
+from ycb_grasp.grasp_planner import NoGraspError
+from ycb_grasp.policies import ScriptedGraspPolicy
+from ycb_grasp.robot import MAX_OPENING
 
-#: TCP height rules of the top-down grasp (metres above the table): pads at least 3.5 cm below the
-#: object's top, at most half-way up plus 2 cm, never below the lowest reachable 2.2 cm.
-MIN_TCP_HEIGHT, BELOW_TOP, ABOVE_MIDDLE = 0.022, 0.035, 0.02
-GIF_FRAME_MS = 1000
-
-
-def top_down_grasp(env: YCBGraspEnv) -> tuple[float, float, float, float]:
-    """A vertical grasp of the target across its narrowest horizontal width, from its ground-truth pose.
-
-    The model's vertices are moved to the world (= table) frame; the fingers close along the
-    minor principal axis of their horizontal footprint, centred on the footprint's extent along
-    that axis. Returns (x, y) of the TCP (m, table frame), yaw (rad; yaw 0 closes the fingers
-    along world y) and the TCP height above the table (m), the arguments of
-    ``env.grasp_action``.
-    """
-    i = env.target_index
-    T = env.object_pose_world(i)  # (4, 4) model -> world
-    pts = env.object_models[i].vertices @ T[:3, :3].T + T[:3, 3]  # (V, 3) world, m
-    c = pts[:, :2].mean(0)
-    _, vecs = np.linalg.eigh(np.cov((pts[:, :2] - c).T))
-    minor = vecs[:, 0]  # eigenvalues ascend: the direction of the narrowest spread
-    ext = (pts[:, :2] - c) @ minor
-    centre = c + minor * (ext.max() + ext.min()) / 2
-    top = pts[:, 2].max() - env.table_height
-    height = max(MIN_TCP_HEIGHT, min(top - BELOW_TOP, top / 2 + ABOVE_MIDDLE))
-    return float(centre[0]), float(centre[1]), float(np.arctan2(minor[1], minor[0]) - np.pi / 2), float(height)
+CONTROL_MODES = ("ee_delta", "grasp")
+#: How long the before/after frames of a grasp-mode episode are shown in the GIF.
+GRASP_MODE_FRAME_MS = 1000
+#: GIF frames are the camera frames scaled by this (keeps demo.gif around 1-2 MB); PNGs are full size.
+GIF_SCALE = 0.5
 
 
 @dataclass(frozen=True)
 class DemoEpisode:
-    """Result of one demo episode; ``images`` are the PNGs written (before, after)."""
+    """Result of one demo episode; ``images`` are the PNGs written (first frame, last frame)."""
 
     seed: int
     target: str
     objects: tuple[str, ...]
     success: bool
-    lift: float  # target height gain at the end of the grasp, m
+    lift: float  # target height gain at the end of the episode, m
+    steps: int  # env steps taken (0 when no grasp was found)
     images: tuple[Path, Path]
+    note: str = ""  # why nothing was tried (no grasp found), else empty
 
 
 def _caption(image: np.ndarray, text: str) -> Image.Image:
+    """A GIF frame: the image scaled by GIF_SCALE with a caption bar on top."""
     im = Image.fromarray(image)
+    im = im.resize((max(1, round(im.width * GIF_SCALE)), max(1, round(im.height * GIF_SCALE))), Image.LANCZOS)
     draw = ImageDraw.Draw(im)
     draw.rectangle((0, 0, im.width, 18), fill=(0, 0, 0))
     draw.text((4, 3), text, fill=(255, 255, 255))
     return im
 
 
+def _plan(policy: ScriptedGraspPolicy, u: YCBGraspEnv, control_mode: str) -> None:
+    """Plan the episode's grasp from the ground-truth poses (camera frame) of the target and the others."""
+    T = u.target_pose_cam()  # (4, 4) model -> camera
+    others = [(P[:3, :3], P[:3, 3], u.object_models[i]) for i in u.active if i != u.target_index
+              for P in [u.object_pose_cam(i)]]
+    policy.reset(T[:3, :3], T[:3, 3], u.object_models[u.target_index], others,
+                 opening=MAX_OPENING if control_mode == "grasp" else None)
+
+
+def _run_episode(env: gym.Env, obs: dict, policy: ScriptedGraspPolicy, control_mode: str,
+                 frame_every: int) -> tuple[list[np.ndarray], dict, int]:
+    """(frames (H, W, 3) uint8, last info, steps) of one planned episode from its first observation."""
+    frames = [env.render()]
+    if control_mode == "grasp":
+        _, _, _, _, info = env.step(policy.grasp_mode_action())
+        return frames + [env.render()], info, 1
+    steps, done = 0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        steps += 1
+        done = terminated or truncated
+        if steps % frame_every == 0 or done:
+            frames.append(env.render())
+    return frames, info, steps
+
+
 def run_demo(out: str | os.PathLike, episodes: int = 3, objects: Sequence[str | int] | None = None,
              num_objects: int | tuple[int, int] | None = None, seed: int = 0,
              camera_size: tuple[int, int] = (640, 480), render_settings: str = "realistic",
-             progressbar: bool = True) -> list[DemoEpisode]:
-    """Run ``episodes`` grasp-mode episodes (seeds ``seed``, ``seed + 1``, ...) and save their frames in ``out``.
+             control_mode: str = "ee_delta", frame_every: int = 2, progressbar: bool = True) -> list[DemoEpisode]:
+    """Run ``episodes`` episodes (seeds ``seed``, ``seed + 1``, ...) and save their frames in ``out``.
 
-    Writes ``episode_<k>_before.png`` / ``episode_<k>_after.png`` per episode and ``demo.gif``
-    (all frames, captioned with the target and the outcome).
+    Writes ``episode_<k>_before.png`` / ``episode_<k>_after.png`` (first and last frame) per
+    episode and ``demo.gif`` (all kept frames, captioned). An episode whose target has no
+    parallel-jaw grasp in its pose is reported (``note``) and counts as a failure.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if frame_every < 1:
+        raise ValueError(f"frame_every must be >= 1, got {frame_every}")
+    if control_mode not in CONTROL_MODES:
+        raise ValueError(f"control_mode={control_mode!r} is not supported; use one of {list(CONTROL_MODES)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = gym.make(ENV_ID, objects=None if objects is None else list(objects), num_objects=num_objects,
-                   control_mode="grasp", camera_size=camera_size, render_mode="rgb_array",
+                   control_mode=control_mode, camera_size=camera_size, render_mode="rgb_array",
                    render_settings=render_settings)
     u: YCBGraspEnv = env.unwrapped
-    results, gif = [], []
+    policy = ScriptedGraspPolicy(env)
+    results, gif, durations = [], [], []
+    frame_ms = GRASP_MODE_FRAME_MS if control_mode == "grasp" else round(1000 * u.control_dt * frame_every)
     try:
         for k in tqdm(range(episodes), desc="demo", unit="episode", disable=not progressbar):
-            env.reset(seed=seed + k)
+            obs, _ = env.reset(seed=seed + k)
             target = u.object_models[u.target_index].name
-            before = env.render()
-            _, _, _, _, info = env.step(u.grasp_action(*top_down_grasp(u)))
-            after = env.render()
-            outcome = "success" if info["success"] else "failure"
+            note = ""
+            try:
+                _plan(policy, u, control_mode)
+                frames, info, steps = _run_episode(env, obs, policy, control_mode, frame_every)
+                success, lift = bool(info["success"]), float(info["lift"])
+            except NoGraspError as err:
+                frames, steps, success, lift, note = [env.render()] * 2, 0, False, 0.0, str(err)
             paths = (out / f"episode_{k:02d}_before.png", out / f"episode_{k:02d}_after.png")
-            Image.fromarray(before).save(paths[0])
-            Image.fromarray(after).save(paths[1])
-            gif += [_caption(before, f"episode {k} (seed {seed + k}): grasp {target}"),
-                    _caption(after, f"episode {k}: {target} {outcome}, lifted {info['lift'] * 100:.1f} cm")]
+            Image.fromarray(frames[0]).save(paths[0])
+            Image.fromarray(frames[-1]).save(paths[1])
+            outcome = "success" if success else "failure"
+            gif += [_caption(f, f"episode {k} (seed {seed + k}): grasp {target}") for f in frames[:-1]]
+            gif.append(_caption(frames[-1], f"episode {k}: {target} {outcome}, lifted {lift * 100:.1f} cm"))
+            durations += [frame_ms] * (len(frames) - 1) + [max(frame_ms, GRASP_MODE_FRAME_MS)]
             results.append(DemoEpisode(seed=seed + k, target=target,
                                        objects=tuple(u.object_models[i].name for i in u.active),
-                                       success=bool(info["success"]), lift=float(info["lift"]), images=paths))
+                                       success=success, lift=lift, steps=steps, images=paths, note=note))
     finally:
         env.close()
-    gif[0].save(out / "demo.gif", save_all=True, append_images=gif[1:], duration=GIF_FRAME_MS, loop=0)
+    gif[0].save(out / "demo.gif", save_all=True, append_images=gif[1:], duration=durations, loop=0)
     return results

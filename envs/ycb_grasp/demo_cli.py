@@ -13,10 +13,10 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     """Register ``ycb-grasp demo``."""
     p = subparsers.add_parser(
         "demo", help="grasp a few objects from ground-truth poses and save the camera frames",
-        description="Runs seeded grasp-mode episodes: a top-down grasp of the target planned from its "
-                    "ground-truth pose, executed in one step (approach, close, lift 0.2 m, hold 1 s). Saves "
-                    "the camera view before and after each grasp (PNG) and demo.gif, and prints the success "
-                    "of each episode.",
+        description="Runs seeded episodes of the scripted grasp policy (ycb_grasp.policies) on the targets' "
+                    "ground-truth poses: step by step with ee_delta control (default), or as one grasp-mode "
+                    "step. Saves the first and last camera frame of each episode (PNG) and demo.gif, and "
+                    "prints the success of each episode.",
     )
     p.add_argument("--episodes", type=int, default=3, metavar="N", help="number of episodes (default: 3)")
     p.add_argument("--out", type=Path, default=Path("ycb_grasp_demo"), metavar="DIR",
@@ -28,6 +28,10 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode (default: 0)")
     p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
                    help="image size in pixels (default: 640 480)")
+    p.add_argument("--control", choices=("ee_delta", "grasp"), default="ee_delta",
+                   help="ee_delta: the policy drives every step; grasp: one grasp-mode step (default: ee_delta)")
+    p.add_argument("--frame-every", type=int, default=2, metavar="K",
+                   help="keep every K-th ee_delta frame in demo.gif (default: 2)")
     p.add_argument("--render-quality", choices=("fast", "realistic"), default="realistic",
                    help="render preset of the saved frames (default: realistic)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -41,10 +45,11 @@ def _run_cli(args: argparse.Namespace) -> int:
     results = run_demo(args.out, episodes=args.episodes, objects=objects,
                        num_objects=tuple(args.num_objects) if args.num_objects else None, seed=args.seed,
                        camera_size=tuple(args.camera_size), render_settings=args.render_quality,
-                       progressbar=not args.no_progress)
+                       control_mode=args.control, frame_every=args.frame_every, progressbar=not args.no_progress)
     for k, r in enumerate(results):
-        print(f"episode {k} (seed {r.seed}): target {r.target} among {len(r.objects)} objects: "
-              f"{'success' if r.success else 'failure'}, lifted {r.lift * 100:.1f} cm")
+        outcome = "success" if r.success else "failure"
+        detail = f" ({r.note})" if r.note else f", lifted {r.lift * 100:.1f} cm in {r.steps} steps"
+        print(f"episode {k} (seed {r.seed}): target {r.target} among {len(r.objects)} objects: {outcome}{detail}")
     n_ok = sum(r.success for r in results)
     print(f"success {n_ok}/{len(results)}; frames in {args.out} (demo.gif, episode_*_before/after.png)")
     return 0
