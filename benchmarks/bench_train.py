@@ -4,10 +4,12 @@ Runs :class:`yolopose.train.Trainer` (the loop of ``yolopose train``: DataLoader
 photometric augmentation, forward, Hungarian loss, backward, clipping, AdamW) for ``--warmup``
 untimed and ``--iters`` timed iterations and reports images per second (from the mean and from
 the fastest iteration, the better estimate on a machine shared with other jobs), and how much
-of an iteration went to waiting for data and to the optimisation step. Writes a Markdown table
+of an iteration went to waiting for data and to the optimisation step. The CPU seconds per image of
+the training process (``time.process_time``, all its threads, DataLoader workers excluded)
+depend much less on other jobs than wall time does. Writes a Markdown table
 to ``benchmarks/results/train_throughput.md`` with the load average before and after.
 
-    python benchmarks/bench_train.py --data data/ycbv_synth/train_pbr --config small --batch 8
+    python benchmarks/bench_train.py --data data/ycbv_synth/train_synt --config small --batch 8
 """
 
 from __future__ import annotations
@@ -59,6 +61,8 @@ def main() -> None:
         batches = iter(trainer.loader())
         data_s, step_s = [], []
         for iteration in range(args.warmup + args.iters):
+            if iteration == args.warmup:
+                cpu_start = time.process_time()
             tic = time.perf_counter()
             images, targets, _ = next(batches)
             toc = time.perf_counter()
@@ -67,16 +71,17 @@ def main() -> None:
                 torch.cuda.synchronize()
             data_s.append(toc - tic)
             step_s.append(time.perf_counter() - toc)
+        cpu_s = time.process_time() - cpu_start  # CPU seconds of this process's threads (not the workers)
     data_s, step_s = data_s[args.warmup:], step_s[args.warmup:]
     per_iter = [d + s for d, s in zip(data_s, step_s)]
     H, W = config.image_size
     lines = [
         "| Preset | Input (H x W) | Batch | Workers | Images/s (mean) | Images/s (fastest it.) | s/iteration "
-        "| data wait s/it | step s/it |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| data wait s/it | step s/it | training CPU s/image |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
         f"| {args.config} | {H} x {W} | {args.batch} | {args.workers} | {args.batch / statistics.mean(per_iter):.2f} "
         f"| {args.batch / min(per_iter):.2f} | {statistics.mean(per_iter):.2f} | {statistics.mean(data_s):.2f} "
-        f"| {statistics.mean(step_s):.2f} |",
+        f"| {statistics.mean(step_s):.2f} | {cpu_s / (args.batch * args.iters):.2f} |",
         "",
         f"Machine: {cpu_name()}, {args.threads} torch threads, device {args.device}, torch {torch.__version__}; "
         f"{args.iters} timed iterations after {args.warmup} warm-up. 1-min load average before / after: "
