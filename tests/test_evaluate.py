@@ -1,0 +1,124 @@
+"""Closed-loop evaluation: records, resume of interrupted runs, tables, report and plots, CLI."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ycb_grasp.cli import main
+from ycb_grasp.evaluate import RECORDS, EpisodeConfig, EstimatorSpec, evaluate, load_records, object_table
+from ycb_grasp.evaluate_report import write_report
+
+OBJECTS = ("004_sugar_box", "061_foam_brick")
+CONFIG = EpisodeConfig(objects=OBJECTS, num_objects=(1, 2), seed=100, camera_size=(160, 120))
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _lines(path):
+    return path.read_text().splitlines()
+
+
+def test_episode_plan_cycles_targets_with_consecutive_seeds():
+    assert [(e.index, e.seed, e.target) for e in map(CONFIG.episode, range(3))] == [
+        (0, 100, "004_sugar_box"), (1, 101, "061_foam_brick"), (2, 102, "004_sugar_box")]
+    assert EstimatorSpec("noisy", {"sigma_t": 0.02}).label == "noisy_t20mm_r5deg_m0"
+    with pytest.raises(ValueError, match="unknown estimator"):
+        EstimatorSpec("gt")
+    with pytest.raises(ValueError, match="no parameters"):
+        EstimatorSpec("noisy", {"sigma": 1})
+    with pytest.raises(ValueError, match="control_mode"):
+        EpisodeConfig(objects=OBJECTS, control_mode="joint")
+
+
+def test_oracle_evaluation_writes_records_tables_summary_and_plots(ycb_root, tmp_path):
+    records = evaluate(CONFIG, EstimatorSpec("oracle"), 2, tmp_path, progress=False)
+    assert [(r["object"], r["seed"]) for r in sorted(records, key=lambda r: r["episode"])] == [
+        ("004_sugar_box", 100), ("061_foam_brick", 101)]
+    for r in records:
+        assert r["estimator"] == "oracle" and r["detected"] and r["add"] == 0.0 and r["add_s"] == 0.0
+        assert r["latency_s"] > 0 and r["steps"] > 0
+        assert r["success"] == (r["failure"] is None)
+    assert any(r["success"] for r in records)  # the scripted policy lifts an easy object from its true pose
+    table = json.loads((tmp_path / "oracle" / "table.json").read_text())
+    assert table == object_table(records)
+    assert [row["object"] for row in table["objects"]] == ["004_sugar_box", "061_foam_brick"]
+    assert table["total"]["successes"] == sum(r["success"] for r in records)
+    assert "| **ALL** | 2 |" in (tmp_path / "oracle" / "table.md").read_text()
+
+    # a second estimator on the same episodes: the miss is recorded as a failure, without executing a grasp
+    missed = evaluate(CONFIG, EstimatorSpec("noisy", {"miss_rate": 1.0}), 2, tmp_path, progress=False)
+    for r in missed:
+        assert not r["detected"] and r["add"] is None and r["failure"] == "missed" and not r["success"]
+        assert r["steps"] == 0
+    assert {(r["object"], r["seed"], r["num_objects"]) for r in missed} == {
+        (r["object"], r["seed"], r["num_objects"]) for r in records}
+
+    summary = write_report(tmp_path)
+    assert summary["common_episodes"] == 2
+    assert [r["label"] for r in summary["runs"]] == ["oracle", "noisy_t10mm_r5deg_m1"]
+    assert summary["runs"][1]["success_rate"] == 0.0 and summary["runs"][1]["detection_rate"] == 0.0
+    for name in ("summary.md", "summary.json", "success_by_estimator.png", "success_vs_add.png"):
+        assert (tmp_path / name).is_file(), name
+    for name in ("success_by_estimator.png", "success_vs_add.png"):
+        assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
+    assert not (tmp_path / "noise_sweep.png").exists()  # needs two translation levels of one noisy setting
+    assert "| oracle |" in (tmp_path / "summary.md").read_text()
+
+
+def test_interrupted_evaluation_resumes_without_repeating_episodes(ycb_root, tmp_path):
+    config = EpisodeConfig(objects=OBJECTS, num_objects=(1, 2), seed=100, control_mode="grasp", camera_size=(160, 120))
+    spec = EstimatorSpec("noisy", {"sigma_t": 0.002, "sigma_r": 1.0})
+    path = tmp_path / spec.label / RECORDS
+    evaluate(config, spec, 2, tmp_path, workers=2, progress=False)  # two spawned worker processes
+    first = _lines(path)
+    assert len(first) == 2
+    with pytest.raises(ValueError, match="--resume"):
+        evaluate(config, spec, 4, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="different run.*episode_config"):
+        evaluate(CONFIG, spec, 4, tmp_path, resume=True, progress=False)
+    with path.open("a") as f:
+        f.write('{"object": "004_sugar_box", "se')  # a kill in the middle of writing a record
+    records = evaluate(config, spec, 4, tmp_path, resume=True, progress=False)
+    lines = _lines(path)
+    assert len(lines) == 4 and lines[:2] == first  # kept, cut-off line dropped, 2 new episodes only
+    assert sorted((r["object"], r["seed"]) for r in records) == sorted(
+        (e.target, e.seed) for e in map(config.episode, range(4)))
+    assert len(load_records(path)) == 4
+
+
+def test_a_killed_cli_run_keeps_finished_episodes_and_resume_completes_it(ycb_root, tmp_path):
+    args = ["evaluate", "--estimator", "oracle", "--objects", *OBJECTS, "--num-objects", "1", "2", "--seed", "100",
+            "--camera-size", "160", "120", "--control-mode", "grasp", "--out", str(tmp_path), "--no-progress"]
+    path = tmp_path / "oracle" / RECORDS
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from ycb_grasp.cli import main; sys.exit(main())",
+                             *args, "--episodes", "6"], env={**os.environ}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and (not path.is_file() or len(_lines(path)) < 1):
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    kept = load_records(path, repair=True)
+    assert 1 <= len(kept) < 6
+    assert main([*args, "--episodes", "6", "--resume"]) == 0
+    done = load_records(path)
+    assert len(done) == 6 and len({(r["object"], r["seed"]) for r in done}) == 6
+    assert done[:len(kept)] == kept
+
+
+def test_cli_reports_inconsistent_flags_and_a_missing_checkpoint(tmp_path, capsys):
+    assert main(["evaluate", "--estimator", "oracle", "--noise-t", "0.01", "--out", str(tmp_path)]) == 2
+    assert "--noise-t only apply to --estimator noisy" in capsys.readouterr().err
+    assert main(["evaluate", "--estimator", "noisy", "--checkpoint", "x", "--out", str(tmp_path)]) == 2
+    assert "--checkpoint only apply to --estimator yolopose" in capsys.readouterr().err
+    assert main(["evaluate", "--estimator", "yolopose", "--checkpoint", str(tmp_path / "none"), "--out",
+                 str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "YOLOPose checkpoint not found" in err and "yolopose train" in err
