@@ -143,7 +143,7 @@ class GraspCandidate:
         tcp_height: TCP height above the table top, metres.
         score: weighted sum of ``terms`` (higher is better).
         terms: the individual score terms in [0, 1].
-        com_offset: (2,) centre-of-mass offset from the grasp centre along (jaw axis, pad width), metres.
+        com_offset: (3,) centre-of-mass offset from the TCP along (jaw axis, pad width, up), metres.
         clearance: smallest distance from the descending fingers to any other object, metres (inf if none).
     """
 
@@ -172,14 +172,12 @@ class PointModel:
     com: np.ndarray  # (3,) volume centroid
 
 
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V, 3) area-weighted unit vertex normals of a triangle mesh."""
+def _face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 3) unit face normals and (F,) face areas of a triangle mesh."""
     tri = vertices[faces]  # (F, 3, 3)
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # (F, 3), length = 2 area
-    vn = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
+    norm = np.linalg.norm(fn, axis=1)
+    return fn / np.maximum(norm, 1e-15)[:, None], norm / 2
 
 
 def volume_centroid(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -196,20 +194,36 @@ def volume_centroid(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return (vol6[:, None] * tri.sum(axis=1)).sum(axis=0) / (4.0 * total)
 
 
-def point_model(model: ObjectModel, voxel: float) -> PointModel:
-    """Voxel-downsample a model's vertices (one averaged point and normal per occupied voxel)."""
-    v = model.vertices
-    n = _vertex_normals(v, model.faces)
-    keys = np.floor((v - v.min(axis=0)) / voxel).astype(np.int64)
+def point_model(model: ObjectModel, voxel: float, samples_per_voxel: float = 2.0, seed: int = 0) -> PointModel:
+    """Surface points of a model with outward normals, about one per ``voxel`` of surface (model frame, metres).
+
+    The mesh vertices (which hold the exact extremes) and area-uniform surface samples (so
+    that large flat faces with few vertices are covered too; seeded, deterministic) are
+    voxel-downsampled to one averaged point and normal per occupied voxel.
+    """
+    v, f = model.vertices, model.faces
+    fn, area = _face_normals(v, f)
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, f[:, k], fn * area[:, None])  # area-weighted vertex normals
+    rng = np.random.default_rng(seed)
+    n = int(min(200_000, np.ceil(samples_per_voxel * area.sum() / voxel**2)))
+    face = rng.choice(len(f), size=n, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    tri = v[f[face]]  # (n, 3, 3)
+    samples = (1 - r1)[:, None] * tri[:, 0] + (r1 * (1 - r2))[:, None] * tri[:, 1] + (r1 * r2)[:, None] * tri[:, 2]
+    pts_all = np.concatenate([v, samples])
+    nrm_all = np.concatenate([vn, fn[face]])
+    keys = np.floor((pts_all - pts_all.min(axis=0)) / voxel).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     pts = np.zeros((len(counts), 3))
     nrm = np.zeros((len(counts), 3))
-    np.add.at(pts, inverse, v)
-    np.add.at(nrm, inverse, n)
+    np.add.at(pts, inverse, pts_all)
+    np.add.at(nrm, inverse, nrm_all)
     pts /= counts[:, None]
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-    return PointModel(pts, nrm, volume_centroid(v, model.faces))
+    return PointModel(pts, nrm, volume_centroid(v, f))
 
 
 def check_pose(R: np.ndarray, t: np.ndarray, what: str = "pose") -> tuple[np.ndarray, np.ndarray]:
@@ -248,13 +262,13 @@ class GraspPlanner:
         self.gripper = gripper or GripperGeometry()
         self.config = config or PlannerConfig()
         self.table_height = float(table_height)
-        self._cache: dict[ObjectModel, PointModel] = {}
+        self._cache: dict[int, tuple[ObjectModel, PointModel]] = {}  # id(model) -> (model kept alive, points)
 
     def points(self, model: ObjectModel) -> PointModel:
         """Downsampled points of ``model`` (cached per model)."""
-        if model not in self._cache:
-            self._cache[model] = point_model(model, self.config.voxel)
-        return self._cache[model]
+        if id(model) not in self._cache:
+            self._cache[id(model)] = (model, point_model(model, self.config.voxel))
+        return self._cache[id(model)][1]
 
     def _world(self, model: ObjectModel, T_world_obj: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pm = self.points(model)
@@ -347,11 +361,11 @@ class GraspPlanner:
             sp, zp, nsp = s[palm], z[palm], ns[palm]
             for tip in tips:
                 out.extend(self._candidate(yaw, a, float(beta), float(tip), sp, zp, nsp, band, pad, os_[opalm],
-                                           oz[opalm], oband, com_s, com_b, fixed_opening, rejects))
+                                           oz[opalm], oband, com_s, com_b, float(com[2]), fixed_opening, rejects))
         return out
 
     def _candidate(self, yaw, a, beta, tip, s, z, ns, band, pad, os_, oz, oband,
-                   com_s, com_b, fixed_opening, rejects) -> list[GraspCandidate]:
+                   com_s, com_b, com_z, fixed_opening, rejects) -> list[GraspCandidate]:
         """All runs of occupied intervals at one (yaw, offset, fingertip height) that pass the checks.
 
         ``s, z, ns`` (and ``os_, oz`` for other objects) hold the points under the palm's band;
@@ -366,8 +380,8 @@ class GraspPlanner:
             return []
         cs = np.sort(s[col])
         breaks = np.nonzero(np.diff(cs) > finger_need)[0]
-        starts = np.r_[cs[0], cs[breaks + 1]]  # (K,) interval start along the jaw axis
-        ends = np.r_[cs[breaks], cs[-1]]  # (K,)
+        starts = cs[np.concatenate(([0], breaks + 1))]  # (K,) interval start along the jaw axis
+        ends = cs[np.concatenate((breaks, [cs.size - 1]))]  # (K,)
         o_s = os_[oband & (oz >= tip - cfg.collision_margin)]
         pad_zone = pad & (z >= tip) & (z <= tip + 2 * g.pad_half_height)
         finger_zone = band & (z >= tip) & (z <= tcp_z + g.finger_top)
@@ -427,22 +441,22 @@ class GraspPlanner:
                     _count(rejects, "palm would hit the object")
                     continue
                 out.append(self._score(yaw, a, beta, tcp_z, centre, c_lo, c_hi, half, need_half, s, z, ns,
-                                       near_lo, near_hi, edge, com_s, com_b, left_nb, right_nb, o_s.size > 0))
+                                       near_lo, near_hi, edge, com_s, com_b, com_z, left_nb, right_nb, o_s.size > 0))
         return out
 
     def _score(self, yaw, a, beta, tcp_z, centre, c_lo, c_hi, half, need_half, s, z, ns,
-               near_lo, near_hi, edge, com_s, com_b, left_nb, right_nb, has_others) -> GraspCandidate:
+               near_lo, near_hi, edge, com_s, com_b, com_z, left_nb, right_nb, has_others) -> GraspCandidate:
         cfg, g, wts = self.config, self.gripper, self.config.weights
         width = c_hi - c_lo
         # antipodal: outward normals at the contacts point against the closing directions (-a at lo, +a at hi)
         align = float(min(np.clip(-ns[near_lo].mean(), 0, 1), np.clip(ns[near_hi].mean(), 0, 1)))
         patch = min(np.ptp(z[near_lo]), np.ptp(z[near_hi])) / (2 * g.pad_half_height)
-        d_b, d_s = com_b - beta, com_s - centre
+        d_b, d_s, d_z = com_b - beta, com_s - centre, com_z - tcp_z
         gap = min(centre - left_nb, right_nb - centre) - half - g.finger_thickness  # to the nearest obstacle
         clearance = float(gap) if has_others else float("inf")
         terms = {
             "width": 1.0 - width / g.max_opening,
-            "com": float(np.exp(-((d_b / 0.02) ** 2) - (d_s / 0.06) ** 2)),
+            "com": float(np.exp(-((d_b / 0.02) ** 2) - (d_s / 0.06) ** 2 - (d_z / 0.15) ** 2)),
             "alignment": align,
             "clearance": float(min(1.0, (half - need_half) / cfg.clearance) * min(1.0, gap / 0.03)),
             "contact_height": float(np.clip(patch, 0, 1)),
@@ -453,7 +467,7 @@ class GraspPlanner:
         return GraspCandidate(
             position=np.array([xy[0], xy[1], tcp_z]), yaw=float(_wrap_half_turn(yaw)), jaw_axis=a.copy(),
             width=float(width), opening=float(2 * half), tcp_height=float(tcp_z - self.table_height),
-            score=float(score), terms=terms, com_offset=np.array([d_s, d_b]), clearance=clearance)
+            score=float(score), terms=terms, com_offset=np.array([d_s, d_b, d_z]), clearance=clearance)
 
 
 def _count(rejects: dict[str, int], reason: str) -> None:

@@ -21,10 +21,11 @@ Frames and units: world = table frame (z up, metres); camera = OpenCV frame, met
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from ycb_grasp.env import GRASP_HEIGHT, GRASP_X_HALF, GRASP_Y_HALF, MAX_DELTA_POS, MAX_DELTA_YAW
@@ -59,10 +60,33 @@ class ControlSpec:
 
     @classmethod
     def from_env(cls, env: gym.Env) -> "ControlSpec":
-        """Spec of a YCBGrasp env (its current ``T_world_cam``)."""
+        """Spec of a YCBGrasp env: its workspace, current ``T_world_cam`` and the hand read from its model."""
         u = env.unwrapped
-        g = replace(GripperGeometry(), max_opening=MAX_OPENING, min_tcp_z=u.workspace.tcp_z[0] - u.table_height)
+        g = gripper_geometry(u.model, min_tcp_z=u.workspace.tcp_z[0] - u.table_height)
         return cls(workspace=u.workspace, T_world_cam=np.array(u.T_world_cam), gripper=g)
+
+
+def gripper_geometry(model: mujoco.MjModel, min_tcp_z: float) -> GripperGeometry:
+    """The hand's dimensions read from a compiled YCBGrasp model (geoms ``pad_left``, ``finger_left``, ``palm``).
+
+    Args:
+        model: the env's MuJoCo model.
+        min_tcp_z: lowest TCP height above the table the workspace allows, metres.
+    """
+    def geom(name: str) -> tuple[np.ndarray, np.ndarray]:
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if gid < 0:
+            raise ValueError(f"the model has no geom {name!r}; is it a YCBGrasp model (assets/gripper.xml)?")
+        return model.geom_pos[gid], model.geom_size[gid]
+
+    (pad_pos, pad_size), (fin_pos, fin_size), (palm_pos, palm_size) = geom("pad_left"), geom("finger_left"), geom("palm")
+    pad_inner = pad_pos[1] - pad_size[1]  # the pad's inner face, at the finger joint's origin
+    return GripperGeometry(
+        max_opening=MAX_OPENING, pad_half_width=float(pad_size[0]), pad_half_height=float(pad_size[2]),
+        pad_thickness=float(2 * pad_size[1]), finger_half_width=float(max(pad_size[0], fin_size[0])),
+        finger_thickness=float(fin_pos[1] + fin_size[1] - pad_inner),
+        finger_top=float(palm_pos[2] - palm_size[2]), palm_half_width=float(palm_size[0]),
+        palm_half_length=float(palm_size[1]), min_tcp_z=float(min_tcp_z))
 
 
 @dataclass(frozen=True)
