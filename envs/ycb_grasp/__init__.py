@@ -3,9 +3,17 @@
 Importing this package registers ``YCBGrasp-v0`` with Gymnasium; ``gym.make("ycb_grasp:YCBGrasp-v0")``
 imports it on demand. The env class is :class:`ycb_grasp.env.YCBGraspEnv` (imported lazily, so
 importing the package stays cheap).
+
+Rendering is headless: unless ``MUJOCO_GL`` is already set, importing this package sets it to
+``egl`` (before MuJoCo is imported), so off-screen rendering works on machines without a display.
+Set ``MUJOCO_GL=osmesa`` (or ``glfw`` with a display) beforehand to choose another backend.
 """
 
-import gymnasium
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium  # noqa: E402
 
 from ycb_grasp.objects import CATALOG, NAMES, ModelsNotFoundError, ObjectModel, load_model, load_models, spec
 
