@@ -156,3 +156,10 @@ def test_bop_csv_round_trip_and_millimetres(tmp_path):
 def test_eval_reports_a_missing_split(tiny, checkpoint, capsys):
     assert main(["eval", "--data", str(tiny), "--checkpoint", str(checkpoint), "--split", "nope", "--no-progress"]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_ycbv_facts_agree_with_the_environment_catalogue():
+    from ycb_grasp.objects import NAMES, SYMMETRIC_IDS
+
+    assert YCBV_CLASS_NAMES == NAMES
+    assert YCBV_SYMMETRIC_IDS == frozenset(SYMMETRIC_IDS)
