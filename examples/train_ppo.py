@@ -1,0 +1,278 @@
+"""PPO (stable-baselines3) that learns to grasp from *estimated* poses: ``obs_mode="pose"``, ``grasp`` control.
+
+The agent sees what a pose estimator reports about the target, never the simulator's state:
+:class:`TargetGraspWrapper` turns the env's padded pose observation into a flat vector (whether
+the target was detected, its estimated position and rotation in the table frame via the camera
+calibration ``T_world_cam``, the bounding-box size and a one-hot obj_id of the target's known
+model) and makes the action relative to the estimate: (dx, dy) offsets of up to
+``OFFSET`` = 3 cm around the estimated target centre, the jaw yaw (+-90 deg) and the TCP height
+(the env's grasp-mode height range). One step runs a whole grasp (open, approach, close, lift,
+hold); the reward is the env's sparse success (1 or 0), so the mean reward is the success rate.
+
+Usage::
+
+    MUJOCO_GL=egl python examples/train_ppo.py --timesteps 6000 --out runs/ppo            # one policy
+    MUJOCO_GL=egl python examples/train_ppo.py --compare --timesteps 6000 --out runs/ppo  # oracle vs --estimator
+
+``--estimator`` defaults to ``yolopose`` when the shipped checkpoint exists and to ``noisy``
+otherwise (said on stdout). ``--compare`` trains one policy on ``oracle`` estimates and one on
+``--estimator`` estimates and evaluates both policies with both estimators on the same seeded
+episodes. Writes into ``--out``: per policy ``<estimator>/model.zip`` and ``<estimator>/progress.csv``
+(timestep, success per finished episode), ``learning_curve.png`` and ``results.json`` /
+``results.md`` (success of each policy on each estimator, ``--eval-episodes`` each).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+import ycb_grasp
+from ycb_grasp.env import GRASP_HEIGHT, MAX_SLOTS
+from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
+
+OFFSET = 0.03  # metres: reach of the (dx, dy) action around the estimated target centre
+DEFAULT_OBJECTS = ("004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle", "008_pudding_box", "009_gelatin_box",
+                   "010_potted_meat_can", "011_banana", "061_foam_brick")
+EVAL_SEED = 1_000_000  # evaluation episodes use seeds EVAL_SEED + i, disjoint from training
+N_CLASSES = 21
+
+
+class TargetGraspWrapper(gym.Wrapper):
+    """Flat target-centric observation (37,) and estimate-relative grasp action (4,) for a ``grasp``-mode pose env.
+
+    Observation (float32): [detected (1), target position in the table frame (3, m),
+    R_world_obj row-major (9), model bounding-box size (3, m), one-hot obj_id (21)]; all zeros
+    but the one-hot when the target was not detected. Action in [-1, 1]^4: dx, dy (x ``OFFSET``
+    m, table frame, around the estimated centre; around the table centre when missed), yaw
+    (x pi/2 rad), TCP height (-1..1 -> 0.022..0.25 m above the table).
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        u = env.unwrapped
+        if u.obs_mode != "pose" or u.control_mode != "grasp":
+            raise ValueError(f"TargetGraspWrapper needs obs_mode='pose' and control_mode='grasp'; got "
+                             f"{u.obs_mode!r} and {u.control_mode!r}")
+        self._extents = {m.obj_id: m.extents for m in u.object_models}
+        self.observation_space = spaces.Box(-5.0, 5.0, (1 + 3 + 9 + 3 + N_CLASSES,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self._centre = np.zeros(2)
+
+    def _features(self, obs: dict[str, Any]) -> np.ndarray:
+        u = self.env.unwrapped
+        f = np.zeros(self.observation_space.shape, np.float32)
+        target_id = int(obs["target_obj_id"])
+        f[16 + target_id - 1] = 1.0
+        slot = int(obs["target_slot"])
+        if slot == MAX_SLOTS:
+            self._centre = np.zeros(2)
+            return f
+        R_cam = obs["obj_rot"][slot].reshape(3, 3).astype(np.float64)
+        t_cam = obs["obj_pos"][slot].astype(np.float64)
+        T = u.T_world_cam
+        pos, R = T[:3, :3] @ t_cam + T[:3, 3], T[:3, :3] @ R_cam
+        self._centre = pos[:2]
+        f[0], f[1:4], f[4:13], f[13:16] = 1.0, pos, R.reshape(9), self._extents[target_id]
+        return np.clip(f, -5.0, 5.0)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._features(obs), info
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        h_lo, h_hi = GRASP_HEIGHT
+        x, y = self._centre + OFFSET * a[:2]
+        grasp = self.env.unwrapped.grasp_action(x, y, a[2] * np.pi / 2, h_lo + (a[3] + 1) / 2 * (h_hi - h_lo))
+        obs, reward, terminated, truncated, info = self.env.step(grasp)
+        return self._features(obs), reward, terminated, truncated, info
+
+
+def estimator_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    if name == "noisy":
+        return {"sigma_t": args.noise_t, "sigma_r": args.noise_r, "miss_rate": args.miss}
+    if name.startswith("yolopose"):
+        return {} if args.checkpoint is None else {"checkpoint": str(args.checkpoint)}
+    return {}
+
+
+def make_env(estimator: str, args: argparse.Namespace) -> gym.Env:
+    """One wrapped training/evaluation env with the given estimator."""
+    from stable_baselines3.common.monitor import Monitor
+
+    env = gym.make(ycb_grasp.ENV_ID, objects=list(args.objects), num_objects=tuple(args.num_objects),
+                   obs_mode="pose", control_mode="grasp", reward_mode="sparse", camera_size=tuple(args.camera_size),
+                   estimator=estimator, estimator_kwargs=estimator_kwargs(estimator, args))
+    return Monitor(TargetGraspWrapper(env), info_keywords=("success",))
+
+
+def _env_factory(estimator: str, args: argparse.Namespace):
+    def build() -> gym.Env:
+        return make_env(estimator, args)  # SB3 seeds env k of the VecEnv with seed + k
+    return build
+
+
+class SuccessLog:
+    """SB3 callback state: (timestep, success) of every finished training episode."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, bool]] = []
+
+    def callback(self):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        log = self
+
+        class _Callback(BaseCallback):
+            def _on_step(self) -> bool:
+                for done, info in zip(self.locals["dones"], self.locals["infos"]):
+                    if done:
+                        log.rows.append((self.num_timesteps, bool(info["success"])))
+                if log.rows:
+                    self.logger.record("rollout/success_rate_last100", float(np.mean([s for _, s in log.rows[-100:]])))
+                return True
+
+        return _Callback()
+
+    def write_csv(self, path: Path) -> None:
+        path.write_text("timestep,success\n" + "".join(f"{t},{int(s)}\n" for t, s in self.rows))
+
+
+def train(estimator: str, args: argparse.Namespace, out: Path):
+    """Train one PPO policy on ``estimator`` estimates; returns (model, SuccessLog)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [_env_factory(estimator, args) for _ in range(args.envs)]
+    venv = SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
+    log = SuccessLog()
+    try:
+        model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,
+                    learning_rate=args.lr, gamma=0.0, gae_lambda=0.0, ent_coef=args.ent_coef, seed=args.seed,
+                    policy_kwargs={"net_arch": [128, 128]}, verbose=0,
+                    tensorboard_log=str(out / "tb") if args.tensorboard else None)
+        model.learn(total_timesteps=args.timesteps, callback=log.callback(), progress_bar=not args.no_progress)
+    finally:
+        venv.close()
+    run_dir = out / estimator
+    run_dir.mkdir(parents=True, exist_ok=True)
+    model.save(run_dir / "model.zip")
+    log.write_csv(run_dir / "progress.csv")
+    return model, log
+
+
+def evaluate_policy(model, estimator: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Deterministic success rate of ``model`` on ``args.eval_episodes`` seeded episodes with ``estimator``."""
+    from tqdm import tqdm
+
+    env = make_env(estimator, args)
+    successes = []
+    try:
+        for i in tqdm(range(args.eval_episodes), desc=f"eval on {estimator}", disable=args.no_progress):
+            obs, _ = env.reset(seed=EVAL_SEED + i)
+            action, _ = model.predict(obs, deterministic=True)
+            _, _, _, _, info = env.step(action)
+            successes.append(bool(info["success"]))
+    finally:
+        env.close()
+    return {"episodes": len(successes), "successes": int(sum(successes)),
+            "success_rate": 100.0 * float(np.mean(successes))}
+
+
+def plot_curves(logs: dict[str, SuccessLog], path: Path, window: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.0))
+    for name, log in logs.items():
+        if not log.rows:
+            continue
+        t = np.array([r[0] for r in log.rows])
+        s = np.array([r[1] for r in log.rows], dtype=float)
+        w = max(1, min(window, len(s)))
+        rolling = np.convolve(s, np.ones(w) / w, mode="valid")
+        ax.plot(t[w - 1:], 100.0 * rolling, label=f"trained on {name} estimates")
+    ax.set_xlabel("environment steps (= grasp attempts)")
+    ax.set_ylabel(f"training success (%), mean of last {window} episodes")
+    ax.set_ylim(0, 100)
+    ax.set_title("PPO, grasp control, estimated target pose")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--estimator", choices=("oracle", "noisy", "yolopose", "yolopose-epnp"), default=None,
+                   help="estimator of the (second) policy; default yolopose if the shipped checkpoint exists, else noisy")
+    p.add_argument("--compare", action="store_true",
+                   help="also train on oracle estimates, and evaluate both policies with both estimators")
+    p.add_argument("--checkpoint", type=Path, default=None, help="yolopose*: checkpoint (default: the shipped one)")
+    p.add_argument("--noise-t", type=float, default=0.01, help="noisy: translation sigma per axis, m (default 0.01)")
+    p.add_argument("--noise-r", type=float, default=5.0, help="noisy: rotation sigma, deg (default 5)")
+    p.add_argument("--miss", type=float, default=0.0, help="noisy: miss rate (default 0)")
+    p.add_argument("--objects", nargs="+", default=list(DEFAULT_OBJECTS), help="objects of the scenes")
+    p.add_argument("--num-objects", nargs=2, type=int, default=(1, 1), metavar=("LO", "HI"))
+    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"))
+    p.add_argument("--timesteps", type=int, default=6000, help="grasp attempts per policy (default 6000)")
+    p.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per env (default 256)")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--envs", type=int, default=1, help="parallel envs (SubprocVecEnv, spawn) (default 1)")
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--window", type=int, default=200, help="episodes in the learning curve's rolling mean")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("runs/ppo"))
+    p.add_argument("--tensorboard", action="store_true", help="also log to <out>/tb")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    if args.estimator is None:
+        args.estimator = "yolopose" if DEFAULT_CHECKPOINT.is_file() else "noisy"
+        print(f"estimator: {args.estimator} ({'shipped checkpoint found' if args.estimator == 'yolopose' else f'no checkpoint at {DEFAULT_CHECKPOINT}'})")
+    if args.compare and args.estimator == "oracle":
+        p.error("--compare trains on oracle and on --estimator; pick a non-oracle --estimator")
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    trained = ["oracle", args.estimator] if args.compare else [args.estimator]
+    evaluated = trained if args.compare else [args.estimator]
+    models, logs = {}, {}
+    for name in trained:
+        models[name], logs[name] = train(name, args, args.out)
+    plot_curves(logs, args.out / "learning_curve.png", args.window)
+    results = {"args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+               "training_success_rate": {n: 100.0 * float(np.mean([s for _, s in logs[n].rows])) if logs[n].rows else None
+                                         for n in trained},
+               "evaluation": {f"trained on {t}": {f"evaluated on {e}": evaluate_policy(models[t], e, args)
+                                                  for e in evaluated} for t in trained}}
+    (args.out / "results.json").write_text(json.dumps(results, indent=2))
+    lines = ["| policy | " + " | ".join(f"evaluated on {e}" for e in evaluated) + " |",
+             "|---|" + "---:|" * len(evaluated)]
+    for t in trained:
+        cells = [results["evaluation"][f"trained on {t}"][f"evaluated on {e}"] for e in evaluated]
+        lines.append(f"| trained on {t} | " + " | ".join(f"{c['success_rate']:.1f} % ({c['successes']}/{c['episodes']})"
+                                                          for c in cells) + " |")
+    (args.out / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return results
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
+    sys.exit(0)
