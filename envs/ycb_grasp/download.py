@@ -12,7 +12,8 @@ Sources
   ``models_info.json``) is installed as ``<dest>/models``. Objects still missing afterwards
   are fetched from ``base_url``.
 
-Everything goes to ``dest`` (default :func:`ycb_grasp.objects.default_cache_dir`); objects
+Everything goes to ``dest`` (default ``$YCB_GRASP_MODELS`` if set, else
+:func:`ycb_grasp.objects.default_cache_dir`); objects
 already present there in either layout are skipped, so running twice downloads nothing.
 
 Integrity
@@ -391,7 +392,8 @@ def download_assets(objects: list[int | str] | None = None, dest: str | os.PathL
 
     Args:
         objects: obj_ids or names (None = all 21).
-        dest: models folder to fill; default :func:`ycb_grasp.objects.default_cache_dir`.
+        dest: models folder to fill; default ``$YCB_GRASP_MODELS`` if set, else
+            :func:`ycb_grasp.objects.default_cache_dir` (where the object library reads).
         base_url: folder URL of the ``<name>_google_16k.tgz`` archives (see module docstring).
         bop_archive: a BOP ``ycbv_models.zip`` path or URL, installed first as ``dest/models``.
         hashes: optional sha256 registry keyed by archive file name (mapping or JSON file).
@@ -402,15 +404,19 @@ def download_assets(objects: list[int | str] | None = None, dest: str | os.PathL
         AssetDownloadError: network failure, HTTP error, corrupt or unsafe archive.
     """
     names = catalog.resolve_names(objects)
-    dest = Path(dest) if dest is not None else catalog.default_cache_dir()
+    if dest is None:
+        dest = os.environ.get(catalog.ENV_VAR) or catalog.default_cache_dir()
+    dest = Path(dest)
     registry = load_hashes(hashes)
     base = resolve_base_url(base_url)
+    report = DownloadReport(dest)
+    missing = [n for n in names if not (dest.is_dir() and _is_present(dest, n))]
+    report.status.update({n: "already-present" for n in names if n not in missing})
+    if not missing:
+        return report
     dest.mkdir(parents=True, exist_ok=True)
     downloads = dest / DOWNLOADS_SUBDIR
     downloads.mkdir(exist_ok=True)
-    report = DownloadReport(dest)
-    missing = [n for n in names if not _is_present(dest, n)]
-    report.status.update({n: "already-present" for n in names if n not in missing})
     try:
         if bop_archive is not None and missing:
             _install_bop_archive(str(bop_archive), dest, downloads, registry, progressbar)
@@ -438,7 +444,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="object names, short names or obj_ids (default: all 21)")
     p.add_argument("--dir", type=Path, default=None,
-                   help=f"models folder to fill (default: {catalog.default_cache_dir()})")
+                   help=f"models folder to fill (default: ${catalog.ENV_VAR} if set, else {catalog.default_cache_dir()})")
     p.add_argument("--base-url", default=None,
                    help=f"folder URL of the <name>_google_16k.tgz archives (default: ${BASE_URL_ENV} or "
                         f"{OFFICIAL_BASE_URL})")
