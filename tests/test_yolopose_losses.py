@@ -10,11 +10,11 @@ from scipy.spatial.transform import Rotation
 
 from yolopose.box_ops import box_cxcywh_to_xyxy, box_xyxy_to_cxcywh, generalized_box_iou
 from yolopose.config import LossConfig
-from yolopose.criterion import SetCriterion, cross_ratio_loss, rotation_loss
+from yolopose.criterion import SetCriterion, cross_ratio_loss, num_boxes_across_ranks, rotation_loss
 from yolopose.keypoints import CROSS_RATIO, EDGE_QUADS, cross_ratio_sq, ibb_keypoints_3d, project
 from yolopose.matcher import HungarianMatcher
 from yolopose.pose_coding import decode_translation
-from yolopose.targets import boxes_from_masks, build_target
+from yolopose.targets import boxes_from_masks, build_target, projected_boxes
 
 C, N, P = 21, 6, 64  # classes, queries, model points per class (small for speed)
 HW = (120, 160)
@@ -164,6 +164,15 @@ def test_build_target_encodings(scene):
     assert (corners.min(0) < centre[0]).all() and (centre[0] < corners.max(0)).all()
 
 
+def test_projected_boxes_are_clipped_to_the_image():
+    pts = np.array([[-0.1, -0.05, 0.0], [0.1, 0.05, 0.0]])
+    t = np.array([[0.5, 0.0, 1.0]])  # u from 80 + 150 * 0.4 = 140 to 80 + 150 * 0.6 = 170 > W = 160
+    box = projected_boxes([pts], np.eye(3)[None], t, K, HW)[0]
+    assert np.allclose(box, [140, 60 - 150 * 0.05, 160, 60 + 150 * 0.05])
+    target = build_target([4], np.eye(3)[None], t, K, HW, {4: np.array([0.2, 0.1, 0.05])}, model_points={4: pts})
+    assert torch.allclose(target["boxes"][0], torch.tensor([150 / 160, 0.5, 20 / 160, 15 / 120]))
+
+
 def test_boxes_from_masks_and_errors():
     masks = np.zeros((1, 10, 12), dtype=bool)
     masks[0, 2:5, 3:9] = True
@@ -262,6 +271,19 @@ def test_no_object_weight_is_applied(scene):
     assert crit(out, targets)["loss_ce"].item() == pytest.approx(((w * nll).sum() / w.sum()).item(), rel=1e-5)
     unweighted = make_criterion(pts, sym, no_object_weight=1.0)(out, targets)["loss_ce"]
     assert unweighted.item() == pytest.approx(nll.mean().item(), rel=1e-5)
+
+
+def test_num_boxes_uses_all_reduce_when_distributed(tmp_path):
+    import torch.distributed as dist
+
+    targets = [{"labels": torch.zeros(3)}, {"labels": torch.zeros(0)}]
+    assert num_boxes_across_ranks(targets, torch.device("cpu")) == 3.0
+    assert num_boxes_across_ranks([{"labels": torch.zeros(0)}], torch.device("cpu")) == 1.0  # clamped
+    dist.init_process_group("gloo", init_method=f"file://{tmp_path / 'store'}", rank=0, world_size=1)
+    try:
+        assert num_boxes_across_ranks(targets, torch.device("cpu")) == 3.0
+    finally:
+        dist.destroy_process_group()
 
 
 def test_criterion_gradients_and_bad_inputs(scene):
