@@ -136,8 +136,10 @@ class ScriptedGraspPolicy:
         obs, info = env.reset(seed=0)
         T = env.unwrapped.target_pose_cam()            # or a pose estimator's output
         policy.reset(T[:3, :3], T[:3, 3], env.unwrapped.models[obs["target_obj_id"]])
-        while not (terminated or truncated):
-            obs, r, terminated, truncated, info = env.step(policy.act(obs))
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            done = terminated or truncated
     """
 
     def __init__(self, env_or_spec: gym.Env | ControlSpec, planner_config: PlannerConfig | None = None,
@@ -231,8 +233,9 @@ class ScriptedGraspPolicy:
         new = np.clip(self._target_pos + dpos * sp.max_delta_pos,
                       measured - 2 * sp.max_delta_pos, measured + 2 * sp.max_delta_pos)
         self._target_pos = np.clip(new, self._lo, self._hi)
-        self._target_yaw = float(np.clip(self._target_yaw + dyaw * sp.max_delta_yaw,
-                                         proprio[3] - 2 * sp.max_delta_yaw, proprio[3] + 2 * sp.max_delta_yaw))
+        yaw_new = np.clip(self._target_yaw + dyaw * sp.max_delta_yaw,
+                          proprio[3] - 2 * sp.max_delta_yaw, proprio[3] + 2 * sp.max_delta_yaw)
+        self._target_yaw = float(np.clip(yaw_new, *sp.workspace.yaw))
         grip = float(np.clip(1.0 - 2.0 * opening / sp.max_opening, -1.0, 1.0))
         return np.array([*dpos, dyaw, grip], dtype=np.float32)
 
