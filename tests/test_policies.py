@@ -91,6 +91,15 @@ def test_too_wide_object_is_refused_with_its_width():
         GraspPlanner().plan(pose_on_table(ext), box_model(ext))
 
 
+def test_covered_object_is_refused_naming_what_lies_on_it():
+    ext = (0.05, 0.09, 0.03)
+    lid_ext = (0.16, 0.16, 0.01)
+    lid = pose_on_table(lid_ext)
+    lid[2, 3] = ext[2] + lid_ext[2] / 2  # resting on the target
+    with pytest.raises(NoGraspError, match="036_wood_block overlap"):
+        GraspPlanner().plan(pose_on_table(ext), box_model(ext), [(lid, box_model(lid_ext, "036_wood_block"))])
+
+
 def test_fixed_opening_plans_for_a_fully_open_hand():
     ext = (0.05, 0.09, 0.10)
     c = GraspPlanner().best(pose_on_table(ext), box_model(ext), opening=MAX_OPENING)

@@ -46,6 +46,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from ycb_grasp.objects import ObjectModel
 
@@ -295,11 +296,13 @@ class GraspPlanner:
         T[:3, :3], T[:3, 3] = R, t
         pts, nrm, com = self._world(model, T)
         other_pts = [np.zeros((0, 3))]
+        other_names: list[str] = []
         for k, (T_o, m_o) in enumerate(others or []):
             R_o, t_o = check_pose(T_o[:3, :3], T_o[:3, 3], f"pose of other object {k} ({m_o.name})")
             T_oo = np.eye(4)
             T_oo[:3, :3], T_oo[:3, 3] = R_o, t_o
             other_pts.append(self._world(m_o, T_oo)[0])
+            other_names.append(m_o.name)
         obs_pts = np.concatenate(other_pts)
         g = self.gripper
         if opening is not None and not 0 < opening <= g.max_opening:
@@ -311,9 +314,12 @@ class GraspPlanner:
         if not cands:
             width = self._narrowest_width(pts)
             reasons = ", ".join(f"{k}: {v}" for k, v in sorted(rejects.items(), key=lambda kv: -kv[1]))
+            overlap = [n for n, p in zip(other_names, other_pts[1:]) if _overlaps_footprint(pts, p)]
+            stacked = (f"; {', '.join(overlap)} overlap(s) the target's footprint (lying on it, under it or "
+                       "leaning against it)") if overlap else ""
             raise NoGraspError(
                 f"no parallel-jaw grasp for {model.name}: narrowest horizontal width {width:.3f} m "
-                f"(stroke {g.max_opening} m, needs width + 2 x {self.config.min_clearance} m); "
+                f"(stroke {g.max_opening} m, needs width + 2 x {self.config.min_clearance} m){stacked}; "
                 f"rejected candidates by reason: {reasons or 'none generated'}")
         cands.sort(key=lambda c: -c.score)
         return cands[: self.config.max_candidates]
@@ -468,6 +474,13 @@ class GraspPlanner:
             position=np.array([xy[0], xy[1], tcp_z]), yaw=float(_wrap_half_turn(yaw)), jaw_axis=a.copy(),
             width=float(width), opening=float(2 * half), tcp_height=float(tcp_z - self.table_height),
             score=float(score), terms=terms, com_offset=np.array([d_s, d_b, d_z]), clearance=clearance)
+
+
+def _overlaps_footprint(target: np.ndarray, other: np.ndarray, inset: float = 0.005) -> bool:
+    """True if points of ``other`` (P, 3) lie over or under the target's top-view convex hull shrunk by ``inset``."""
+    hull = ConvexHull(target[:, :2])
+    eq = hull.equations  # (H, 3): a x + b y + c <= 0 inside, (a, b) unit
+    return bool(np.any(np.all(other[:, :2] @ eq[:, :2].T + eq[:, 2] <= -inset, axis=1)))
 
 
 def _count(rejects: dict[str, int], reason: str) -> None:

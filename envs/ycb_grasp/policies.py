@@ -34,8 +34,6 @@ from ycb_grasp.objects import ObjectModel
 from ycb_grasp.robot import MAX_OPENING
 from ycb_grasp.scene import Workspace
 
-PHASES = ("approach", "descend", "close", "lift", "hold")
-
 
 @dataclass(frozen=True)
 class ControlSpec:
@@ -101,6 +99,8 @@ class PolicyConfig:
         close_steps_min, close_steps_max: steps spent closing (at least / at most).
         close_still: the jaw counts as stopped when its opening changes less than this per step.
         phase_timeout: a motion phase moves on after this many steps even if not converged.
+        stall_steps, stall_distance: the descent also ends when the TCP moved less than
+            ``stall_distance`` over the last ``stall_steps`` steps (a finger rests on something).
     """
 
     position_tolerance: float = 0.004
@@ -111,6 +111,8 @@ class PolicyConfig:
     close_steps_max: int = 12
     close_still: float = 0.0005
     phase_timeout: int = 60
+    stall_steps: int = 5
+    stall_distance: float = 0.001
 
 
 @dataclass
@@ -161,6 +163,7 @@ class ScriptedGraspPolicy:
         self._target_yaw = 0.0
         self._steps_in_phase = 0
         self._last_opening = np.inf
+        self._descent_z: list[float] = []
         self._tracking = False
 
     # ------------------------------------------------------------------ planning
@@ -213,6 +216,7 @@ class ScriptedGraspPolicy:
         self.phase = "approach"
         self._steps_in_phase = 0
         self._last_opening = np.inf
+        self._descent_z: list[float] = []
         self._tracking = False
         return self.plan
 
@@ -271,7 +275,10 @@ class ScriptedGraspPolicy:
             else:
                 return self._drive(proprio, goal, g.yaw if high else proprio[3], g.opening)
         if self.phase == "descend":
-            if self._arrived(proprio, g.position, g.yaw) or timeout:
+            self._descent_z.append(float(proprio[2]))
+            recent = self._descent_z[-c.stall_steps - 1:]
+            stalled = len(recent) > c.stall_steps and recent[0] - recent[-1] < c.stall_distance
+            if self._arrived(proprio, g.position, g.yaw) or stalled or timeout:
                 self._next("close")
             else:
                 return self._drive(proprio, g.position, g.yaw, g.opening)
