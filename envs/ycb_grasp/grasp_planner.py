@@ -12,7 +12,8 @@ inside the bowl) or across its whole body.
 
 How
 ---
-The mesh vertices (model frame, voxel-downsampled to ``PlannerConfig.voxel``) are moved to
+The mesh vertices plus area-uniform surface samples (model frame, voxel-downsampled to
+``PlannerConfig.voxel``, with outward normals; see :func:`point_model`) are moved to
 the world (= table) frame with ``T_world_cam @ T_cam_obj``. For every jaw yaw (a grid over
 180 degrees), every offset ``beta`` of the fingers along the pad-width direction
 ``b = (cos yaw, sin yaw, 0)`` and every fingertip height, the points inside the fingers'
@@ -25,14 +26,16 @@ band are projected on the jaw axis:
   so the **width** is measured on the mesh cross-section at the pad height, not the bbox;
   the TCP is centred between them so both pads touch at the same time;
 * the run is rejected where the finger body above the pad would touch before the pad, where
-  the palm would hit anything, where the opening would exceed the stroke, or where another
-  object's points lie inside the swept fingers.
+  a contact patch sits on the pad's top or bottom edge, where the palm would hit anything,
+  where the opening would exceed the stroke, or where another object's points lie inside the
+  swept fingers. When nothing is left, :class:`NoGraspError` gives the counts per reason and
+  names other objects that overlap the target's top-view footprint (lying on or under it).
 
 Scores (higher is better; :class:`ScoreWeights`) reward a narrow width, a grasp axis close
 to the centre of mass (the volume centroid of the mesh; the offset along the pad-width
 direction costs most because gravity turns the object about the jaw axis), contact
 normals aligned with the jaw axis (antipodal), approach clearance and distance to other
-objects, and a pad contact that covers much of the pad height.
+objects, and a contact patch that covers much of the pad height and sits in its middle.
 
 Frames and units: world = table frame (z up, metres, table top at ``table_height``);
 camera = OpenCV frame; object = bbox-centred model frame of
