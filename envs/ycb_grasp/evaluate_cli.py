@@ -110,5 +110,5 @@ def _run_cli(args: argparse.Namespace) -> int:
               f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / spec.label}/table.md")
     summary = write_report(args.out)
     print(f"summary of {len(summary['runs'])} run(s) on {summary['common_episodes']} common episodes: "
-          f"{args.out / 'summary.md'}; plots: " + ", ".join(Path(f).name for f in summary["files"] if f.endswith(".png")))
+          f"{args.out / 'summary.md'}; plots: " + ", ".join(f for f in summary["files"] if f.endswith(".png")))
     return 0

@@ -185,7 +185,7 @@ def plot_noise_sweep(summary: dict[str, Any], path: Path) -> bool:
 
 
 def write_report(out: str | os.PathLike) -> dict[str, Any]:
-    """Write the summary files and plots into ``out``; returns the summary (with the written ``files``)."""
+    """Write the summary files and plots into ``out``; returns the summary (with the names of the written ``files``)."""
     out = Path(out)
     runs = load_runs(out)
     summary = summarize(runs)
@@ -196,6 +196,6 @@ def write_report(out: str | os.PathLike) -> dict[str, Any]:
     plot_success_vs_add(runs, common, files[3])
     if plot_noise_sweep(summary, out / "noise_sweep.png"):
         files.append(out / "noise_sweep.png")
-    summary["files"] = [str(f) for f in files]
+    summary["files"] = [f.name for f in files]  # inside out
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
