@@ -1,6 +1,7 @@
 """``ycb-grasp evaluate``: the command line of :mod:`ycb_grasp.evaluate` and :mod:`ycb_grasp.evaluate_report`.
 
-Kept apart from those modules so that ``ycb-grasp --help`` does not import MuJoCo or torch.
+Kept apart from those modules so that ``ycb-grasp --help`` does not import MuJoCo or torch
+(:mod:`ycb_grasp.estimators` imports neither until a YOLOPose estimator is built).
 """
 
 from __future__ import annotations
@@ -8,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-ESTIMATOR_CHOICES = ("oracle", "noisy", "yolopose", "yolopose-epnp")
+from ycb_grasp.estimators import ESTIMATORS
 DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
 DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
 
@@ -23,7 +24,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                     "Writes a per-object table per run and, over every run in --out, summary.md/json and the "
                     "plots success_by_estimator.png, success_vs_add.png and noise_sweep.png.",
     )
-    p.add_argument("--estimator", choices=ESTIMATOR_CHOICES, default="yolopose",
+    p.add_argument("--estimator", choices=ESTIMATORS, default="yolopose",
                    help="pose source (default: yolopose, the shipped checkpoint)")
     p.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
                    help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_small)")
