@@ -224,6 +224,12 @@ def test_rotation_loss_ploss_sloss():
     assert loss[0].item() == pytest.approx((gt[0] - pr[0]).abs().sum(-1).mean().item())
     brute = (gt[1][:, None] - pr[1][None]).abs().sum(-1).min(1).values.mean()
     assert loss[1].item() == pytest.approx(brute.item())
+    # the SLoss gradient (through the selected nearest pairs) equals autograd through the full min
+    Rp.requires_grad_(True)
+    grad = torch.autograd.grad(rotation_loss(Rg, Rp, pts, sym)[1], Rp)[0]
+    pr = pts[1] @ Rp[1].T
+    full = (gt[1][:, None] - pr[None]).abs().sum(-1).min(1).values.mean()
+    assert torch.allclose(grad, torch.autograd.grad(full, Rp)[0], atol=1e-12)
     assert rotation_loss(Rg, Rg, pts, sym).abs().max().item() < 1e-12
 
 

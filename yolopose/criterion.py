@@ -71,8 +71,10 @@ def rotation_loss(R_gt: torch.Tensor, R_pred: torch.Tensor, points: torch.Tensor
     loss = (gt - pred).abs().sum(-1).mean(-1)  # (M,) PLoss
     if symmetric.any():
         gt_s, pred_s = gt[symmetric], pred[symmetric]  # (S, P, 3)
-        nearest = [torch.cdist(chunk, pred_s, p=1).min(-1).values for chunk in gt_s.split(SLOSS_CHUNK, dim=1)]
-        loss = loss.masked_scatter(symmetric, torch.cat(nearest, dim=1).mean(-1))  # SLoss rows
+        with torch.no_grad():  # the min's gradient flows through the selected pair only
+            nearest = torch.cat([torch.cdist(c, pred_s, p=1).argmin(-1) for c in gt_s.split(SLOSS_CHUNK, dim=1)], 1)
+        closest = torch.gather(pred_s, 1, nearest[..., None].expand(-1, -1, 3))  # (S, P, 3)
+        loss = loss.masked_scatter(symmetric, (gt_s - closest).abs().sum(-1).mean(-1))  # SLoss rows
     return loss
 
 
