@@ -40,7 +40,8 @@ from scipy.stats import binomtest
 from tqdm import tqdm
 
 from ycb_grasp.estimators import ESTIMATORS, NoisyEstimator
-from ycb_grasp.objects import resolve_names
+from ycb_grasp.objects import find_model_files, models_root, resolve_names
+from ycb_grasp.objects import spec as object_spec
 
 RECORDS, RUN_FILE = "episodes.jsonl", "run.json"
 CONTROL_MODES = ("ee_delta", "grasp")
@@ -202,6 +203,14 @@ class EpisodeRunner:
 _RUNNER: EpisodeRunner | None = None
 
 
+def _check_models(config: EpisodeConfig) -> None:
+    """Raise the library's missing-models error here, in the parent: a Pool whose worker initializer
+    raises respawns the worker forever instead of failing."""
+    root = models_root()
+    for name in resolve_names(list(config.objects) or None):
+        find_model_files(root, object_spec(name))
+
+
 def _init_worker(config: EpisodeConfig, spec: EstimatorSpec, torch_threads: int) -> None:
     global _RUNNER
     if spec.name.startswith("yolopose"):
@@ -230,6 +239,7 @@ def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Epis
         finally:
             runner.close()
         return
+    _check_models(config)
     threads = max(1, (os.cpu_count() or 1) // workers)
     pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(config, spec, threads))
     try:
