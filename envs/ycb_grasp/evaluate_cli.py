@@ -18,7 +18,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     """Register ``ycb-grasp evaluate``."""
     p = subparsers.add_parser(
         "evaluate", help="closed-loop grasp success of the scripted policy on estimated poses",
-        description="Runs seeded episodes (episode i: seed S+i, target objects[i %% n]) in which the scripted "
+        description="Runs seeded episodes (episode i: seed S+i, target objects[i mod n]) in which the scripted "
                     "grasp policy sees only the estimator's pose of the target, and records per episode the "
                     "pose error and the outcome (<out>/<label>/episodes.jsonl, appended as episodes finish). "
                     "Writes a per-object table per run and, over every run in --out, summary.md/json and the "
