@@ -107,3 +107,89 @@ def test_bop_layout_models_render_like_the_official_layout(ycb_root, tmp_path, m
     finally:
         bop.close()
         ycb.close()
+
+
+def test_randomization_subsets_vary_only_their_part(ycb_root):
+    kw = dict(objects=CONVEX, num_objects=2, camera_size=(80, 60))
+    envs = {name: YCBGraspEnv(**kw, domain_randomization=parts) for name, parts in
+            (("none", False), ("all", True), ("lighting", "lighting"), ("table+camera", ["table", "camera"]))}
+    try:
+        states = {}
+        for name, env in envs.items():
+            env.reset(seed=11)
+            m = env.model
+            states[name] = dict(light=m.light_diffuse.copy(), table=int(m.geom_matid[env.index.table_geom]),
+                                rgba=m.mat_rgba.copy(), T=env.T_world_cam.copy(),
+                                qpos=env.data.qpos[env.index.obj_qpos[env.active][:, None] + np.arange(7)].copy())
+        none, full = states["none"], states["all"]
+        light, tc = states["lighting"], states["table+camera"]
+        assert envs["all"].randomized_parts == {"lighting", "table", "camera"}
+        assert not envs["none"].domain_randomization and envs["lighting"].domain_randomization
+        # each subset takes its parts from the full randomisation and leaves the others nominal
+        assert np.array_equal(light["light"], full["light"]) and not np.array_equal(light["light"], none["light"])
+        assert np.array_equal(light["T"], none["T"]) and np.array_equal(light["rgba"], none["rgba"])
+        assert np.array_equal(tc["light"], none["light"])
+        assert np.array_equal(tc["T"], full["T"]) and not np.array_equal(tc["T"], none["T"])
+        assert tc["table"] == full["table"] and np.array_equal(tc["rgba"], full["rgba"])
+        # the random draws do not depend on the subset: the same layout for every non-empty one
+        for s in (light, tc):
+            assert np.array_equal(s["qpos"], full["qpos"])
+    finally:
+        for env in envs.values():
+            env.close()
+    with pytest.raises(ValueError, match="unknown domain randomisation part.*'shadows'"):
+        YCBGraspEnv(**kw, domain_randomization="lighting,shadows")
+
+
+def test_set_camera_pose_moves_the_view_until_reset(ycb_root):
+    env = YCBGraspEnv(objects=["061_foam_brick"], num_objects=1, camera_size=(160, 120))
+    try:
+        env.reset(seed=0)
+        nominal = env.T_world_cam.copy()
+        assert np.allclose(env.nominal_T_world_cam, nominal)
+        state = env.data.qpos.copy()
+        # orbit 10 degrees about the vertical through the table centre
+        c, s = np.cos(np.deg2rad(10)), np.sin(np.deg2rad(10))
+        Rz = np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+        moved = Rz @ nominal
+        env.set_camera_pose(moved)
+        assert np.allclose(env.T_world_cam, moved, atol=1e-9)
+        assert np.allclose(env.T_cam_world @ moved, np.eye(4), atol=1e-9)
+        assert np.array_equal(env.data.qpos, state)
+        # the object's centre projects onto its pixels in the new view
+        t = env.object_pose_cam(int(env.active[0]))[:3, 3]
+        u, v = np.round(cam.project(env.K, t[None])[0]).astype(int)
+        assert env.segmentation()[v, u] == env.target_obj_id
+        env.reset(seed=0)
+        assert np.allclose(env.T_world_cam, nominal)
+        bad = moved.copy()
+        bad[:3, :3] *= 2.0
+        with pytest.raises(ValueError, match="rigid transform"):
+            env.set_camera_pose(bad)
+        with pytest.raises(ValueError, match=r"\(4, 4\)"):
+            env.set_camera_pose(np.eye(3))
+    finally:
+        env.close()
+
+
+def test_segmentation_only_renders_unoccluded_silhouettes(ycb_root):
+    env = YCBGraspEnv(objects=CONVEX, num_objects=3, camera_size=(160, 120))
+    try:
+        env.reset(seed=4)
+        groups = env.model.geom_group.copy()
+        scene = env.segmentation()
+        ids = [env.object_models[i].obj_id for i in env.active]
+        for obj_id in ids:
+            alone = env.segmentation(only=[obj_id])
+            assert set(np.unique(alone)) == {0, obj_id}
+            visible = scene == obj_id
+            assert visible.any() and not (visible & (alone != obj_id)).any()  # visible part of the silhouette
+        pair = env.segmentation(only=ids[:2])
+        assert set(np.unique(pair)) <= {0, *ids[:2]}
+        np.testing.assert_array_equal(env.model.geom_group, groups)
+        assert np.array_equal(env.segmentation(), scene)
+        absent = next(m.obj_id for m in env.object_models if m.obj_id not in ids)
+        with pytest.raises(ValueError, match=f"obj_ids \\[{absent}\\] that are not spawned"):
+            env.segmentation(only=[absent])
+    finally:
+        env.close()

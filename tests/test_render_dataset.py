@@ -200,7 +200,7 @@ def test_cli_errors_are_one_line(capsys, tmp_path):
     assert cli.main(["render-dataset", "--out", str(tmp_path / "x"), "--images", "2", "--shard", "2/2"]) == 2
     assert "shard must be 'I/N'" in capsys.readouterr().err
     assert cli.main(["render-dataset", "--out", str(tmp_path / "x"), "--images", "2", "--randomize", "fog"]) == 2
-    assert "unknown randomisation part" in capsys.readouterr().err
+    assert "unknown domain randomisation part" in capsys.readouterr().err
     assert cli.main(["render-dataset", "--out", str(tmp_path / "x"), "--images", "0"]) == 2
     assert "images must be an integer >= 1" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

@@ -12,7 +12,6 @@ from yolopose import OUTPUT_KEYS, Detection, YOLOPose, get_config
 from yolopose.backbone import FrozenBatchNorm2d, ResNet, load_backbone_weights
 from yolopose.heads import PredictionHeads
 from yolopose.inference import preprocess, select
-from yolopose.pose_coding import decode_translation
 from yolopose.position_encoding import PositionEmbeddingSine
 from yolopose.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
 from yolopose.transformer import Transformer

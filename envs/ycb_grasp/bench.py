@@ -123,7 +123,7 @@ class BenchReport:
             "",
             f"Render quality: `realistic` costs {real.env / fast.env:.1f}x the time of `fast` per frame "
             f"(env: {real.env:.1f} vs {fast.env:.1f} ms; bare: {real.bare:.1f} vs {fast.bare:.1f} ms).",
-            f"Env construction (`gym.make`, mesh loading + compile, collision cache warm): "
+            "Env construction (`gym.make`, mesh loading + compile, collision cache warm): "
             + ", ".join(f"{k} {v:.1f} s" for k, v in self.build_s.items()) + ".",
             f"Reset: median {statistics.median(self.reset_ms):.1f} ms, mean {statistics.mean(self.reset_ms):.1f} ms, "
             f"max {max(self.reset_ms):.1f} ms (a rejected layout is sampled and settled again); physics steps "

@@ -63,13 +63,16 @@ Helpers for scripted policies and data generation (on ``env.unwrapped``)
 ``gripper_state()``, ``is_grasped()``, ``target_lift()``; ``action_towards(pos, yaw, opening)``
 (the ee_delta action that drives the servo targets towards a TCP pose at full speed) and
 ``grasp_action(x, y, yaw, height)`` (metric grasp -> normalised grasp-mode action);
-``render_camera()``, ``render_depth()``, ``segmentation()`` (per-pixel obj_id).
+``render_camera()``, ``render_depth()``, ``segmentation(only=None)`` (per-pixel obj_id; ``only``
+renders just the listed obj_ids, un-occluded); ``set_camera_pose(T_world_cam)`` (move the camera
+until the next reset; ``nominal_T_world_cam`` is its placement before randomisation).
 """
 
 from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -106,8 +109,27 @@ SETTLE_MAX_TIME = 3.0
 SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05
 MAX_PENETRATION = 0.003
 MAX_LAYOUT_ATTEMPTS = 50
-#: domain randomisation magnitudes
+#: domain randomisation: the parts it can vary, and the camera's magnitudes
+RANDOMIZABLE = ("lighting", "table", "camera")
 DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)
+
+
+def randomization_parts(value: bool | str | Iterable[str] | None) -> frozenset[str]:
+    """The parts of :data:`RANDOMIZABLE` that ``domain_randomization=value`` varies.
+
+    ``True`` = all, ``False``/``None``/``""`` = none, a comma list (``"lighting,table"``) or an
+    iterable of names = those.
+
+    Raises:
+        ValueError: naming an unknown part, listing the valid ones.
+    """
+    if value is None or isinstance(value, bool):
+        return frozenset(RANDOMIZABLE) if value else frozenset()
+    names = [p.strip() for p in (value.split(",") if isinstance(value, str) else value) if p.strip()]
+    unknown = sorted(set(names) - set(RANDOMIZABLE))
+    if unknown:
+        raise ValueError(f"unknown domain randomisation part(s) {unknown}; name some of {', '.join(RANDOMIZABLE)}")
+    return frozenset(names)
 
 
 def _parse_count(num_objects: int | tuple[int, int] | None, n_available: int) -> tuple[int, int]:
@@ -136,7 +158,9 @@ class YCBGraspEnv(gym.Env):
         camera_size: (W, H) of the camera image; K is the YCB-V K scaled to it.
         render_mode: None or ``"rgb_array"`` (the camera image).
         render_settings: ``"fast"`` (default), ``"realistic"`` or a :class:`RenderSettings`.
-        domain_randomization: vary lighting, table look and camera pose (1 cm, 1 deg) per episode.
+        domain_randomization: vary the scene's look per episode: True = all of lighting, table look
+            and camera pose (1 cm, 1 deg); a subset of :data:`RANDOMIZABLE` (names or a comma list)
+            = only those parts; False = none.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
         collision_settings: CoACD settings for the concave objects.
         estimator: ``obs_mode="pose"`` only: a name of :data:`ycb_grasp.estimators.ESTIMATORS`
@@ -162,7 +186,7 @@ class YCBGraspEnv(gym.Env):
         camera_size: tuple[int, int] = cam.YCBV_SIZE,
         render_mode: str | None = None,
         render_settings: str | RenderSettings = "fast",
-        domain_randomization: bool = False,
+        domain_randomization: bool | str | Iterable[str] = False,
         models_root: str | os.PathLike | None = None,
         collision_settings: DecompositionSettings | None = None,
         estimator: str | PoseEstimator | None = None,
@@ -180,7 +204,8 @@ class YCBGraspEnv(gym.Env):
         self.render_mode = render_mode
         self.camera_size = cam.validate_size(camera_size)
         self.render_settings = RenderSettings.from_name(render_settings)
-        self.domain_randomization = bool(domain_randomization)
+        self.randomized_parts = randomization_parts(domain_randomization)
+        self.domain_randomization = bool(self.randomized_parts)
         self.workspace = Workspace()
 
         names = resolve_names(objects)
@@ -431,12 +456,68 @@ class YCBGraspEnv(gym.Env):
         """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
         return self._renderer.depth(self.model, self.data, self.index.camera)
 
-    def segmentation(self) -> np.ndarray:
-        """(H, W) int32 obj_id of the object seen at each pixel (0 = no object)."""
+    def segmentation(self, only: Sequence[int] | None = None) -> np.ndarray:
+        """(H, W) int32 obj_id of the object seen at each pixel (0 = no object).
+
+        Args:
+            only: obj_ids of spawned objects to render alone: every other geom (other objects,
+                table, gripper) is hidden for this render, so their masks are un-occluded
+                silhouettes. None = the scene as the camera sees it.
+
+        Raises:
+            ValueError: ``only`` names an obj_id that is not spawned in this episode.
+        """
+        if only is None:
+            return self._segment()
+        spawned = {self.object_models[i].obj_id: int(i) for i in self.active}
+        missing = sorted(set(int(o) for o in only) - set(spawned))
+        if missing:
+            raise ValueError(f"segmentation(only=...) names obj_ids {missing} that are not spawned; "
+                             f"spawned: {sorted(spawned)}")
+        m = self.model
+        saved = m.geom_group.copy()
+        try:
+            m.geom_group[:] = GROUP_HIDDEN
+            for o in only:
+                m.geom_group[self.index.obj_visual_geoms[spawned[int(o)]]] = GROUP_VISUAL
+            return self._segment()
+        finally:
+            m.geom_group[:] = saved
+
+    def _segment(self) -> np.ndarray:
         geom = self._renderer.segmentation(self.model, self.data, self.index.camera)  # geom ids, -1 = none
         owner = np.where(geom >= 0, self.index.geom_object[np.maximum(geom, 0)], -1)
         ids = np.array([m.obj_id for m in self.object_models] + [0], dtype=np.int32)
         return ids[owner]  # owner -1 picks the trailing 0
+
+    @property
+    def nominal_T_world_cam(self) -> np.ndarray:
+        """(4, 4) OpenCV camera -> world of the camera as built, before randomisation or moves."""
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, self._nominal["cam_quat"])
+        return cam.T_world_cam_cv(self._nominal["cam_pos"], R)
+
+    def set_camera_pose(self, T_world_cam: np.ndarray) -> None:
+        """Move the camera to ``T_world_cam`` ((4, 4) OpenCV camera -> world, metres) until the next
+        reset; the physics is untouched, ``T_world_cam``/``T_cam_world`` follow.
+
+        Raises:
+            ValueError: not a finite (4, 4) rigid transform.
+        """
+        T = np.asarray(T_world_cam, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"T_world_cam must be a finite (4, 4) matrix; got shape {T.shape}")
+        R = T[:3, :3]
+        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1.0, atol=1e-6)
+                and np.allclose(T[3], [0, 0, 0, 1])):
+            raise ValueError("T_world_cam must be a rigid transform: an orthonormal rotation with det +1 "
+                             "and last row [0, 0, 0, 1]")
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, (R @ cam.MJ_TO_CV).reshape(-1))  # OpenCV -> MuJoCo camera axes
+        c = self.index.camera
+        self.model.cam_pos[c], self.model.cam_quat[c] = T[:3, 3], quat
+        mujoco.mj_camlight(self.model, self.data)
+        self._update_camera_pose()
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -555,21 +636,29 @@ class YCBGraspEnv(gym.Env):
         m.geom_matid[idx.table_geom] = nom["table_matid"]
 
     def _randomize(self, rng: np.random.Generator) -> None:
-        """Domain randomisation: light intensity/placement, table look, small camera jitter."""
+        """Domain randomisation of ``randomized_parts``: light intensity/placement, table look,
+        small camera jitter. All draws are made whichever parts apply, so a seed gives the same
+        layout for every non-empty subset."""
         m, idx, nom = self.model, self.index, self._nominal
-        m.light_diffuse[:] = nom["light_diffuse"] * rng.uniform(0.6, 1.3, (m.nlight, 1))
-        m.light_pos[:] = nom["light_pos"] + rng.uniform(-0.25, 0.25, nom["light_pos"].shape)
-        m.light_dir[:] = nom["light_dir"] + rng.uniform(-0.2, 0.2, nom["light_dir"].shape)
+        parts = self.randomized_parts
+        diffuse = nom["light_diffuse"] * rng.uniform(0.6, 1.3, (m.nlight, 1))
+        light_pos = nom["light_pos"] + rng.uniform(-0.25, 0.25, nom["light_pos"].shape)
+        light_dir = nom["light_dir"] + rng.uniform(-0.2, 0.2, nom["light_dir"].shape)
         mat = int(rng.choice(idx.table_materials))
-        m.geom_matid[idx.table_geom] = mat
-        m.mat_rgba[mat, :3] = rng.uniform(0.4, 1.0, 3)
-        m.cam_pos[idx.camera] = nom["cam_pos"] + rng.uniform(-DR_CAMERA_POS, DR_CAMERA_POS, 3)
+        rgb = rng.uniform(0.4, 1.0, 3)
+        cam_pos = nom["cam_pos"] + rng.uniform(-DR_CAMERA_POS, DR_CAMERA_POS, 3)
         axis = rng.normal(size=3)
         dq = np.zeros(4)
         mujoco.mju_axisAngle2Quat(dq, axis / np.linalg.norm(axis), rng.uniform(0, DR_CAMERA_ROT))
-        q = np.zeros(4)
-        mujoco.mju_mulQuat(q, nom["cam_quat"], dq)
-        m.cam_quat[idx.camera] = q
+        if "lighting" in parts:
+            m.light_diffuse[:], m.light_pos[:], m.light_dir[:] = diffuse, light_pos, light_dir
+        if "table" in parts:
+            m.geom_matid[idx.table_geom] = mat
+            m.mat_rgba[mat, :3] = rgb
+        if "camera" in parts:
+            q = np.zeros(4)
+            mujoco.mju_mulQuat(q, nom["cam_quat"], dq)
+            m.cam_pos[idx.camera], m.cam_quat[idx.camera] = cam_pos, q
 
     def _update_camera_pose(self) -> None:
         c = self.index.camera

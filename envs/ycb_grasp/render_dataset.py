@@ -14,7 +14,8 @@ Layout written (BOP; lengths in millimetres, pixels (column, row) with row 0 at 
 ``split`` defaults to ``train_synt``. Model frame = :mod:`ycb_grasp.objects`' bbox-centred
 frame (the frame of the written PLYs); world = table frame. ``scene_gt_info.json`` follows the
 BOP toolkit (see :mod:`ycb_grasp.bop_gt_info`): masks come from MuJoCo's segmentation render
-(visible: the scene; full: the object alone, :func:`ycb_grasp.scene_views.silhouettes`).
+(visible: the scene; full: the object alone, ``env.segmentation(only=...)`` via
+:func:`ycb_grasp.scene_views.silhouettes`).
 
 Scenes and views
 ----------------
@@ -64,10 +65,9 @@ from ycb_grasp import __version__
 from ycb_grasp import bop_gt_info, bop_models, camera, collision, objects, render, scene, scene_views, spawn
 from ycb_grasp import env as env_module
 from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
-from ycb_grasp.env import MAX_SLOTS, YCBGraspEnv
+from ycb_grasp.env import MAX_SLOTS, YCBGraspEnv, randomization_parts
 from ycb_grasp.objects import resolve_names, spec
-from ycb_grasp.scene_views import (PartialRandomization, camera_pose, model_camera_pose, orbit_view, set_camera,
-                                   silhouettes)
+from ycb_grasp.scene_views import orbit_view, silhouettes
 
 DEFAULT_SPLIT = "train_synt"
 DEPTH_SCALE = 0.1  # mm per depth PNG unit (as YCB-V); 16 bits cover 0..6.55 m
@@ -137,7 +137,7 @@ class RenderConfig:
                   f"num_objects must be (lo, hi) with 1 <= lo <= hi <= {min(MAX_SLOTS, len(names))} "
                   f"(at most {MAX_SLOTS} and the number of objects), got {self.num_objects!r}")
             object.__setattr__(self, "num_objects", (int(lo), int(hi)))
-        object.__setattr__(self, "randomize", scene_views.parse_randomize(self.randomize))
+        object.__setattr__(self, "randomize", randomization_parts(self.randomize))
         object.__setattr__(self, "camera_size", camera.validate_size(self.camera_size))
 
     @property
@@ -318,9 +318,7 @@ class SceneRenderer:
         self.config = config
         self.env = YCBGraspEnv(objects=list(config.objects), num_objects=config.num_objects,
                                camera_size=config.camera_size, render_settings=config.render_quality,
-                               domain_randomization=bool(config.randomize), models_root=models_root)
-        self.randomization = PartialRandomization(self.env, config.randomize)
-        self._nominal_T_world_cam = model_camera_pose(self.env)
+                               domain_randomization=config.randomize, models_root=models_root)
 
     def close(self) -> None:
         self.env.close()
@@ -336,7 +334,7 @@ class SceneRenderer:
                  "distance_fraction": scene_views.VIEW_DISTANCE}
         return {**settings, "scenes": len(c.scene_sizes), "depth_scale": DEPTH_SCALE,
                 "camera": {"K": self.env.K.reshape(-1).tolist(),
-                           "T_world_cam_nominal": self._nominal_T_world_cam.reshape(-1).tolist(),
+                           "T_world_cam_nominal": self.env.nominal_T_world_cam.reshape(-1).tolist(),
                            "extra_views": views},
                 "code": code_version()}
 
@@ -344,18 +342,14 @@ class SceneRenderer:
         """Render and write scene ``scene_id`` (``n_images`` views) into ``folder``; yields after each image."""
         c, env = self.config, self.env
         env.reset(seed=scene_seed(c.seed, scene_id))
-        self.randomization.apply()
-        base_pos = env.model.cam_pos[env.index.camera].copy()
-        base_quat = env.model.cam_quat[env.index.camera].copy()
+        base = env.T_world_cam.copy()
         subdirs = ["rgb"] + (["mask", "mask_visib"] if c.masks else []) + (["depth"] if c.depth else [])
         for sub in subdirs:
             (folder / sub).mkdir(parents=True, exist_ok=True)
         cams, gts, infos = {}, {}, {}
         for im_id in range(n_images):
-            if im_id == 0:
-                set_camera(env, base_pos, base_quat)
-            else:
-                set_camera(env, *orbit_view(base_pos, base_quat, view_rng(c.seed, scene_id, im_id), env.table_height))
+            if im_id > 0:
+                env.set_camera_pose(orbit_view(base, view_rng(c.seed, scene_id, im_id), env.table_height))
             cams[im_id], gts[im_id], infos[im_id] = self._render_image(folder, im_id)
             yield im_id
         _write_json(folder / "scene_camera.json", cams)
@@ -364,7 +358,7 @@ class SceneRenderer:
 
     def _render_image(self, folder: Path, im_id: int) -> tuple[dict, list[dict], list[dict]]:
         c, env = self.config, self.env
-        T_cam_world = camera.invert(camera_pose(env))
+        T_cam_world = env.T_cam_world
         _write_image(folder / "rgb" / f"{im_id:06d}.{c.image_format}", env.render_camera())
         seg = env.segmentation()  # (H, W) obj_id, 0 = none
         models = [env.object_models[i] for i in env.active]
