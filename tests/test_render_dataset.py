@@ -268,3 +268,23 @@ def test_shared_silhouette_renders_equal_one_render_per_object(ycb_root):
             assert visible.any() and not (visible & ~a).any()
     finally:
         env.close()
+
+
+def test_resume_with_other_code_is_checked_by_rerendering(tmp_path, ycb_root, monkeypatch):
+    """A code change is fine when it reproduces the split's files, and refused when it does not."""
+    from ycb_grasp import render_dataset as rd
+
+    config = small_config(images=2)
+    whole, out = tmp_path / "whole", tmp_path / "out"
+    render_dataset(whole, config, progressbar=False)
+    render_dataset(out, config, shard=(0, 2), progressbar=False)
+    recorded = (out / "dataset_info.json").read_bytes()
+    monkeypatch.setattr(rd, "code_version", lambda: {"sources_sha256": "edited"})
+    report = render_dataset(out, config, shard=(1, 2), progressbar=False)  # same output: accepted
+    assert report.images_rendered == 1
+    assert tree(out) == tree(whole) and (out / "dataset_info.json").read_bytes() == recorded
+    (out / "train_synt" / "000001" / "scene_gt_info.json").unlink()
+    monkeypatch.setattr(rd, "PNG_COMPRESSION", 9)  # other code that writes other bytes
+    with pytest.raises(ValueError, match=r"renders its scene 0 differently \(mask/000000_000000.png"):
+        render_dataset(out, config, shard=(1, 2), progressbar=False)
+    assert not list((out).glob(".reproduce-*"))

@@ -35,7 +35,10 @@ nothing else. ``shard = (I, N)`` renders the scenes with ``s % N == I``: separat
 write disjoint scene folders into one ``out`` and together produce exactly the files of the
 unsharded run; no merge step. The shards share ``models/`` and ``dataset_info.json``, which
 are written once under an exclusive lock on ``out`` (``fcntl.flock``); a shard whose settings
-differ from the recorded ones is refused. A scene folder is complete once its
+differ from the recorded ones is refused. A shard run with other code (``code`` in
+``dataset_info.json``: versions and a hash of the sources) is accepted when it reproduces the
+split: its first complete scene is re-rendered in a temporary folder and must match the files on
+disk byte for byte. A scene folder is complete once its
 ``scene_gt_info.json`` exists (written last, atomically); a rerun skips complete scenes, so an
 interrupted run resumes. JSON keys are sorted (image ids numerically) and image encoders are
 deterministic, so the same settings and code give byte-identical files.
@@ -51,6 +54,7 @@ import math
 import os
 import re
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -282,8 +286,13 @@ def _models_complete(folder: Path, obj_ids: list[int]) -> bool:
     return all(str(i) in listed and (folder / f"obj_{i:06d}.ply").is_file() for i in obj_ids)
 
 
-def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progressbar: bool) -> None:
-    """Create ``out``, check/record the split's settings in dataset_info.json, write models/ once."""
+def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progressbar: bool) -> dict | None:
+    """Create ``out``, check/record the split's settings in dataset_info.json, write models/ once.
+
+    Returns:
+        The split's entry as recorded before this call (None for a new split). Its ``code`` may
+        differ from ``entry``'s; every other setting is equal.
+    """
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; give a folder for the dataset")
     out.mkdir(parents=True, exist_ok=True)
@@ -298,16 +307,46 @@ def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progr
         else:
             info = {"splits": {}}
         recorded = info["splits"].get(entry["split"])
-        if recorded is not None and recorded != entry:
-            diff = sorted(k for k in set(recorded) | set(entry) if recorded.get(k) != entry.get(k))
+        diff = [] if recorded is None else \
+            sorted(k for k in set(recorded) | set(entry) if k != "code" and recorded.get(k) != entry.get(k))
+        if diff:
             raise ValueError(f"{info_path} records split {entry['split']!r} with other settings (different: "
-                             f"{', '.join(diff)}); render with the same settings and code to resume or add shards, or use "
+                             f"{', '.join(diff)}); render with the same settings to resume or add shards, or use "
                              "another --out or --split")
         if not _models_complete(out / "models", obj_ids):
             bop_models.write_bop_models(out, obj_ids, root=models_root, progressbar=progressbar)
         if recorded is None:
             info["splits"][entry["split"]] = entry
             _write_json(info_path, info)
+    return recorded
+
+
+def _check_reproduces(renderer: "SceneRenderer", split_dir: Path, recorded_code: dict) -> None:
+    """Require the current code to render the split's first complete scene byte-identically.
+
+    Raises:
+        ValueError: a file differs, naming the scene, the files and both code versions.
+    """
+    done = sorted(p.parent for p in split_dir.glob("*/scene_gt_info.json"))
+    if not done:
+        return
+    folder = done[0]
+    scene_id = int(folder.name)
+    with tempfile.TemporaryDirectory(prefix=".reproduce-", dir=split_dir.parent) as tmp:
+        fresh = Path(tmp) / folder.name
+        for _ in renderer.render_scene(fresh, scene_id, renderer.config.scene_sizes[scene_id]):
+            pass
+        old, new = _files(folder), _files(fresh)
+    differ = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    if differ:
+        raise ValueError(f"{split_dir} was started by other code ({recorded_code}) and this code renders its scene "
+                         f"{scene_id} differently ({', '.join(differ[:4])}{' ...' if len(differ) > 4 else ''}); "
+                         "finish it with the code that started it, or render into another --out or --split")
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    """Relative path -> bytes of the files under ``folder``."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
 # ---------------------------------------------------------------------------------------------- rendering
@@ -396,16 +435,20 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
         progressbar: show a tqdm bar over this shard's images.
 
     Raises:
-        ValueError: bad shard, ``out`` not usable, or settings that differ from those recorded in
-            ``out/dataset_info.json`` for this split.
+        ValueError: bad shard, ``out`` not usable, settings that differ from those recorded in
+            ``out/dataset_info.json`` for this split, or other code that renders the split's
+            scenes differently.
     """
     index, count = parse_shard(f"{shard[0]}/{shard[1]}")
     out = Path(out)
     start = time.perf_counter()
     renderer = SceneRenderer(config, models_root)
     try:
-        _prepare_root(out, renderer.dataset_entry(), config.obj_ids, models_root, progressbar)
+        entry = renderer.dataset_entry()
+        recorded = _prepare_root(out, entry, config.obj_ids, models_root, progressbar)
         split_dir = out / config.split
+        if recorded is not None and recorded["code"] != json.loads(json.dumps(entry["code"])):
+            _check_reproduces(renderer, split_dir, recorded["code"])
         todo, skipped = [], 0
         for scene_id, n_images in enumerate(config.scene_sizes):
             if scene_id % count != index:
