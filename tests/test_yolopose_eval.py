@@ -17,7 +17,7 @@ from yolopose.bop import BopDataset
 from yolopose.bop_results import HEADER, PoseEstimate, read_bop_csv, write_bop_csv
 from yolopose.checkpoint import save
 from yolopose.cli import load_config, main
-from yolopose.evaluate import VARIANT_LABELS, best_per_class
+from yolopose.evaluate import VARIANT_LABELS, best_per_class, variant_poses
 from yolopose.inference import Detection, predict
 from yolopose.keypoints import ibb_keypoints_3d, project
 from yolopose.model import YOLOPose
@@ -151,6 +151,32 @@ def test_bop_csv_round_trip_and_millimetres(tmp_path):
     bad.write_text("scene_id,im_id\n1,2\n")
     with pytest.raises(ValueError, match="header"):
         read_bop_csv(bad)
+
+
+def test_best_per_class_takes_the_highest_score_wherever_it_stands():
+    def det(obj_id: int, score: float) -> Detection:
+        return Detection(obj_id, None, score, np.zeros(4), np.eye(3), np.array([0.0, 0.0, score]), np.zeros((32, 2)))
+
+    dets = [det(5, 0.3), det(2, 0.1), det(5, 0.8), det(5, 0.5), det(2, 0.6)]  # best of class 5 is neither first nor last
+    best = best_per_class(dets)
+    assert set(best) == {2, 5} and best[5] is dets[2] and best[2] is dets[4]
+    assert best_per_class([]) == {}
+
+
+def test_variant_poses_count_a_failed_epnp_as_a_miss_of_the_epnp_rows_only():
+    K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+    extents, R, t = np.array([0.09, 0.16, 0.21]), np.eye(3), np.array([0.02, -0.01, 0.8])
+    kps = project(ibb_keypoints_3d(extents), R, t, K)
+    t_head = t + [0.01, 0, 0]
+    poses = variant_poses(Detection(2, None, 0.9, np.zeros(4), R, t_head, kps), extents, K)
+    np.testing.assert_allclose(poses["ibb_epnp"][1], t, atol=1e-6)  # EPnP on exact pixels: the true pose
+    assert poses["ibb_epnp_r_head_t"][1] is t_head and poses["ibb_rotest_r_head_t"][1] is t_head
+    broken = kps.copy()
+    broken[0] = np.nan
+    poses = variant_poses(Detection(2, None, 0.9, np.zeros(4), R, t_head, broken), extents, K)
+    assert poses["ibb_epnp"] == poses["ibb_epnp_r_head_t"] == (None, None)
+    assert poses["ibb_rotest_r_head_t"][0] is R and poses["ibb_rotest_r_head_t"][1] is t_head
+    assert variant_poses(None, extents, K) == {v: (None, None) for v in VARIANT_LABELS}
 
 
 def test_eval_reports_a_missing_split(tiny, checkpoint, capsys):
