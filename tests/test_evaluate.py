@@ -10,7 +10,8 @@ import time
 import pytest
 
 from ycb_grasp.cli import main
-from ycb_grasp.evaluate import RECORDS, EpisodeConfig, EstimatorSpec, evaluate, load_records, object_table
+from ycb_grasp.evaluate import (RECORDS, EpisodeConfig, EpisodeRunner, EstimatorSpec, evaluate, load_records,
+                                 object_table)
 from ycb_grasp.evaluate_report import write_report
 
 OBJECTS = ("004_sugar_box", "061_foam_brick")
@@ -88,6 +89,23 @@ def test_interrupted_evaluation_resumes_without_repeating_episodes(ycb_root, tmp
     assert sorted((r["object"], r["seed"]) for r in records) == sorted(
         (e.target, e.seed) for e in map(config.episode, range(4)))
     assert len(load_records(path)) == 4
+
+
+def test_parallel_workers_record_what_one_process_records_in_any_order(ycb_root, tmp_path):
+    config = EpisodeConfig(objects=OBJECTS, num_objects=(1, 2), seed=7, control_mode="grasp", camera_size=(160, 120))
+    spec = EstimatorSpec("noisy", {"sigma_t": 0.005, "sigma_r": 2.0})
+    parallel = evaluate(config, spec, 2, tmp_path, workers=2, progress=False)
+    runner = EpisodeRunner(config, spec)  # one env plays episode 1 before episode 0
+    try:
+        serial = [runner.run(config.episode(i)) for i in (1, 0)]
+    finally:
+        runner.close()
+
+    def strip(records):  # latency is wall-clock; every other field is determined by the episode
+        return sorted(({k: v for k, v in r.items() if k != "latency_s"} for r in records), key=lambda r: r["episode"])
+
+    assert strip(parallel) == strip(serial)
+    assert all(r["detected"] and r["add"] > 0 for r in parallel)
 
 
 def test_a_killed_cli_run_keeps_finished_episodes_and_resume_completes_it(ycb_root, tmp_path):
