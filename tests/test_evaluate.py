@@ -108,6 +108,33 @@ def test_parallel_workers_record_what_one_process_records_in_any_order(ycb_root,
     assert all(r["detected"] and r["add"] > 0 for r in parallel)
 
 
+_FAILING_WORKERS = """
+import sys
+from ycb_grasp.evaluate import EpisodeConfig, EstimatorSpec, evaluate
+config = EpisodeConfig(objects={objects!r}, num_objects=(1, 1), control_mode="grasp", camera_size=(160, 120))
+try:
+    evaluate(config, EstimatorSpec("noisy", {{"miss_rate": 1.5}}), 2, {out!r}, workers=2, progress=False)
+except ValueError as err:
+    print(err)
+    sys.exit(3)
+"""
+
+
+def test_a_worker_that_cannot_start_fails_the_run_with_its_error(ycb_root, tmp_path):
+    # a Pool initializer that raises is respawned forever: the error must reach the parent instead
+    code = _FAILING_WORKERS.format(objects=OBJECTS, out=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # the child's session: it and its respawning workers
+        proc.communicate()
+        pytest.fail("evaluate with 2 workers hung on an estimator that cannot be built")
+    assert proc.returncode == 3, err.decode()[-2000:]
+    assert "miss_rate must be a probability" in out.decode()
+
+
 def test_a_killed_cli_run_keeps_finished_episodes_and_resume_completes_it(ycb_root, tmp_path):
     args = ["evaluate", "--estimator", "oracle", "--objects", *OBJECTS, "--num-objects", "1", "2", "--seed", "100",
             "--camera-size", "160", "120", "--control-mode", "grasp", "--out", str(tmp_path), "--no-progress"]

@@ -201,26 +201,33 @@ class EpisodeRunner:
 
 # ---------------------------------------------------------------------- worker processes
 _RUNNER: EpisodeRunner | None = None
+_START_ERROR: Exception | None = None
 
 
 def _check_models(config: EpisodeConfig) -> None:
-    """Raise the library's missing-models error here, in the parent: a Pool whose worker initializer
-    raises respawns the worker forever instead of failing."""
+    """Raise the library's missing-models error here, in the parent, before any worker is spawned."""
     root = models_root()
     for name in resolve_names(list(config.objects) or None):
         find_model_files(root, object_spec(name))
 
 
 def _init_worker(config: EpisodeConfig, spec: EstimatorSpec, torch_threads: int) -> None:
-    global _RUNNER
-    if spec.name.startswith("yolopose"):
-        import torch
+    """Build the worker's runner; a failure is kept for :func:`_run_in_worker` to raise (a Pool whose
+    initializer raises respawns the worker forever instead of failing)."""
+    global _RUNNER, _START_ERROR
+    try:
+        if spec.name.startswith("yolopose"):
+            import torch
 
-        torch.set_num_threads(torch_threads)
-    _RUNNER = EpisodeRunner(config, spec)
+            torch.set_num_threads(torch_threads)
+        _RUNNER = EpisodeRunner(config, spec)
+    except Exception as err:  # e.g. an estimator argument out of range, a bad camera size
+        _START_ERROR = err
 
 
 def _run_in_worker(episode: Episode) -> dict[str, Any]:
+    if _START_ERROR is not None:
+        raise _START_ERROR  # sent to the parent, which stops the pool and re-raises it
     return _RUNNER.run(episode)
 
 
