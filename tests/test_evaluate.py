@@ -108,6 +108,19 @@ def test_parallel_workers_record_what_one_process_records_in_any_order(ycb_root,
     assert all(r["detected"] and r["add"] > 0 for r in parallel)
 
 
+def test_a_record_cut_off_just_before_its_newline_is_kept_on_resume(ycb_root, tmp_path):
+    config = EpisodeConfig(objects=OBJECTS, num_objects=(1, 1), seed=100, control_mode="grasp", camera_size=(160, 120))
+    spec = EstimatorSpec("oracle")
+    path = tmp_path / spec.label / RECORDS
+    evaluate(config, spec, 1, tmp_path, progress=False)
+    first = _lines(path)
+    path.write_text(path.read_text().rstrip("\n"))  # the kill came after the record, before its newline
+    records = evaluate(config, spec, 2, tmp_path, resume=True, progress=False)
+    lines = _lines(path)
+    assert len(lines) == 2 and lines[0] == first[0] and path.read_text().endswith("\n")
+    assert sorted(r["seed"] for r in records) == [100, 101]
+
+
 _FAILING_WORKERS = """
 import sys
 from ycb_grasp.evaluate import EpisodeConfig, EstimatorSpec, evaluate

@@ -262,7 +262,8 @@ def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Epis
 
 # ---------------------------------------------------------------------- records
 def load_records(path: str | os.PathLike, repair: bool = False) -> list[dict[str, Any]]:
-    """Read an ``episodes.jsonl``; with ``repair``, drop (and rewrite the file without) a cut-off last line.
+    """Read an ``episodes.jsonl``; with ``repair``, rewrite the file for appending: drop a cut-off last
+    line, and end a complete last record that lacks its newline with one.
 
     Raises:
         ValueError: on a malformed line other than the last, or a repeated (object, seed) pair.
@@ -282,9 +283,10 @@ def load_records(path: str | os.PathLike, repair: bool = False) -> list[dict[str
                 raise ValueError(f"{path}:{n}: not a JSON record ({err}); "
                                  + ("a run killed mid-write leaves such a last line: resume with --resume"
                                     if last else "the file is corrupt; delete the line or the file")) from err
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text("".join(f"{ln}\n" for ln in lines[:-1]))
-            os.replace(tmp, path)
+    if repair and text and (len(records) < len(lines) or not text.endswith("\n")):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(f"{ln}\n" for ln in lines[:len(records)]))
+        os.replace(tmp, path)
     seen: set[tuple[str, int]] = set()
     for r in records:
         key = (r["object"], r["seed"])
