@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from scipy.spatial.transform import Rotation
 
@@ -135,6 +136,22 @@ def test_noisy_estimator_is_reseeded_per_episode_and_scales_the_same_draws():
     assert np.array_equal(a.corrupt(truth).t, ea.t)
     a.reset(seed=12)
     assert not np.array_equal(a.corrupt(truth).t, ea.t)
+
+
+def test_noise_draws_are_not_the_scene_draws_of_any_episode_seed():
+    # the env draws its scene from gymnasium's np_random(seed); the noise stream of (noise seed, episode
+    # seed) must be another one, also for episode seed 0 (numpy seeds [s, 0] and s the same way)
+    streams = {}
+    for noise_seed in (0, 3):
+        for episode_seed in (0, 3, 4):
+            est = NoisyEstimator(seed=noise_seed)
+            est.reset(seed=episode_seed)
+            streams[noise_seed, episode_seed] = tuple(est.rng.random(4))
+    scenes = {tuple(seeding.np_random(s)[0].random(4)) for s in (0, 3, 4)}
+    assert len(set(streams.values())) == len(streams)
+    assert not scenes & set(streams.values())
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        NoisyEstimator(seed=-1)
 
 
 def test_noisy_estimates_in_the_env_are_seeded_by_the_episode(ycb_root):

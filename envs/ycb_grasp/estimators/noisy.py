@@ -11,7 +11,10 @@ For every spawned object, independently:
 
 The draws are the same standard-normal numbers whatever the sigmas and the miss rate are (each
 object always consumes one uniform, three normals for ``t`` and four for the rotation), so a
-sweep over noise levels with the same seeds scales the same error directions.
+sweep over noise levels with the same seeds scales the same error directions. An episode's
+stream is seeded from ``(seed, episode seed)`` under its own spawn key, so it is never the
+stream the env draws that episode's (or any other episode's) scene from: numpy seeds
+``[s, 0]`` exactly like ``s``, the env's ``np_random(s)``.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from scipy.spatial.transform import Rotation
 from ycb_grasp.estimators.base import Estimate, GroundTruthEstimator, check_inputs
 
 MAX_SIGMA_R_DEG = 60.0  # beyond this the folded angle |N| > 180 deg would be common
+NOISE_STREAM_KEY = 0x6E6F6973  # "nois": spawn key of the per-episode noise streams
 
 
 class NoisyEstimator(GroundTruthEstimator):
@@ -45,13 +49,16 @@ class NoisyEstimator(GroundTruthEstimator):
             raise ValueError(f"sigma_r must be a rotation noise in degrees within [0, {MAX_SIGMA_R_DEG}], got {sigma_r}")
         if not 0.0 <= miss_rate <= 1.0:
             raise ValueError(f"miss_rate must be a probability in [0, 1], got {miss_rate}")
+        if int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0 (the noise seed), got {seed}")
         self.sigma_t, self.sigma_r, self.miss_rate = float(sigma_t), float(sigma_r), float(miss_rate)
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
-            self.rng = np.random.default_rng([self.seed, int(seed)])
+            self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, int(seed)],
+                                                                    spawn_key=(NOISE_STREAM_KEY,)))
 
     def corrupt(self, truth: Estimate) -> Estimate | None:
         """One noisy copy of an exact pose, or None when it is missed."""
