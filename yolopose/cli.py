@@ -1,4 +1,4 @@
-"""The ``yolopose`` command line: ``yolopose train`` and ``yolopose eval``.
+"""The ``yolopose`` command line: ``yolopose train``, ``yolopose eval`` and ``yolopose pretrain-backbone``.
 
 ``--config`` takes a preset (``small``, ``paper``) or a JSON file of
 :meth:`yolopose.config.YOLOPoseConfig.to_dict`; ``--set KEY=VALUE`` overrides single fields
@@ -121,11 +121,43 @@ def _run_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_pretrain(sub) -> None:
+    p = sub.add_parser("pretrain-backbone", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       help="pretrain the ResNet backbone on object crops (an ImageNet substitute)",
+                       description="Train the backbone ResNet to classify object crops of BOP splits and write a "
+                                   "torchvision-layout state dict for `yolopose train --backbone-weights`.")
+    p.add_argument("--data", type=Path, nargs="+", required=True, help="BOP split folders (models/ next to them)")
+    p.add_argument("--out", type=Path, required=True, help=".safetensors file to write (+ .json beside it)")
+    p.add_argument("--config", default="small", help="preset or config .json: backbone and backbone_norm")
+    p.add_argument("--iters", type=int, default=3000)
+    p.add_argument("--batch", type=int, default=64, help="crops per iteration")
+    p.add_argument("--lr", type=float, default=1e-3, help="peak lr (5 %% linear warm-up, then cosine decay)")
+    p.add_argument("--crop", type=int, default=64, help="crop side, pixels")
+    p.add_argument("--val", type=Path, nargs="*", default=None, help="held-out split folders for the top-1 accuracy")
+    p.add_argument("--workers", type=int, default=1, help="DataLoader worker processes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_pretrain)
+
+
+def _run_pretrain(args: argparse.Namespace) -> int:
+    from yolopose.backbone_pretrain import PretrainOptions, pretrain
+
+    config = load_config(args.config, [])
+    report = pretrain(PretrainOptions(
+        data=args.data, out=args.out, arch=config.backbone, norm=config.backbone_norm, num_classes=config.num_classes,
+        iters=args.iters, batch=args.batch, lr=args.lr, crop=args.crop, val=args.val or None, workers=args.workers,
+        seed=args.seed, progress=not args.no_progress))
+    print(report.summary())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="yolopose", description="YOLOPose 6D pose estimation: train and evaluate")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     _add_eval(sub)
+    _add_pretrain(sub)
     return parser
 
 
