@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -190,6 +191,19 @@ def test_training_loss_falls_and_run_folder_is_complete(trained):
     assert state.iteration == 8 and state.rng_cpu.shape[0] == 1 and state.run["batch"] == 2
     run = json.loads((trained / "run.json").read_text())
     assert run["world_size"] == 1 and run["images"] == 8
+    assert cv2.imread(str(trained / "loss.png")) is not None  # drawn at every checkpoint
+
+
+def test_plot_losses_compares_runs_and_reports_missing_logs(trained, tmp_path, capsys):
+    from yolopose.loss_plot import _smooth
+
+    np.testing.assert_allclose(_smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
+    out = tmp_path / "cmp.png"
+    assert main(["plot-losses", f"a={trained}", str(trained), "--out", str(out)]) == 0
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[1] > 3 * image.shape[0]  # one panel per term, side by side
+    assert main(["plot-losses", str(tmp_path), "--out", str(out)]) == 2
+    assert "log.jsonl not found" in capsys.readouterr().err
 
 
 def _weights(run: Path) -> dict[str, torch.Tensor]:

@@ -1,4 +1,4 @@
-"""The ``yolopose`` command line: ``yolopose train``, ``yolopose eval`` and ``yolopose pretrain-backbone``.
+"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone`` and ``plot-losses``.
 
 ``--config`` takes a preset (``small``, ``paper``) or a JSON file of
 :meth:`yolopose.config.YOLOPoseConfig.to_dict`; ``--set KEY=VALUE`` overrides single fields
@@ -152,12 +152,33 @@ def _run_pretrain(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_plot(sub) -> None:
+    p = sub.add_parser("plot-losses", help="plot the loss curves of training runs into one PNG",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("runs", nargs="+", metavar="[LABEL=]RUN", help="run folders (with log.jsonl), optionally labelled")
+    p.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    p.add_argument("--smooth", type=int, default=4, help="moving-average window, in logged entries")
+    p.set_defaults(func=_run_plot)
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from yolopose.loss_plot import plot_losses
+
+    runs = {}
+    for item in args.runs:
+        label, sep, path = item.partition("=")
+        runs[label if sep else Path(item).name] = Path(path if sep else item)
+    print(f"wrote {plot_losses(runs, args.out, smooth=args.smooth)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="yolopose", description="YOLOPose 6D pose estimation: train and evaluate")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     _add_eval(sub)
     _add_pretrain(sub)
+    _add_plot(sub)
     return parser
 
 

@@ -40,6 +40,7 @@ from yolopose.config import YOLOPoseConfig
 from yolopose.criterion import SetCriterion
 from yolopose.dataset import PoseDataset, collate, open_datasets
 from yolopose.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
+from yolopose.loss_plot import plot_losses
 from yolopose.model import YOLOPose
 from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, save_checkpoint
 from yolopose.sampling import DrawSampler
@@ -56,7 +57,7 @@ class TrainOptions:
 
     Attributes:
         data: BOP split folders (e.g. ``ycbv/train_real``) whose images are mixed.
-        out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``).
+        out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``, ``loss.png``).
         iters: total iterations of the schedule.
         batch: images per process and iteration.
         lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
@@ -214,6 +215,8 @@ class Trainer:
             path = save_checkpoint(self.out, self.model, self.options.config, self.dataset.class_names,
                                    self.dataset.objects.models_hash, state, {"iteration": iteration},
                                    self.options.keep_checkpoints)
+            if (self.out / "log.jsonl").is_file():
+                plot_losses({self.out.name: self.out}, self.out / "loss.png")
         barrier(self.world)
         return path
 
