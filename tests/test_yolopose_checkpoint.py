@@ -185,3 +185,20 @@ def test_json_that_is_not_json(copy):
     with pytest.raises(CheckpointError, match=f"{re.escape(str(meta))}: not valid JSON"):
         load_checkpoint(copy)
     assert issubclass(CheckpointError, ValueError)
+
+
+def test_convert_for_release_halves_the_size_and_keeps_the_outputs(model, saved, tmp_path, capsys):
+    from yolopose.cli import main
+
+    assert main(["convert", "--checkpoint", str(saved), "--out", str(tmp_path / "release")]) == 0
+    assert "release.safetensors" in capsys.readouterr().out
+    weights, header = checkpoint_paths(tmp_path / "release")
+    assert weights.stat().st_size < 0.55 * checkpoint_paths(saved)[0].stat().st_size
+    ckpt = load_checkpoint(tmp_path / "release")
+    assert json.loads(header.read_text())["dtype"] == "float16"
+    assert ckpt.metadata == {"epoch": 3, "auc": 0.5, "converted_from": str(saved)}
+    assert ckpt.class_names == tuple(NAMES) and ckpt.models_hash == "sha256:abc"
+    ref, got = outputs(model), outputs(ckpt.model)
+    assert torch.allclose(ref["pred_boxes"], got["pred_boxes"], atol=5e-3)
+    assert main(["convert", "--checkpoint", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
+    assert "error" in capsys.readouterr().err

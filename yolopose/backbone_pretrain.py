@@ -114,6 +114,7 @@ class PretrainOptions:
     val: list[Path] | None = None
     workers: int = 1
     seed: int = 0
+    device: str = "cpu"
     progress: bool = True
 
 
@@ -170,7 +171,8 @@ def pretrain(options: PretrainOptions) -> PretrainReport:
     crops = ObjectCrops(_open(o.data), o.crop, o.num_classes)
     loader = DataLoader(crops, batch_size=o.batch, sampler=_Keyed(len(crops), o.seed), num_workers=o.workers,
                         persistent_workers=o.workers > 0)
-    model = CropClassifier(o.arch, o.norm, o.num_classes)
+    device = torch.device(o.device)
+    model = CropClassifier(o.arch, o.norm, o.num_classes).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     warmup = max(1, o.iters // 20)
     schedule = torch.optim.lr_scheduler.LambdaLR(  # linear warm-up over 5 %, then cosine decay to 0
@@ -180,7 +182,7 @@ def pretrain(options: PretrainOptions) -> PretrainReport:
     model.train()
     batches = iter(loader)
     for _ in tqdm(range(o.iters), desc="pretrain backbone", unit="it", disable=not o.progress):
-        x, y = next(batches)
+        x, y = (t.to(device, non_blocking=True) for t in next(batches))
         logits = model(x)
         loss = F.cross_entropy(logits, y)
         optimizer.zero_grad(set_to_none=True)
@@ -216,8 +218,9 @@ def evaluate_crops(model: CropClassifier, samples: list[BopSample], crop: int, n
         correct = 0
         for begin in range(0, len(crops), batch):
             items = [crops[(j, j)] for j in range(begin, min(begin + batch, len(crops)))]
-            x = torch.stack([c for c, _ in items])
-            y = torch.tensor([label for _, label in items])
+            device = next(model.parameters()).device
+            x = torch.stack([c for c, _ in items]).to(device)
+            y = torch.tensor([label for _, label in items], device=device)
             correct += int((model(x).argmax(1) == y).sum())
     finally:
         model.train(was)

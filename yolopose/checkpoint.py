@@ -102,6 +102,18 @@ def save(path: str | os.PathLike, model: YOLOPose, config: YOLOPoseConfig, class
     return weights_path, json_path
 
 
+def convert(source: str | os.PathLike, dest: str | os.PathLike, fp16: bool = True,
+            metadata: dict | None = None) -> tuple[Path, Path]:
+    """Copy checkpoint ``source`` (e.g. a training run's ``checkpoints/iter_N``) to ``dest`` for release.
+
+    The weights are stored as float16 with ``fp16`` (half the size); the metadata is the
+    source's, updated with ``metadata`` and ``{"converted_from": str(source)}``.
+    """
+    ckpt = load(source)
+    meta = {**ckpt.metadata, **(metadata or {}), "converted_from": str(source)}
+    return save(dest, ckpt.model, ckpt.config, ckpt.class_names, ckpt.models_hash, meta, fp16=fp16)
+
+
 def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Checkpoint:
     """Read a checkpoint written by :func:`save` into a new :class:`YOLOPose` in eval mode."""
     weights_path, json_path = checkpoint_paths(path)

@@ -1,4 +1,4 @@
-"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone`` and ``plot-losses``.
+"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone``, ``plot-losses`` and ``convert``.
 
 ``--config`` takes a preset (``small``, ``paper``) or a JSON file of
 :meth:`yolopose.config.YOLOPoseConfig.to_dict`; ``--set KEY=VALUE`` overrides single fields
@@ -136,6 +136,7 @@ def _add_pretrain(sub) -> None:
     p.add_argument("--val", type=Path, nargs="*", default=None, help="held-out split folders for the top-1 accuracy")
     p.add_argument("--workers", type=int, default=1, help="DataLoader worker processes")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_pretrain)
 
@@ -147,7 +148,7 @@ def _run_pretrain(args: argparse.Namespace) -> int:
     report = pretrain(PretrainOptions(
         data=args.data, out=args.out, arch=config.backbone, norm=config.backbone_norm, num_classes=config.num_classes,
         iters=args.iters, batch=args.batch, lr=args.lr, crop=args.crop, val=args.val or None, workers=args.workers,
-        seed=args.seed, progress=not args.no_progress))
+        seed=args.seed, device=args.device, progress=not args.no_progress))
     print(report.summary())
     return 0
 
@@ -172,6 +173,24 @@ def _run_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_convert(sub) -> None:
+    p = sub.add_parser("convert", help="copy a checkpoint for release (fp16 by default)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--checkpoint", type=Path, required=True, help="checkpoint folder/prefix, or a run folder (latest)")
+    p.add_argument("--out", type=Path, required=True, help="prefix written: <out>.safetensors + <out>.json")
+    p.add_argument("--fp32", action="store_true", help="keep float32 weights")
+    p.set_defaults(func=_run_convert)
+
+
+def _run_convert(args: argparse.Namespace) -> int:
+    from yolopose.checkpoint import convert
+    from yolopose.run_state import resolve_model_checkpoint
+
+    for path in convert(resolve_model_checkpoint(args.checkpoint), args.out, fp16=not args.fp32):
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="yolopose", description="YOLOPose 6D pose estimation: train and evaluate")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -179,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_eval(sub)
     _add_pretrain(sub)
     _add_plot(sub)
+    _add_convert(sub)
     return parser
 
 
