@@ -92,7 +92,7 @@ class CropClassifier(nn.Module):
 
     def torchvision_state_dict(self) -> dict[str, torch.Tensor]:
         """State dict with torchvision ``resnet*`` names (``conv1.weight``, ..., ``fc.bias``)."""
-        state = {k: v for k, v in self.backbone.state_dict().items()}
+        state = dict(self.backbone.state_dict())
         state.update({f"fc.{k}": v for k, v in self.fc.state_dict().items()})
         return {k: v.detach().cpu().contiguous() for k, v in state.items()}
 
@@ -185,12 +185,12 @@ def pretrain(options: PretrainOptions) -> PretrainReport:
         x, y = (t.to(device, non_blocking=True) for t in next(batches))
         logits = model(x)
         loss = F.cross_entropy(logits, y)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite pretraining loss {loss.item()}; lower --lr")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
         schedule.step()
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"non-finite pretraining loss {loss.item()}; lower --lr")
         losses.append(loss.item())
         hits.append((logits.argmax(1) == y).float().mean().item())
     seconds = time.perf_counter() - start
