@@ -33,13 +33,15 @@ from tqdm import tqdm
 from yolopose.backbone import ResNet
 from yolopose.bop import BopDataset, BopSample
 from yolopose.inference import IMAGENET_MEAN, IMAGENET_STD
+from yolopose.sampling import DrawSampler
 
 CROP_SCALE = (1.1, 1.6)  # side of the square crop / longer side of the visible box
 CROP_SHIFT = 0.15  # centre shift, fraction of the crop side
 
 
 class ObjectCrops(Dataset):
-    """(image index, object index) -> ((3, crop, crop) float32 crop, obj_id - 1); keyed by ``(index, seed)``.
+    """(image index, object index) -> ((3, crop, crop) float32 crop, obj_id - 1); keyed by ``(index, seed)``
+    (the keys :class:`yolopose.sampling.DrawSampler` yields).
 
     Args:
         samples: BOP samples (visibility-filtered annotations).
@@ -136,21 +138,6 @@ class PretrainReport:
                 f"{self.seconds / 60:.1f} min; train loss {self.train_loss:.3f}, top-1 {100 * self.train_accuracy:.1f} %{val}")
 
 
-class _Keyed(torch.utils.data.Sampler):
-    """Endless ``(index, seed)`` keys: a seeded permutation per epoch, a fresh crop seed per draw."""
-
-    def __init__(self, n: int, seed: int) -> None:
-        self.n, self.seed = n, seed
-
-    def __iter__(self):
-        epoch = 0
-        while True:
-            rng = np.random.default_rng([self.seed, epoch])
-            for j, index in enumerate(rng.permutation(self.n)):
-                yield int(index), int(np.random.SeedSequence([self.seed, epoch, j]).generate_state(1)[0])
-            epoch += 1
-
-
 def _open(splits: list[Path]) -> list[BopSample]:
     return [s for d in splits for s in BopDataset(Path(d).parent, Path(d).name)]
 
@@ -169,7 +156,7 @@ def pretrain(options: PretrainOptions) -> PretrainReport:
         raise ValueError(f"--out must name a .safetensors file, got {out}")
     torch.manual_seed(o.seed)
     crops = ObjectCrops(_open(o.data), o.crop, o.num_classes)
-    loader = DataLoader(crops, batch_size=o.batch, sampler=_Keyed(len(crops), o.seed), num_workers=o.workers,
+    loader = DataLoader(crops, batch_size=o.batch, sampler=DrawSampler(len(crops), o.batch, o.seed), num_workers=o.workers,
                         persistent_workers=o.workers > 0)
     device = torch.device(o.device)
     model = CropClassifier(o.arch, o.norm, o.num_classes).to(device)

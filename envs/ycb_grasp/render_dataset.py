@@ -290,8 +290,8 @@ def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progr
     """Create ``out``, check/record the split's settings in dataset_info.json, write models/ once.
 
     Returns:
-        The split's entry as recorded before this call (None for a new split). Its ``code`` may
-        differ from ``entry``'s; every other setting is equal.
+        The ``code`` recorded for the split when it differs from ``entry``'s (every other
+        setting is equal), else None (same code, or a new split).
     """
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; give a folder for the dataset")
@@ -318,7 +318,7 @@ def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progr
         if recorded is None:
             info["splits"][entry["split"]] = entry
             _write_json(info_path, info)
-    return recorded
+    return None if recorded is None or recorded["code"] == entry["code"] else recorded["code"]
 
 
 def _check_reproduces(renderer: "SceneRenderer", split_dir: Path, recorded_code: dict) -> None:
@@ -444,11 +444,10 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
     start = time.perf_counter()
     renderer = SceneRenderer(config, models_root)
     try:
-        entry = renderer.dataset_entry()
-        recorded = _prepare_root(out, entry, config.obj_ids, models_root, progressbar)
+        other_code = _prepare_root(out, renderer.dataset_entry(), config.obj_ids, models_root, progressbar)
         split_dir = out / config.split
-        if recorded is not None and recorded["code"] != json.loads(json.dumps(entry["code"])):
-            _check_reproduces(renderer, split_dir, recorded["code"])
+        if other_code is not None:
+            _check_reproduces(renderer, split_dir, other_code)
         todo, skipped = [], 0
         for scene_id, n_images in enumerate(config.scene_sizes):
             if scene_id % count != index:
