@@ -206,7 +206,7 @@ def test_transformer_outputs_every_layer_normed_and_ignores_padding():
 
 
 def test_heads_parametrisation():
-    heads = PredictionHeads(d_model=16, hidden=8, num_layers=3, num_classes=4, num_keypoints=32)
+    heads = PredictionHeads(d_model=16, hidden=8, num_layers=3, num_logits=5, num_keypoints=32)
     with torch.no_grad():
         heads.keypoint_head.layers[-1].bias.fill_(-2.0)
         heads.translation_head.layers[-1].bias.fill_(-50.0)
@@ -342,7 +342,7 @@ def test_select_postprocessing():
 def test_predict_decodes_outputs_in_original_pixels(small_model):
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    dets = small_model.predict(img, K_640, score_threshold=0.0)
+    dets = small_model.predict(img, K_640, score_threshold=0.0, precision="fp32")
     assert len(dets) == small_model.config.num_queries and all(isinstance(d, Detection) for d in dets)
     with torch.no_grad():
         out = small_model(preprocess([img], small_model.config.image_size))
@@ -364,9 +364,9 @@ def test_predict_batches_and_sizes(small_model):
     a = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
     b = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
     K_320 = K_640 * [[0.5], [0.5], [1.0]]
-    batched = small_model.predict([a, b], [K_640, K_320], score_threshold=0.0)
+    batched = small_model.predict([a, b], [K_640, K_320], score_threshold=0.0, precision="fp32")
     assert len(batched) == 2
-    single = small_model.predict(b, K_320, score_threshold=0.0)
+    single = small_model.predict(b, K_320, score_threshold=0.0, precision="fp32")
     np.testing.assert_allclose(batched[1][0].t, single[0].t, rtol=1e-4)
     stacked = small_model.predict(np.stack([a, a]), K_640, score_threshold=0.0)
     np.testing.assert_allclose(stacked[0][3].keypoints, stacked[1][3].keypoints, rtol=1e-4)

@@ -23,6 +23,8 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import nn
 
+from yolopose.efficientnet_lite import VARIANTS, EfficientNetLite
+
 # name -> (block type, blocks per stage)
 ARCHS: dict[str, tuple[str, tuple[int, int, int, int]]] = {
     "resnet18": ("basic", (2, 2, 2, 2)),
@@ -130,6 +132,7 @@ class ResNet(nn.Module):
                 cin = planes * block.expansion
             setattr(self, f"layer{i + 1}", nn.Sequential(*blocks))
         self.num_channels = cin
+        self.channels = (cin // 2, cin)  # layer3, layer4: strides 16, 32
         self._init_weights()
         if norm == "frozen":
             for module in (self.conv1, self.layer1):
@@ -141,8 +144,20 @@ class ResNet(nn.Module):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, C, H/32, W/32), the stride-32 ``layer4`` map."""
+        return self.forward_levels(x)[-1]
+
+    def forward_levels(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """(B, 3, H, W) -> [``layer3`` (B, C/2, H/16, W/16), ``layer4`` (B, C, H/32, W/32)]."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))  # (B, 64, H/4, W/4)
-        return self.layer4(self.layer3(self.layer2(self.layer1(x))))  # (B, C, H/32, W/32)
+        c4 = self.layer3(self.layer2(self.layer1(x)))
+        return [c4, self.layer4(c4)]
+
+    trunk_levels = forward_levels  # the ResNet's maps are already compact
+
+    def neck(self, levels: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Identity (the EfficientNet-Lite trunk applies its head conv here)."""
+        return levels
 
     def load_torchvision_state_dict(self, state_dict: dict[str, torch.Tensor], source: str = "state dict") -> None:
         """Load a torchvision ``resnet*`` state dict; ``fc.*`` is skipped, everything else must match.
@@ -161,6 +176,32 @@ class ResNet(nn.Module):
                 f"unexpected {unexpected[:5]} ({len(unexpected)}), shape mismatches {wrong[:5]} ({len(wrong)})"
             )
         self.load_state_dict(state)
+
+
+BACKBONES = (*ARCHS, *VARIANTS)
+
+
+def build_backbone(name: str, norm: str = "frozen", freeze: bool = False) -> nn.Module:
+    """The trunk ``name`` (:data:`BACKBONES`) with ``norm`` ("frozen" or "batch") normalisation.
+
+    Every trunk has ``forward(x)`` -> the stride-32 map, ``forward_levels(x)`` -> [stride 16,
+    stride 32] maps, their compact form ``trunk_levels(x)`` completed by ``neck(levels)``, and
+    ``channels`` (C4, C5). ``freeze`` fixes every parameter (needs "frozen").
+    """
+    if name not in BACKBONES:
+        raise ValueError(f"unknown backbone {name!r}; choose one of {list(BACKBONES)}")
+    if norm not in NORMS:
+        raise ValueError(f"unknown backbone_norm {norm!r}; choose one of {NORMS}")
+    if freeze and norm != "frozen":
+        raise ValueError("a frozen backbone needs backbone_norm='frozen' (fixed BatchNorm statistics)")
+    if name in ARCHS:
+        trunk = ResNet(name, norm)
+    else:
+        trunk = EfficientNetLite(name, FrozenBatchNorm2d if norm == "frozen" else nn.BatchNorm2d)
+        trunk.norm = norm
+    if freeze:
+        trunk.requires_grad_(False)
+    return trunk
 
 
 def read_weights_file(path: str | os.PathLike) -> dict[str, torch.Tensor]:
@@ -191,6 +232,23 @@ def read_weights_file(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     return data
 
 
-def load_backbone_weights(backbone: ResNet, path: str | os.PathLike) -> None:
-    """``--backbone-weights``: load a torchvision ResNet state dict from ``path`` into ``backbone``."""
-    backbone.load_torchvision_state_dict(read_weights_file(path), source=str(path))
+def load_backbone_weights(backbone: nn.Module, path: str | os.PathLike) -> None:
+    """``--backbone-weights``: load a state dict from ``path`` into ``backbone``.
+
+    A ResNet takes a torchvision ``resnet*`` state dict; an EfficientNet-Lite the file written
+    by ``yolopose convert-backbone`` (its own parameter names, ``fc.*`` skipped).
+    """
+    state = read_weights_file(path)
+    if isinstance(backbone, ResNet):
+        backbone.load_torchvision_state_dict(state, source=str(path))
+        return
+    own = backbone.state_dict()
+    state = {k: v for k, v in state.items()
+             if not k.startswith("fc.") and (k in own or not k.endswith("num_batches_tracked"))}
+    missing, unexpected = sorted(set(own) - set(state)), sorted(set(state) - set(own))
+    wrong = [k for k in own if k in state and state[k].shape != own[k].shape]
+    if missing or unexpected or wrong:
+        raise ValueError(f"{path} does not hold {backbone.name} weights: missing {missing[:5]} ({len(missing)}), "
+                         f"unexpected {unexpected[:5]} ({len(unexpected)}), shape mismatches {wrong[:5]}; "
+                         f"write them with `yolopose convert-backbone --arch {backbone.name}`")
+    backbone.load_state_dict(state)

@@ -40,11 +40,13 @@ import math
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import NoReturn
 
 import cv2
 import numpy as np
+from PIL import Image
 
 MM_TO_M = 1e-3
 DEFAULT_VISIB_THRESHOLD = 0.1
@@ -128,6 +130,16 @@ class BopSample:
     K: np.ndarray
     depth_scale: float | None
     objects: tuple[BopObject, ...]
+
+    @cached_property
+    def image_hw(self) -> tuple[int, int]:
+        """(H, W) of the RGB file in pixels, from its header (the pixels are not decoded)."""
+        try:
+            with Image.open(self.image_path) as im:
+                width, height = im.size
+        except (OSError, ValueError) as err:
+            raise BopFormatError(f"{self.image_path}: cannot be read as an image ({err})") from err
+        return height, width
 
     def load_image(self) -> np.ndarray:
         """(H, W, 3) uint8 RGB, row 0 at the top (OpenCV convention, matching ``K``)."""

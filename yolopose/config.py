@@ -1,7 +1,9 @@
-"""Typed configuration of YOLOPose: one design, two presets (``paper`` and ``small``).
+"""Typed configuration of YOLOPose: one design, three presets (``paper``, ``small``, ``cpu``).
 
 Every number of the paper (Amini, Periyasamy, Behnke 2022, Method and Hyperparameters) is a
-field here. ``small`` shrinks sizes for CPU training; it never changes the design.
+field here, and ``paper`` is exactly the paper. ``small`` shrinks sizes; ``cpu`` adds the
+options that make training converge on a 2-core CPU (frozen pretrained EfficientNet-Lite,
+stride-16 tokens, focal classification). No preset drops a part of the paper's design.
 """
 
 from __future__ import annotations
@@ -18,7 +20,12 @@ class LossConfig:
     cost_class: float = 1.0
     cost_bbox: float = 5.0
     cost_giou: float = 2.0
-    # Class NLL; the no-object class is down-weighted by 0.4.
+    # Classification: "softmax" = the paper's NLL over C + 1 classes (no-object weighted 0.4);
+    # "focal" = sigmoid focal loss over C classes (Deformable DETR; alpha, gamma below; the
+    # matcher then uses the focal class cost and the class head starts at prior probability 0.01).
+    class_loss: str = "softmax"
+    focal_alpha: float = 0.25
+    focal_gamma: float = 2.0
     ce: float = 1.0
     no_object_weight: float = 0.4
     # Bounding box: GIoU x2 + L1 x5.
@@ -38,10 +45,20 @@ class LossConfig:
 class YOLOPoseConfig:
     """Model sizes. Defaults are the paper's (ResNet50, d=256, 6+6 layers, 8 heads, N=20)."""
 
-    backbone: str = "resnet50"
+    backbone: str = "resnet50"  # resnet18/34/50 or efficientnet_lite0/1/2 (yolopose.backbone.BACKBONES)
     # "frozen": FrozenBatchNorm2d + frozen stem/layer1 (DETR; for ImageNet-pretrained weights).
     # "batch": trainable BatchNorm2d, everything trains (for training from scratch).
     backbone_norm: str = "frozen"
+    # True: the whole backbone is fixed (frozen BN, no gradients), so its features depend on the
+    # image alone and training may cache them (``yolopose train --cache-features``).
+    freeze_backbone: bool = False
+    # Backbone strides fed to the transformer: (32,) = the paper's C5; (16, 32) adds C4, and the
+    # tokens are proj(C4) + 2x-upsampled proj(C5) on the stride-16 grid (4x the tokens).
+    feature_strides: tuple[int, ...] = (32,)
+    # With (16, 32): RT-DETR's efficient hybrid encoder. Self-attention runs within the stride-32
+    # tokens only; the projected stride-16 map plus the upsampled encoder output is the memory
+    # the decoder attends to (the encoder's cost stays that of the stride-32 grid).
+    hybrid_encoder: bool = False
     d_model: int = 256
     n_heads: int = 8
     enc_layers: int = 6
@@ -74,10 +91,29 @@ class YOLOPoseConfig:
         loss_known = {f.name for f in dataclasses.fields(LossConfig)}
         if set(loss) - loss_known:
             raise ValueError(f"unknown loss config keys {sorted(set(loss) - loss_known)}")
-        if "image_size" in data:
-            data["image_size"] = tuple(data["image_size"])
+        for key in ("image_size", "feature_strides"):
+            if key in data:
+                data[key] = tuple(data[key])
         return cls(**data, loss=LossConfig(**loss))
 
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field for values no part of the model accepts."""
+        if self.feature_strides not in ((32,), (16, 32)):
+            raise ValueError(f"feature_strides must be [32] or [16, 32], got {list(self.feature_strides)}")
+        if self.loss.class_loss not in CLASS_LOSSES:
+            raise ValueError(f"loss.class_loss must be one of {CLASS_LOSSES}, got {self.loss.class_loss!r}")
+        if self.hybrid_encoder and self.feature_strides != (16, 32):
+            raise ValueError("hybrid_encoder=true needs feature_strides=[16, 32] (it joins the stride-16 map)")
+        if self.freeze_backbone and self.backbone_norm != "frozen":
+            raise ValueError("freeze_backbone=true needs backbone_norm=frozen (fixed BatchNorm statistics)")
+
+    @property
+    def num_logits(self) -> int:
+        """Class logits per query: C + 1 (no-object last) for softmax, C for focal."""
+        return self.num_classes + (self.loss.class_loss == "softmax")
+
+
+CLASS_LOSSES = ("softmax", "focal")
 
 PRESETS = {
     "paper": YOLOPoseConfig,
@@ -94,11 +130,28 @@ PRESETS = {
         head_hidden=128,
         rotest_hidden=256,
     ),
+    # This CPU (2 cores, bf16 AMX): a frozen ImageNet EfficientNet-Lite0 whose features are
+    # computed once per image, C4 + C5 tokens through RT-DETR's hybrid encoder, a 3 + 3 layer
+    # transformer without dropout (the dropout masks cost ~45 % of a CPU forward; RotEst keeps
+    # its 0.5) and focal classification (Deformable DETR's weights 2 / 2). Keypoints, RotEst,
+    # the translation head and the other Hungarian terms are the paper's.
+    "cpu": lambda: YOLOPoseConfig(
+        backbone="efficientnet_lite0",
+        freeze_backbone=True,
+        feature_strides=(16, 32),
+        hybrid_encoder=True,
+        dropout=0.0,
+        enc_layers=3,
+        dec_layers=3,
+        dim_feedforward=1024,
+        image_size=(240, 320),
+        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0),
+    ),
 }
 
 
 def get_config(name: str) -> YOLOPoseConfig:
-    """Return a fresh copy of the preset ``"paper"`` or ``"small"``."""
+    """Return a fresh copy of the preset ``"paper"``, ``"small"`` or ``"cpu"``."""
     if name not in PRESETS:
         raise ValueError(f"unknown YOLOPose preset {name!r}; choose one of {sorted(PRESETS)}")
     return PRESETS[name]()

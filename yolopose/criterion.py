@@ -5,7 +5,9 @@ the paper's per-object formula; each sum over matched objects is divided by ``nu
 (the number of ground-truth objects, averaged over ``torch.distributed`` ranks when running
 distributed). With the default :class:`yolopose.config.LossConfig` weights the terms are::
 
-    loss_ce          1    * NLL of the class, no-object class weighted 0.4 (weighted mean over queries)
+    loss_ce          1    * NLL of the class, no-object class weighted 0.4 (weighted mean over queries);
+                            with ``class_loss="focal"``: sigmoid focal loss (alpha 0.25, gamma 2) of
+                            all N x C logits against one-hot targets, summed / num_boxes
     loss_bbox        5    * ||b - b^||_1 (cxcywh, normalised)
     loss_giou        2    * (1 - GIoU(b, b^))
     loss_keypoints   10   * ||K - K^||_1 over the 32 x 2 normalised keypoint coordinates
@@ -78,6 +80,14 @@ def rotation_loss(R_gt: torch.Tensor, R_pred: torch.Tensor, points: torch.Tensor
     return loss
 
 
+def sigmoid_focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0) -> torch.Tensor:
+    """Elementwise focal loss (Lin et al. 2017) of sigmoid ``logits`` against 0/1 ``targets``, same shape."""
+    prob = logits.sigmoid()
+    ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    p_t = prob * targets + (1 - prob) * (1 - targets)
+    return (alpha * targets + (1 - alpha) * (1 - targets)) * ce * (1 - p_t).pow(gamma)
+
+
 def cross_ratio_loss(keypoints: torch.Tensor, image_hw: tuple[int, int]) -> torch.Tensor:
     """(M, 32, 2) normalised keypoints -> (M,) sum over the 12 edges of smoothL1(CR^2 - 16/9)."""
     H, W = image_hw
@@ -129,10 +139,13 @@ class SetCriterion(torch.nn.Module):
     def from_config(cls, config: YOLOPoseConfig, model_points: torch.Tensor, symmetric: torch.Tensor) -> "SetCriterion":
         return cls(model_points, symmetric, config.loss, config.num_classes, config.image_size)
 
-    def loss_labels(self, outputs: dict, targets: list[dict], indices: Indices) -> torch.Tensor:
-        logits = outputs["pred_logits"]  # (B, N, C+1)
+    def loss_labels(self, outputs: dict, targets: list[dict], indices: Indices, num_boxes: float) -> torch.Tensor:
+        logits = outputs["pred_logits"]  # (B, N, C+1) softmax or (B, N, C) focal
         classes = torch.full(logits.shape[:2], self.num_classes, dtype=torch.int64, device=logits.device)
         classes[_batch_idx(indices)] = torch.cat([t["labels"][j] for t, (_, j) in zip(targets, indices)]).to(logits.device)
+        if self.cfg.class_loss == "focal":
+            onehot = F.one_hot(classes, self.num_classes + 1)[..., :-1].to(logits.dtype)  # no-object = all zeros
+            return sigmoid_focal_loss(logits, onehot, self.cfg.focal_alpha, self.cfg.focal_gamma).sum() / num_boxes
         return F.cross_entropy(logits.transpose(1, 2), classes, self.empty_weight)
 
     def layer_losses(self, outputs: dict, targets: list[dict], num_boxes: float) -> dict[str, torch.Tensor]:
@@ -148,7 +161,7 @@ class SetCriterion(torch.nn.Module):
         rot = rotation_loss(tgt["rotation"], outputs["pred_rotation"][idx], self.model_points[tgt["labels"]],
                             self.symmetric[tgt["labels"]])
         return {
-            "loss_ce": cfg.ce * self.loss_labels(outputs, targets, indices),
+            "loss_ce": cfg.ce * self.loss_labels(outputs, targets, indices, num_boxes),
             "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().sum() / num_boxes,
             "loss_giou": cfg.bbox_giou * (1 - giou).sum() / num_boxes,
             "loss_keypoints": cfg.keypoint_l1 * (kps - tgt["keypoints"]).abs().sum() / num_boxes,

@@ -73,14 +73,22 @@ class PoseDataset(Dataset):
 
     def __getitem__(self, key: int | tuple[int, int]) -> tuple[torch.Tensor, dict, dict]:
         index, seed = (key, None) if isinstance(key, (int, np.integer)) else key
-        sample = self.samples[index]
-        image = sample.load_image()
+        target, meta = self.target(index)
+        return self.image(index, seed), target, meta
+
+    def image(self, index: int, seed: int | None = None) -> torch.Tensor:
+        """(3, H, W) network input of sample ``index``, photometrically augmented from ``seed`` (if any)."""
+        image = self.samples[index].load_image()
         if self.augment is not None and seed is not None:
             jittered = self.augment(image.astype(np.float32) / 255.0, np.random.default_rng(seed))
             image = np.round(jittered * 255.0).astype(np.uint8)
-        x = preprocess([image], self.config.image_size)[0]  # (3, H, W)
-        hw = image.shape[:2]
+        return preprocess([image], self.config.image_size)[0]
+
+    def target(self, index: int) -> tuple[dict, dict]:
+        """Target dict and metadata of sample ``index`` (no image is read)."""
+        sample = self.samples[index]
         objs = sample.objects
+        hw = sample.image_hw
         target = build_target(
             [o.obj_id for o in objs],
             np.array([o.R for o in objs]).reshape(-1, 3, 3),
@@ -89,7 +97,7 @@ class PoseDataset(Dataset):
             boxes_xyxy=xywh_to_xyxy([o.bbox_visib for o in objs]),
             num_classes=self.config.num_classes)
         meta = {"split": sample.split, "scene_id": sample.scene_id, "im_id": sample.im_id, "K": sample.K, "image_hw": hw}
-        return x, target, meta
+        return target, meta
 
 
 def collate(batch: list[tuple[torch.Tensor, dict, dict]]) -> tuple[torch.Tensor, list[dict], list[dict]]:

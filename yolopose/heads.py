@@ -3,7 +3,9 @@
 Four MLPs (``head_layers`` linear layers, ``head_hidden`` wide, ReLU; paper: 3 x 256) map each
 decoder embedding to:
 
-* class logits ``(..., num_classes + 1)``; the last index is the no-object class;
+* class logits ``(..., num_logits)``: C + 1 for softmax classification (the last index is the
+  no-object class), C sigmoid logits for focal classification, whose last layer's bias starts
+  at the prior probability ``class_prior`` (0.01, RetinaNet / Deformable DETR);
 * box ``(cx, cy, w, h)`` normalised by the image size, through a sigmoid (boxes are clipped to
   the image, so [0, 1] is their true range);
 * translation code ``(u/W, v/H, z)`` of :mod:`yolopose.pose_coding`: ``u/W, v/H = 0.5 + a``
@@ -15,6 +17,8 @@ decoder embedding to:
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -42,10 +46,13 @@ class MLP(nn.Module):
 class PredictionHeads(nn.Module):
     """(..., d) decoder embeddings -> dict of class logits, boxes, translation codes, keypoints."""
 
-    def __init__(self, d_model: int, hidden: int, num_layers: int, num_classes: int, num_keypoints: int):
+    def __init__(self, d_model: int, hidden: int, num_layers: int, num_logits: int, num_keypoints: int,
+                 class_prior: float | None = None):
         super().__init__()
         self.num_keypoints = num_keypoints
-        self.class_head = MLP(d_model, hidden, num_classes + 1, num_layers)
+        self.class_head = MLP(d_model, hidden, num_logits, num_layers)
+        if class_prior is not None:
+            nn.init.constant_(self.class_head.layers[-1].bias, -math.log((1 - class_prior) / class_prior))
         self.bbox_head = MLP(d_model, hidden, 4, num_layers)
         self.translation_head = MLP(d_model, hidden, 3, num_layers)
         self.keypoint_head = MLP(d_model, hidden, 2 * num_keypoints, num_layers)
@@ -53,8 +60,20 @@ class PredictionHeads(nn.Module):
     def forward(self, hs: torch.Tensor) -> dict[str, torch.Tensor]:
         t = self.translation_head(hs)  # (..., 3)
         return {
-            "pred_logits": self.class_head(hs),  # (..., C + 1)
+            "pred_logits": self.class_head(hs),  # (..., C + 1) softmax or (..., C) focal
             "pred_boxes": self.bbox_head(hs).sigmoid(),  # (..., 4) cx, cy, w, h in [0, 1]
             "pred_translation": torch.cat([0.5 + t[..., :2], F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
             "pred_keypoints": 0.5 + self.keypoint_head(hs).unflatten(-1, (self.num_keypoints, 2)),  # (..., K, 2)
         }
+
+
+def class_probabilities(logits: torch.Tensor, class_loss: str) -> torch.Tensor:
+    """(..., num_logits) class logits -> (..., C) probabilities of the real classes.
+
+    ``"softmax"``: softmax over C + 1, the no-object entry dropped; ``"focal"``: per-class sigmoid.
+    """
+    if class_loss == "focal":
+        return logits.sigmoid()
+    if class_loss == "softmax":
+        return logits.softmax(-1)[..., :-1]
+    raise ValueError(f"class_loss must be 'softmax' or 'focal', got {class_loss!r}")

@@ -18,7 +18,9 @@ import numpy as np
 import torch
 
 from yolopose.box_ops import box_cxcywh_to_xyxy
+from yolopose.heads import class_probabilities
 from yolopose.pose_coding import decode_translation
+from yolopose.precision import autocast
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -98,26 +100,29 @@ def preprocess(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> torch
     return torch.from_numpy(batch).permute(0, 3, 1, 2).contiguous()
 
 
-def select(logits: torch.Tensor, score_threshold: float) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
-    """(B, N, C + 1) logits -> per image (query indices, class indices 0..C-1, scores) above the threshold.
+def select(logits: torch.Tensor, score_threshold: float,
+           class_loss: str = "softmax") -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """(B, N, num_logits) logits -> per image (query indices, class indices 0..C-1, scores) above the threshold.
 
-    Score = softmax probability of the best real class (the no-object class never wins).
+    Score = probability of the best real class (:func:`yolopose.heads.class_probabilities`:
+    softmax without the no-object class, or the focal model's sigmoid).
     """
-    scores, labels = logits.softmax(-1)[..., :-1].max(-1)  # (B, N)
+    scores, labels = class_probabilities(logits, class_loss).max(-1)  # (B, N)
     keep = scores > score_threshold
     return [(k.nonzero()[:, 0], labels[b, k], scores[b, k]) for b, k in enumerate(keep)]
 
 
 @torch.inference_mode()
 def predict(model: torch.nn.Module, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
-            score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
+            score_threshold: float = 0.5, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
     """Run ``model`` (a YOLOPose) on uint8 RGB images with original-image intrinsics ``K`` (pixels).
 
     Args:
         images: one (H, W, 3) uint8 RGB image, a (B, H, W, 3) batch, or a list of images of any sizes.
         K: (3, 3) camera matrix of the original images, or one per image ((B, 3, 3) or a list).
         score_threshold: keep detections whose class probability exceeds this, in [0, 1).
-        bf16: on CUDA, run under bfloat16 autocast (ignored on CPU, which runs float32).
+        precision: ``auto`` (bfloat16 autocast where the device runs it natively, see
+            :mod:`yolopose.precision`), ``bf16`` or ``fp32``.
 
     Returns:
         For a single image, its list of :class:`Detection`; otherwise one list per image.
@@ -131,14 +136,14 @@ def predict(model: torch.nn.Module, images: np.ndarray | Sequence[np.ndarray], K
     was_training = model.training
     model.eval()
     try:
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=bf16 and device.type == "cuda"):
+        with autocast(precision, device):
             out = model(x)
     finally:
         model.train(was_training)
     out = {k: v.float().cpu() for k, v in out.items() if k != "aux_outputs"}
     results = [
         _detections(out, b, idx, labels, scores, items[b].shape[:2], Ks[b], model.class_names)
-        for b, (idx, labels, scores) in enumerate(select(out["pred_logits"], score_threshold))
+        for b, (idx, labels, scores) in enumerate(select(out["pred_logits"], score_threshold, model.config.loss.class_loss))
     ]
     return results[0] if single else results
 

@@ -5,6 +5,9 @@ probability and the 2D bounding box in the matching cost::
 
     C = cost_class * (-p[target class]) + cost_bbox * L1(box, box^) + cost_giou * (-GIoU(box, box^))
 
+With focal classification (``LossConfig.class_loss = "focal"``) the class term is Deformable
+DETR's: the focal loss of calling the query the target class minus that of calling it not.
+
 Boxes are cxcywh in normalised image coordinates. Each image is solved independently with
 :func:`scipy.optimize.linear_sum_assignment`.
 """
@@ -29,17 +32,24 @@ class HungarianMatcher(torch.nn.Module):
         self.cost_class = cfg.cost_class
         self.cost_bbox = cfg.cost_bbox
         self.cost_giou = cfg.cost_giou
+        self.class_loss, self.alpha, self.gamma = cfg.class_loss, cfg.focal_alpha, cfg.focal_gamma
         if self.cost_class == 0 and self.cost_bbox == 0 and self.cost_giou == 0:
             raise ValueError("all matcher costs are 0; set cost_class, cost_bbox or cost_giou in LossConfig")
 
     def cost_matrix(self, outputs: dict, targets: list[dict]) -> torch.Tensor:
         """(B, N, T) cost of every prediction against all T targets of the batch."""
         B, N = outputs["pred_logits"].shape[:2]
-        prob = outputs["pred_logits"].flatten(0, 1).softmax(-1)  # (B*N, C+1)
+        logits = outputs["pred_logits"].flatten(0, 1).float()  # (B*N, num_logits)
         boxes = outputs["pred_boxes"].flatten(0, 1)  # (B*N, 4)
         tgt_ids = torch.cat([t["labels"] for t in targets])  # (T,)
         tgt_boxes = torch.cat([t["boxes"] for t in targets]).to(boxes)  # (T, 4)
-        cost_class = -prob[:, tgt_ids]  # (B*N, T)
+        if self.class_loss == "focal":  # Deformable DETR: focal loss of "positive" minus that of "negative"
+            prob = logits[:, tgt_ids].sigmoid()  # (B*N, T)
+            neg = (1 - self.alpha) * prob.pow(self.gamma) * -(1 - prob + 1e-8).log()
+            pos = self.alpha * (1 - prob).pow(self.gamma) * -(prob + 1e-8).log()
+            cost_class = pos - neg
+        else:
+            cost_class = -logits.softmax(-1)[:, tgt_ids]  # (B*N, T)
         cost_bbox = torch.cdist(boxes, tgt_boxes, p=1)  # (B*N, T)
         cost_giou = -generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(tgt_boxes))
         cost = self.cost_class * cost_class + self.cost_bbox * cost_bbox + self.cost_giou * cost_giou

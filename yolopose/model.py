@@ -3,7 +3,8 @@
 ``forward`` returns a DETR-style dict for the N object queries (the contract of the matcher and
 criterion)::
 
-    pred_logits       (B, N, C + 1)  class logits; index C is no-object
+    pred_logits       (B, N, C + 1)  class logits; index C is no-object (softmax classification)
+                      (B, N, C)      per-class sigmoid logits (``loss.class_loss = "focal"``)
     pred_boxes        (B, N, 4)      cx, cy, w, h normalised by the input (W, H)
     pred_translation  (B, N, 3)      (u/W, v/H, z [m]) of yolopose.pose_coding
     pred_keypoints    (B, N, K, 2)   IBB keypoints (x/W, y/H), normalised
@@ -22,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from yolopose.backbone import ResNet
+from yolopose.backbone import build_backbone
 from yolopose.config import YOLOPoseConfig
 from yolopose.heads import PredictionHeads
 from yolopose.inference import Detection, predict
@@ -47,40 +48,96 @@ class YOLOPose(nn.Module):
         config = config or YOLOPoseConfig()
         if class_names is not None and len(class_names) != config.num_classes:
             raise ValueError(f"{len(class_names)} class names given for num_classes={config.num_classes}")
+        config.validate()
         self.config = config
         self.class_names = tuple(class_names) if class_names is not None else None
         d = config.d_model
-        self.backbone = ResNet(config.backbone, config.backbone_norm)
-        self.input_proj = nn.Conv2d(self.backbone.num_channels, d, kernel_size=1)
+        self.backbone = build_backbone(config.backbone, config.backbone_norm, config.freeze_backbone)
+        c4, c5 = self.backbone.channels
+        self.input_proj = nn.Conv2d(c5, d, kernel_size=1)  # stride-32 map -> d
+        self.input_proj_c4 = nn.Conv2d(c4, d, kernel_size=1) if 16 in config.feature_strides else None
         self.position_encoding = PositionEmbeddingSine(d // 2)
         self.query_embed = nn.Embedding(config.num_queries, d)
         self.transformer = Transformer(d, config.n_heads, config.enc_layers, config.dec_layers, config.dim_feedforward, config.dropout)
-        self.heads = PredictionHeads(d, config.head_hidden, config.head_layers, config.num_classes, config.num_keypoints)
+        self.heads = PredictionHeads(d, config.head_hidden, config.head_layers, config.num_logits, config.num_keypoints,
+                                     class_prior=0.01 if config.loss.class_loss == "focal" else None)
         self.rotest = RotEst(config.num_keypoints, config.rotest_hidden, config.rotest_layers, config.rotest_dropout)
 
-    def forward(self, images: torch.Tensor, mask: torch.Tensor | None = None) -> dict:
-        """(B, 3, H, W) ImageNet-normalised RGB, optional (B, H, W) bool mask (True = padding) -> outputs dict."""
+    def train(self, mode: bool = True) -> "YOLOPose":
+        """As ``nn.Module.train``; a frozen backbone stays in eval mode."""
+        super().train(mode)
+        if self.config.freeze_backbone:
+            self.backbone.eval()
+        return self
+
+    def backbone_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """(B, 3, H, W) normalised images -> the backbone maps that :meth:`forward_features` takes.
+
+        The trunk's compact maps (``trunk_levels``): ``[C5]`` for ``feature_strides=(32,)``,
+        ``[C4, C5]`` for ``(16, 32)``; with a frozen backbone they depend on the image alone
+        (cacheable).
+        """
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.freeze_backbone):
+            levels = self.backbone.trunk_levels(images)
+        return levels if self.input_proj_c4 is not None else levels[-1:]
+
+    def forward(self, images: torch.Tensor | list[torch.Tensor], mask: torch.Tensor | None = None) -> dict:
+        """(B, 3, H, W) ImageNet-normalised RGB, optional (B, H, W) bool mask (True = padding) -> outputs dict.
+
+        A list instead of ``images`` is taken as the backbone maps of :meth:`backbone_features`
+        (cached features): the backbone is skipped.
+        """
+        if isinstance(images, (list, tuple)):
+            return self.forward_features(list(images), mask)
         if not torch.jit.is_tracing():  # shape checks would be frozen into an ONNX trace
             _check_inputs(images, mask)
-        features = self.backbone(images)  # (B, C, h, w)
-        B, _, h, w = features.shape
-        if mask is None:
-            feat_mask = torch.zeros((1, h, w), dtype=torch.bool, device=images.device)
-            pos = self.position_encoding(feat_mask).expand(B, -1, -1, -1)  # (B, d, h, w)
-            key_padding_mask = None
+        if images.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+            images = images.contiguous(memory_format=torch.channels_last)  # oneDNN's fast bf16 layout
+        return self.forward_features(self.backbone_features(images), mask)
+
+    def forward_features(self, features: list[torch.Tensor], mask: torch.Tensor | None = None) -> dict:
+        """Backbone maps of :meth:`backbone_features` (+ optional image mask) -> outputs dict."""
+        if not torch.is_autocast_enabled(features[-1].device.type):  # e.g. bf16 cached maps in an fp32 run
+            features = [f.to(self.input_proj.weight.dtype) for f in features]
+        features = self.backbone.neck(features)
+        src = self.input_proj(features[-1])  # (B, d, h32, w32)
+        if self.input_proj_c4 is not None and self.config.hybrid_encoder:
+            # RT-DETR's efficient hybrid encoder: attention within the stride-32 tokens only,
+            # then the stride-16 tokens join them for the decoder
+            memory32 = self._encode(src, mask)  # (B, d, h32, w32)
+            c4 = self.input_proj_c4(features[0])  # (B, d, h16, w16)
+            memory = c4 + F.interpolate(memory32, size=c4.shape[-2:], mode="nearest")
+            pos, key_padding_mask = self._positions(memory, mask)
+            hs = self.transformer.decode(memory.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)
         else:
-            feat_mask = F.interpolate(mask[:, None].float(), size=(h, w))[:, 0] > 0.5  # (B, h, w)
-            pos = self.position_encoding(feat_mask)
-            key_padding_mask = feat_mask.flatten(1)  # (B, hw)
-        src = self.input_proj(features).flatten(2).transpose(1, 2)  # (B, hw, d)
-        hs = self.transformer(src, pos.flatten(2).transpose(1, 2), self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
-        with torch.autocast(images.device.type, enabled=False):  # heads in full precision under bf16 autocast
+            if self.input_proj_c4 is not None:
+                c4 = self.input_proj_c4(features[0])  # (B, d, h16, w16)
+                src = c4 + F.interpolate(src, size=c4.shape[-2:], mode="nearest")
+            pos, key_padding_mask = self._positions(src, mask)
+            hs = self.transformer(src.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
+        with torch.autocast(hs.device.type, enabled=False):  # heads in full precision under bf16 autocast
             per_layer = self.heads(hs.to(self.query_embed.weight.dtype))
-            per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3)
+        per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3), hidden layers autocast
         out: dict = {k: v[-1] for k, v in per_layer.items()}
         if self.config.loss.aux_loss:
             out["aux_outputs"] = [{k: v[i] for k, v in per_layer.items()} for i in range(hs.shape[0] - 1)]
         return out
+
+    def _positions(self, src: torch.Tensor, mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Sine positions (B, hw, d) of the (B, d, h, w) map ``src`` and its (B, hw) padding mask (or None)."""
+        B, _, h, w = src.shape
+        if mask is None:
+            feat_mask = torch.zeros((1, h, w), dtype=torch.bool, device=src.device)
+            return self.position_encoding(feat_mask).expand(B, -1, -1, -1).flatten(2).transpose(1, 2), None
+        feat_mask = F.interpolate(mask[:, None].float(), size=(h, w))[:, 0] > 0.5  # (B, h, w)
+        return self.position_encoding(feat_mask).flatten(2).transpose(1, 2), feat_mask.flatten(1)
+
+    def _encode(self, src: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        """(B, d, h, w) map -> the encoder's memory as a (B, d, h, w) map."""
+        B, d, h, w = src.shape
+        pos, key_padding_mask = self._positions(src, mask)
+        memory = self.transformer.encode(src.flatten(2).transpose(1, 2), pos, key_padding_mask)  # (B, hw, d)
+        return memory.transpose(1, 2).reshape(B, d, h, w)
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> "YOLOPose":
@@ -90,9 +147,9 @@ class YOLOPose(nn.Module):
         return load(path, device=device).model
 
     def predict(self, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
-                score_threshold: float = 0.5, bf16: bool = True) -> list[Detection] | list[list[Detection]]:
+                score_threshold: float = 0.5, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
         """Detect objects and their 6D poses in uint8 RGB images; see :func:`yolopose.inference.predict`."""
-        return predict(self, images, K, score_threshold=score_threshold, bf16=bf16)
+        return predict(self, images, K, score_threshold=score_threshold, precision=precision)
 
 
 def _check_inputs(images: torch.Tensor, mask: torch.Tensor | None) -> None:

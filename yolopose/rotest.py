@@ -6,6 +6,8 @@ object to the continuous 6D representation of Zhou et al. (CVPR 2019), turned in
 matrix by Gram-Schmidt. The keypoints are NOT detached: the pose loss also trains the keypoint
 head and everything below it (the paper trains end to end; the pose loss weight is 0.02).
 
+Under bfloat16 autocast only the hidden layers run in bf16 (see :meth:`RotEst.forward`).
+
 6D convention: the two 3-vectors are the first two COLUMNS of R (camera-from-model rotation).
 """
 
@@ -55,4 +57,13 @@ class RotEst(nn.Module):
         self.mlp = nn.Sequential(*blocks)
 
     def forward(self, keypoints: torch.Tensor) -> torch.Tensor:
-        return rotation_6d_to_matrix(self.mlp(keypoints.flatten(-2)))  # (..., 2K) -> (..., 6) -> (..., 3, 3)
+        """(..., K, 2) -> (..., 3, 3). The first and last layers and Gram-Schmidt run in float32; the
+        hidden layers follow the caller's autocast (bfloat16 there: 3x faster on CPU, inputs and
+        outputs keep full precision)."""
+        layers = list(self.mlp)
+        with torch.autocast(keypoints.device.type, enabled=False):
+            x = layers[0](keypoints.flatten(-2).float())  # (..., 2K) -> (..., hidden)
+        for layer in layers[1:-1]:
+            x = layer(x)
+        with torch.autocast(keypoints.device.type, enabled=False):
+            return rotation_6d_to_matrix(layers[-1](x.float()))  # (..., 6) -> (..., 3, 3)

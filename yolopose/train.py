@@ -16,8 +16,9 @@ per-rank RNG state (:mod:`yolopose.run_state`); a run resumed from iteration ``k
 continues exactly as if it had never stopped.
 
 Distributed: under ``torchrun`` every process trains a DistributedDataParallel replica on its
-own shard of each global batch (gloo on CPU, nccl on GPU). On CUDA the forward pass runs under
-bfloat16 autocast; the losses are computed in float32.
+own shard of each global batch (gloo on CPU, nccl on GPU). The forward pass runs under bfloat16
+autocast where the device supports it natively (``--precision auto``: CUDA, and CPUs with AMX or
+AVX-512 BF16); the heads, RotEst and the losses are computed in float32.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import torch
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Dataset
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -39,9 +40,11 @@ from yolopose.checkpoint import load as load_model_checkpoint
 from yolopose.config import YOLOPoseConfig
 from yolopose.criterion import SetCriterion
 from yolopose.dataset import PoseDataset, collate, open_datasets
+from yolopose.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
 from yolopose.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
 from yolopose.loss_plot import plot_losses
 from yolopose.model import YOLOPose
+from yolopose.precision import autocast, resolve_precision
 from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, save_checkpoint
 from yolopose.sampling import DrawSampler
 
@@ -65,6 +68,10 @@ class TrainOptions:
             that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
         keep_checkpoints: newest checkpoints kept on disk.
         log_every: iterations between tensorboard / ``log.jsonl`` entries.
+        precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
+        cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.feature_cache`).
+        init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
+            e.g. from the committed release file on a machine that lost the run folder).
     """
 
     data: list[Path]
@@ -88,6 +95,9 @@ class TrainOptions:
     augment: bool = True
     log_every: int = 10
     progress: bool = True
+    precision: str = "auto"
+    cache_features: bool = False
+    init_from: Path | None = None
 
     def validate(self) -> None:
         for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
@@ -99,6 +109,13 @@ class TrainOptions:
             raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
         if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
             raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
+        resolve_precision(self.precision, self.device)
+        if self.cache_features and self.augment:
+            raise ValueError("--cache-features stores each image's features once, so it needs --no-augment")
+        if self.cache_features and not self.config.freeze_backbone:
+            raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
+        if self.init_from is not None and self.resume:
+            raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
 
     @property
     def backbone_lr(self) -> float:
@@ -117,6 +134,8 @@ class TrainOptions:
         return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
                 "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
+                "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
+                "init_from": None if self.init_from is None else Path(self.init_from).name,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
 
 
@@ -157,11 +176,19 @@ class Trainer:
         self.model = YOLOPose(options.config, self.dataset.class_names).to(world.device)
         if options.backbone_weights is not None:
             load_backbone_weights(self.model.backbone, options.backbone_weights)
+        if options.init_from is not None:
+            self._init_from(options.init_from)
         objects = self.dataset.objects
         self.criterion = SetCriterion.from_config(options.config, objects.stacked_points(options.config.num_classes),
                                                   objects.symmetric_mask(options.config.num_classes)).to(world.device)
+        self.precision = resolve_precision(options.precision, world.device)
+        self.inputs: Dataset = self.dataset
+        if options.cache_features:
+            levels, path = load_or_compute(self.out, self.dataset, self.model, self.precision,
+                                           progress=world.is_main and options.progress, workers=options.workers)
+            self.inputs = CachedFeatureDataset(self.dataset, levels)
         self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
-                                           weight_decay=options.weight_decay)
+                                           weight_decay=options.weight_decay, fused=True)
         self.start_iteration = 0
         torch.manual_seed(_rank_seed(options.seed, world.rank))  # dropout streams differ per rank
         if world.device.type == "cuda":
@@ -193,6 +220,15 @@ class Trainer:
             torch.cuda.set_rng_state(state.rng_cuda[self.world.rank].clone())
         self.start_iteration = state.iteration
 
+    def _init_from(self, path: Path) -> None:
+        """Start from the weights of checkpoint ``path`` (its config must equal this run's)."""
+        ckpt = load_model_checkpoint(path)
+        if ckpt.config.to_dict() != self.options.config.to_dict():
+            theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
+            diff = {k: (theirs.get(k), v) for k, v in ours.items() if theirs.get(k) != v}
+            raise ValueError(f"--init-from {path}: its config differs from this run's: {diff}")
+        self.model.load_state_dict({k: v.float() for k, v in ckpt.model.state_dict().items()})
+
     def _run_key(self) -> dict:
         """Settings a resumed run must share with this one: options, world size, dataset size."""
         return self.options.resume_key() | {"world_size": self.world.size, "images": len(self.dataset)}
@@ -200,6 +236,8 @@ class Trainer:
     def loader(self) -> DataLoader:
         o = self.options
         sampler = DrawSampler(len(self.dataset), o.batch, o.seed, self.start_iteration, self.world.rank, self.world.size)
+        if o.cache_features:  # in-memory maps: workers would only copy them between processes
+            return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0, collate_fn=collate_features)
         return DataLoader(self.dataset, batch_size=o.batch, sampler=sampler, num_workers=o.workers, collate_fn=collate,
                           pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed))
 
@@ -232,9 +270,12 @@ class Trainer:
         o, dev = self.options, self.world.device
         for group in self.optimizer.param_groups:
             group["lr"] = group["base_lr"] * lr_factor(o, iteration)
-        images = images.to(dev, non_blocking=True)
+        if isinstance(images, list):  # cached backbone maps
+            images = [m.to(dev, non_blocking=True) for m in images]
+        else:
+            images = images.to(dev, non_blocking=True)
         targets = [{k: v.to(dev, non_blocking=True) for k, v in t.items()} for t in targets]
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=dev.type == "cuda"):
+        with autocast(self.precision, dev):
             outputs = self.ddp(images)
         losses = self.criterion(_float_outputs(outputs), targets)
         if not torch.isfinite(losses["loss"]):
@@ -268,7 +309,7 @@ class Trainer:
             for iteration in range(self.start_iteration, end):
                 images, targets, _ = next(batches)
                 losses = self.step(iteration, images, targets)
-                seen += len(images) * self.world.size
+                seen += len(targets) * self.world.size
                 done = iteration + 1
                 if done % o.log_every == 0 or done == end:
                     terms = dict(zip(losses, all_reduce_mean(self.world, torch.stack(list(losses.values()))).tolist()))

@@ -86,10 +86,19 @@ class Transformer(nn.Module):
 
     def forward(self, src: torch.Tensor, pos: torch.Tensor, query_embed: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """``mask`` (B, HW) is True at padded positions, which attention ignores."""
+        return self.decode(self.encode(src, pos, mask), pos, query_embed, mask)
+
+    def encode(self, src: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, HW, d) tokens + (B, HW, d) positions -> (B, HW, d) encoder memory."""
         memory = src
         for layer in self.encoder:
             memory = layer(memory, pos, mask)  # (B, HW, d)
-        query_pos = query_embed.unsqueeze(0).expand(src.shape[0], -1, -1)  # (B, N, d)
+        return memory
+
+    def decode(self, memory: torch.Tensor, pos: torch.Tensor, query_embed: torch.Tensor,
+               mask: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, HW, d) memory + its positions + (N, d) object queries -> (L, B, N, d) per decoder layer."""
+        query_pos = query_embed.unsqueeze(0).expand(memory.shape[0], -1, -1)  # (B, N, d)
         tgt = torch.zeros_like(query_pos)
         outputs = []
         for layer in self.decoder:

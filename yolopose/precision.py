@@ -1,0 +1,39 @@
+"""Numeric precision of forward passes: float32 or bfloat16 autocast (``--precision``).
+
+``auto`` picks bfloat16 where the hardware runs it natively: CUDA GPUs with bf16 support, and
+CPUs with a bf16 matrix engine (Intel AMX) or AVX-512 BF16, where oneDNN's bf16 convolutions
+and matmuls run several times faster than float32. Elsewhere ``auto`` is float32. Autocast
+covers the backbone and the transformer; the heads, RotEst and the losses run in float32
+(:class:`yolopose.model.YOLOPose` leaves autocast around them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import torch
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+def cpu_has_bf16() -> bool:
+    """True when this CPU has native bfloat16 arithmetic (AMX tiles or AVX-512 BF16)."""
+    return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+
+
+def resolve_precision(precision: str, device: str | torch.device) -> str:
+    """``auto``/``fp32``/``bf16`` on ``device`` -> ``"fp32"`` or ``"bf16"``; ``ValueError`` otherwise."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if precision != "auto":
+        return precision
+    kind = torch.device(device).type
+    if kind == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if kind == "cpu" and cpu_has_bf16() else "fp32"
+
+
+def autocast(precision: str, device: str | torch.device) -> contextlib.AbstractContextManager:
+    """Autocast context for a resolved ``precision`` (``"fp32"`` -> no autocast) on ``device``."""
+    kind = torch.device(device).type
+    return torch.autocast(kind, dtype=torch.bfloat16, enabled=resolve_precision(precision, device) == "bf16")
