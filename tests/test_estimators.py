@@ -289,7 +289,7 @@ def test_yolopose_needs_an_existing_checkpoint_and_says_how_to_get_one(tmp_path)
 
 @pytest.mark.parametrize("name", ["yolopose", "yolopose-epnp"])
 def test_yolopose_estimators_return_rotations_and_metric_translations(ycb_root, tiny_checkpoint, name):
-    est = make_estimator(name, checkpoint=tiny_checkpoint, score_threshold=0.0)
+    est = make_estimator(name, checkpoint=tiny_checkpoint, score_threshold=0.0, support_plane=False)
     assert est.name == name
     rgb = np.random.default_rng(0).integers(0, 256, (120, 160, 3), dtype=np.uint8)
     K = np.array([[266.0, 0, 78], [0, 266.0, 60], [0, 0, 1]])

@@ -111,9 +111,9 @@ class EstimatorSpec:
 
     @property
     def label(self) -> str:
-        """Run name: the estimator name, for ``noisy`` with its noise levels."""
+        """Run name: the estimator name, for ``noisy`` with its noise levels, ``-noplane`` without support plane."""
         if self.name != "noisy":
-            return self.name
+            return self.name + ("-noplane" if self.kwargs.get("support_plane") is False else "")
         k = self.kwargs
         return f"noisy_t{k['sigma_t'] * 1000:g}mm_r{k['sigma_r']:g}deg_m{k['miss_rate']:g}"
 

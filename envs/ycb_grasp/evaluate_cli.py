@@ -31,6 +31,8 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--score-threshold", type=float, default=None, metavar="P",
                    help="yolopose*: keep detections with class probability above P (default: 0.5)")
     p.add_argument("--device", default=None, help="yolopose*: torch device, cpu or cuda (default: cpu)")
+    p.add_argument("--no-support-plane", dest="support_plane", action="store_const", const=False, default=None,
+                   help="yolopose*: do not refine estimates onto the table plane (the run is labelled <name>-noplane)")
     p.add_argument("--noise-t", type=float, default=None, metavar="M",
                    help=f"noisy: translation noise sigma per axis, metres (default: {DEFAULT_NOISE['noise_t']})")
     p.add_argument("--noise-r", type=float, default=None, metavar="DEG",
@@ -68,7 +70,8 @@ def estimator_specs(args: argparse.Namespace) -> list:
     from ycb_grasp.evaluate import EstimatorSpec
 
     noise = {k: getattr(args, k) for k in DEFAULT_NOISE}
-    learned = {"checkpoint": args.checkpoint, "score_threshold": args.score_threshold, "device": args.device}
+    learned = {"checkpoint": args.checkpoint, "score_threshold": args.score_threshold, "device": args.device,
+               "support_plane": args.support_plane}
     if args.estimator != "noisy":
         given = [f"--{k.replace('_', '-')}" for k, v in noise.items() if v is not None] + (["--sweep"] if args.sweep else [])
         if given:

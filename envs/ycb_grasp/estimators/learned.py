@@ -7,7 +7,12 @@
   "IBB + EPnP" ablation). A detection for which EPnP finds no pose is dropped (a miss).
 
 Several detections may share an obj_id; all are returned, best score first (the env keeps the
-best per object). The IBB needs each object's bounding-box size, read from the YCB models
+best per object).
+
+Support-plane refinement (``support_plane=True``, the default): the robot's calibration, the
+camera pose ``T_world_cam`` and the table height, read from the bound env at every estimate
+(never the objects' state), moves each estimate that stands on the table along its viewing ray
+until the model's lowest point touches the table (:mod:`ycb_grasp.estimators.support_plane`). The IBB needs each object's bounding-box size, read from the YCB models
 (:func:`ycb_grasp.objects.load_model`), the same models the checkpoint is trained on.
 """
 
@@ -19,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
+from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
 from ycb_grasp.objects import load_model
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -52,12 +58,16 @@ class YOLOPoseEstimator(PoseEstimator):
         pose: ``"rotest"`` (network R and t) or ``"epnp"`` (EPnP on the predicted keypoints).
         score_threshold: keep detections whose class probability exceeds this, in [0, 1).
         device: torch device of the network (``"cpu"``, ``"cuda"``).
-        models_root: folder of the YCB models (for the bounding boxes of ``"epnp"``).
+        models_root: folder of the YCB models (bounding boxes for ``"epnp"``, vertices for the plane).
+        support_plane: refine estimates onto the table plane (needs :meth:`bind` to an env, or
+            :meth:`set_support_plane`).
+        max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
     """
 
     def __init__(self, checkpoint: str | os.PathLike | None = None, pose: str = "rotest",
                  score_threshold: float = 0.5, device: str = "cpu",
-                 models_root: str | os.PathLike | None = None) -> None:
+                 models_root: str | os.PathLike | None = None, support_plane: bool = True,
+                 max_plane_gap: float = DEFAULT_MAX_GAP) -> None:
         if pose not in POSE_SOURCES:
             raise ValueError(f"pose={pose!r} is not supported; use one of {list(POSE_SOURCES)}")
         if not 0.0 <= score_threshold < 1.0:
@@ -67,11 +77,37 @@ class YOLOPoseEstimator(PoseEstimator):
         self.checkpoint = resolve_checkpoint(checkpoint)
         self.model = load(self.checkpoint, device=device).model
         self.pose, self.score_threshold, self.models_root = pose, float(score_threshold), models_root
+        self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self._extents: dict[int, np.ndarray] = {}
+        self._hulls: dict[int, np.ndarray] = {}
+        self._env = None
+        self._plane: tuple[np.ndarray, float] | None = None
 
     @property
     def name(self) -> str:  # type: ignore[override]
         return "yolopose" if self.pose == "rotest" else "yolopose-epnp"
+
+    def bind(self, env) -> None:
+        """Keep the env to read its camera calibration and table height (not object state)."""
+        self._env = env.unwrapped
+
+    def set_support_plane(self, T_world_cam: np.ndarray, table_height: float) -> None:
+        """Fix the calibration for use without an env: (4, 4) camera -> world, table z in metres."""
+        self._plane = (np.asarray(T_world_cam, dtype=np.float64), float(table_height))
+
+    def _calibration(self) -> tuple[np.ndarray, float]:
+        if self._env is not None:
+            return np.asarray(self._env.T_world_cam, dtype=np.float64), float(self._env.table_height)
+        if self._plane is None:
+            raise ValueError("support_plane=True needs the camera pose and table height: bind(env), "
+                             "set_support_plane(T_world_cam, table_height), or pass support_plane=False")
+        return self._plane
+
+    def hull(self, obj_id: int) -> np.ndarray:
+        """(V, 3) convex-hull vertices of an object's model, metres (cached): its candidate lowest points."""
+        if obj_id not in self._hulls:
+            self._hulls[obj_id] = np.asarray(load_model(obj_id, self.models_root).trimesh().convex_hull.vertices)
+        return self._hulls[obj_id]
 
     def extents(self, obj_id: int) -> np.ndarray:
         """(3,) bounding-box size of an object's model, metres (cached)."""
@@ -83,18 +119,21 @@ class YOLOPoseEstimator(PoseEstimator):
         from yolopose.pnp import PnPError, solve_ibb_epnp
 
         check_inputs(rgb, K)
+        plane = self._calibration() if self.support_plane else None
         detections = sorted(self.model.predict(rgb, K, score_threshold=self.score_threshold),
                             key=lambda d: -d.score)
         out = []
         for d in detections:
-            if self.pose == "rotest":
-                out.append(Estimate(d.obj_id, d.score, d.R, d.t))
-                continue
-            try:
-                res = solve_ibb_epnp(d.keypoints, self.extents(d.obj_id), K)
-            except PnPError:
-                continue  # no consistent pose from the keypoints: this detection is a miss
-            out.append(Estimate(d.obj_id, d.score, res.R, res.t))
+            R, t = d.R, d.t
+            if self.pose == "epnp":
+                try:
+                    res = solve_ibb_epnp(d.keypoints, self.extents(d.obj_id), K)
+                except PnPError:
+                    continue  # no consistent pose from the keypoints: this detection is a miss
+                R, t = res.R, res.t
+            if plane is not None:
+                t = refine_on_plane(R, t, self.hull(d.obj_id), *plane, max_gap=self.max_plane_gap)
+            out.append(Estimate(d.obj_id, d.score, R, t))
         return out
 
     def close(self) -> None:
