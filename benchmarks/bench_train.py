@@ -1,15 +1,21 @@
-"""Training throughput of YOLOPose (images/s) on this machine, with the real training step.
+"""Training throughput of YOLOPose (images/s) on this machine, with the real training step, side by side.
 
-Runs :class:`yolopose.train.Trainer` (the loop of ``yolopose train``: DataLoader with workers and
-photometric augmentation, forward, Hungarian loss, backward, clipping, AdamW) for ``--warmup``
-untimed and ``--iters`` timed iterations and reports images per second (from the mean and from
-the fastest iteration, the better estimate on a machine shared with other jobs), and how much
-of an iteration went to waiting for data and to the optimisation step. The CPU seconds per image of
-the training process (``time.process_time``, all its threads, DataLoader workers excluded)
-depend much less on other jobs than wall time does. Writes a Markdown table
-to ``benchmarks/results/train_throughput.md`` with the load average before and after.
+Runs :class:`yolopose.train.Trainer` (the loop of ``yolopose train``: DataLoader, forward,
+Hungarian loss, backward, clipping, AdamW) for ``--warmup`` untimed and ``--iters`` timed
+iterations per setting and reports, for each preset x precision (x feature cache where the
+preset's backbone is frozen):
 
-    python benchmarks/bench_train.py --data data/ycbv_synth/train_synt --config small --batch 8
+* images/s (mean over the timed iterations) and training CPU s/image (``time.process_time``
+  of this process, all threads; DataLoader workers excluded);
+* the share of an iteration spent waiting for data, and the shares of the step's phases
+  (forward, criterion, backward, optimiser) from ``Trainer.phase_s``.
+
+``--baseline-commit C`` also runs commit C's own ``benchmarks/bench_train.py`` (from a temporary
+``git worktree``) on the same data in the same run, so speed-ups are ratios measured together.
+Writes a Markdown table to ``benchmarks/results/train_throughput.md``.
+
+    python benchmarks/bench_train.py --data DATA/train_synt --presets small cpu --precisions fp32 bf16 \\
+        --baseline-commit 5e85d17 --backbone-weights ~/.cache/yolopose/backbones/efficientnet_lite0_imagenet.safetensors
 """
 
 from __future__ import annotations
@@ -17,7 +23,10 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,7 +37,9 @@ from yolopose.cli import load_config
 from yolopose.distributed import init_world
 from yolopose.train import Trainer, TrainOptions
 
-RESULTS = Path(__file__).resolve().parent / "results" / "train_throughput.md"
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results" / "train_throughput.md"
+PHASES = ("forward", "criterion", "backward", "optimizer")
 
 
 def cpu_name() -> str:
@@ -38,28 +49,18 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--data", type=Path, nargs="+", required=True, help="BOP split folders")
-    parser.add_argument("--config", default="small")
-    parser.add_argument("--set", dest="overrides", nargs="*", default=[])
-    parser.add_argument("--batch", type=int, default=8)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--iters", type=int, default=10, help="timed iterations")
-    parser.add_argument("--warmup", type=int, default=2, help="untimed iterations first")
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
-    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    config = load_config(args.config, args.overrides)
-    load_before = os.getloadavg()[0]
+def measure(args: argparse.Namespace, preset: str, precision: str, cache: bool) -> dict:
+    """Time one setting; returns images/s, CPU s/image, data-wait share and phase shares."""
+    config = load_config(preset, args.overrides)
     with tempfile.TemporaryDirectory() as tmp:
         options = TrainOptions(data=args.data, out=Path(tmp), config=config, iters=args.warmup + args.iters,
-                               batch=args.batch, workers=args.workers, device=args.device, progress=False)
+                               batch=args.batch, workers=0 if cache else args.workers, device=args.device,
+                               progress=False, precision=precision, cache_features=cache, augment=not cache,
+                               backbone_weights=args.backbone_weights if config.backbone.startswith("efficientnet") else None)
         trainer = Trainer(options, init_world(args.device))
         trainer.model.train()
         batches = iter(trainer.loader())
-        data_s, step_s = [], []
+        data_s, step_s, phases = [], [], {p: [] for p in PHASES}
         for iteration in range(args.warmup + args.iters):
             if iteration == args.warmup:
                 cpu_start = time.process_time()
@@ -67,26 +68,77 @@ def main() -> None:
             images, targets, _ = next(batches)
             toc = time.perf_counter()
             trainer.step(iteration, images, targets)
-            if args.device == "cuda":
-                torch.cuda.synchronize()
-            data_s.append(toc - tic)
-            step_s.append(time.perf_counter() - toc)
-        cpu_s = time.process_time() - cpu_start  # CPU seconds of this process's threads (not the workers)
-    data_s, step_s = data_s[args.warmup:], step_s[args.warmup:]
-    per_iter = [d + s for d, s in zip(data_s, step_s)]
-    H, W = config.image_size
-    lines = [
-        "| Preset | Input (H x W) | Batch | Workers | Images/s (mean) | Images/s (fastest it.) | s/iteration "
-        "| data wait s/it | step s/it | training CPU s/image |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
-        f"| {args.config} | {H} x {W} | {args.batch} | {args.workers} | {args.batch / statistics.mean(per_iter):.2f} "
-        f"| {args.batch / min(per_iter):.2f} | {statistics.mean(per_iter):.2f} | {statistics.mean(data_s):.2f} "
-        f"| {statistics.mean(step_s):.2f} | {cpu_s / (args.batch * args.iters):.2f} |",
-        "",
-        f"Machine: {cpu_name()}, {args.threads} torch threads, device {args.device}, torch {torch.__version__}; "
-        f"{args.iters} timed iterations after {args.warmup} warm-up. 1-min load average before / after: "
-        f"{load_before:.1f} / {os.getloadavg()[0]:.1f} (other jobs on the machine slow every number).",
-    ]
+            if iteration >= args.warmup:
+                data_s.append(toc - tic)
+                step_s.append(time.perf_counter() - toc)
+                for p in PHASES:
+                    phases[p].append(trainer.phase_s[p])
+        cpu_s = time.process_time() - cpu_start
+    per_iter = statistics.mean(d + s for d, s in zip(data_s, step_s))
+    return {"preset": preset, "precision": precision, "cache": cache, "images_per_s": args.batch / per_iter,
+            "cpu_s_per_image": cpu_s / (args.batch * args.iters), "data_share": statistics.mean(data_s) / per_iter,
+            **{f"{p}_share": statistics.mean(phases[p]) / per_iter for p in PHASES}}
+
+
+def baseline(args: argparse.Namespace, preset: str) -> float:
+    """Images/s of ``preset`` measured by commit ``--baseline-commit``'s own benchmark script."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = Path(tmp) / "baseline"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), args.baseline_commit],
+                       check=True, capture_output=True)
+        try:
+            env = {**os.environ, "PYTHONPATH": f"{tree}{os.pathsep}{tree / 'envs'}"}
+            cmd = [sys.executable, str(tree / "benchmarks" / "bench_train.py"), "--data", *map(str, args.data),
+                   "--config", preset, "--batch", str(args.batch), "--workers", str(args.workers),
+                   "--iters", str(args.iters), "--warmup", str(args.warmup), "--threads", str(args.threads)]
+            if args.overrides:
+                cmd += ["--set", *args.overrides]
+            out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True, cwd=tmp).stdout
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    row = next(line for line in out.splitlines() if line.startswith(f"| {preset} |"))
+    return float(re.split(r"\s*\|\s*", row.strip("| "))[4])  # "Images/s (mean)" column
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--data", type=Path, nargs="+", required=True, help="BOP split folders")
+    parser.add_argument("--presets", nargs="+", default=["small", "cpu"])
+    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
+    parser.add_argument("--set", dest="overrides", nargs="*", default=[])
+    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--iters", type=int, default=8, help="timed iterations")
+    parser.add_argument("--warmup", type=int, default=2, help="untimed iterations first")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    parser.add_argument("--backbone-weights", type=Path, default=None, help="EfficientNet-Lite weights (cpu preset)")
+    parser.add_argument("--baseline-commit", default=None, help="also time this commit's bench_train.py (same data)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    load_before = os.getloadavg()[0]
+    rows = []
+    for preset in args.presets:
+        frozen = load_config(preset, args.overrides).freeze_backbone
+        for precision in args.precisions:
+            for cache in ((False, True) if frozen else (False,)):
+                rows.append(measure(args, preset, precision, cache))
+                print(rows[-1], flush=True)
+    base = {p: baseline(args, p) for p in args.presets if p in ("small", "paper")} if args.baseline_commit else {}
+    lines = ["| Preset | Precision | Feature cache | Images/s | x baseline | CPU s/image | data wait | forward | criterion "
+             "| backward | optimiser |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for p, v in base.items():
+        lines.append(f"| {p} | commit {args.baseline_commit} | - | {v:.2f} | 1.00 | - | - | - | - | - | - |")
+    for r in rows:
+        ratio = f"{r['images_per_s'] / base[r['preset']]:.2f}" if r["preset"] in base else "-"
+        lines.append(f"| {r['preset']} | {r['precision']} | {'yes' if r['cache'] else 'no'} | {r['images_per_s']:.2f} "
+                     f"| {ratio} | {r['cpu_s_per_image']:.3f} | {r['data_share']:.0%} | "
+                     + " | ".join(f"{r[f'{ph}_share']:.0%}" for ph in PHASES) + " |")
+    lines += ["", f"Batch {args.batch}, {args.iters} timed iterations after {args.warmup} warm-up, {args.threads} torch "
+              f"threads, device {args.device}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}; "
+              f"{cpu_name()}, torch {torch.__version__}. Shares are of a whole iteration (data wait + step). "
+              f"1-min load average before / after: {load_before:.1f} / {os.getloadavg()[0]:.1f}.",
+              f"Command: `python benchmarks/bench_train.py {' '.join(sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
     print(text)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

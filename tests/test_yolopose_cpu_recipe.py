@@ -234,13 +234,13 @@ def _losses(run: Path) -> list[float]:
 
 def test_feature_cache_trains_like_images_and_is_reused(tiny, tmp_path):
     assert main(_args(tiny, tmp_path / "images", 3, "--precision", "fp32")) == 0
-    assert main(_args(tiny, tmp_path / "cached", 3, "--precision", "fp32", "--cache-features", "--stop-at", "2",
-                      "--ckpt-every", "1")) == 0
-    cache = list((tmp_path / "cached" / "feature_cache").glob("*.safetensors"))
-    assert len(cache) == 1
+    cache_args = ("--precision", "fp32", "--cache-features", "--feature-cache-dir", str(tmp_path / "features"),
+                  "--ckpt-every", "1")
+    assert main(_args(tiny, tmp_path / "cached", 3, *cache_args, "--stop-at", "2")) == 0
+    cache = list((tmp_path / "features").glob("*.safetensors"))
+    assert len(cache) == 1 and cache[0].name.startswith("yolopose_tiny_bop_train_")
     stamp = cache[0].stat().st_mtime_ns
-    assert main(_args(tiny, tmp_path / "cached", 3, "--precision", "fp32", "--cache-features", "--resume",
-                      "--ckpt-every", "1")) == 0
+    assert main(_args(tiny, tmp_path / "cached", 3, *cache_args, "--resume")) == 0
     assert cache[0].stat().st_mtime_ns == stamp  # the resumed run read the file instead of recomputing
     # the cache stores bf16 maps, so the losses agree closely but not bit for bit
     np.testing.assert_allclose(_losses(tmp_path / "cached"), _losses(tmp_path / "images"), rtol=0.02)

@@ -6,9 +6,17 @@ does not load onnxruntime)::
     from yolopose import YOLOPose, get_config
     model = YOLOPose.from_pretrained("runs/best")        # .safetensors + .json checkpoint
     detections = model.predict(rgb_uint8, K, score_threshold=0.5)
+
+Unless ``OMP_WAIT_POLICY`` is set, importing the package sets it to ``PASSIVE`` (before torch
+loads OpenMP): idle OpenMP threads then sleep instead of spinning, which on a shared machine
+(a simulator in the same process, a second process) otherwise slows a forward pass many times.
 """
 
-from yolopose.checkpoint import CheckpointError
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from yolopose.checkpoint import CheckpointError  # noqa: E402
 from yolopose.checkpoint import load as load_checkpoint
 from yolopose.checkpoint import save as save_checkpoint
 from yolopose.config import LossConfig, YOLOPoseConfig, get_config

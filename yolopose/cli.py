@@ -77,6 +77,8 @@ def _add_train(sub) -> None:
                    help="forward precision; auto = bf16 autocast where the CPU (AMX/AVX-512 BF16) or GPU runs it natively")
     p.add_argument("--cache-features", action="store_true",
                    help="frozen backbone: compute its features once per image (needs --no-augment)")
+    p.add_argument("--feature-cache-dir", type=Path, default=None,
+                   help="folder of the cached features (default: <user cache>/yolopose/features, shared by runs)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="start from this checkpoint's weights (a new schedule; e.g. the committed release file)")
     p.set_defaults(func=_run_train)
@@ -92,7 +94,7 @@ def _run_train(args: argparse.Namespace) -> int:
         keep_checkpoints=args.keep_checkpoints, resume=args.resume, stop_at=args.stop_at,
         backbone_weights=args.backbone_weights, device=args.device, seed=args.seed, augment=not args.no_augment,
         log_every=args.log_every, progress=not args.no_progress, precision=args.precision,
-        cache_features=args.cache_features, init_from=args.init_from)
+        cache_features=args.cache_features, feature_cache_dir=args.feature_cache_dir, init_from=args.init_from)
     last = train(options)
     if last is not None:
         print(f"checkpoint: {last}")
@@ -114,6 +116,7 @@ def _add_eval(sub) -> None:
     p.add_argument("--targets", default=None,
                    help="only these images: 'bop19' (test_targets_bop19.json) or a target .json / YCB-V keyframe.txt")
     p.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto", help="forward precision (auto: bf16 where native)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_eval)
 
@@ -124,7 +127,7 @@ def _run_eval(args: argparse.Namespace) -> int:
     report = evaluate(EvalOptions(
         data=args.data, checkpoint=args.checkpoint, split=args.split, out=args.out, visualize=args.visualize,
         device=args.device, batch=args.batch, score_threshold=args.score_threshold, max_images=args.max_images,
-        targets=args.targets, progress=not args.no_progress))
+        targets=args.targets, progress=not args.no_progress, precision=args.precision))
     print(report.markdown)
     print(f"\nreport: {report.out}")
     return 0

@@ -32,6 +32,7 @@ from yolopose.bop import BopDataset, BopSample
 from yolopose.bop_results import PoseEstimate, write_bop_csv
 from yolopose.checkpoint import load
 from yolopose.inference import Detection, predict
+from yolopose.precision import resolve_precision
 from yolopose.metrics import COLUMNS, PoseEvaluator, ResultsTable
 from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.pnp import VARIANTS, PnPError, solve_ibb_epnp
@@ -66,6 +67,7 @@ class EvalOptions:
     max_images: int | None = None
     targets: str | None = None
     progress: bool = True
+    precision: str = "auto"
 
 
 @dataclass
@@ -183,13 +185,15 @@ def evaluate(options: EvalOptions) -> EvalReport:
     net_times, epnp_times, instances = [], [], 0
 
     first = samples[: options.batch]  # warm-up batch, not timed
-    predict(model, [s.load_image() for s in first], [s.K for s in first], score_threshold=options.score_threshold)
+    predict(model, [s.load_image() for s in first], [s.K for s in first], score_threshold=options.score_threshold,
+            precision=options.precision)
     bar = tqdm(total=len(samples), desc="eval", unit="img", disable=not options.progress)
     for start in range(0, len(samples), options.batch):
         chunk = samples[start:start + options.batch]
         images = [s.load_image() for s in chunk]
         tic = time.perf_counter()
-        detections = predict(model, images, [s.K for s in chunk], score_threshold=options.score_threshold)
+        detections = predict(model, images, [s.K for s in chunk], score_threshold=options.score_threshold,
+                             precision=options.precision)
         per_image = (time.perf_counter() - tic) / len(chunk)
         for sample, image, dets in zip(chunk, images, detections):
             net_times.append(per_image)
@@ -214,7 +218,8 @@ def evaluate(options: EvalOptions) -> EvalReport:
     csv_path = write_bop_csv(out / f"yolopose_{dataset_name}-{options.split}.csv", estimates)
     info = {"checkpoint": str(ckpt_path), "data": str(options.data), "split": options.split, "images": len(samples),
             "instances": instances, "device": options.device, "batch": options.batch,
-            "score_threshold": options.score_threshold, "models_hash_matches": ckpt.models_hash == objects.models_hash}
+            "score_threshold": options.score_threshold, "models_hash_matches": ckpt.models_hash == objects.models_hash,
+            "precision": resolve_precision(options.precision, options.device)}
     markdown = _markdown(f"{dataset_name}/{options.split}", table, ablation, inference_s, epnp_s, info)
     json_path = out / "results.json"
     json_path.write_text(json.dumps({**info, "table1": table.to_dict(),

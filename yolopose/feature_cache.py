@@ -2,11 +2,13 @@
 
 With a frozen backbone (``config.freeze_backbone``) and no augmentation, an image's backbone
 maps never change during training, so they are computed once, stored as bfloat16 safetensors
-(``<run>/feature_cache/<key>.safetensors``, one tensor per stride: ``(n_images, C, h, w)``) and
-read back into memory; each training step then runs only the projection, transformer, heads
-and losses. The file name is a hash of what the features depend on (the image files' names
-and sizes, the backbone's weights, the input size and strides, the precision), so a resumed
-run reuses the file and a changed dataset or backbone gets a new one.
+(one file per BOP split folder, ``<cache dir>/<key>.safetensors`` with one tensor per stride:
+``(n_images, C, h, w)``, the trunk's compact maps) and read back into memory; each training step
+then runs only the projection, transformer, heads and losses. The cache dir defaults to
+``<user cache>/yolopose/features`` so that runs (resumed runs, ablations) share files. A file's
+name is a hash of what the features depend on (the split's image files' names and sizes, the
+backbone's weights, the input size and strides, the precision): a changed dataset or backbone
+gets a new file, and a run that adds a split computes only that split.
 """
 
 from __future__ import annotations
@@ -23,10 +25,29 @@ from yolopose.dataset import PoseDataset
 from yolopose.precision import autocast
 
 
-def cache_key(dataset: PoseDataset, model, precision: str) -> str:
-    """Hex digest of the image files, the backbone weights, the input size, the strides and ``precision``."""
+def default_cache_dir() -> Path:
+    """``<user cache>/yolopose/features``."""
+    from platformdirs import user_cache_dir
+
+    return Path(user_cache_dir("yolopose")) / "features"
+
+
+def split_ranges(dataset: PoseDataset) -> list[tuple[Path, int, int]]:
+    """(split folder, first index, end index) of each split's consecutive samples in ``dataset``."""
+    ranges: list[tuple[Path, int, int]] = []
+    for i, s in enumerate(dataset.samples):
+        folder = Path(s.image_path).parents[2]  # <split>/<scene>/rgb/<file>
+        if ranges and ranges[-1][0] == folder:
+            ranges[-1] = (folder, ranges[-1][1], i + 1)
+        else:
+            ranges.append((folder, i, i + 1))
+    return ranges
+
+
+def cache_key(samples, model, precision: str) -> str:
+    """Hex digest of the samples' image files, the backbone weights, the input size, the strides and ``precision``."""
     h = hashlib.sha256()
-    for s in dataset.samples:
+    for s in samples:
         path = Path(s.image_path)
         h.update(f"{path.parent.parent.name}/{path.name}:{path.stat().st_size};".encode())
     for name, tensor in sorted(model.backbone.state_dict().items()):
@@ -38,23 +59,25 @@ def cache_key(dataset: PoseDataset, model, precision: str) -> str:
 
 
 class _Images(Dataset):
-    def __init__(self, dataset: PoseDataset) -> None:
-        self.dataset = dataset
+    def __init__(self, dataset: PoseDataset, indices: range) -> None:
+        self.dataset, self.indices = dataset, indices
 
     def __len__(self) -> int:
-        return len(self.dataset)
+        return len(self.indices)
 
-    def __getitem__(self, index: int) -> torch.Tensor:
-        return self.dataset.image(index)
+    def __getitem__(self, i: int) -> torch.Tensor:
+        return self.dataset.image(self.indices[i])
 
 
 @torch.no_grad()
-def compute_features(dataset: PoseDataset, model, precision: str, batch: int = 16, workers: int = 1,
-                     progress: bool = True) -> list[torch.Tensor]:
-    """Backbone maps of every image of ``dataset``: one bfloat16 ``(n, C, h, w)`` tensor per stride."""
+def compute_features(dataset: PoseDataset, model, precision: str, indices: range | None = None, batch: int = 16,
+                     workers: int = 1, progress: bool = True) -> list[torch.Tensor]:
+    """Backbone maps of the images ``indices`` (default all) of ``dataset``: one bfloat16 ``(n, C, h, w)`` tensor per stride."""
+    was_training = model.training
     model.eval()
     device = next(model.parameters()).device
-    loader = DataLoader(_Images(dataset), batch_size=batch, num_workers=workers)
+    indices = range(len(dataset)) if indices is None else indices
+    loader = DataLoader(_Images(dataset, indices), batch_size=batch, num_workers=workers)
     levels: list[list[torch.Tensor]] = []
     for images in tqdm(loader, desc="backbone features", unit="batch", disable=not progress, dynamic_ncols=True):
         images = images.to(device).contiguous(memory_format=torch.channels_last)
@@ -63,26 +86,34 @@ def compute_features(dataset: PoseDataset, model, precision: str, batch: int = 1
         if not levels:
             levels = [[] for _ in maps]
         for store, m in zip(levels, maps):
-            store.append(m.to(torch.bfloat16).cpu().contiguous())
+            store.append(m.to(torch.bfloat16).cpu().contiguous(memory_format=torch.contiguous_format))
+    model.train(was_training)
     return [torch.cat(store) for store in levels]
 
 
-def load_or_compute(run_dir: Path, dataset: PoseDataset, model, precision: str, progress: bool = True,
-                    workers: int = 1) -> tuple[list[torch.Tensor], Path]:
-    """The cached maps of ``dataset`` under ``run_dir/feature_cache`` (computed and written on first use)."""
+def load_or_compute(dataset: PoseDataset, model, precision: str, cache_dir: Path | None = None,
+                    progress: bool = True, workers: int = 1) -> tuple[list[torch.Tensor], list[Path]]:
+    """The cached maps of all of ``dataset``'s images (each split's file computed and written on first use)."""
     if not model.config.freeze_backbone:
         raise ValueError("--cache-features needs a frozen backbone (config freeze_backbone=true): "
                          "a backbone that trains changes its features every step")
-    path = Path(run_dir) / "feature_cache" / f"{cache_key(dataset, model, precision)}.safetensors"
-    if path.is_file():
-        tensors = load_file(str(path))
-        return [tensors[f"level{i}"] for i in range(len(tensors))], path
-    levels = compute_features(dataset, model, precision, progress=progress, workers=workers)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    save_file({f"level{i}": t for i, t in enumerate(levels)}, str(tmp))
-    tmp.replace(path)
-    return levels, path
+    cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    parts, paths = [], []
+    for folder, start, end in split_ranges(dataset):
+        path = cache_dir / f"{folder.parent.name}_{folder.name}_{cache_key(dataset.samples[start:end], model, precision)}.safetensors"
+        if path.is_file():
+            tensors = load_file(str(path))
+            levels = [tensors[f"level{i}"] for i in range(len(tensors))]
+        else:
+            levels = compute_features(dataset, model, precision, range(start, end), progress=progress, workers=workers)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            save_file({f"level{i}": t for i, t in enumerate(levels)}, str(tmp))
+            tmp.replace(path)
+        parts.append(levels)
+        paths.append(path)
+    levels = parts[0] if len(parts) == 1 else [torch.cat(level) for level in zip(*parts)]
+    return levels, paths
 
 
 class CachedFeatureDataset(Dataset):

@@ -70,6 +70,7 @@ class TrainOptions:
         log_every: iterations between tensorboard / ``log.jsonl`` entries.
         precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
         cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.feature_cache`).
+        feature_cache_dir: where those maps are stored (None: ``<user cache>/yolopose/features``).
         init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
             e.g. from the committed release file on a machine that lost the run folder).
     """
@@ -97,6 +98,7 @@ class TrainOptions:
     progress: bool = True
     precision: str = "auto"
     cache_features: bool = False
+    feature_cache_dir: Path | None = None
     init_from: Path | None = None
 
     def validate(self) -> None:
@@ -160,6 +162,21 @@ def _float_outputs(outputs: dict) -> dict:
     return out
 
 
+class _PhaseClock:
+    """Wall seconds of the phases of one step (``Trainer.phase_s``; CUDA is synchronised at each lap)."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.cuda = device.type == "cuda"
+        self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        if self.cuda:
+            torch.cuda.synchronize()
+        now = time.perf_counter()
+        self.laps[name], self._last = now - self._last, now
+
+
 def _rank_seed(seed: int, rank: int) -> int:
     return int.from_bytes(hashlib.sha256(f"yolopose-train:{seed}:{rank}".encode()).digest()[:8], "little")
 
@@ -184,8 +201,8 @@ class Trainer:
         self.precision = resolve_precision(options.precision, world.device)
         self.inputs: Dataset = self.dataset
         if options.cache_features:
-            levels, path = load_or_compute(self.out, self.dataset, self.model, self.precision,
-                                           progress=world.is_main and options.progress, workers=options.workers)
+            levels, _ = load_or_compute(self.dataset, self.model, self.precision, options.feature_cache_dir,
+                                        progress=world.is_main and options.progress, workers=options.workers)
             self.inputs = CachedFeatureDataset(self.dataset, levels)
         self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
                                            weight_decay=options.weight_decay, fused=True)
@@ -275,16 +292,22 @@ class Trainer:
         else:
             images = images.to(dev, non_blocking=True)
         targets = [{k: v.to(dev, non_blocking=True) for k, v in t.items()} for t in targets]
+        clock = _PhaseClock(dev)
         with autocast(self.precision, dev):
             outputs = self.ddp(images)
+        clock.lap("forward")
         losses = self.criterion(_float_outputs(outputs), targets)
+        clock.lap("criterion")
         if not torch.isfinite(losses["loss"]):
             bad = {k: float(v) for k, v in losses.items() if not torch.isfinite(v)}
             raise FloatingPointError(f"non-finite loss at iteration {iteration}: {bad}; lower --lr or check the data")
         self.optimizer.zero_grad(set_to_none=True)
         losses["loss"].backward()
+        clock.lap("backward")
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), o.clip_max_norm)
         self.optimizer.step()
+        clock.lap("optimizer")
+        self.phase_s = clock.laps
         return {k: v.detach() for k, v in losses.items() if k in LOGGED_TERMS}
 
     def run(self) -> Path | None:

@@ -7,11 +7,18 @@ importing the package stays cheap).
 Rendering is headless: unless ``MUJOCO_GL`` is already set, importing this package sets it to
 ``egl`` (before MuJoCo is imported), so off-screen rendering works on machines without a display.
 Set ``MUJOCO_GL=osmesa`` (or ``glfw`` with a display) beforehand to choose another backend.
+
+Threads: unless ``OMP_WAIT_POLICY`` is already set, importing this package sets it to ``PASSIVE``
+(before torch is imported), so the estimator's OpenMP threads sleep instead of spinning between
+frames: spinning threads steal the core MuJoCo renders on (measured: a 2-thread forward took
+77 ms alone and 1223 ms while another process held a core; 77 ms with ``PASSIVE``). It only
+takes effect when ``ycb_grasp`` (or ``yolopose``) is imported before torch.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import gymnasium  # noqa: E402
 
