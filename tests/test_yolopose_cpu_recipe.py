@@ -265,3 +265,13 @@ def test_init_from_starts_a_new_run_from_committed_weights(tiny, tmp_path, capsy
     assert latest_checkpoint(tmp_path / "second").name == "iter_0000001"
     assert main(_args(tiny, tmp_path / "third", 1, "--init-from", str(release), "--set", "d_model=64")) == 2
     assert "config differs" in capsys.readouterr().err
+
+
+def test_sloss_nearest_points_match_the_dense_search():
+    """The CPU k-d tree finds the same L1-nearest points as the dense cdist of the previous implementation."""
+    from yolopose.criterion import nearest_l1
+
+    g = torch.Generator().manual_seed(3)
+    query, points = torch.randn(3, 700, 3, generator=g), torch.randn(3, 600, 3, generator=g)
+    dense = torch.cdist(query, points, p=1).argmin(-1)
+    assert torch.equal(nearest_l1(query, points), dense)

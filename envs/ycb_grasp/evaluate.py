@@ -330,11 +330,13 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
     todo = [e for e in plan if (e.target, e.seed) not in done]
     with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=spec.label,
                                                    unit="episode", disable=not progress) as bar:
+        wins, runs = 0, 0
         for rec in run_episodes(config, spec, todo, workers):
             f.write(json.dumps(rec) + "\n")
             f.flush()
+            wins, runs = wins + bool(rec["success"]), runs + 1
             bar.update()
-            bar.set_postfix(success=rec["success"])
+            bar.set_postfix(success=f"{wins}/{runs}")  # running rate of this session's episodes
     records = load_records(run_dir / RECORDS)
     write_object_table(records, run_dir)
     return records

@@ -112,12 +112,13 @@ def plot_success_by_estimator(summary: dict[str, Any], path: Path) -> None:
     err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]] for r in rows]).T
     fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(rows) + 1.5), 4.0))
     ax.bar(range(len(rows)), rates, yerr=err, capsize=4, color="tab:blue")
-    for i, r in enumerate(rows):
-        ax.text(i, 2, f"{r['successes']}/{r['episodes']}", ha="center", color="white", fontsize=8)
+    for i, r in enumerate(rows):  # above the bar (inside it a 0 % bar would draw white on white)
+        ax.text(i, min(r["ci95"][1], 100.0) + 1.5, f"{r['successes']}/{r['episodes']}", ha="center",
+                color="black", fontsize=8)
     ax.set_xticks(range(len(rows)), [r["label"] for r in rows], rotation=30, ha="right", fontsize=8)
-    ax.set_ylim(0, 105)
+    ax.set_ylim(0, 112)
     ax.set_ylabel("grasp success (%)")
-    ax.set_title(f"Closed-loop success per estimator ({summary['common_episodes']} episodes, 95 % CI)")
+    ax.set_title(f"Closed-loop success per estimator\n({summary['common_episodes']} episodes, 95 % CI)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Reproduce the shipped `yolopose_cpu` checkpoint end to end on a CPU (the `cpu` preset): render the
+# training and held-out sets, convert the ImageNet EfficientNet-Lite0 weights, train with cached
+# backbone features and bf16, evaluate on both held-out sets, and convert to fp16 for release.
+#
+#   benchmarks/train_cpu_checkpoint.sh OUT                   # the settings of assets/checkpoints/yolopose_cpu.md
+#   DEVICE=cuda ITERS=20000 benchmarks/train_cpu_checkpoint.sh OUT   # the same recipe on a GPU
+#   INIT_FROM=assets/checkpoints/yolopose_cpu.safetensors benchmarks/train_cpu_checkpoint.sh OUT
+#                                                            # continue from the committed weights (new schedule)
+#
+# Environment overrides: IMAGES_A (12000, seed 0), IMAGES_B (16000, seed 1), TEST_IMAGES (300 per held-out split),
+# SHARDS (2 render processes), ITERS (3000), BATCH (32), DEVICE (cpu), INIT_FROM (none).
+# Every step resumes: rerun the same command after an interruption. Needs the YCB models
+# ($YCB_GRASP_MODELS or `ycb-grasp download-assets`) and `pip install -e ".[weights]"`.
+set -euo pipefail
+OUT=${1:?usage: benchmarks/train_cpu_checkpoint.sh OUT_DIR}
+IMAGES_A=${IMAGES_A:-12000} IMAGES_B=${IMAGES_B:-16000} TEST_IMAGES=${TEST_IMAGES:-300} SHARDS=${SHARDS:-2}
+ITERS=${ITERS:-3000} BATCH=${BATCH:-32} DEVICE=${DEVICE:-cpu}
+export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
+
+render_train() {  # root images seed
+  local pids=()
+  for ((i = 0; i < SHARDS; i++)); do
+    ycb-grasp render-dataset --out "$1" --images "$2" --seed "$3" --randomize lighting,table,camera \
+      --format jpg --images-per-scene 4 --shard "$i/$SHARDS" --no-progress &
+    pids+=($!)
+  done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+}
+
+echo "== render $IMAGES_A + $IMAGES_B training images (640x480) and 2 x $TEST_IMAGES held-out images"
+render_train "$OUT/data/ycbsim" "$IMAGES_A" 0
+render_train "$OUT/data/ycbsim_b" "$IMAGES_B" 1
+ycb-grasp render-dataset --out "$OUT/data/ycbsim_test" --split test --images "$TEST_IMAGES" --seed 1000 --format jpg
+ycb-grasp render-dataset --out "$OUT/data/ycbsim_test" --split test_randomized --images "$TEST_IMAGES" --seed 2000 \
+  --randomize lighting,table,camera --format jpg
+
+echo "== ImageNet EfficientNet-Lite0 weights"
+weights="$OUT/efficientnet_lite0_imagenet.safetensors"
+[[ -f "$weights" ]] || yolopose convert-backbone --arch efficientnet_lite0 --out "$weights"
+
+echo "== train YOLOPose (cpu preset)"
+extra=()
+if [[ -f "$OUT/run/checkpoints/latest.txt" ]]; then extra=(--resume)
+elif [[ -n "${INIT_FROM:-}" ]]; then extra=(--init-from "$INIT_FROM"); fi
+yolopose train --data "$OUT/data/ycbsim/train_synt" "$OUT/data/ycbsim_b/train_synt" --config cpu --out "$OUT/run" \
+  --iters "$ITERS" --batch "$BATCH" --no-augment --cache-features --backbone-weights "$weights" \
+  --ckpt-every 125 --keep-checkpoints 30 --log-every 25 --workers 1 --device "$DEVICE" --no-progress "${extra[@]}"
+
+echo "== evaluate on the held-out sets and convert for release"
+for split in test test_randomized; do
+  yolopose eval --data "$OUT/data/ycbsim_test" --split "$split" --checkpoint "$OUT/run" --out "$OUT/eval_$split" \
+    --visualize 4 --device "$DEVICE" --no-progress
+done
+yolopose convert --checkpoint "$OUT/run" --out "$OUT/yolopose_cpu"
+echo "done: $OUT/yolopose_cpu.{safetensors,json}; reports $OUT/eval_*/results.md"
