@@ -141,3 +141,15 @@ def test_default_env_passes_checkers(ycb_root):
             assert (seg == obj_id).sum() > 50  # every spawned object is in view
     finally:
         env.close()
+
+
+def test_closed_env_refuses_work_and_namespaced_id_makes_the_env(ycb_root):
+    env = gym.make(ycb_grasp.NAMESPACED_ID, objects=EASY, num_objects=1, render_mode="rgb_array",
+                   camera_size=(64, 48))
+    assert isinstance(env.unwrapped, YCBGraspEnv)
+    env.reset(seed=0)
+    env.close()
+    env.close()  # idempotent
+    for call in (lambda: env.reset(seed=1), lambda: env.unwrapped.step(env.action_space.sample()), env.unwrapped.render):
+        with pytest.raises(RuntimeError, match="closed YCBGrasp env"):
+            call()

@@ -28,9 +28,12 @@ ENV_ID = "YCBGrasp-v0"
 #: TimeLimit of ee_delta episodes (20 s of simulated time at 10 Hz); grasp-mode episodes end after 1 step.
 MAX_EPISODE_STEPS = 200
 
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="ycb_grasp.env:YCBGraspEnv", max_episode_steps=MAX_EPISODE_STEPS)
+#: The same env under the package's namespace, as third-party envs register (``gym.make("ycb_grasp/YCBGrasp-v0")``).
+NAMESPACED_ID = f"ycb_grasp/{ENV_ID}"
+for _id in (ENV_ID, NAMESPACED_ID):
+    if _id not in gymnasium.registry:
+        gymnasium.register(id=_id, entry_point="ycb_grasp.env:YCBGraspEnv", max_episode_steps=MAX_EPISODE_STEPS)
 
-__all__ = ["CATALOG", "ENV_ID", "MAX_EPISODE_STEPS", "NAMES", "ModelsNotFoundError", "ObjectModel",
+__all__ = ["CATALOG", "ENV_ID", "MAX_EPISODE_STEPS", "NAMESPACED_ID", "NAMES", "ModelsNotFoundError", "ObjectModel",
            "load_model", "load_models", "spec"]
 __version__ = "0.1.0"

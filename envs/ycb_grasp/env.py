@@ -253,6 +253,7 @@ class YCBGraspEnv(gym.Env):
         self.physics_error: str | None = None
         self.T_world_cam = np.eye(4)
         self._last_obs: dict[str, Any] | None = None
+        self._closed = False
 
     # ------------------------------------------------------------------ spaces and observations
     _OBS_MODES = ("state", "rgb", "pose")
@@ -520,7 +521,13 @@ class YCBGraspEnv(gym.Env):
         self._update_camera_pose()
 
     # ------------------------------------------------------------------ reset
+    def _check_open(self, call: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{call}() on a closed YCBGrasp env: close() freed its renderer and estimator; "
+                               "make a new env with gym.make")
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._check_open("reset")
         super().reset(seed=seed)
         options = options or {}
         if set(options) - {"target"}:
@@ -675,6 +682,7 @@ class YCBGraspEnv(gym.Env):
         return np.clip(a, -1.0, 1.0)
 
     def step(self, action: Any):
+        self._check_open("step")
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")
         if self.physics_error is not None:
@@ -793,17 +801,23 @@ class YCBGraspEnv(gym.Env):
 
     # ------------------------------------------------------------------ rendering and lifetime
     def render(self) -> np.ndarray | None:
+        self._check_open("render")
         if self.render_mode == "rgb_array":
             return self.render_camera()
         return None
 
     def close(self) -> None:
+        """Free the GL context and an owned estimator; idempotent. reset/step/render then raise."""
+        if self._closed:
+            return
         if self.estimator is not None and self._owns_estimator:
             self.estimator.close()
         self._renderer.close()
+        self._closed = True
         super().close()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_renderer"] = OffscreenRenderer(self.camera_size)  # GL contexts do not pickle
+        state["_closed"] = False  # a copy gets a renderer of its own
         return state
