@@ -153,3 +153,32 @@ def test_closed_env_refuses_work_and_namespaced_id_makes_the_env(ycb_root):
     for call in (lambda: env.reset(seed=1), lambda: env.unwrapped.step(env.action_space.sample()), env.unwrapped.render):
         with pytest.raises(RuntimeError, match="closed YCBGrasp env"):
             call()
+
+
+FORK_SCRIPT = """
+import gymnasium as gym
+from ycb_grasp.env import YCBGraspEnv
+
+def make():
+    return YCBGraspEnv(objects=["004_sugar_box"], num_objects=1, obs_mode="rgb", camera_size=(64, 48))
+
+parent = make()
+parent.reset(seed=0)
+parent.render_camera()  # the parent now holds a GL context
+venv = gym.vector.AsyncVectorEnv([make, make], context="fork")
+try:
+    venv.reset(seed=0)
+except Exception as err:
+    print("REFUSED:", err)
+else:
+    print("NO ERROR")
+finally:
+    venv.close(terminate=True)
+"""
+
+
+def test_fork_after_render_refuses_with_the_fix_instead_of_hanging(ycb_root):
+    """Before: reset() of fork-started workers never returned once the parent had rendered."""
+    done = subprocess.run([sys.executable, "-c", FORK_SCRIPT], capture_output=True, text=True, timeout=240)
+    assert "REFUSED:" in done.stdout, done.stdout + done.stderr
+    assert "context='spawn'" in done.stdout

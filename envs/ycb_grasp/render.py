@@ -3,12 +3,45 @@
 The GL context is created on first use, in the process that renders, so an env can be built
 in one process and used in another (``gymnasium.vector.AsyncVectorEnv``); EGL/OSMesa contexts
 cannot be pickled. ``close()`` frees the context; a later render creates a new one.
+
+Fork safety: a process forked from one that has opened a GL context cannot open one itself
+(Mesa's driver state and threads do not survive ``fork``; the child hangs, measured). A render
+in such a child therefore raises ``RuntimeError`` naming the fix, start workers with
+``"spawn"``, instead of hanging; contexts inherited through the fork are dropped unfreed in the
+child (freeing them there would hang too).
 """
 
 from __future__ import annotations
 
+import os
+import weakref
+
 import mujoco
 import numpy as np
+
+_GL_PID: int | None = None  # process that opened a GL context (None: none yet in this process tree)
+_FORKED_AFTER_GL = False  # this process was forked from one with a GL context
+_LIVE: "weakref.WeakSet[OffscreenRenderer]" = weakref.WeakSet()
+_INHERITED: list = []  # contexts inherited through fork: kept alive so that they are never freed here
+
+FORK_MESSAGE = ("this process was forked from one that had already opened a MuJoCo GL context, and Mesa cannot "
+                "open one after fork (it hangs). Start worker processes with the 'spawn' method: "
+                "gymnasium.vector.AsyncVectorEnv(fns, context='spawn'), stable_baselines3 "
+                "SubprocVecEnv(fns, start_method='spawn'), multiprocessing.get_context('spawn'); or create the "
+                "workers before the parent renders")
+
+
+def _after_fork_in_child() -> None:
+    global _FORKED_AFTER_GL
+    if _GL_PID is not None:
+        _FORKED_AFTER_GL = True
+        for r in list(_LIVE):
+            if r._renderer is not None:
+                _INHERITED.append(r._renderer)
+                r._renderer, r._model = None, None
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 class OffscreenRenderer:
@@ -18,6 +51,7 @@ class OffscreenRenderer:
         self.size = size
         self._renderer: mujoco.Renderer | None = None
         self._model: mujoco.MjModel | None = None
+        _LIVE.add(self)
 
     @property
     def is_open(self) -> bool:
@@ -27,9 +61,13 @@ class OffscreenRenderer:
         if self._renderer is not None and self._model is not model:
             self.close()
         if self._renderer is None:
+            global _GL_PID
+            if _FORKED_AFTER_GL:
+                raise RuntimeError(FORK_MESSAGE)
             w, h = self.size
             self._renderer = mujoco.Renderer(model, height=h, width=w)
             self._model = model
+            _GL_PID = os.getpid()
         return self._renderer
 
     def rgb(self, model: mujoco.MjModel, data: mujoco.MjData, camera: int) -> np.ndarray:
