@@ -36,7 +36,7 @@ from gymnasium import spaces
 
 import ycb_grasp
 from ycb_grasp.env import GRASP_HEIGHT, MAX_SLOTS
-from ycb_grasp.estimators import ESTIMATORS
+from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
 
 OFFSET = 0.03  # metres: reach of the (dx, dy) action around the estimated target centre
@@ -215,7 +215,7 @@ def plot_curves(logs: dict[str, SuccessLog], path: Path, window: int) -> None:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--estimator", choices=ESTIMATORS, default=None,
+    p.add_argument("--estimator", choices=estimator_names(), default=None,
                    help="estimator of the (second) policy; default yolopose if the shipped checkpoint exists, else noisy")
     p.add_argument("--compare", action="store_true",
                    help="also train on oracle estimates, and evaluate both policies with both estimators")

@@ -42,8 +42,8 @@ def test_registry_builds_each_ground_truth_estimator_and_rejects_bad_names_and_a
         make_estimator("noisy", sigma=0.01)
     with pytest.raises(ValueError, match="bad arguments for estimator 'oracle'"):
         make_estimator("oracle", seed=1)
-    with pytest.raises(ValueError, match="fixes pose="):
-        make_estimator("yolopose-epnp", pose="rotest")
+    with pytest.raises(ValueError, match="bad arguments for estimator 'yolopose-epnp'"):
+        make_estimator("yolopose-epnp", pose="rotest")  # the pose source is the estimator's name
     for bad, match in [({"sigma_t": -0.01}, "sigma_t"), ({"sigma_r": 90.0}, "sigma_r"), ({"miss_rate": 1.5}, "miss_rate")]:
         with pytest.raises(ValueError, match=match):
             NoisyEstimator(**bad)

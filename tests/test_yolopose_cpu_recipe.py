@@ -22,7 +22,6 @@ from yolopose.efficientnet_lite import EfficientNetLite, SameConv2d, stage_specs
 from yolopose.inference import select
 from yolopose.matcher import HungarianMatcher
 from yolopose.precision import autocast, cpu_has_bf16, resolve_precision
-from yolopose.rotest import rotation_6d_to_matrix
 from yolopose.run_state import latest_checkpoint
 
 IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]

@@ -163,7 +163,7 @@ class YCBGraspEnv(gym.Env):
             = only those parts; False = none.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
         collision_settings: CoACD settings for the concave objects.
-        estimator: ``obs_mode="pose"`` only: a name of :data:`ycb_grasp.estimators.ESTIMATORS`
+        estimator: ``obs_mode="pose"`` only: a registered estimator name (:func:`ycb_grasp.estimators.estimator_names`)
             (default ``"oracle"``) or a :class:`~ycb_grasp.estimators.PoseEstimator` instance.
         estimator_kwargs: keyword arguments for ``make_estimator`` when ``estimator`` is a name.
         estimate_every_step: ``obs_mode="pose"``: run the estimator after every step too (by default

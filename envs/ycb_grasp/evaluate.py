@@ -25,11 +25,11 @@ estimator and policy).
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import multiprocessing as mp
 import os
+import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,7 +39,7 @@ import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
-from ycb_grasp.estimators import ESTIMATORS, NoisyEstimator
+from ycb_grasp.estimators.registry import estimator_parameters, run_label
 from ycb_grasp.objects import find_model_files, models_root, resolve_names
 from ycb_grasp.objects import spec as object_spec
 
@@ -100,22 +100,18 @@ class EstimatorSpec:
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.name not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {self.name!r}; choose one of {list(ESTIMATORS)}")
+        params = estimator_parameters(self.name)  # raises for an unknown name, listing the installed ones
+        unknown = set(self.kwargs) - set(params)
+        if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            raise ValueError(f"estimator {self.name!r} has no parameters {sorted(unknown)}; it takes {list(params)}")
         if self.name == "noisy":  # fill the defaults: the label and run.json name every noise setting
-            defaults = {k: p.default for k, p in inspect.signature(NoisyEstimator).parameters.items()}
-            unknown = set(self.kwargs) - set(defaults)
-            if unknown:
-                raise ValueError(f"noisy estimator has no parameters {sorted(unknown)}; it takes {list(defaults)}")
+            defaults = {k: p.default for k, p in params.items()}
             object.__setattr__(self, "kwargs", {**defaults, **self.kwargs})
 
     @property
     def label(self) -> str:
-        """Run name: the estimator name, for ``noisy`` with its noise levels, ``-noplane`` without support plane."""
-        if self.name != "noisy":
-            return self.name + ("-noplane" if self.kwargs.get("support_plane") is False else "")
-        k = self.kwargs
-        return f"noisy_t{k['sigma_t'] * 1000:g}mm_r{k['sigma_r']:g}deg_m{k['miss_rate']:g}"
+        """Run name: the estimator's ``run_label(kwargs)`` (e.g. noisy's noise levels), else its name."""
+        return run_label(self.name, self.kwargs)
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "kwargs": json.loads(json.dumps(self.kwargs))}
@@ -216,11 +212,9 @@ def _init_worker(config: EpisodeConfig, spec: EstimatorSpec, torch_threads: int)
     initializer raises respawns the worker forever instead of failing)."""
     global _RUNNER, _START_ERROR
     try:
-        if spec.name.startswith("yolopose"):
-            import torch
-
-            torch.set_num_threads(torch_threads)
         _RUNNER = EpisodeRunner(config, spec)
+        if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin): its share of the cores
+            sys.modules["torch"].set_num_threads(torch_threads)
     except Exception as err:  # e.g. an estimator argument out of range, a bad camera size
         _START_ERROR = err
 

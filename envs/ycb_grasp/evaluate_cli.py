@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ycb_grasp.estimators import ESTIMATORS
+from ycb_grasp.estimators import estimator_names
+
 DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
 DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
 
@@ -24,8 +25,11 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                     "Writes a per-object table per run and, over every run in --out, summary.md/json and the "
                     "plots success_by_estimator.png, success_vs_add.png and noise_sweep.png.",
     )
-    p.add_argument("--estimator", choices=ESTIMATORS, default="yolopose",
-                   help="pose source (default: yolopose, the shipped checkpoint)")
+    p.add_argument("--estimator", choices=estimator_names(), default="yolopose", metavar="NAME",
+                   help="pose source, any registered estimator (installed: %(choices)s; default: yolopose, the "
+                        "shipped checkpoint); plugins register in the entry-point group ycb_grasp.estimators")
+    p.add_argument("--estimator-arg", dest="estimator_args", action="append", default=[], metavar="KEY=VALUE",
+                   help="keyword argument of the estimator (VALUE parsed as JSON, else kept as a string); repeatable")
     p.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
                    help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_small)")
     p.add_argument("--score-threshold", type=float, default=None, metavar="P",
@@ -65,11 +69,28 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_run_cli)
 
 
+def parse_estimator_args(items: list[str]) -> dict:
+    """``--estimator-arg KEY=VALUE`` items -> kwargs (JSON values, else strings); ``ValueError`` naming the flag."""
+    import json
+
+    kwargs = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise ValueError(f"--estimator-arg expects KEY=VALUE with a Python identifier as KEY, got {item!r}")
+        try:
+            kwargs[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            kwargs[key] = raw
+    return kwargs
+
+
 def estimator_specs(args: argparse.Namespace) -> list:
     """The runs the arguments ask for (one, or one per sweep level); raises ValueError on inconsistent flags."""
     from ycb_grasp.evaluate import EstimatorSpec
 
     noise = {k: getattr(args, k) for k in DEFAULT_NOISE}
+    extra = parse_estimator_args(args.estimator_args)
     learned = {"checkpoint": args.checkpoint, "score_threshold": args.score_threshold, "device": args.device,
                "support_plane": args.support_plane}
     if args.estimator != "noisy":
@@ -83,13 +104,14 @@ def estimator_specs(args: argparse.Namespace) -> list:
     if args.estimator.startswith("yolopose"):
         from ycb_grasp.estimators.learned import resolve_checkpoint
 
-        kwargs = {k: v for k, v in learned.items() if v is not None}
-        kwargs["checkpoint"] = str(resolve_checkpoint(args.checkpoint).resolve())
+        kwargs = {**{k: v for k, v in learned.items() if v is not None}, **extra}
+        kwargs["checkpoint"] = str(resolve_checkpoint(kwargs.get("checkpoint")).resolve())
         return [EstimatorSpec(args.estimator, kwargs)]
-    if args.estimator == "oracle":
-        return [EstimatorSpec("oracle")]
+    if args.estimator != "noisy":
+        return [EstimatorSpec(args.estimator, extra)]
     noise = {k: DEFAULT_NOISE[k] if v is None else v for k, v in noise.items()}
-    kw = {"sigma_t": noise["noise_t"], "sigma_r": noise["noise_r"], "miss_rate": noise["miss"], "seed": args.noise_seed}
+    kw = {"sigma_t": noise["noise_t"], "sigma_r": noise["noise_r"], "miss_rate": noise["miss"], "seed": args.noise_seed,
+          **extra}
     if not args.sweep:
         return [EstimatorSpec("noisy", kw)]
     if len(set(args.sweep_levels)) != len(args.sweep_levels):

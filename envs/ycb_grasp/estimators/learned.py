@@ -30,7 +30,6 @@ from ycb_grasp.objects import load_model
 REPO_ROOT = Path(__file__).resolve().parents[3]
 #: The shipped checkpoint (``.safetensors`` + ``.json``); the lead trains and commits it.
 DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "checkpoints" / "yolopose_small.safetensors"
-POSE_SOURCES = ("rotest", "epnp")
 
 
 def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
@@ -50,12 +49,12 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
 
 
 class YOLOPoseEstimator(PoseEstimator):
-    """6D poses from a YOLOPose checkpoint.
+    """``yolopose``: 6D poses from a YOLOPose checkpoint, R from RotEst and t from the head.
+
+    :class:`YOLOPoseEPnPEstimator` (``yolopose-epnp``) takes R and t from EPnP instead.
 
     Args:
-        checkpoint: checkpoint directory, prefix or file (default: the shipped
-            ``assets/checkpoints/yolopose_small``).
-        pose: ``"rotest"`` (network R and t) or ``"epnp"`` (EPnP on the predicted keypoints).
+        checkpoint: checkpoint directory, prefix or file (default: the shipped checkpoint).
         score_threshold: keep detections whose class probability exceeds this, in [0, 1).
         device: torch device of the network (``"cpu"``, ``"cuda"``).
         models_root: folder of the YCB models (bounding boxes for ``"epnp"``, vertices for the plane).
@@ -64,28 +63,31 @@ class YOLOPoseEstimator(PoseEstimator):
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
     """
 
-    def __init__(self, checkpoint: str | os.PathLike | None = None, pose: str = "rotest",
+    pose = "rotest"  # "rotest" (network R and t) or "epnp" (EPnP on the predicted keypoints)
+
+    def __init__(self, checkpoint: str | os.PathLike | None = None,
                  score_threshold: float = 0.5, device: str = "cpu",
                  models_root: str | os.PathLike | None = None, support_plane: bool = True,
                  max_plane_gap: float = DEFAULT_MAX_GAP) -> None:
-        if pose not in POSE_SOURCES:
-            raise ValueError(f"pose={pose!r} is not supported; use one of {list(POSE_SOURCES)}")
         if not 0.0 <= score_threshold < 1.0:
             raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
         from yolopose.checkpoint import load
 
         self.checkpoint = resolve_checkpoint(checkpoint)
         self.model = load(self.checkpoint, device=device).model
-        self.pose, self.score_threshold, self.models_root = pose, float(score_threshold), models_root
+        self.score_threshold, self.models_root = float(score_threshold), models_root
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self._extents: dict[int, np.ndarray] = {}
         self._hulls: dict[int, np.ndarray] = {}
         self._env = None
         self._plane: tuple[np.ndarray, float] | None = None
 
-    @property
-    def name(self) -> str:  # type: ignore[override]
-        return "yolopose" if self.pose == "rotest" else "yolopose-epnp"
+    name = "yolopose"
+
+    @classmethod
+    def run_label(cls, kwargs: dict) -> str:
+        """Run name for ``ycb-grasp evaluate``: ``-noplane`` marks runs without support-plane refinement."""
+        return cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
 
     def bind(self, env) -> None:
         """Keep the env to read its camera calibration and table height (not object state)."""
@@ -138,3 +140,10 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def close(self) -> None:
         self.model = None
+
+
+class YOLOPoseEPnPEstimator(YOLOPoseEstimator):
+    """``yolopose-epnp``: the same network; R and t from RANSAC EPnP on its 32 keypoints (the paper's ablation)."""
+
+    name = "yolopose-epnp"
+    pose = "epnp"

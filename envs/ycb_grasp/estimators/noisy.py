@@ -41,6 +41,11 @@ class NoisyEstimator(GroundTruthEstimator):
 
     name = "noisy"
 
+    @classmethod
+    def run_label(cls, kwargs: dict) -> str:
+        """Run name naming every noise setting (``kwargs`` holds all of them, defaults filled in)."""
+        return f"noisy_t{kwargs['sigma_t'] * 1000:g}mm_r{kwargs['sigma_r']:g}deg_m{kwargs['miss_rate']:g}"
+
     def __init__(self, sigma_t: float = 0.01, sigma_r: float = 5.0, miss_rate: float = 0.0, seed: int = 0) -> None:
         super().__init__()
         if not (np.isfinite(sigma_t) and sigma_t >= 0):
