@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -29,9 +30,10 @@ def test_builtins_are_entry_points_and_arguments_parse():
 @pytest.fixture(scope="module")
 def plugin_path(tmp_path_factory) -> Path:
     """The example plugin installed (a real pip install, no dependencies) into a folder of its own."""
-    target = tmp_path_factory.mktemp("plugin_site")
+    target, source = tmp_path_factory.mktemp("plugin_site"), tmp_path_factory.mktemp("plugin_src") / "plugin"
+    shutil.copytree(PLUGIN, source, ignore=shutil.ignore_patterns("build", "*.egg-info"))  # builds write beside the source
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-                    "--target", str(target), str(PLUGIN)], check=True, capture_output=True, timeout=300)
+                    "--target", str(target), str(source)], check=True, capture_output=True, timeout=300)
     return target
 
 
