@@ -27,6 +27,7 @@ import argparse
 import os
 import platform
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -39,6 +40,7 @@ from tqdm import tqdm
 
 from yolopose import YOLOPose, get_config
 from yolopose.export import OnnxYOLOPose, export_onnx
+from yolopose.precision import autocast
 
 CAMERA_HW = (480, 640)
 K_CAMERA = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]])
@@ -86,10 +88,13 @@ def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int,
     session = OnnxYOLOPose(onnx_path, num_threads=threads)
     with torch.no_grad():
         row["eager"] = time_ms(lambda: model(x), repeats)
+        with autocast("bf16", "cpu"):
+            row["eager_bf16"] = time_ms(lambda: model(x), repeats)
         row["onnx"] = time_ms(lambda: session(x.numpy()), repeats)
         if end_to_end:
             frame = np.random.default_rng(0).integers(0, 256, (*CAMERA_HW, 3), dtype=np.uint8)
-            row["predict"] = time_ms(lambda: model.predict(frame, K_CAMERA), repeats)
+            row["predict"] = time_ms(lambda: model.predict(frame, K_CAMERA, precision="fp32"), repeats)
+            row["predict_bf16"] = time_ms(lambda: model.predict(frame, K_CAMERA, precision="bf16"), repeats)
         torch.set_num_threads(1)
         session1 = OnnxYOLOPose(onnx_path, num_threads=1)
         row["eager_cpu1"] = time_ms(lambda: model(x), repeats, clock=time.process_time)[0]
@@ -110,13 +115,18 @@ def markdown(rows: list[dict], args, gflops_mm: dict, loads: tuple[float, float]
         f"Wall: median (min) ms of {args.repeats} runs with {args.threads} threads (torch.set_num_threads, onnxruntime intra-op).",
         "CPU 1 thr: median CPU time (ms) of the process running with one thread; robust to other jobs.",
         "",
-        "| preset | case | net input (WxH) | GFLOPs | eager wall | eager CPU 1 thr | onnxruntime wall | onnxruntime CPU 1 thr | predict() wall, eager |",
-        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "eager bf16: under bfloat16 autocast (channels-last backbone, AMX); predict(): resize, normalise, network, "
+        "decoding of a 640x480 uint8 frame, the estimator's work per frame.",
+        "",
+        "| preset | case | net input (WxH) | GFLOPs | eager fp32 wall | eager bf16 wall | eager fp32 CPU 1 thr "
+        "| onnxruntime wall | onnxruntime CPU 1 thr | predict() fp32 wall | predict() bf16 wall |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['preset']} | {r['what']} | {r['input']} | {r['gflops']:.1f} | {fmt(r['eager'])} | {r['eager_cpu1']:.0f} "
-            f"| {fmt(r['onnx'])} | {r['onnx_cpu1']:.0f} | {fmt(r['predict'])} |"
+            f"| {r['preset']} | {r['what']} | {r['input']} | {r['gflops']:.1f} | {fmt(r['eager'])} | {fmt(r['eager_bf16'])} "
+            f"| {r['eager_cpu1']:.0f} | {fmt(r['onnx'])} | {r['onnx_cpu1']:.0f} | {fmt(r['predict'])} "
+            f"| {fmt(r.get('predict_bf16'))} |"
         )
     return "\n".join(lines)
 
@@ -125,7 +135,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--presets", nargs="+", default=["small", "paper"])
+    parser.add_argument("--presets", nargs="+", default=["cpu", "small", "paper"])
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -146,7 +156,7 @@ def main() -> None:
     table = markdown(rows, args, gflops_mm, (load_before, os.getloadavg()[0]))
     print(table)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(table + "\n\nCommand: `python benchmarks/bench_model.py`\n")
+    args.out.write_text(table + f"\n\nCommand: `python benchmarks/bench_model.py {' '.join(sys.argv[1:])}`\n")
 
 
 if __name__ == "__main__":
