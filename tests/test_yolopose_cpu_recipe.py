@@ -274,3 +274,21 @@ def test_sloss_nearest_points_match_the_dense_search():
     query, points = torch.randn(3, 700, 3, generator=g), torch.randn(3, 600, 3, generator=g)
     dense = torch.cdist(query, points, p=1).argmin(-1)
     assert torch.equal(nearest_l1(query, points), dense)
+
+
+def test_pose_warmup_turns_the_pose_terms_off_then_ramps_them_in():
+    from yolopose.criterion import pose_loss_scale
+
+    cfg = LossConfig(pose_warmup_iters=100)
+    assert [pose_loss_scale(cfg, i) for i in (0, 99, 100, 150, 200, 10_000)] == [0.0, 0.0, 0.0, 0.5, 1.0, 1.0]
+    assert pose_loss_scale(LossConfig(), 0) == 1.0  # the paper: no warm-up
+    crit = SetCriterion(torch.zeros(4, 10, 3), torch.zeros(4, dtype=torch.bool), LossConfig(n_model_points=10, aux_loss=False),
+                        num_classes=4, image_size=(240, 320))
+    outputs = {"pred_logits": torch.zeros(1, 3, 5), "pred_boxes": torch.tensor([[[0.5, 0.5, 0.2, 0.2]] * 3]),
+               "pred_keypoints": torch.full((1, 3, 32, 2), 0.3), "pred_translation": torch.tensor([[[0.4, 0.5, 0.8]] * 3]),
+               "pred_rotation": torch.eye(3).expand(1, 3, 3, 3).clone()}
+    targets = [_targets([1], [[0.5, 0.5, 0.2, 0.2]])]
+    full, off = crit(outputs, targets), crit(outputs, targets, pose_scale=0.0)
+    detection = sum(full[k] for k in ("loss_ce", "loss_bbox", "loss_giou"))
+    torch.testing.assert_close(off["loss"], detection)
+    assert full["loss"] > off["loss"] and off["loss_keypoints"] == full["loss_keypoints"] > 0  # terms are reported unscaled

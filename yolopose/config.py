@@ -39,6 +39,10 @@ class LossConfig:
     n_model_points: int = 1500
     # DETR-style auxiliary losses on every decoder layer.
     aux_loss: bool = True
+    # Detection warm-up (0 = off, the paper): the keypoint, cross-ratio, rotation and translation
+    # terms are off for the first pose_warmup_iters iterations, then ramp linearly to their full
+    # weights over as many more; at full weight every term is the paper's.
+    pose_warmup_iters: int = 0
 
 
 @dataclass
@@ -133,8 +137,10 @@ PRESETS = {
     # This CPU (2 cores, bf16 AMX): a frozen ImageNet EfficientNet-Lite0 whose features are
     # computed once per image, C4 + C5 tokens through RT-DETR's hybrid encoder, a 3 + 3 layer
     # transformer without dropout (the dropout masks cost ~45 % of a CPU forward; RotEst keeps
-    # its 0.5) and focal classification (Deformable DETR's weights 2 / 2). Keypoints, RotEst,
-    # the translation head and the other Hungarian terms are the paper's.
+    # its 0.5), focal classification (Deformable DETR's weights 2 / 2) and a detection warm-up
+    # (pose terms off for 700 iterations, then ramped in over 700: with them on from the start
+    # the class term stayed at chance, measured). Keypoints, RotEst, the translation head and
+    # the other Hungarian terms are the paper's.
     "cpu": lambda: YOLOPoseConfig(
         backbone="efficientnet_lite0",
         freeze_backbone=True,
@@ -145,7 +151,7 @@ PRESETS = {
         dec_layers=3,
         dim_feedforward=1024,
         image_size=(240, 320),
-        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0),
+        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0, pose_warmup_iters=700),
     ),
 }
 

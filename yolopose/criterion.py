@@ -44,6 +44,7 @@ from yolopose.matcher import HungarianMatcher, Indices
 
 OUTPUT_KEYS = ("pred_logits", "pred_boxes", "pred_keypoints", "pred_translation", "pred_rotation")
 TARGET_KEYS = ("labels", "boxes", "keypoints", "translation", "rotation")
+POSE_TERMS = ("loss_keypoints", "loss_cross_ratio", "loss_rotation", "loss_translation")
 SLOSS_CHUNK = 512  # rows of the (P, P) SLoss distance matrix computed at once
 
 
@@ -56,6 +57,14 @@ def stack_model_points(points_by_id: Mapping[int, np.ndarray], num_classes: int 
     if len(sizes) != 1:
         raise ValueError(f"every class needs the same number of model points, got sizes {sorted(sizes)}")
     return torch.as_tensor(np.stack([points_by_id[i] for i in range(1, num_classes + 1)]), dtype=torch.float32)
+
+
+def pose_loss_scale(loss_config: LossConfig, iteration: int) -> float:
+    """Weight of the pose terms at 0-based ``iteration``: 0 for ``pose_warmup_iters``, then a linear ramp to 1."""
+    warmup = loss_config.pose_warmup_iters
+    if warmup <= 0:
+        return 1.0
+    return float(min(max((iteration - warmup) / warmup, 0.0), 1.0))
 
 
 def nearest_l1(query: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -182,8 +191,12 @@ class SetCriterion(torch.nn.Module):
             "loss_translation": cfg.pose * (outputs["pred_translation"][idx] - tgt["translation"]).abs().sum() / num_boxes,
         }
 
-    def forward(self, outputs: dict, targets: list[dict]) -> dict[str, torch.Tensor]:
-        """Weighted terms of the last layer (and of each aux layer, suffixed ``_i``) plus their sum ``loss``."""
+    def forward(self, outputs: dict, targets: list[dict], pose_scale: float = 1.0) -> dict[str, torch.Tensor]:
+        """Weighted terms of the last layer (and of each aux layer, suffixed ``_i``) plus their sum ``loss``.
+
+        ``pose_scale`` multiplies the pose terms (:data:`POSE_TERMS`) in ``loss`` (detection warm-up,
+        :func:`pose_loss_scale`); the returned terms themselves are unscaled.
+        """
         _check(outputs, targets)
         num_boxes = num_boxes_across_ranks(targets, outputs["pred_logits"].device)
         losses = self.layer_losses(outputs, targets, num_boxes)
@@ -191,7 +204,8 @@ class SetCriterion(torch.nn.Module):
             for i, aux in enumerate(outputs.get("aux_outputs", [])):
                 _check(aux, targets)
                 losses.update({f"{k}_{i}": v for k, v in self.layer_losses(aux, targets, num_boxes).items()})
-        losses["loss"] = torch.stack(list(losses.values())).sum()
+        losses["loss"] = torch.stack([v * pose_scale if k.rsplit("_", 1)[0] in POSE_TERMS or k in POSE_TERMS else v
+                                      for k, v in losses.items()]).sum()
         return losses
 
 

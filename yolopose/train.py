@@ -38,7 +38,7 @@ from tqdm import tqdm
 from yolopose.backbone import load_backbone_weights
 from yolopose.checkpoint import load as load_model_checkpoint
 from yolopose.config import YOLOPoseConfig
-from yolopose.criterion import SetCriterion
+from yolopose.criterion import SetCriterion, pose_loss_scale
 from yolopose.dataset import PoseDataset, collate, open_datasets
 from yolopose.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
 from yolopose.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
@@ -137,7 +137,6 @@ class TrainOptions:
                 "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
                 "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
-                "init_from": None if self.init_from is None else Path(self.init_from).name,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
 
 
@@ -238,12 +237,13 @@ class Trainer:
         self.start_iteration = state.iteration
 
     def _init_from(self, path: Path) -> None:
-        """Start from the weights of checkpoint ``path`` (its config must equal this run's)."""
+        """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ)."""
         ckpt = load_model_checkpoint(path)
-        if ckpt.config.to_dict() != self.options.config.to_dict():
-            theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
+        theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
+        theirs["loss"], ours["loss"] = theirs["loss"]["class_loss"], ours["loss"]["class_loss"]  # it sizes the class head
+        if theirs != ours:
             diff = {k: (theirs.get(k), v) for k, v in ours.items() if theirs.get(k) != v}
-            raise ValueError(f"--init-from {path}: its config differs from this run's: {diff}")
+            raise ValueError(f"--init-from {path}: its network config differs from this run's: {diff}")
         self.model.load_state_dict({k: v.float() for k, v in ckpt.model.state_dict().items()})
 
     def _run_key(self) -> dict:
@@ -296,7 +296,7 @@ class Trainer:
         with autocast(self.precision, dev):
             outputs = self.ddp(images)
         clock.lap("forward")
-        losses = self.criterion(_float_outputs(outputs), targets)
+        losses = self.criterion(_float_outputs(outputs), targets, pose_loss_scale(o.config.loss, iteration))
         clock.lap("criterion")
         if not torch.isfinite(losses["loss"]):
             bad = {k: float(v) for k, v in losses.items() if not torch.isfinite(v)}
