@@ -312,3 +312,16 @@ def test_yolopose_in_the_env_handles_a_miss_and_records_latency(ycb_root, tiny_c
         assert 0 < info["estimator_latency"] < 30
     finally:
         env.close()
+
+
+def test_yolopose_uses_the_checkpoints_calibrated_threshold(tiny_checkpoint, tmp_path):
+    from yolopose.cli import main as yolopose_main
+
+    calibrated = tmp_path / "calibrated"
+    assert yolopose_main(["convert", "--checkpoint", str(tiny_checkpoint), "--out", str(calibrated),
+                          "--score-threshold", "0.2"]) == 0
+    assert make_estimator("yolopose", checkpoint=calibrated).score_threshold == 0.2
+    assert make_estimator("yolopose", checkpoint=calibrated, score_threshold=0.7).score_threshold == 0.7
+    assert make_estimator("yolopose", checkpoint=tiny_checkpoint).score_threshold == 0.5  # no calibration stored
+    assert yolopose_main(["convert", "--checkpoint", str(tiny_checkpoint), "--out", str(calibrated),
+                          "--score-threshold", "1.5"]) == 2

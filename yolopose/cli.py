@@ -191,6 +191,9 @@ def _add_convert(sub) -> None:
     p.add_argument("--checkpoint", type=Path, required=True, help="checkpoint folder/prefix, or a run folder (latest)")
     p.add_argument("--out", type=Path, required=True, help="prefix written: <out>.safetensors + <out>.json")
     p.add_argument("--fp32", action="store_true", help="keep float32 weights")
+    p.add_argument("--score-threshold", type=float, default=None, metavar="P",
+                   help="calibrated detection threshold to store (metadata score_threshold; the ycb-grasp "
+                        "yolopose estimators use it by default)")
     p.set_defaults(func=_run_convert)
 
 
@@ -198,7 +201,10 @@ def _run_convert(args: argparse.Namespace) -> int:
     from yolopose.checkpoint import convert
     from yolopose.run_state import resolve_model_checkpoint
 
-    for path in convert(resolve_model_checkpoint(args.checkpoint), args.out, fp16=not args.fp32):
+    if args.score_threshold is not None and not 0.0 <= args.score_threshold < 1.0:
+        raise ValueError(f"--score-threshold must be in [0, 1), got {args.score_threshold}")
+    meta = {} if args.score_threshold is None else {"score_threshold": args.score_threshold}
+    for path in convert(resolve_model_checkpoint(args.checkpoint), args.out, fp16=not args.fp32, metadata=meta):
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 

@@ -33,7 +33,8 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
                    help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_small)")
     p.add_argument("--score-threshold", type=float, default=None, metavar="P",
-                   help="yolopose*: keep detections with class probability above P (default: 0.5)")
+                   help="yolopose*: keep detections with class probability above P (default: the checkpoint's "
+                        "calibrated threshold, else 0.5)")
     p.add_argument("--device", default=None, help="yolopose*: torch device, cpu or cuda (default: cpu)")
     p.add_argument("--no-support-plane", dest="support_plane", action="store_const", const=False, default=None,
                    help="yolopose*: do not refine estimates onto the table plane (the run is labelled <name>-noplane)")

@@ -32,6 +32,9 @@ REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "checkpoints" / "yolopose_small.safetensors"
 
 
+DEFAULT_SCORE_THRESHOLD = 0.5  # for checkpoints without a calibrated metadata["score_threshold"]
+
+
 def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
     """The checkpoint's ``.safetensors`` path (default :data:`DEFAULT_CHECKPOINT`); raises if either file is missing."""
     from yolopose.checkpoint import checkpoint_paths
@@ -55,7 +58,9 @@ class YOLOPoseEstimator(PoseEstimator):
 
     Args:
         checkpoint: checkpoint directory, prefix or file (default: the shipped checkpoint).
-        score_threshold: keep detections whose class probability exceeds this, in [0, 1).
+        score_threshold: keep detections whose class probability exceeds this, in [0, 1); None
+            (default) = the checkpoint's calibrated ``metadata["score_threshold"]`` (``yolopose convert
+            --score-threshold``), else 0.5.
         device: torch device of the network (``"cpu"``, ``"cuda"``).
         models_root: folder of the YCB models (bounding boxes for ``"epnp"``, vertices for the plane).
         support_plane: refine estimates onto the table plane (needs :meth:`bind` to an env, or
@@ -66,15 +71,18 @@ class YOLOPoseEstimator(PoseEstimator):
     pose = "rotest"  # "rotest" (network R and t) or "epnp" (EPnP on the predicted keypoints)
 
     def __init__(self, checkpoint: str | os.PathLike | None = None,
-                 score_threshold: float = 0.5, device: str = "cpu",
+                 score_threshold: float | None = None, device: str = "cpu",
                  models_root: str | os.PathLike | None = None, support_plane: bool = True,
                  max_plane_gap: float = DEFAULT_MAX_GAP) -> None:
-        if not 0.0 <= score_threshold < 1.0:
+        if score_threshold is not None and not 0.0 <= score_threshold < 1.0:
             raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
         from yolopose.checkpoint import load
 
         self.checkpoint = resolve_checkpoint(checkpoint)
-        self.model = load(self.checkpoint, device=device).model
+        ckpt = load(self.checkpoint, device=device)
+        self.model = ckpt.model
+        if score_threshold is None:
+            score_threshold = float(ckpt.metadata.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         self.score_threshold, self.models_root = float(score_threshold), models_root
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self._extents: dict[int, np.ndarray] = {}
