@@ -16,20 +16,19 @@ import json
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from yolopose.bop import BopDataset
+from yolopose.box_ops import box_iou
 from yolopose.checkpoint import load
 from yolopose.inference import predict
 from yolopose.run_state import resolve_model_checkpoint
 
 
-def box_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xyxy boxes (pixels)."""
-    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h
-    return float(w * h / union) if union > 0 else 0.0
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two xyxy pixel boxes (:func:`yolopose.box_ops.box_iou`)."""
+    return float(box_iou(torch.as_tensor(a[None], dtype=torch.float64), torch.as_tensor(b[None], dtype=torch.float64))[0][0, 0])
 
 
 def scored_detections(model, samples) -> tuple[list[tuple[float, bool]], int]:
@@ -43,7 +42,7 @@ def scored_detections(model, samples) -> tuple[list[tuple[float, bool]], int]:
         used = set()
         for d in dets:
             match = next((i for i, (oid, box) in enumerate(gts)
-                          if i not in used and oid == d.obj_id and box_iou(d.bbox, box) >= 0.5), None)
+                          if i not in used and oid == d.obj_id and iou(d.bbox, box) >= 0.5), None)
             if match is not None:
                 used.add(match)
             scored.append((d.score, match is not None))
