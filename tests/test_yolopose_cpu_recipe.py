@@ -292,3 +292,16 @@ def test_pose_warmup_turns_the_pose_terms_off_then_ramps_them_in():
     detection = sum(full[k] for k in ("loss_ce", "loss_bbox", "loss_giou"))
     torch.testing.assert_close(off["loss"], detection)
     assert full["loss"] > off["loss"] and off["loss_keypoints"] == full["loss_keypoints"] > 0  # terms are reported unscaled
+
+
+@pytest.mark.parametrize("pose_grad", [True, False])
+def test_pose_terms_reach_the_decoder_only_when_asked(pose_grad):
+    cfg = get_config("small")
+    cfg.image_size, cfg.loss.pose_grad_to_decoder = (64, 96), pose_grad
+    torch.manual_seed(0)
+    model = YOLOPose(cfg).train()
+    out = model(torch.randn(1, 3, 64, 96))
+    (out["pred_keypoints"].sum() + out["pred_translation"].sum()).backward()
+    decoder = model.transformer.decoder[-1].ffn.linear2.weight.grad
+    assert (decoder is not None and decoder.abs().sum() > 0) == pose_grad
+    assert model.heads.keypoint_head.layers[0].weight.grad.abs().sum() > 0  # the pose heads always learn

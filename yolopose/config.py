@@ -43,6 +43,10 @@ class LossConfig:
     # terms are off for the first pose_warmup_iters iterations, then ramp linearly to their full
     # weights over as many more; at full weight every term is the paper's.
     pose_warmup_iters: int = 0
+    # False: the keypoint and translation heads read the decoder output detached, so the pose
+    # terms train those heads and RotEst only, and the decoder learns from the detection terms
+    # (True = the paper: end to end).
+    pose_grad_to_decoder: bool = True
 
 
 @dataclass

@@ -57,13 +57,16 @@ class PredictionHeads(nn.Module):
         self.translation_head = MLP(d_model, hidden, 3, num_layers)
         self.keypoint_head = MLP(d_model, hidden, 2 * num_keypoints, num_layers)
 
-    def forward(self, hs: torch.Tensor) -> dict[str, torch.Tensor]:
-        t = self.translation_head(hs)  # (..., 3)
+    def forward(self, hs: torch.Tensor, pose_grad: bool = True) -> dict[str, torch.Tensor]:
+        """``pose_grad=False``: the keypoint and translation heads read ``hs`` detached, so their
+        losses train those heads (and RotEst) but not the decoder below them."""
+        pose_in = hs if pose_grad else hs.detach()
+        t = self.translation_head(pose_in)  # (..., 3)
         return {
             "pred_logits": self.class_head(hs),  # (..., C + 1) softmax or (..., C) focal
             "pred_boxes": self.bbox_head(hs).sigmoid(),  # (..., 4) cx, cy, w, h in [0, 1]
             "pred_translation": torch.cat([0.5 + t[..., :2], F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
-            "pred_keypoints": 0.5 + self.keypoint_head(hs).unflatten(-1, (self.num_keypoints, 2)),  # (..., K, 2)
+            "pred_keypoints": 0.5 + self.keypoint_head(pose_in).unflatten(-1, (self.num_keypoints, 2)),  # (..., K, 2)
         }
 
 

@@ -116,7 +116,7 @@ class YOLOPose(nn.Module):
             pos, key_padding_mask = self._positions(src, mask)
             hs = self.transformer(src.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
         with torch.autocast(hs.device.type, enabled=False):  # heads in full precision under bf16 autocast
-            per_layer = self.heads(hs.to(self.query_embed.weight.dtype))
+            per_layer = self.heads(hs.to(self.query_embed.weight.dtype), pose_grad=self.config.loss.pose_grad_to_decoder)
         per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3), hidden layers autocast
         out: dict = {k: v[-1] for k, v in per_layer.items()}
         if self.config.loss.aux_loss:
