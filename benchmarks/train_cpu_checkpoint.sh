@@ -9,13 +9,13 @@
 #                                                            # continue from the committed weights (new schedule)
 #
 # Environment overrides: IMAGES_A (12000, seed 0), IMAGES_B (16000, seed 1), TEST_IMAGES (300 per held-out split),
-# SHARDS (2 render processes), ITERS (3000), BATCH (32), DEVICE (cpu), INIT_FROM (none).
+# SHARDS (2 render processes), ITERS (phase 3: 1300), BATCH (32), DEVICE (cpu), INIT_FROM (phase 1's start; none).
 # Every step resumes: rerun the same command after an interruption. Needs the YCB models
 # ($YCB_GRASP_MODELS or `ycb-grasp download-assets`) and `pip install -e ".[weights]"`.
 set -euo pipefail
 OUT=${1:?usage: benchmarks/train_cpu_checkpoint.sh OUT_DIR}
 IMAGES_A=${IMAGES_A:-12000} IMAGES_B=${IMAGES_B:-16000} TEST_IMAGES=${TEST_IMAGES:-300} SHARDS=${SHARDS:-2}
-ITERS=${ITERS:-3000} BATCH=${BATCH:-32} DEVICE=${DEVICE:-cpu}
+ITERS=${ITERS:-1300} BATCH=${BATCH:-32} DEVICE=${DEVICE:-cpu}
 export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 
 render_train() {  # root images seed
@@ -39,13 +39,23 @@ echo "== ImageNet EfficientNet-Lite0 weights"
 weights="$OUT/efficientnet_lite0_imagenet.safetensors"
 [[ -f "$weights" ]] || yolopose convert-backbone --arch efficientnet_lite0 --out "$weights"
 
-echo "== train YOLOPose (cpu preset)"
-extra=()
-if [[ -f "$OUT/run/checkpoints/latest.txt" ]]; then extra=(--resume)
-elif [[ -n "${INIT_FROM:-}" ]]; then extra=(--init-from "$INIT_FROM"); fi
-yolopose train --data "$OUT/data/ycbsim/train_synt" "$OUT/data/ycbsim_b/train_synt" --config cpu --out "$OUT/run" \
-  --iters "$ITERS" --batch "$BATCH" --no-augment --cache-features --backbone-weights "$weights" \
-  --ckpt-every 125 --keep-checkpoints 30 --log-every 25 --workers 1 --device "$DEVICE" --no-progress "${extra[@]}"
+train() {  # run-folder iterations init-from overrides... (resumes a run folder that has checkpoints)
+  local run=$1 iters=$2 init=$3; shift 3
+  local extra=()
+  if [[ -f "$OUT/$run/checkpoints/latest.txt" ]]; then extra=(--resume)
+  elif [[ -n "$init" ]]; then extra=(--init-from "$init"); fi
+  yolopose train --data "$OUT/data/ycbsim/train_synt" "$OUT/data/ycbsim_b/train_synt" --config cpu --set "$@" \
+    --out "$OUT/$run" --iters "$iters" --batch "$BATCH" --no-augment --cache-features --backbone-weights "$weights" \
+    --ckpt-every 100 --keep-checkpoints 30 --log-every 25 --workers 1 --device "$DEVICE" --no-progress "${extra[@]}"
+}
+echo "== train YOLOPose (cpu preset), in the three phases of the shipped checkpoint"
+# 1: detection terms only, 200 iterations; 2: from 1, pose terms off for 500 iterations (its first 500 of 2100);
+# 3: from 2, every term at the paper's weight, the pose terms training the pose heads and RotEst only
+train phase1 200 "${INIT_FROM:-}" loss.keypoint_l1=0 loss.cross_ratio=0 loss.pose=0 loss.pose_grad_to_decoder=true \
+  loss.pose_warmup_iters=0 --lr-drop 1.0
+train phase2 2100 "$OUT/phase1/checkpoints/iter_0000200" loss.pose_warmup_iters=500 loss.pose_grad_to_decoder=true \
+  --stop-at 500
+train run "$ITERS" "$OUT/phase2/checkpoints/iter_0000500" loss.pose_warmup_iters=0 loss.pose_grad_to_decoder=false
 
 echo "== evaluate on the held-out sets and convert for release"
 for split in test test_randomized; do

@@ -141,10 +141,12 @@ PRESETS = {
     # This CPU (2 cores, bf16 AMX): a frozen ImageNet EfficientNet-Lite0 whose features are
     # computed once per image, C4 + C5 tokens through RT-DETR's hybrid encoder, a 3 + 3 layer
     # transformer without dropout (the dropout masks cost ~45 % of a CPU forward; RotEst keeps
-    # its 0.5), focal classification (Deformable DETR's weights 2 / 2) and a detection warm-up
-    # (pose terms off for 700 iterations, then ramped in over 700: with them on from the start
-    # the class term stayed at chance, measured). Keypoints, RotEst, the translation head and
-    # the other Hungarian terms are the paper's.
+    # its 0.5), focal classification (Deformable DETR's weights 2 / 2), a detection warm-up
+    # (pose terms off for 700 iterations, then ramped in over 700) and pose terms that train the
+    # pose heads and RotEst but not the decoder: with them on the decoder from the start the class
+    # term stayed at chance, and ramping them in undid the class term's progress (measured;
+    # docs/yolopose.md). Keypoints, RotEst, the translation head and the Hungarian terms and
+    # weights are the paper's.
     "cpu": lambda: YOLOPoseConfig(
         backbone="efficientnet_lite0",
         freeze_backbone=True,
@@ -155,7 +157,7 @@ PRESETS = {
         dec_layers=3,
         dim_feedforward=1024,
         image_size=(240, 320),
-        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0, pose_warmup_iters=700),
+        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0, pose_warmup_iters=700, pose_grad_to_decoder=False),
     ),
 }
 
