@@ -283,7 +283,7 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 def test_yolopose_needs_an_existing_checkpoint_and_says_how_to_get_one(tmp_path):
-    with pytest.raises(FileNotFoundError, match="yolopose_small.*yolopose train"):
+    with pytest.raises(FileNotFoundError, match="yolopose_cpu.*train_cpu_checkpoint.sh"):
         make_estimator("yolopose", checkpoint=tmp_path / "missing")
 
 

@@ -31,7 +31,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator-arg", dest="estimator_args", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument of the estimator (VALUE parsed as JSON, else kept as a string); repeatable")
     p.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
-                   help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_small)")
+                   help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_cpu)")
     p.add_argument("--score-threshold", type=float, default=None, metavar="P",
                    help="yolopose*: keep detections with class probability above P (default: the checkpoint's "
                         "calibrated threshold, else 0.5)")

@@ -29,7 +29,7 @@ from ycb_grasp.objects import load_model
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 #: The shipped checkpoint (``.safetensors`` + ``.json``); the lead trains and commits it.
-DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "checkpoints" / "yolopose_small.safetensors"
+DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "checkpoints" / "yolopose_cpu.safetensors"
 
 
 DEFAULT_SCORE_THRESHOLD = 0.5  # for checkpoints without a calibrated metadata["score_threshold"]
@@ -45,8 +45,8 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
         raise FileNotFoundError(
             f"YOLOPose checkpoint not found: {', '.join(missing)} missing. The repository ships "
             f"{DEFAULT_CHECKPOINT.relative_to(REPO_ROOT)} (+ .json; fetch it with `git lfs pull` if it is a "
-            "pointer, or pull the latest main); or train one with `ycb-grasp render-dataset --out data/train "
-            "--images N` then `yolopose train --data data/train --config small --out runs/small` and pass "
+            "pointer, or pull the latest main); or train one with `benchmarks/train_cpu_checkpoint.sh OUT` "
+            "(renders the data, then `yolopose train --config cpu ...`; see docs/training.md) and pass "
             "its checkpoint with --checkpoint / checkpoint=PATH")
     return weights
 
