@@ -94,7 +94,7 @@ def _oracle(samples, objects, drop: tuple[int, int, int] | None = None):
     """A stand-in for predict() returning every ground-truth object as a perfect detection."""
     by_image = {s.load_image().tobytes(): s for s in samples}
 
-    def fake_predict(model, images, Ks, score_threshold):
+    def fake_predict(model, images, Ks, score_threshold, precision="auto"):
         out = []
         for image, K in zip(images, Ks):
             s = by_image[image.tobytes()]

@@ -104,15 +104,12 @@ class YOLOPose(nn.Module):
         if self.input_proj_c4 is not None and self.config.hybrid_encoder:
             # RT-DETR's efficient hybrid encoder: attention within the stride-32 tokens only,
             # then the stride-16 tokens join them for the decoder
-            memory32 = self._encode(src, mask)  # (B, d, h32, w32)
-            c4 = self.input_proj_c4(features[0])  # (B, d, h16, w16)
-            memory = c4 + F.interpolate(memory32, size=c4.shape[-2:], mode="nearest")
+            memory = self._join_c4(features[0], self._encode(src, mask))  # (B, d, h16, w16)
             pos, key_padding_mask = self._positions(memory, mask)
             hs = self.transformer.decode(memory.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)
         else:
             if self.input_proj_c4 is not None:
-                c4 = self.input_proj_c4(features[0])  # (B, d, h16, w16)
-                src = c4 + F.interpolate(src, size=c4.shape[-2:], mode="nearest")
+                src = self._join_c4(features[0], src)  # (B, d, h16, w16)
             pos, key_padding_mask = self._positions(src, mask)
             hs = self.transformer(src.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
         with torch.autocast(hs.device.type, enabled=False):  # heads in full precision under bf16 autocast
@@ -122,6 +119,11 @@ class YOLOPose(nn.Module):
         if self.config.loss.aux_loss:
             out["aux_outputs"] = [{k: v[i] for k, v in per_layer.items()} for i in range(hs.shape[0] - 1)]
         return out
+
+    def _join_c4(self, c4: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:
+        """proj(C4) + the (B, d, h32, w32) map upsampled 2x (nearest) -> (B, d, h16, w16)."""
+        c4 = self.input_proj_c4(c4)
+        return c4 + F.interpolate(coarse, size=c4.shape[-2:], mode="nearest")
 
     def _positions(self, src: torch.Tensor, mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Sine positions (B, hw, d) of the (B, d, h, w) map ``src`` and its (B, hw) padding mask (or None)."""
