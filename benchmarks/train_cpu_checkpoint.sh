@@ -6,10 +6,11 @@
 #   benchmarks/train_cpu_checkpoint.sh OUT                   # the settings of assets/checkpoints/yolopose_cpu.md
 #   DEVICE=cuda ITERS=20000 benchmarks/train_cpu_checkpoint.sh OUT   # the same recipe on a GPU
 #   INIT_FROM=assets/checkpoints/yolopose_cpu.safetensors benchmarks/train_cpu_checkpoint.sh OUT
-#                                                            # continue from the committed weights (new schedule)
+#                                                            # continue from the committed weights: phase 3 only
+#                                                            # (a new schedule of ITERS iterations)
 #
 # Environment overrides: IMAGES_A (12000, seed 0), IMAGES_B (16000, seed 1), TEST_IMAGES (300 per held-out split),
-# SHARDS (2 render processes), ITERS (phase 3: 1300), BATCH (32), DEVICE (cpu), INIT_FROM (phase 1's start; none).
+# SHARDS (2 render processes), ITERS (phase 3: 1300), BATCH (32), DEVICE (cpu), INIT_FROM (none: all three phases).
 # Every step resumes: rerun the same command after an interruption. Needs the YCB models
 # ($YCB_GRASP_MODELS or `ycb-grasp download-assets`) and `pip install -e ".[weights]"`.
 set -euo pipefail
@@ -51,11 +52,14 @@ train() {  # run-folder iterations init-from overrides... (resumes a run folder 
 echo "== train YOLOPose (cpu preset), in the three phases of the shipped checkpoint"
 # 1: detection terms only, 200 iterations; 2: from 1, pose terms off for 500 iterations (its first 500 of 2100);
 # 3: from 2, every term at the paper's weight, the pose terms training the pose heads and RotEst only
-train phase1 200 "${INIT_FROM:-}" loss.keypoint_l1=0 loss.cross_ratio=0 loss.pose=0 loss.pose_grad_to_decoder=true \
-  loss.pose_warmup_iters=0 --lr-drop 1.0
-train phase2 2100 "$OUT/phase1/checkpoints/iter_0000200" loss.pose_warmup_iters=500 loss.pose_grad_to_decoder=true \
-  --stop-at 500
-train run "$ITERS" "$OUT/phase2/checkpoints/iter_0000500" loss.pose_warmup_iters=0 loss.pose_grad_to_decoder=false
+# (INIT_FROM set: phase 3 only, from those weights)
+if [[ -z "${INIT_FROM:-}" ]]; then
+  train phase1 200 "" loss.keypoint_l1=0 loss.cross_ratio=0 loss.pose=0 loss.pose_grad_to_decoder=true \
+    loss.pose_warmup_iters=0 --lr-drop 1.0
+  train phase2 2100 "$OUT/phase1/checkpoints/iter_0000200" loss.pose_warmup_iters=500 loss.pose_grad_to_decoder=true \
+    --stop-at 500
+fi
+train run "$ITERS" "${INIT_FROM:-$OUT/phase2/checkpoints/iter_0000500}" loss.pose_warmup_iters=0 loss.pose_grad_to_decoder=false
 
 echo "== evaluate on the held-out sets and convert for release"
 for split in test test_randomized; do
