@@ -305,3 +305,17 @@ def test_pose_terms_reach_the_decoder_only_when_asked(pose_grad):
     decoder = model.transformer.decoder[-1].ffn.linear2.weight.grad
     assert (decoder is not None and decoder.abs().sum() > 0) == pose_grad
     assert model.heads.keypoint_head.layers[0].weight.grad.abs().sum() > 0  # the pose heads always learn
+
+
+def test_cpu_preset_exports_to_onnx(cpu_model, tmp_path):
+    """EfficientNet-Lite's SAME padding, folded frozen BN and the hybrid encoder trace and run in onnxruntime."""
+    from yolopose.export import OnnxYOLOPose, export_onnx
+    from yolopose.model import OUTPUT_KEYS
+
+    path = export_onnx(cpu_model, tmp_path / "cpu.onnx", image_hw=(240, 320))
+    x = torch.randn(1, 3, 240, 320, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        ref = cpu_model(x)
+    got = OnnxYOLOPose(path, num_threads=2)(x.numpy())
+    for k in OUTPUT_KEYS:
+        np.testing.assert_allclose(got[k], ref[k].numpy(), atol=2e-4, rtol=0, err_msg=k)
