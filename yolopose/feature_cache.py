@@ -22,14 +22,13 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from yolopose.dataset import PoseDataset
+from yolopose.paths import user_cache
 from yolopose.precision import autocast
 
 
 def default_cache_dir() -> Path:
     """``<user cache>/yolopose/features``."""
-    from platformdirs import user_cache_dir
-
-    return Path(user_cache_dir("yolopose")) / "features"
+    return user_cache() / "features"
 
 
 def split_ranges(dataset: PoseDataset) -> list[tuple[Path, int, int]]:

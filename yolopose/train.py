@@ -253,9 +253,9 @@ class Trainer:
     def loader(self) -> DataLoader:
         o = self.options
         sampler = DrawSampler(len(self.dataset), o.batch, o.seed, self.start_iteration, self.world.rank, self.world.size)
-        if o.cache_features:  # in-memory maps: workers would only copy them between processes
-            return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0, collate_fn=collate_features)
-        return DataLoader(self.dataset, batch_size=o.batch, sampler=sampler, num_workers=o.workers, collate_fn=collate,
+        # cached maps live in memory: workers would only copy them between processes
+        return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0 if o.cache_features else o.workers,
+                          collate_fn=collate_features if o.cache_features else collate,
                           pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed))
 
     def _save(self, iteration: int) -> Path | None:
