@@ -35,7 +35,8 @@ import numpy as np
 from gymnasium import spaces
 
 import ycb_grasp
-from ycb_grasp.env import GRASP_HEIGHT, MAX_SLOTS
+from ycb_grasp.env import MAX_SLOTS
+from ycb_grasp.grasp_primitive import GraspCommand
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
 
@@ -90,9 +91,9 @@ class TargetGraspWrapper(gym.Wrapper):
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        h_lo, h_hi = GRASP_HEIGHT
-        x, y = self._centre + OFFSET * a[:2]
-        grasp = self.env.unwrapped.grasp_action(x, y, a[2] * np.pi / 2, h_lo + (a[3] + 1) / 2 * (h_hi - h_lo))
+        x, y = self._centre + OFFSET * a[:2]  # the grasp centred on the target, its yaw and height as the env's
+        command = GraspCommand.from_action(a)
+        grasp = GraspCommand(float(x), float(y), command.yaw, command.height).to_action()
         obs, reward, terminated, truncated, info = self.env.step(grasp)
         return self._features(obs), reward, terminated, truncated, info
 

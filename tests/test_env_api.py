@@ -118,6 +118,30 @@ def test_async_vector_env_and_pickle(ycb_root):
         venv.close()
 
 
+@pytest.mark.parametrize("kwargs", [dict(obs_mode="state", control_mode="grasp"),
+                                    dict(obs_mode="pose", control_mode="ee_delta")], ids=["state-grasp", "pose-ee_delta"])
+def test_flat_slots_pass_sb3s_checker_without_a_warning(ycb_root, kwargs):
+    from gymnasium.wrappers import DtypeObservation, FlattenObservation
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(ycb_grasp.ENV_ID, objects=EASY, num_objects=(1, 2), flat_slots=True, **kwargs)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # any warning fails the test
+            sb3_check_env(env.unwrapped, warn=True)
+        obs, _ = env.reset(seed=3)
+        assert obs["obj_rot"].shape == (45,) and obs["obj_pos"].shape == (15,)
+        slots = gym.make(ycb_grasp.ENV_ID, objects=EASY, num_objects=(1, 2), **kwargs)
+        ref, _ = slots.reset(seed=3)
+        np.testing.assert_array_equal(obs["obj_pos"], ref["obj_pos"].reshape(-1))
+        slots.close()
+        flat = DtypeObservation(FlattenObservation(env), np.float32)  # the documented flat float32 vector
+        vector, _ = flat.reset(seed=3)
+        assert vector.dtype == np.float32 and vector.ndim == 1 and flat.observation_space.contains(vector)
+    finally:
+        env.close()
+
+
 def test_default_env_passes_checkers(ycb_root):
     """The Done criterion: gym.make("YCBGrasp-v0") with every default (21 objects, 640x480)."""
     from stable_baselines3.common.env_checker import check_env as sb3_check_env

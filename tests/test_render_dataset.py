@@ -62,14 +62,17 @@ def test_round_trip_poses_boxes_masks(rich):
             cam_pts = model.vertices @ obj.R.T + obj.t  # (V, 3) metres
             uv = cam_pts[:, :2] / cam_pts[:, 2:] * [sample.K[0, 0], sample.K[1, 1]] + sample.K[:2, 2]
             x, y, w, h = obj.bbox_obj
-            # bbox_obj (truncated part included) lies within the projection's extent ...
-            assert uv[:, 0].min() - 1 <= x and x + w - 1 <= uv[:, 0].max() + 1
-            assert uv[:, 1].min() - 1 <= y and y + h - 1 <= uv[:, 1].max() + 1
+            if obj.px_count_visib == 0:  # the toolkit's convention for an object nothing of which is seen
+                assert list(obj.bbox_obj) == list(obj.bbox_visib) == [-1, -1, -1, -1]
+                continue
+            # bbox_obj (truncated part included; w = max x - min x, as the toolkit) lies within the projection ...
+            assert uv[:, 0].min() - 1 <= x and x + w <= uv[:, 0].max() + 1
+            assert uv[:, 1].min() - 1 <= y and y + h <= uv[:, 1].max() + 1
             # ... and projected surface points land inside it (thin tips may miss pixel centres)
             pts = model.sample_points(400, seed=k) @ obj.R.T + obj.t
             pts_uv = pts[:, :2] / pts[:, 2:] * [sample.K[0, 0], sample.K[1, 1]] + sample.K[:2, 2]
-            in_box = ((pts_uv[:, 0] >= x - 1) & (pts_uv[:, 0] <= x + w) & (pts_uv[:, 1] >= y - 1)
-                      & (pts_uv[:, 1] <= y + h))
+            in_box = ((pts_uv[:, 0] >= x - 1) & (pts_uv[:, 0] <= x + w + 1) & (pts_uv[:, 1] >= y - 1)
+                      & (pts_uv[:, 1] <= y + h + 1))
             assert in_box.mean() >= 0.99
             visib = sample.load_mask_visib(k)
             full_path = obj.mask_visib_path.parent.parent / "mask" / obj.mask_visib_path.name
@@ -77,7 +80,7 @@ def test_round_trip_poses_boxes_masks(rich):
             assert visib.sum() == obj.px_count_visib
             assert not (visib & ~full).any(), "visible pixels outside the object's silhouette"
             ys, xs = np.nonzero(full)
-            assert xs.min() >= x and xs.max() < x + w and ys.min() >= y and ys.max() < y + h
+            assert xs.min() >= x and xs.max() <= x + w and ys.min() >= y and ys.max() <= y + h
             assert 0.0 <= obj.visib_fract <= 1.0
             # the pose explains the rendered silhouette: projected surface points fall on it
             px = np.round(pts_uv).astype(int)
@@ -233,12 +236,14 @@ def test_off_image_part_of_a_truncated_silhouette():
     visible[:, 25:] = False
     entry = gt_info_entry(full, visible, (ys, xs))
     assert entry["px_count_all"] == full.sum() + len(xs) and entry["px_count_valid"] == full.sum()
-    assert entry["bbox_obj"][0] == xs.min() and entry["bbox_obj"][2] == 50 - xs.min()
-    assert entry["bbox_visib"] == [0, 40, 25, 20] and entry["px_count_visib"] == 500
+    assert entry["bbox_obj"][0] == xs.min() and entry["bbox_obj"][2] == 49 - xs.min()  # w = max x - min x
+    assert entry["bbox_visib"] == [0, 40, 24, 19] and entry["px_count_visib"] == 500
     assert entry["visib_fract"] == pytest.approx(500 / entry["px_count_all"])
     empty = gt_info_entry(np.zeros((4, 4), bool), np.zeros((4, 4), bool), off_image_silhouette(
         project_vertices(corners + [0.8, 0, 0], K), faces, (200, 200)))
     assert empty["bbox_visib"] == [-1, -1, -1, -1] and empty["visib_fract"] == 0.0
+    hidden = gt_info_entry(full, np.zeros_like(full), (ys, xs))  # fully occluded: the toolkit writes -1s
+    assert hidden["bbox_obj"] == hidden["bbox_visib"] == [-1, -1, -1, -1] and hidden["px_count_all"] > 0
     with pytest.raises(ValueError, match="in front of the camera"):
         project_vertices(corners - [0, 0, 0.99], K)
 

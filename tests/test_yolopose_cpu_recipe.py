@@ -266,6 +266,27 @@ def test_init_from_starts_a_new_run_from_committed_weights(tiny, tmp_path, capsy
     assert "config differs" in capsys.readouterr().err
 
 
+def test_backbone_weights_override_the_init_checkpoints_backbone(tiny, tmp_path):
+    """--init-from X --backbone-weights Y: the backbone is Y's, everything else X's."""
+    from safetensors.torch import save_file
+
+    from yolopose.checkpoint import load as load_model_checkpoint
+
+    assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
+    release = tmp_path / "release"
+    assert main(["convert", "--checkpoint", str(tmp_path / "first"), "--out", str(release), "--fp32"]) == 0
+    backbone = load_model_checkpoint(release).model.backbone
+    shifted = {k: v + 0.5 if v.is_floating_point() else v for k, v in backbone.state_dict().items()}
+    save_file(shifted, str(tmp_path / "backbone.safetensors"))
+    second = tmp_path / "second"  # lr 0: the saved weights are the ones the run started from
+    assert main(_args(tiny, second, 1, "--precision", "fp32", "--lr", "0", "--init-from", str(release),
+                      "--backbone-weights", str(tmp_path / "backbone.safetensors"))) == 0
+    started = load_model_checkpoint(latest_checkpoint(second)).model
+    ours = started.backbone.state_dict()
+    assert all(torch.equal(ours[k], v) for k, v in shifted.items())
+    torch.testing.assert_close(started.query_embed.weight, load_model_checkpoint(release).model.query_embed.weight)
+
+
 def test_sloss_nearest_points_match_the_dense_search():
     """The CPU k-d tree finds the same L1-nearest points as the dense cdist of the previous implementation."""
     from yolopose.criterion import nearest_l1
@@ -305,6 +326,33 @@ def test_pose_terms_reach_the_decoder_only_when_asked(pose_grad):
     decoder = model.transformer.decoder[-1].ffn.linear2.weight.grad
     assert (decoder is not None and decoder.abs().sum() > 0) == pose_grad
     assert model.heads.keypoint_head.layers[0].weight.grad.abs().sum() > 0  # the pose heads always learn
+
+
+def test_a_pose_gradient_fraction_scales_what_reaches_the_decoder():
+    """pose_grad_to_decoder=0.25: same outputs as 1.0, the decoder's pose gradient a quarter of it."""
+    cfg = get_config("small")
+    cfg.image_size = (64, 96)
+    torch.manual_seed(0)
+    model = YOLOPose(cfg).train()
+    x = torch.randn(1, 3, 64, 96)
+    grads, outs = [], []
+    for fraction in (1.0, 0.25):
+        model.zero_grad()
+        model.config.loss.pose_grad_to_decoder = fraction
+        torch.manual_seed(1)  # same RotEst dropout masks
+        out = model(x)
+        (out["pred_keypoints"].sum() + out["pred_translation"].sum()).backward()
+        grads.append(model.transformer.decoder[-1].ffn.linear2.weight.grad.clone())
+        outs.append(out["pred_keypoints"].detach())
+    torch.testing.assert_close(outs[1], outs[0])
+    torch.testing.assert_close(grads[1], 0.25 * grads[0], rtol=1e-4, atol=1e-7)
+
+
+def test_pose_gradient_fraction_outside_0_1_is_refused():
+    cfg = get_config("cpu")
+    cfg.loss.pose_grad_to_decoder = 1.5
+    with pytest.raises(ValueError, match="pose_grad_to_decoder must lie in"):
+        cfg.validate()
 
 
 def test_cpu_preset_exports_to_onnx(cpu_model, tmp_path):

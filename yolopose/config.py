@@ -43,10 +43,11 @@ class LossConfig:
     # terms are off for the first pose_warmup_iters iterations, then ramp linearly to their full
     # weights over as many more; at full weight every term is the paper's.
     pose_warmup_iters: int = 0
-    # False: the keypoint and translation heads read the decoder output detached, so the pose
-    # terms train those heads and RotEst only, and the decoder learns from the detection terms
-    # (True = the paper: end to end).
-    pose_grad_to_decoder: bool = True
+    # The fraction of the pose terms' gradient that reaches the decoder through the keypoint and
+    # translation heads: 1 (or true) = the paper, end to end; 0 (or false) = those heads read the
+    # decoder output detached, so the pose terms train them and RotEst only and the decoder
+    # learns from the detection terms; in between, the decoder sees that share of it.
+    pose_grad_to_decoder: float = 1.0
 
 
 @dataclass
@@ -112,6 +113,9 @@ class YOLOPoseConfig:
             raise ValueError(f"loss.class_loss must be one of {CLASS_LOSSES}, got {self.loss.class_loss!r}")
         if self.hybrid_encoder and self.feature_strides != (16, 32):
             raise ValueError("hybrid_encoder=true needs feature_strides=[16, 32] (it joins the stride-16 map)")
+        if not 0.0 <= float(self.loss.pose_grad_to_decoder) <= 1.0:
+            raise ValueError(f"loss.pose_grad_to_decoder must lie in [0, 1] (a gradient fraction), "
+                             f"got {self.loss.pose_grad_to_decoder!r}")
         if self.freeze_backbone and self.backbone_norm != "frozen":
             raise ValueError("freeze_backbone=true needs backbone_norm=frozen (fixed BatchNorm statistics)")
 
@@ -157,7 +161,7 @@ PRESETS = {
         dec_layers=3,
         dim_feedforward=1024,
         image_size=(240, 320),
-        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0, pose_warmup_iters=700, pose_grad_to_decoder=False),
+        loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0, pose_warmup_iters=700, pose_grad_to_decoder=0.0),
     ),
 }
 

@@ -57,10 +57,11 @@ class PredictionHeads(nn.Module):
         self.translation_head = MLP(d_model, hidden, 3, num_layers)
         self.keypoint_head = MLP(d_model, hidden, 2 * num_keypoints, num_layers)
 
-    def forward(self, hs: torch.Tensor, pose_grad: bool = True) -> dict[str, torch.Tensor]:
-        """``pose_grad=False``: the keypoint and translation heads read ``hs`` detached, so their
-        losses train those heads (and RotEst) but not the decoder below them."""
-        pose_in = hs if pose_grad else hs.detach()
+    def forward(self, hs: torch.Tensor, pose_grad: float = 1.0) -> dict[str, torch.Tensor]:
+        """``pose_grad`` scales the gradient that the keypoint and translation heads pass down to
+        ``hs``: 1 = end to end, 0 = detached (their losses train those heads and RotEst only), in
+        between the decoder sees that fraction of it. The forward values never change."""
+        pose_in = scale_gradient(hs, float(pose_grad))
         t = self.translation_head(pose_in)  # (..., 3)
         return {
             "pred_logits": self.class_head(hs),  # (..., C + 1) softmax or (..., C) focal
@@ -68,6 +69,15 @@ class PredictionHeads(nn.Module):
             "pred_translation": torch.cat([0.5 + t[..., :2], F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
             "pred_keypoints": 0.5 + self.keypoint_head(pose_in).unflatten(-1, (self.num_keypoints, 2)),  # (..., K, 2)
         }
+
+
+def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """``x`` unchanged in the forward pass; its gradient multiplied by ``scale`` in the backward."""
+    if scale == 1.0:
+        return x
+    if scale == 0.0:
+        return x.detach()
+    return x.detach().lerp(x, scale)  # detached + scale * (x - detached): value x, gradient scale
 
 
 def class_probabilities(logits: torch.Tensor, class_loss: str) -> torch.Tensor:

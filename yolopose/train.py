@@ -72,7 +72,10 @@ class TrainOptions:
         cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.feature_cache`).
         feature_cache_dir: where those maps are stored (None: ``<user cache>/yolopose/features``).
         init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
-            e.g. from the committed release file on a machine that lost the run folder).
+            e.g. from the committed release file on a machine that lost the run folder). With
+            ``backbone_weights`` too, the backbone comes from that file (e.g. the exact fp32
+            ImageNet weights of a frozen backbone instead of a release file's fp16-rounded copy,
+            so the feature cache computed for them is reused).
     """
 
     data: list[Path]
@@ -190,10 +193,10 @@ class Trainer:
         self.dataset: PoseDataset = open_datasets(options.data, options.config, augment=options.augment)
         torch.manual_seed(options.seed)  # identical initial weights on every rank
         self.model = YOLOPose(options.config, self.dataset.class_names).to(world.device)
-        if options.backbone_weights is not None:
-            load_backbone_weights(self.model.backbone, options.backbone_weights)
         if options.init_from is not None:
             self._init_from(options.init_from)
+        if options.backbone_weights is not None:  # after init_from: the explicit file wins for the backbone
+            load_backbone_weights(self.model.backbone, options.backbone_weights)
         objects = self.dataset.objects
         self.criterion = SetCriterion.from_config(options.config, objects.stacked_points(options.config.num_classes),
                                                   objects.symmetric_mask(options.config.num_classes)).to(world.device)

@@ -9,8 +9,10 @@ For one object instance in one image:
 * ``px_count_visib``: pixels where the object is seen in the image;
 * ``visib_fract`` = px_count_visib / px_count_all (0 when the silhouette is empty);
 * ``bbox_obj``: ``[x, y, w, h]`` of the whole silhouette (x, y may be negative and x + w may
-  exceed the width when the object is truncated), ``bbox_visib``: of the visible pixels;
-  ``[-1, -1, -1, -1]`` when the set is empty. Pixels: (column, row), row 0 at the top.
+  exceed the width when the object is truncated), ``bbox_visib``: of the visible pixels; as the
+  toolkit's ``misc.calc_2d_bbox``, ``w = max x - min x`` and ``h = max y - min y`` (a one-pixel
+  set has w = h = 0), and both are ``[-1, -1, -1, -1]`` when no pixel of the object is visible
+  (the toolkit's ``calc_gt_info.py``). Pixels: (column, row), row 0 at the top.
 
 The in-image silhouette comes from a rendered mask (exact, same rasteriser as the image).
 The truncated part is rasterised here from the mesh (:func:`off_image_silhouette`), with
@@ -27,11 +29,12 @@ MIN_DEPTH = 0.05  # metres; meshes closer to the camera are refused (projection 
 
 
 def bbox_xywh(ys: np.ndarray, xs: np.ndarray) -> list[int]:
-    """``[x, y, w, h]`` of pixel rows ``ys`` and columns ``xs``; ``[-1, -1, -1, -1]`` if empty."""
+    """``[x, y, max x - x, max y - y]`` of pixel rows ``ys`` and columns ``xs`` (the BOP toolkit's
+    ``calc_2d_bbox``); ``[-1, -1, -1, -1]`` if empty."""
     if len(xs) == 0:
         return [-1, -1, -1, -1]
     x0, y0 = int(xs.min()), int(ys.min())
-    return [x0, y0, int(xs.max()) - x0 + 1, int(ys.max()) - y0 + 1]
+    return [x0, y0, int(xs.max()) - x0, int(ys.max()) - y0]
 
 
 def project_vertices(vertices_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -90,7 +93,8 @@ def gt_info_entry(full: np.ndarray, visible: np.ndarray, off_image: tuple[np.nda
     off_ys, off_xs = off_image
     px_all = len(xs) + len(off_xs)
     return {
-        "bbox_obj": bbox_xywh(np.concatenate([ys, off_ys]), np.concatenate([xs, off_xs])),
+        "bbox_obj": (bbox_xywh(np.concatenate([ys, off_ys]), np.concatenate([xs, off_xs])) if len(vxs)
+                     else [-1, -1, -1, -1]),
         "bbox_visib": bbox_xywh(vys, vxs),
         "px_count_all": int(px_all),
         "px_count_valid": int(len(xs)),

@@ -38,8 +38,9 @@ Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf 
   workspace; the force-limited servos track it for ``N_SUBSTEPS`` x 2 ms = 0.1 s (10 Hz control).
 ``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.22 a0, y = 0.22 a1 (m, table frame),
   yaw = (pi/2) a2, height = 0.022 + 0.114 (a3 + 1) m (TCP above the table: 0.022..0.25). One
-  step runs open -> move above at safe height -> descend -> close -> lift 0.2 m -> hold 1 s, and
-  the episode terminates.
+  step runs the primitive of :mod:`ycb_grasp.grasp_primitive` (open hand placed above the grasp
+  at the safe height -> descend -> close -> lift 0.2 m -> hold 1 s, stopping once the outcome is
+  decided), and the episode terminates.
 
 Reward (``reward_mode``)
 ------------------------
@@ -83,12 +84,14 @@ from scipy.spatial import ConvexHull
 
 from ycb_grasp import camera as cam
 from ycb_grasp.collision import DecompositionSettings, collision_geometries
+from ycb_grasp.grasp_primitive import GraspCommand, execute_grasp
 from ycb_grasp.health import HealthMonitor
 from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
 from ycb_grasp.render import OffscreenRenderer
 from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
 from ycb_grasp.spawn import deepest_penetration, max_speeds, sample_layout
+from ycb_grasp.stable_poses import stable_poses
 
 if TYPE_CHECKING:
     from ycb_grasp.estimators import Estimate, PoseEstimator
@@ -101,9 +104,6 @@ LIFT_SUCCESS = 0.10
 HOLD_TIME = 1.0
 PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 #: grasp-mode mapping of the normalised action (see the module docstring)
-GRASP_X_HALF, GRASP_Y_HALF = 0.22, 0.22
-GRASP_HEIGHT = (0.022, 0.25)
-GRASP_LIFT = 0.20
 #: settling at reset
 SETTLE_MAX_TIME = 3.0
 SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05
@@ -111,6 +111,7 @@ MAX_PENETRATION = 0.003
 MAX_LAYOUT_ATTEMPTS = 50
 #: domain randomisation: the parts it can vary, and the camera's magnitudes
 RANDOMIZABLE = ("lighting", "table", "camera")
+SPAWN_ORIENTATIONS = ("resting", "random")
 DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)
 
 
@@ -168,6 +169,12 @@ class YCBGraspEnv(gym.Env):
         estimator_kwargs: keyword arguments for ``make_estimator`` when ``estimator`` is a name.
         estimate_every_step: ``obs_mode="pose"``: run the estimator after every step too (by default
             it runs once per episode, at reset, before the gripper enters the view).
+        spawn_orientation: ``"resting"`` (default): objects start in one of their resting poses
+            (:mod:`ycb_grasp.stable_poses`, drawn by how often a random drop ends there) with a
+            uniform yaw, and settle in ~0.2 s of simulated time; ``"random"``: uniformly random
+            orientations that tumble to rest (~1 s; the only layouts before this option).
+        flat_slots: ``obj_rot`` (45,) and ``obj_pos`` (15,), the slots concatenated, instead of
+            (5, 9) and (5, 3): 1-D vectors, as stable-baselines3's default policies expect.
 
     ``reset(options={"target": name_or_obj_id})`` picks the episode's target (it must be in
     ``objects``), overriding ``target`` for that episode.
@@ -192,10 +199,13 @@ class YCBGraspEnv(gym.Env):
         estimator: str | PoseEstimator | None = None,
         estimator_kwargs: dict[str, Any] | None = None,
         estimate_every_step: bool = False,
+        spawn_orientation: str = "resting",
+        flat_slots: bool = False,
     ) -> None:
         for arg, value, allowed in (("obs_mode", obs_mode, self._OBS_MODES),
                                     ("control_mode", control_mode, ("ee_delta", "grasp")),
-                                    ("reward_mode", reward_mode, ("sparse", "dense"))):
+                                    ("reward_mode", reward_mode, ("sparse", "dense")),
+                                    ("spawn_orientation", spawn_orientation, SPAWN_ORIENTATIONS)):
             if value not in allowed:
                 raise ValueError(f"{arg}={value!r} is not supported; use one of {list(allowed)}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -226,6 +236,10 @@ class YCBGraspEnv(gym.Env):
         self.health = HealthMonitor()
         self._hulls = [m.vertices[ConvexHull(m.vertices).vertices] for m in self.object_models]
         self._footprint = [float(np.prod(np.sort(m.extents)[1:])) for m in self.object_models]  # m^2
+        self.spawn_orientation, self.flat_slots = spawn_orientation, bool(flat_slots)
+        self._resting = ([stable_poses(m.name, h, self.model.body_ipos[self.index.obj_body[i]])
+                          for i, (m, h) in enumerate(zip(self.object_models, self._hulls))]
+                         if spawn_orientation == "resting" else None)
         self._nominal = {
             "cam_pos": self.model.cam_pos[self.index.camera].copy(),
             "cam_quat": self.model.cam_quat[self.index.camera].copy(),
@@ -273,10 +287,13 @@ class YCBGraspEnv(gym.Env):
         return {
             "obj_ids": spaces.Box(0, 21, (MAX_SLOTS,), np.int64),
             "obj_mask": spaces.MultiBinary(MAX_SLOTS),
-            "obj_rot": spaces.Box(-1.0, 1.0, (MAX_SLOTS, 9), np.float32),
-            "obj_pos": spaces.Box(-3.0, 3.0, (MAX_SLOTS, 3), np.float32),
+            "obj_rot": spaces.Box(-1.0, 1.0, self._slot_shape(9), np.float32),
+            "obj_pos": spaces.Box(-3.0, 3.0, self._slot_shape(3), np.float32),
             "target_slot": spaces.Discrete(MAX_SLOTS),
         }
+
+    def _slot_shape(self, width: int) -> tuple[int, ...]:
+        return (MAX_SLOTS * width,) if self.flat_slots else (MAX_SLOTS, width)
 
     def _space_rgb(self) -> dict[str, spaces.Space]:
         w, h = self.camera_size
@@ -296,6 +313,8 @@ class YCBGraspEnv(gym.Env):
         obs = {"proprio": np.clip(proprio, box.low, box.high).astype(np.float32),
                "target_obj_id": int(self.object_models[self.target_index].obj_id)}
         obs.update(getattr(self, f"_obs_{self.obs_mode}")())
+        if self.flat_slots and "obj_rot" in obs:
+            obs["obj_rot"], obs["obj_pos"] = obs["obj_rot"].reshape(-1), obs["obj_pos"].reshape(-1)
         return obs
 
     def _obs_state(self) -> dict[str, Any]:
@@ -444,10 +463,7 @@ class YCBGraspEnv(gym.Env):
 
     def grasp_action(self, x: float, y: float, yaw: float, height: float) -> np.ndarray:
         """Normalised grasp-mode action (4,) for a grasp at (x, y) m, yaw rad, TCP height m above the table."""
-        yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2  # a parallel jaw is symmetric under 180 degrees
-        h_lo, h_hi = GRASP_HEIGHT
-        a = np.array([x / GRASP_X_HALF, y / GRASP_Y_HALF, yaw / (np.pi / 2), 2 * (height - h_lo) / (h_hi - h_lo) - 1])
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        return GraspCommand(x, y, yaw, height).to_action()
 
     def render_camera(self) -> np.ndarray:
         """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention)."""
@@ -548,7 +564,8 @@ class YCBGraspEnv(gym.Env):
             self._park_all()
             chosen.sort(key=lambda i: -self._footprint[i])  # big objects first: they are hardest to fit
             layout = sample_layout(rng, [self._hulls[i] for i in chosen], self.workspace.spawn_x,
-                                   self.workspace.spawn_y, self.table_height)
+                                   self.workspace.spawn_y, self.table_height,
+                                   orientations=None if self._resting is None else [self._resting[i] for i in chosen])
             if layout is None:
                 continue
             for i, p in zip(chosen, layout):
@@ -694,7 +711,7 @@ class YCBGraspEnv(gym.Env):
             if self.physics_error is None:
                 self._update_hold(self.control_dt)
         else:
-            self.physics_error = self._execute_grasp(a)
+            self.physics_error = execute_grasp(self, GraspCommand.from_action(a))
         if self.physics_error is not None:
             info = self._info()
             return self._last_obs, 0.0, False, True, info
@@ -726,47 +743,6 @@ class YCBGraspEnv(gym.Env):
         self.hold_time = self.hold_time + dt if self._holding() else 0.0
         if self.hold_time >= HOLD_TIME - 1e-9:
             self.success = True
-
-    def _drive(self, pos: np.ndarray, yaw: float, opening: float, speed: float, settle: float) -> str | None:
-        """Move the servo targets in a straight line at ``speed`` (m/s) to a pose, then wait ``settle`` s."""
-        tpos, tyaw, _ = self.gripper.target(self.data)
-        pos, yaw, opening = self.gripper.clip_pose(np.asarray(pos, float), yaw, opening)
-        dist = max(np.linalg.norm(pos - tpos), abs(yaw - tyaw) * 0.1)
-        chunk = 10  # physics steps per target update (20 ms)
-        n = max(1, int(np.ceil(dist / (speed * chunk * self.model.opt.timestep))))
-        for k in range(1, n + 1):
-            f = k / n
-            self.gripper.command(self.data, tpos + f * (pos - tpos), tyaw + f * (yaw - tyaw), opening)
-            err = self._simulate(chunk)
-            if err:
-                return err
-        return self._simulate(max(1, int(round(settle / self.model.opt.timestep)))) if settle > 0 else None
-
-    def _execute_grasp(self, a: np.ndarray) -> str | None:
-        """Grasp-mode primitive: open, approach from above, descend, close, lift, hold (see module docstring)."""
-        x, y = a[0] * GRASP_X_HALF, a[1] * GRASP_Y_HALF
-        yaw = a[2] * np.pi / 2
-        h_lo, h_hi = GRASP_HEIGHT
-        z = self.table_height + h_lo + (a[3] + 1) / 2 * (h_hi - h_lo)
-        safe = self.table_height + self.workspace.safe_z
-        cur = self.gripper_state()
-        plan = [
-            (np.array([*cur.pos[:2], safe]), cur.yaw, MAX_OPENING, 0.4, 0.0),
-            (np.array([x, y, safe]), yaw, MAX_OPENING, 0.4, 0.2),
-            (np.array([x, y, z]), yaw, MAX_OPENING, 0.2, 0.2),
-            (np.array([x, y, z]), yaw, 0.0, 0.2, 0.6),
-            (np.array([x, y, z + GRASP_LIFT]), yaw, 0.0, 0.2, 0.2),
-        ]
-        for pos, yw, opening, speed, settle in plan:
-            err = self._drive(pos, yw, opening, speed, settle)
-            if err:
-                return err
-        for _ in range(int(round(HOLD_TIME / self.control_dt))):
-            err = self._simulate(N_SUBSTEPS)
-            if err:
-                return err
-            self._update_hold(self.control_dt)
-        return None
 
     def _reward(self) -> float:
         if self.success:

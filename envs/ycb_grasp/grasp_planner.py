@@ -248,7 +248,8 @@ def check_pose(R: np.ndarray, t: np.ndarray, what: str = "pose") -> tuple[np.nda
     return R, t
 
 
-def _wrap_half_turn(yaw: np.ndarray | float) -> np.ndarray | float:
+def wrap_half_turn(yaw: np.ndarray | float) -> np.ndarray | float:
+    """Parallel-jaw yaw (rad) wrapped to [-pi/2, pi/2): yaw and yaw + pi are the same grasp."""
     return (np.asarray(yaw) + np.pi / 2) % np.pi - np.pi / 2
 
 
@@ -474,7 +475,7 @@ class GraspPlanner:
         score = sum(getattr(wts, k) * v for k, v in terms.items())
         xy = np.array([centre * a[0] + beta * np.cos(yaw), centre * a[1] + beta * np.sin(yaw)])
         return GraspCandidate(
-            position=np.array([xy[0], xy[1], tcp_z]), yaw=float(_wrap_half_turn(yaw)), jaw_axis=a.copy(),
+            position=np.array([xy[0], xy[1], tcp_z]), yaw=float(wrap_half_turn(yaw)), jaw_axis=a.copy(),
             width=float(width), opening=float(2 * half), tcp_height=float(tcp_z - self.table_height),
             score=float(score), terms=terms, com_offset=np.array([d_s, d_b, d_z]), clearance=clearance)
 

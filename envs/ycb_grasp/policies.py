@@ -28,7 +28,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from ycb_grasp.env import GRASP_HEIGHT, GRASP_X_HALF, GRASP_Y_HALF, MAX_DELTA_POS, MAX_DELTA_YAW
+from ycb_grasp.env import MAX_DELTA_POS, MAX_DELTA_YAW
+from ycb_grasp.grasp_primitive import GraspCommand
 from ycb_grasp.grasp_planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
 from ycb_grasp.objects import ObjectModel
 from ycb_grasp.robot import MAX_OPENING
@@ -319,12 +320,4 @@ def grasp_mode_action(grasp: GraspCandidate) -> np.ndarray:
         ValueError: if x, y or the TCP height are outside the grasp mode's range
             (x, y within +-0.22 m, height 0.022..0.25 m above the table).
     """
-    x, y = float(grasp.position[0]), float(grasp.position[1])
-    h = grasp.tcp_height
-    h_lo, h_hi = GRASP_HEIGHT
-    if abs(x) > GRASP_X_HALF + 1e-9 or abs(y) > GRASP_Y_HALF + 1e-9 or not h_lo - 1e-9 <= h <= h_hi + 1e-9:
-        raise ValueError(f"grasp at x={x:.3f}, y={y:.3f}, height={h:.3f} m is outside the grasp mode's range "
-                         f"(|x| <= {GRASP_X_HALF}, |y| <= {GRASP_Y_HALF}, height {h_lo}..{h_hi}); use ee_delta control")
-    yaw = (grasp.yaw + np.pi / 2) % np.pi - np.pi / 2
-    a = [x / GRASP_X_HALF, y / GRASP_Y_HALF, yaw / (np.pi / 2), 2 * (h - h_lo) / (h_hi - h_lo) - 1]
-    return np.clip(np.array(a), -1.0, 1.0).astype(np.float32)
+    return GraspCommand(float(grasp.position[0]), float(grasp.position[1]), grasp.yaw, grasp.tcp_height).to_action(strict=True)

@@ -1,10 +1,13 @@
 """Random object layouts: non-overlapping drops onto the table, then settling to rest.
 
-Placement works in the table frame (metres). Each object gets a uniformly random
-orientation; its footprint (the convex hull of its rotated collision vertices projected on
-the table) is rasterised on a 2 mm occupancy grid, and a position is accepted only if the
-footprint, grown by a margin, misses every footprint placed before. The object is then
-dropped from just above the table (lowest point 3 mm up) and the physics settles the scene.
+Placement works in the table frame (metres). Each object gets an orientation: one of its
+resting poses on a plane (:mod:`ycb_grasp.stable_poses`, drawn with the probability that a
+random drop ends in it) turned by a uniform yaw, or, with ``orientations=None``, a uniformly
+random orientation from which it tumbles to rest (slower to settle). Its footprint (the convex
+hull of its rotated collision vertices projected on the table) is rasterised on a 2 mm
+occupancy grid, and a position is accepted only if the footprint, grown by a margin, misses
+every footprint placed before. The object is then dropped from just above the table (lowest
+point 3 mm up) and the physics settles the scene.
 """
 
 from __future__ import annotations
@@ -36,9 +39,12 @@ def sample_layout(
     spawn_y: tuple[float, float],
     table_height: float,
     tries_per_object: int = 200,
+    orientations: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> list[Placement] | None:
     """Sample non-overlapping drop poses for objects given their (V, 3) model-frame hull vertices.
 
+    ``orientations``: per object, its resting rotations (n, 3, 3) (table <- model) and their
+    probabilities (n,); None = uniformly random orientations.
     Returns None if some object found no free spot in ``tries_per_object`` tries (the caller
     resamples the whole layout).
     """
@@ -49,19 +55,17 @@ def sample_layout(
     occupied = np.zeros(shape, np.uint8)
     margin_px = max(1, int(round(MARGIN / CELL)))
     out: list[Placement] = []
-    for hull in hulls:
+    for k, hull in enumerate(hulls):
         for _ in range(tries_per_object):
-            rot = Rotation.random(rng=rng)
+            rot = Rotation.random(rng=rng) if orientations is None else _resting_rotation(rng, *orientations[k])
             pts = rot.apply(hull)  # (V, 3) rotated, relative to the body origin
             xy = np.array([rng.uniform(*spawn_x), rng.uniform(*spawn_y)])
             pix = np.round((pts[:, :2] + xy - [x0, y0]) / CELL).astype(np.int32)
             poly = cv2.convexHull(pix)
-            mask = np.zeros_like(occupied)
-            cv2.fillConvexPoly(mask, poly, 1)
-            cv2.polylines(mask, [poly], True, 1, thickness=2 * margin_px)
-            if np.any(mask & occupied):
+            window, mask = _footprint_mask(poly, margin_px, occupied.shape)
+            if np.any(mask & occupied[window]):
                 continue
-            occupied |= mask
+            occupied[window] |= mask
             z = table_height - pts[:, 2].min() + DROP_CLEARANCE
             q = rot.as_quat()  # scipy: x, y, z, w
             out.append(Placement(np.array([xy[0], xy[1], z]), np.array([q[3], q[0], q[1], q[2]])))
@@ -69,6 +73,29 @@ def sample_layout(
         else:
             return None
     return out
+
+
+def _resting_rotation(rng: np.random.Generator, rotations: np.ndarray, probabilities: np.ndarray) -> Rotation:
+    """One resting pose (drawn by probability) turned by a uniform yaw about the table normal."""
+    k = int(rng.choice(len(probabilities), p=probabilities))
+    return Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)) * Rotation.from_matrix(rotations[k])
+
+
+def _footprint_mask(poly: np.ndarray, margin_px: int, shape: tuple[int, int]) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The grid window around a footprint polygon (pixels) and its mask there, grown by the margin.
+
+    Rasterising into the window alone marks exactly the grid cells a full-grid raster would.
+    """
+    lo = np.maximum(poly.reshape(-1, 2).min(0) - margin_px - 2, 0)
+    hi = np.maximum(np.minimum(poly.reshape(-1, 2).max(0) + margin_px + 3, [shape[1], shape[0]]), lo)
+    window = (slice(int(lo[1]), int(hi[1])), slice(int(lo[0]), int(hi[0])))
+    mask = np.zeros((int(hi[1] - lo[1]), int(hi[0] - lo[0])), np.uint8)
+    if mask.size == 0:  # the footprint lies off the grid
+        return window, mask
+    local = (poly - lo.astype(np.int32)).astype(np.int32)
+    cv2.fillConvexPoly(mask, local, 1)
+    cv2.polylines(mask, [local], True, 1, thickness=2 * margin_px)
+    return window, mask
 
 
 def max_speeds(data: mujoco.MjData, qvel_adr: np.ndarray) -> tuple[float, float]:
