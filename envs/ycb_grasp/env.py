@@ -175,6 +175,9 @@ class YCBGraspEnv(gym.Env):
             orientations that tumble to rest (~1 s; the only layouts before this option).
         flat_slots: ``obj_rot`` (45,) and ``obj_pos`` (15,), the slots concatenated, instead of
             (5, 9) and (5, 3): 1-D vectors, as stable-baselines3's default policies expect.
+        sleep: MuJoCo's island sleeping (``mjENBL_SLEEP``): bodies at rest (parked objects, objects
+            nothing touches) are not simulated until a contact wakes them. Off = every body
+            every step (slower, e.g. for a physics study).
 
     ``reset(options={"target": name_or_obj_id})`` picks the episode's target (it must be in
     ``objects``), overriding ``target`` for that episode.
@@ -201,6 +204,7 @@ class YCBGraspEnv(gym.Env):
         estimate_every_step: bool = False,
         spawn_orientation: str = "resting",
         flat_slots: bool = False,
+        sleep: bool = True,
     ) -> None:
         for arg, value, allowed in (("obs_mode", obs_mode, self._OBS_MODES),
                                     ("control_mode", control_mode, ("ee_delta", "grasp")),
@@ -231,6 +235,8 @@ class YCBGraspEnv(gym.Env):
         self.model, self.index = build_model(
             [(m, geometry[m.name]) for m in self.object_models], self.camera_size, self.render_settings,
             workspace=self.workspace)
+        if sleep:
+            self.model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
         self.data = mujoco.MjData(self.model)
         self.gripper = Gripper(self.model, self.index, self.workspace)
         self.health = HealthMonitor()

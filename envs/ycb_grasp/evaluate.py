@@ -20,7 +20,8 @@ Output, per run (``<out>/<label>/``, label e.g. ``oracle``, ``noisy_t10mm_r5deg_
 
 The report over all runs in ``<out>`` (summary table and plots) is :mod:`ycb_grasp.evaluate_report`.
 Episodes run in ``workers`` processes (``multiprocessing`` spawn context; each builds its own env,
-estimator and policy).
+estimator and policy), or with ``backend="ray"`` in as many Ray actors, on this machine or a cluster
+(:mod:`ycb_grasp.ray_backend`).
 """
 
 from __future__ import annotations
@@ -225,12 +226,23 @@ def _run_in_worker(episode: Episode) -> dict[str, Any]:
     return _RUNNER.run(episode)
 
 
-def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Episode],
-                 workers: int = 1) -> Iterator[dict[str, Any]]:
-    """Records of ``episodes`` in completion order; ``workers > 1`` runs them in spawned processes."""
+def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Episode], workers: int = 1,
+                 backend: str = "local", ray_address: str | None = None) -> Iterator[dict[str, Any]]:
+    """Records of ``episodes`` in completion order; ``workers > 1`` runs them in spawned processes,
+    ``backend="ray"`` in Ray actors (:mod:`ycb_grasp.ray_backend`; ``ray_address`` = a cluster)."""
+    from ycb_grasp.ray_backend import BACKENDS, ray_run_episodes
+
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if ray_address and backend != "ray":
+        raise ValueError("a Ray address needs backend='ray' (--backend ray)")
     if not episodes:
+        return
+    if backend == "ray":
+        _check_models(config)
+        yield from ray_run_episodes(config, spec, episodes, workers, ray_address)
         return
     workers = min(workers, len(episodes))
     if workers == 1:
@@ -310,10 +322,13 @@ def _prepare_run(run_dir: Path, run_info: dict[str, Any], resume: bool) -> list[
 
 
 def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str | os.PathLike,
-             workers: int = 1, resume: bool = False, progress: bool = True) -> list[dict[str, Any]]:
+             workers: int = 1, resume: bool = False, progress: bool = True, backend: str = "local",
+             ray_address: str | None = None) -> list[dict[str, Any]]:
     """Run (or, with ``resume``, continue) episodes ``0..episodes-1`` of one estimator; returns all its records.
 
     Writes ``<out>/<spec.label>/`` (``run.json``, ``episodes.jsonl``, ``table.md``, ``table.json``).
+    ``backend``/``ray_address``: where the episodes run (:func:`run_episodes`); the records and the
+    resume logic are the same for both backends.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -325,7 +340,7 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
     with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=spec.label,
                                                    unit="episode", disable=not progress) as bar:
         wins, runs = 0, 0
-        for rec in run_episodes(config, spec, todo, workers):
+        for rec in run_episodes(config, spec, todo, workers, backend, ray_address):
             f.write(json.dumps(rec) + "\n")
             f.flush()
             wins, runs = wins + bool(rec["success"]), runs + 1

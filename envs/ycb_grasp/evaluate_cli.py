@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from ycb_grasp.estimators import estimator_names
+from ycb_grasp.ray_backend import add_backend_arguments, backend_session
 
 DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
 DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
@@ -62,7 +63,9 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                    help="camera image the estimator sees (default: 640 480)")
     p.add_argument("--render-quality", choices=("fast", "realistic"), default="fast",
                    help="render preset of that image (default: fast)")
-    p.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes (default: 1)")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="worker processes, or Ray actors with --backend ray (default: 1)")
+    add_backend_arguments(p)
     p.add_argument("--out", type=Path, default=Path("eval_results"), metavar="DIR",
                    help="results folder, one sub-folder per estimator run (default: ./eval_results)")
     p.add_argument("--resume", action="store_true", help="continue the runs in --out, skipping finished episodes")
@@ -128,13 +131,15 @@ def _run_cli(args: argparse.Namespace) -> int:
     config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
                            render_settings=args.render_quality)
-    for spec in estimator_specs(args):
-        records = evaluate(config, spec, args.episodes, args.out, workers=args.workers, resume=args.resume,
-                           progress=not args.no_progress)
-        t = object_table(records)["total"]
-        print(f"{spec.label}: success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
-              f"(95 % CI {t['ci95'][0]:.1f}-{t['ci95'][1]:.1f}), detected {t['detection_rate']:.1f} %, "
-              f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / spec.label}/table.md")
+    specs = estimator_specs(args)
+    with backend_session(args):  # one Ray instance for every run of a sweep
+        for spec in specs:
+            records = evaluate(config, spec, args.episodes, args.out, workers=args.workers, resume=args.resume,
+                               progress=not args.no_progress, backend=args.backend, ray_address=args.ray_address)
+            t = object_table(records)["total"]
+            print(f"{spec.label}: success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
+                  f"(95 % CI {t['ci95'][0]:.1f}-{t['ci95'][1]:.1f}), detected {t['detection_rate']:.1f} %, "
+                  f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / spec.label}/table.md")
     summary = write_report(args.out)
     print(f"summary of {len(summary['runs'])} run(s) on {summary['common_episodes']} common episodes: "
           f"{args.out / 'summary.md'}; plots: " + ", ".join(f for f in summary["files"] if f.endswith(".png")))

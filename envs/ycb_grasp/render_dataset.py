@@ -424,7 +424,8 @@ class SceneRenderer:
 
 
 def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[int, int] = (0, 1),
-                   models_root: str | os.PathLike | None = None, progressbar: bool = True) -> RenderReport:
+                   models_root: str | os.PathLike | None = None, progressbar: bool = True,
+                   backend: str = "local", workers: int = 1, ray_address: str | None = None) -> RenderReport:
     """Render shard ``shard`` = (I, N) of the dataset ``config`` into ``out`` (see the module docstring).
 
     Args:
@@ -433,13 +434,25 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
         shard: (I, N): render the scenes with ``scene_id % N == I``; (0, 1) = all.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the cache).
         progressbar: show a tqdm bar over this shard's images.
+        backend: ``"local"`` (this process) or ``"ray"``: the scenes as Ray tasks on ``workers``
+            actors (:mod:`ycb_grasp.ray_backend`; ``ray_address`` = a cluster, whose nodes must all
+            see ``out``). The files are the same either way.
 
     Raises:
         ValueError: bad shard, ``out`` not usable, settings that differ from those recorded in
             ``out/dataset_info.json`` for this split, or other code that renders the split's
             scenes differently.
     """
+    from ycb_grasp.ray_backend import BACKENDS, ray_render_scenes
+
     index, count = parse_shard(f"{shard[0]}/{shard[1]}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if backend == "local" and (workers != 1 or ray_address):
+        raise ValueError("the local backend renders in this process: run shards (--shard I/N) as separate "
+                         "processes, or use --backend ray for --workers / --ray-address")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     out = Path(out)
     start = time.perf_counter()
     renderer = SceneRenderer(config, models_root)
@@ -460,9 +473,14 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
         loop_start = time.perf_counter()
         with tqdm(total=sum(n for _, n in todo), desc=f"render {config.split} {index}/{count}", unit="img",
                   disable=not progressbar) as bar:
-            for scene_id, n_images in todo:
-                for _ in renderer.render_scene(split_dir / f"{scene_id:06d}", scene_id, n_images):
-                    bar.update(1)
+            if backend == "ray":
+                renderer.close()  # the actors render; this process only prepared the root
+                for n_images in ray_render_scenes(config, split_dir, todo, workers, models_root, ray_address):
+                    bar.update(n_images)
+            else:
+                for scene_id, n_images in todo:
+                    for _ in renderer.render_scene(split_dir / f"{scene_id:06d}", scene_id, n_images):
+                        bar.update(1)
         seconds = time.perf_counter() - loop_start
     finally:
         renderer.close()

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ycb_grasp.ray_backend import add_backend_arguments, backend_session
+
 RANDOMIZE_HELP = "comma list of lighting, table, camera (default: none)"
 
 
@@ -42,6 +44,9 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                    help="fast: no shadows or anti-aliasing; realistic: shadows and 4x MSAA (default: fast)")
     p.add_argument("--models-root", type=Path, default=None,
                    help="folder of the YCB models (default: $YCB_GRASP_MODELS or the download cache)")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="--backend ray: Ray actors rendering scenes (default: 1)")
+    add_backend_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(handler=_run_cli)
 
@@ -56,7 +61,9 @@ def _run_cli(args: argparse.Namespace) -> int:
         camera_size=tuple(args.camera_size), image_format=args.format, masks=args.masks, depth=args.depth,
         images_per_scene=args.images_per_scene, render_quality=args.render_quality,
     )
-    report = render_dataset(args.out, config, shard=parse_shard(args.shard), models_root=args.models_root,
-                            progressbar=not args.no_progress)
+    with backend_session(args):
+        report = render_dataset(args.out, config, shard=parse_shard(args.shard), models_root=args.models_root,
+                                progressbar=not args.no_progress, backend=args.backend, workers=args.workers,
+                                ray_address=args.ray_address)
     print(report.summary())
     return 0
