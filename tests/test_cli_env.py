@@ -64,3 +64,16 @@ def test_demo_writes_frames_and_reports_success(ycb_root, tmp_path, capsys, cont
         # first frame + every 10th step + the last step (ee_delta); before + after (grasp mode)
         expected = 2 if control == "grasp" else 1 + steps // 10 + (steps % 10 != 0)
         assert gif.n_frames == expected and gif.size == (80, 60)
+
+
+@pytest.mark.parametrize("argv", [["evaluate", "--estimator", "oracle", "--episodes", "1"],
+                                  ["render-dataset", "--images", "1"], ["demo", "--episodes", "1"]],
+                         ids=["evaluate", "render-dataset", "demo"])
+def test_an_unusable_out_folder_is_named_by_its_flag(tmp_path, capsys, argv):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert main([*argv, "--out", str(blocker / "results")]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {blocker / 'results'}" in err and "is a file" in err
+    assert main([*argv, "--out", str(blocker)]) == 2
+    assert "a file is there, not a folder" in capsys.readouterr().err

@@ -16,24 +16,33 @@ import os
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from yolopose.checkpoint import CheckpointError  # noqa: E402
-from yolopose.checkpoint import load as load_checkpoint
-from yolopose.checkpoint import save as save_checkpoint
-from yolopose.config import LossConfig, YOLOPoseConfig, get_config
-from yolopose.inference import Detection
-from yolopose.model import OUTPUT_KEYS, YOLOPose
-from yolopose.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
+# Lazy public API (PEP 562): ``import yolopose.paths`` or ``yolopose.metrics`` does not load torch.
+_EXPORTS = {
+    "CheckpointError": ("yolopose.checkpoint", "CheckpointError"),
+    "Detection": ("yolopose.inference", "Detection"),
+    "LossConfig": ("yolopose.config", "LossConfig"),
+    "OUTPUT_KEYS": ("yolopose.model", "OUTPUT_KEYS"),
+    "YOLOPose": ("yolopose.model", "YOLOPose"),
+    "YOLOPoseConfig": ("yolopose.config", "YOLOPoseConfig"),
+    "get_config": ("yolopose.config", "get_config"),
+    "load_checkpoint": ("yolopose.checkpoint", "load"),
+    "matrix_to_rotation_6d": ("yolopose.rotest", "matrix_to_rotation_6d"),
+    "rotation_6d_to_matrix": ("yolopose.rotest", "rotation_6d_to_matrix"),
+    "save_checkpoint": ("yolopose.checkpoint", "save"),
+}
+__all__ = sorted(_EXPORTS)
 
-__all__ = [
-    "CheckpointError",
-    "Detection",
-    "LossConfig",
-    "OUTPUT_KEYS",
-    "YOLOPose",
-    "YOLOPoseConfig",
-    "get_config",
-    "load_checkpoint",
-    "matrix_to_rotation_6d",
-    "rotation_6d_to_matrix",
-    "save_checkpoint",
-]
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'yolopose' has no attribute {name!r}")
+    import importlib
+
+    module, attr = _EXPORTS[name]
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from yolopose.config import PRESETS, YOLOPoseConfig, get_config
 from yolopose.efficientnet_lite import VARIANTS
+from yolopose.paths import check_output_folder
 from yolopose.precision import PRECISIONS
 
 
@@ -85,6 +86,7 @@ def _add_train(sub) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
+    check_output_folder(args.out)
     from yolopose.train import TrainOptions, train
 
     options = TrainOptions(
@@ -122,6 +124,8 @@ def _add_eval(sub) -> None:
 
 
 def _run_eval(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        check_output_folder(args.out)
     from yolopose.evaluate import EvalOptions, evaluate
 
     report = evaluate(EvalOptions(

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from yolopose.paths import check_output_folder
+
 
 def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     """Register ``ycb-grasp demo``."""
@@ -39,6 +41,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
+    check_output_folder(args.out)
     from ycb_grasp.demo import run_demo
 
     objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None

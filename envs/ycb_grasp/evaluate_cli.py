@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.ray_backend import add_backend_arguments, backend_session
+from yolopose.paths import check_output_folder
 
 DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
 DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
@@ -124,6 +125,7 @@ def estimator_specs(args: argparse.Namespace) -> list:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
+    check_output_folder(args.out)
     from ycb_grasp.evaluate import EpisodeConfig, evaluate, object_table
     from ycb_grasp.evaluate_report import write_report
 

@@ -9,6 +9,7 @@ import argparse
 from pathlib import Path
 
 from ycb_grasp.ray_backend import add_backend_arguments, backend_session
+from yolopose.paths import check_output_folder
 
 RANDOMIZE_HELP = "comma list of lighting, table, camera (default: none)"
 
@@ -52,6 +53,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
+    check_output_folder(args.out)
     from ycb_grasp.render_dataset import RenderConfig, parse_shard, render_dataset
 
     objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None
