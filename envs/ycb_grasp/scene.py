@@ -24,6 +24,7 @@ gravity-compensated, below the floor), so one compiled model serves every episod
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 
 import mujoco
@@ -34,7 +35,7 @@ from ycb_grasp.collision import CollisionGeometry
 from ycb_grasp.objects import ObjectModel
 from ycb_grasp.visual import visual_mesh
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets"
+ASSETS = Path(str(files("ycb_grasp.assets")))  # package data (the repository's assets/ in an editable install)
 SCENE_XML = ASSETS / "scene.xml"
 
 #: Geom groups: 0 scene/gripper, 1 object visuals, 3 object collision parts, 5 parked (hidden).

@@ -19,6 +19,7 @@ until the model's lowest point touches the table (:mod:`ycb_grasp.estimators.sup
 from __future__ import annotations
 
 import os
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +28,8 @@ from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
 from ycb_grasp.objects import load_model
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
-#: The shipped checkpoint (``.safetensors`` + ``.json``); the lead trains and commits it.
-DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "checkpoints" / "yolopose_cpu.safetensors"
+#: The shipped checkpoint (``.safetensors`` + ``.json``), package data of ``ycb_grasp.assets``.
+DEFAULT_CHECKPOINT = Path(str(files("ycb_grasp.assets"))) / "checkpoints" / "yolopose_cpu.safetensors"
 
 
 DEFAULT_SCORE_THRESHOLD = 0.5  # for checkpoints without a calibrated metadata["score_threshold"]
