@@ -1,13 +1,15 @@
 """PPO (stable-baselines3) that learns to grasp from *estimated* poses: ``obs_mode="pose"``, ``grasp`` control.
 
 The agent sees what a pose estimator reports about the target, never the simulator's state:
-:class:`TargetGraspWrapper` turns the env's padded pose observation into a flat vector (whether
+:class:`ycb_grasp.target_grasp.TargetGraspWrapper` turns the env's padded pose observation into a flat vector (whether
 the target was detected, its estimated position and rotation in the table frame via the camera
 calibration ``T_world_cam``, the bounding-box size and a one-hot obj_id of the target's known
 model) and makes the action relative to the estimate: (dx, dy) offsets of up to
 ``OFFSET`` = 3 cm around the estimated target centre, the jaw yaw (+-90 deg) and the TCP height
 (the env's grasp-mode height range). One step runs a whole grasp (open, approach, close, lift,
 hold); the reward is the env's sparse success (1 or 0), so the mean reward is the success rate.
+A saved ``model.zip`` is scored in the closed loop by ``ycb-grasp evaluate --policy sb3 --policy-arg
+path=<out>/<estimator>/model.zip --control-mode grasp``.
 
 Usage::
 
@@ -32,70 +34,15 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 import ycb_grasp
-from ycb_grasp.env import MAX_SLOTS
-from ycb_grasp.grasp_primitive import GraspCommand
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
+from ycb_grasp.target_grasp import TargetGraspWrapper
 
-OFFSET = 0.03  # metres: reach of the (dx, dy) action around the estimated target centre
 DEFAULT_OBJECTS = ("004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle", "008_pudding_box", "009_gelatin_box",
                    "010_potted_meat_can", "011_banana", "061_foam_brick")
 EVAL_SEED = 1_000_000  # evaluation episodes use seeds EVAL_SEED + i, disjoint from training
-N_CLASSES = 21
-
-
-class TargetGraspWrapper(gym.Wrapper):
-    """Flat target-centric observation (37,) and estimate-relative grasp action (4,) for a ``grasp``-mode pose env.
-
-    Observation (float32): [detected (1), target position in the table frame (3, m),
-    R_world_obj row-major (9), model bounding-box size (3, m), one-hot obj_id (21)]; all zeros
-    but the one-hot when the target was not detected. Action in [-1, 1]^4: dx, dy (x ``OFFSET``
-    m, table frame, around the estimated centre; around the table centre when missed), yaw
-    (x pi/2 rad), TCP height (-1..1 -> 0.022..0.25 m above the table).
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        u = env.unwrapped
-        if u.obs_mode != "pose" or u.control_mode != "grasp":
-            raise ValueError(f"TargetGraspWrapper needs obs_mode='pose' and control_mode='grasp'; got "
-                             f"{u.obs_mode!r} and {u.control_mode!r}")
-        self._extents = {m.obj_id: m.extents for m in u.object_models}
-        self.observation_space = spaces.Box(-5.0, 5.0, (1 + 3 + 9 + 3 + N_CLASSES,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self._centre = np.zeros(2)
-
-    def _features(self, obs: dict[str, Any]) -> np.ndarray:
-        u = self.env.unwrapped
-        f = np.zeros(self.observation_space.shape, np.float32)
-        target_id = int(obs["target_obj_id"])
-        f[16 + target_id - 1] = 1.0
-        slot = int(obs["target_slot"])
-        if slot == MAX_SLOTS:
-            self._centre = np.zeros(2)
-            return f
-        R_cam = obs["obj_rot"][slot].reshape(3, 3).astype(np.float64)
-        t_cam = obs["obj_pos"][slot].astype(np.float64)
-        T = u.T_world_cam
-        pos, R = T[:3, :3] @ t_cam + T[:3, 3], T[:3, :3] @ R_cam
-        self._centre = pos[:2]
-        f[0], f[1:4], f[4:13], f[13:16] = 1.0, pos, R.reshape(9), self._extents[target_id]
-        return np.clip(f, -5.0, 5.0)
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        return self._features(obs), info
-
-    def step(self, action):
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        x, y = self._centre + OFFSET * a[:2]  # the grasp centred on the target, its yaw and height as the env's
-        command = GraspCommand.from_action(a)
-        grasp = GraspCommand(float(x), float(y), command.yaw, command.height).to_action()
-        obs, reward, terminated, truncated, info = self.env.step(grasp)
-        return self._features(obs), reward, terminated, truncated, info
 
 
 def estimator_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:

@@ -57,3 +57,45 @@ def test_ppo_learns_for_a_few_steps_and_writes_curve_model_and_results(ycb_root,
     cell = saved["evaluation"]["trained on noisy"]["evaluated on noisy"]
     assert cell == results["evaluation"]["trained on noisy"]["evaluated on noisy"] and cell["episodes"] == 2
     assert "| trained on noisy |" in (tmp_path / "results.md").read_text()
+    # the saved model is scored in the closed loop by --policy sb3, on the scripted policy's episodes
+    from ycb_grasp.cli import main as cli_main
+
+    out = tmp_path / "loop"
+    common = ["evaluate", "--estimator", "noisy", "--objects", "061_foam_brick", "004_sugar_box", "--num-objects", "1", "1",
+              "--camera-size", "160", "120", "--control-mode", "grasp", "--episodes", "3", "--out", str(out), "--no-progress"]
+    assert cli_main([*common, "--policy", "sb3", "--policy-arg", f"path={tmp_path / 'noisy' / 'model.zip'}"]) == 0
+    assert cli_main(common) == 0
+    learned = [json.loads(x) for x in (out / "noisy_t10mm_r5deg_m0+sb3-model" / "episodes.jsonl").read_text().splitlines()]
+    scripted = [json.loads(x) for x in (out / "noisy_t10mm_r5deg_m0" / "episodes.jsonl").read_text().splitlines()]
+    assert [(r["object"], r["seed"], r["add"]) for r in learned] == [(r["object"], r["seed"], r["add"]) for r in scripted]
+    assert json.loads((out / "noisy_t10mm_r5deg_m0+sb3-model" / "run.json").read_text())["policy"]["name"] == "sb3"
+
+
+def test_the_sb3_policy_acts_as_the_training_wrapper_did(ycb_root, train_ppo, tmp_path):
+    """Same features in, same grasp out: the in-loop policy is the wrapper the model was trained through."""
+    from stable_baselines3 import PPO
+
+    from ycb_grasp.policy_api import SB3GraspPolicy, make_policy
+
+    args = train_ppo.parse_args(["--estimator", "oracle", "--objects", "061_foam_brick", "--camera-size", "160", "120"])
+    env = train_ppo.make_env("oracle", args)
+    try:
+        model = PPO("MlpPolicy", env, n_steps=8, batch_size=8, seed=0)
+        model.save(tmp_path / "m.zip")
+        policy = make_policy("sb3", path=str(tmp_path / "m.zip"))
+        assert isinstance(policy, SB3GraspPolicy)
+        features, _ = env.reset(seed=5)
+        base = env.unwrapped
+        obs = base._last_obs
+        policy.reset(env, obs)
+        wrapped_action, _ = model.predict(features, deterministic=True)
+        from ycb_grasp.target_grasp import env_action, target_features
+
+        _, centre = target_features(env, obs)
+        assert np.allclose(policy.act(obs), env_action(wrapped_action, centre))
+    finally:
+        env.close()
+    with pytest.raises(FileNotFoundError, match="examples/train_ppo.py"):
+        make_policy("sb3", path=str(tmp_path / "none.zip"))
+    with pytest.raises(ValueError, match="unknown policy 'nope'"):
+        make_policy("nope")

@@ -118,71 +118,85 @@ class EstimatorSpec:
         return {"name": self.name, "kwargs": json.loads(json.dumps(self.kwargs))}
 
 
+@dataclass(frozen=True)
+class PolicySpec:
+    """A policy by registry name (:mod:`ycb_grasp.policy_api`) and keyword arguments (picklable)."""
+
+    name: str = "scripted"
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from ycb_grasp.policy_api import REGISTRY
+
+        params = REGISTRY.parameters(self.name)  # raises for an unknown name, listing the installed ones
+        unknown = set(self.kwargs) - set(params)
+        if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            raise ValueError(f"policy {self.name!r} has no parameters {sorted(unknown)}; it takes {list(params)}")
+
+    @property
+    def is_default(self) -> bool:
+        return self.name == "scripted" and not self.kwargs
+
+    @property
+    def label(self) -> str:
+        from ycb_grasp.policy_api import REGISTRY
+
+        return REGISTRY.run_label(self.name, self.kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "kwargs": json.loads(json.dumps(self.kwargs))}
+
+
+def run_name(spec: EstimatorSpec, policy: PolicySpec) -> str:
+    """``<estimator label>``, or ``<estimator label>+<policy label>`` for a policy other than the scripted one."""
+    return spec.label if policy.is_default else f"{spec.label}+{policy.label}"
+
+
 def finite_or_none(value: float) -> float | None:
     """JSON has no inf: a missed estimate's error is stored as null."""
     return float(value) if math.isfinite(value) else None
 
 
 class EpisodeRunner:
-    """An env (``obs_mode="pose"``), its estimator and the scripted policy; runs episodes one by one."""
+    """An env (``obs_mode="pose"``), its estimator and a policy (default: scripted); runs episodes one by one."""
 
-    def __init__(self, config: EpisodeConfig, spec: EstimatorSpec) -> None:
+    def __init__(self, config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec = PolicySpec()) -> None:
         import gymnasium as gym
 
         from ycb_grasp import ENV_ID
-        from ycb_grasp.policies import ScriptedGraspPolicy
+        from ycb_grasp.policy_api import make_policy
 
-        self.config, self.spec = config, spec
+        self.config, self.spec, self.policy_spec = config, spec, policy
         self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
                             obs_mode="pose", control_mode=config.control_mode, camera_size=config.camera_size,
                             render_settings=config.render_settings, estimator=spec.name,
                             estimator_kwargs=spec.kwargs)
-        self.policy = ScriptedGraspPolicy(self.env)
-        self._models = {m.obj_id: m for m in self.env.unwrapped.object_models}
-
-    def _model(self, obj_id: int):
-        """ObjectModel of an estimated obj_id (false positives may name objects outside the scene's pool)."""
-        from ycb_grasp.objects import load_model
-
-        if obj_id not in self._models:
-            self._models[obj_id] = load_model(obj_id)
-        return self._models[obj_id]
+        self.policy = make_policy(policy.name, **policy.kwargs)
 
     def run(self, episode: Episode) -> dict[str, Any]:
         """Play one episode; returns its record (see the module docstring)."""
-        from ycb_grasp.grasp_planner import NoGraspError
-        from ycb_grasp.robot import MAX_OPENING
+        from ycb_grasp.policy_api import PolicyFailure
 
         obs, info = self.env.reset(seed=episode.seed, options={"target": episode.target})
         u = self.env.unwrapped
         rec: dict[str, Any] = {
             "object": episode.target, "obj_id": u.target_obj_id, "seed": episode.seed, "episode": episode.index,
-            "estimator": self.spec.label, "num_objects": len(u.active), "detected": info["target_detected"],
+            "estimator": run_name(self.spec, self.policy_spec), "num_objects": len(u.active), "detected": info["target_detected"],
             "add": finite_or_none(info["target_add"]), "add_s": finite_or_none(info["target_add_s"]),
             "latency_s": info["estimator_latency"], "success": False, "steps": 0, "lift": 0.0,
             "failure": None, "detail": None,
         }
-        target = u.target_estimate
-        if target is None:
+        if u.target_estimate is None:
             rec["failure"] = "missed"
             return rec
-        others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]
-        grasp_mode = self.config.control_mode == "grasp"
         try:
-            self.policy.reset(target.R, target.t, self._model(target.obj_id), others,
-                              opening=MAX_OPENING if grasp_mode else None)
-        except NoGraspError as err:
-            rec.update(failure="no_grasp", detail=str(err))
+            self.policy.reset(self.env, obs)
+        except PolicyFailure as err:
+            rec.update(failure=err.kind, detail=err.detail)
             return rec
-        if grasp_mode:
-            try:
-                action = self.policy.grasp_mode_action()
-            except ValueError as err:
-                rec.update(failure="out_of_range", detail=str(err))
-                return rec
         done, steps = False, 0
         while not done:
-            obs, _, terminated, truncated, info = self.env.step(action if grasp_mode else self.policy.act(obs))
+            obs, _, terminated, truncated, info = self.env.step(self.policy.act(obs))
             steps += 1
             done = terminated or truncated
         rec.update(success=bool(info["success"]), steps=steps, lift=float(info["lift"]))
@@ -208,12 +222,12 @@ def _check_models(config: EpisodeConfig) -> None:
         find_model_files(root, object_spec(name))
 
 
-def _init_worker(config: EpisodeConfig, spec: EstimatorSpec, torch_threads: int) -> None:
+def _init_worker(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec, torch_threads: int) -> None:
     """Build the worker's runner; a failure is kept for :func:`_run_in_worker` to raise (a Pool whose
     initializer raises respawns the worker forever instead of failing)."""
     global _RUNNER, _START_ERROR
     try:
-        _RUNNER = EpisodeRunner(config, spec)
+        _RUNNER = EpisodeRunner(config, spec, policy)
         if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin): its share of the cores
             sys.modules["torch"].set_num_threads(torch_threads)
     except Exception as err:  # e.g. an estimator argument out of range, a bad camera size
@@ -227,7 +241,8 @@ def _run_in_worker(episode: Episode) -> dict[str, Any]:
 
 
 def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Episode], workers: int = 1,
-                 backend: str = "local", ray_address: str | None = None) -> Iterator[dict[str, Any]]:
+                 backend: str = "local", ray_address: str | None = None,
+                 policy: PolicySpec = PolicySpec()) -> Iterator[dict[str, Any]]:
     """Records of ``episodes`` in completion order; ``workers > 1`` runs them in spawned processes,
     ``backend="ray"`` in Ray actors (:mod:`ycb_grasp.ray_backend`; ``ray_address`` = a cluster)."""
     from ycb_grasp.ray_backend import BACKENDS, ray_run_episodes
@@ -242,11 +257,11 @@ def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Epis
         return
     if backend == "ray":
         _check_models(config)
-        yield from ray_run_episodes(config, spec, episodes, workers, ray_address)
+        yield from ray_run_episodes(config, spec, episodes, workers, ray_address, policy)
         return
     workers = min(workers, len(episodes))
     if workers == 1:
-        runner = EpisodeRunner(config, spec)
+        runner = EpisodeRunner(config, spec, policy)
         try:
             yield from map(runner.run, episodes)
         finally:
@@ -254,7 +269,8 @@ def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Epis
         return
     _check_models(config)
     threads = max(1, (os.cpu_count() or 1) // workers)
-    pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(config, spec, threads))
+    pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
+                                        initargs=(config, spec, policy, threads))
     try:
         yield from pool.imap_unordered(_run_in_worker, episodes)
     except BaseException:  # interrupted, failed, or the caller stopped iterating: stop the workers now
@@ -323,24 +339,28 @@ def _prepare_run(run_dir: Path, run_info: dict[str, Any], resume: bool) -> list[
 
 def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str | os.PathLike,
              workers: int = 1, resume: bool = False, progress: bool = True, backend: str = "local",
-             ray_address: str | None = None) -> list[dict[str, Any]]:
+             ray_address: str | None = None, policy: PolicySpec = PolicySpec()) -> list[dict[str, Any]]:
     """Run (or, with ``resume``, continue) episodes ``0..episodes-1`` of one estimator; returns all its records.
 
-    Writes ``<out>/<spec.label>/`` (``run.json``, ``episodes.jsonl``, ``table.md``, ``table.json``).
+    Writes ``<out>/<run name>/`` (``run.json``, ``episodes.jsonl``, ``table.md``, ``table.json``); the run
+    name is the estimator's label, plus ``+<policy label>`` for a policy other than the scripted one.
     ``backend``/``ray_address``: where the episodes run (:func:`run_episodes`); the records and the
     resume logic are the same for both backends.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    run_dir = Path(out) / spec.label
-    run_info = {"label": spec.label, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
+    label = run_name(spec, policy)
+    run_dir = Path(out) / label
+    run_info = {"label": label, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
+    if not policy.is_default:  # runs of the scripted policy keep the run.json of earlier versions
+        run_info["policy"] = policy.to_dict()
     done = {(r["object"], r["seed"]) for r in _prepare_run(run_dir, run_info, resume)}
     plan = [config.episode(i) for i in range(episodes)]
     todo = [e for e in plan if (e.target, e.seed) not in done]
-    with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=spec.label,
+    with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=label,
                                                    unit="episode", disable=not progress) as bar:
         wins, runs = 0, 0
-        for rec in run_episodes(config, spec, todo, workers, backend, ray_address):
+        for rec in run_episodes(config, spec, todo, workers, backend, ray_address, policy):
             f.write(json.dumps(rec) + "\n")
             f.flush()
             wins, runs = wins + bool(rec["success"]), runs + 1

@@ -60,6 +60,13 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of episode 0 (default: 0)")
     p.add_argument("--control-mode", choices=("ee_delta", "grasp"), default="ee_delta",
                    help="ee_delta: closed-loop scripted state machine (default); grasp: one grasp primitive")
+    p.add_argument("--policy", default="scripted", metavar="NAME",
+                   help="what acts on the estimates, any registered policy (built in: scripted, the default; sb3, a "
+                        "stable-baselines3 model file, grasp mode); plugins register in the entry-point group "
+                        "ycb_grasp.policies")
+    p.add_argument("--policy-arg", dest="policy_args", action="append", default=[], metavar="KEY=VALUE",
+                   help="keyword argument of the policy, e.g. path=runs/ppo/oracle/model.zip (JSON, else a string); "
+                        "repeatable")
     p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
                    help="camera image the estimator sees (default: 640 480)")
     p.add_argument("--render-quality", choices=("fast", "realistic"), default="fast",
@@ -74,15 +81,16 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_run_cli)
 
 
-def parse_estimator_args(items: list[str]) -> dict:
-    """``--estimator-arg KEY=VALUE`` items -> kwargs (JSON values, else strings); ``ValueError`` naming the flag."""
+def parse_estimator_args(items: list[str], flag: str = "--estimator-arg") -> dict:
+    """``--estimator-arg KEY=VALUE`` items (or another ``flag``'s) -> kwargs (JSON values, else strings);
+    ``ValueError`` naming the flag."""
     import json
 
     kwargs = {}
     for item in items:
         key, sep, raw = item.partition("=")
         if not sep or not key.isidentifier():
-            raise ValueError(f"--estimator-arg expects KEY=VALUE with a Python identifier as KEY, got {item!r}")
+            raise ValueError(f"{flag} expects KEY=VALUE with a Python identifier as KEY, got {item!r}")
         try:
             kwargs[key] = json.loads(raw)
         except json.JSONDecodeError:
@@ -126,7 +134,7 @@ def estimator_specs(args: argparse.Namespace) -> list:
 
 def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
-    from ycb_grasp.evaluate import EpisodeConfig, evaluate, object_table
+    from ycb_grasp.evaluate import EpisodeConfig, PolicySpec, evaluate, object_table, run_name
     from ycb_grasp.evaluate_report import write_report
 
     objects = tuple(int(k) if k.isdigit() else k for k in args.objects) if args.objects else ()
@@ -134,14 +142,16 @@ def _run_cli(args: argparse.Namespace) -> int:
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
                            render_settings=args.render_quality)
     specs = estimator_specs(args)
+    policy = PolicySpec(args.policy, parse_estimator_args(args.policy_args, "--policy-arg"))
     with backend_session(args):  # one Ray instance for every run of a sweep
         for spec in specs:
             records = evaluate(config, spec, args.episodes, args.out, workers=args.workers, resume=args.resume,
-                               progress=not args.no_progress, backend=args.backend, ray_address=args.ray_address)
+                               progress=not args.no_progress, backend=args.backend, ray_address=args.ray_address,
+                               policy=policy)
             t = object_table(records)["total"]
-            print(f"{spec.label}: success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
+            print(f"{run_name(spec, policy)}: success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
                   f"(95 % CI {t['ci95'][0]:.1f}-{t['ci95'][1]:.1f}), detected {t['detection_rate']:.1f} %, "
-                  f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / spec.label}/table.md")
+                  f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / run_name(spec, policy)}/table.md")
     summary = write_report(args.out)
     print(f"summary of {len(summary['runs'])} run(s) on {summary['common_episodes']} common episodes: "
           f"{args.out / 'summary.md'}; plots: " + ", ".join(f for f in summary["files"] if f.endswith(".png")))

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import argparse
 
-    from ycb_grasp.evaluate import Episode, EpisodeConfig, EstimatorSpec
+    from ycb_grasp.evaluate import Episode, EpisodeConfig, EstimatorSpec, PolicySpec
     from ycb_grasp.render_dataset import RenderConfig
 
 BACKENDS = ("local", "ray")
@@ -95,12 +95,12 @@ def _actor_class(ray, cls: type):
 class EpisodeActor:
     """One worker of the evaluation: an :class:`~ycb_grasp.evaluate.EpisodeRunner` built once."""
 
-    def __init__(self, config: "EpisodeConfig", spec: "EstimatorSpec", torch_threads: int) -> None:
+    def __init__(self, config: "EpisodeConfig", spec: "EstimatorSpec", policy: "PolicySpec", torch_threads: int) -> None:
         import sys
 
         from ycb_grasp.evaluate import EpisodeRunner
 
-        self.runner = EpisodeRunner(config, spec)
+        self.runner = EpisodeRunner(config, spec, policy)
         if "torch" in sys.modules:  # an estimator that runs torch: its share of the node's cores
             sys.modules["torch"].set_num_threads(torch_threads)
 
@@ -112,15 +112,18 @@ class EpisodeActor:
 
 
 def ray_run_episodes(config: "EpisodeConfig", spec: "EstimatorSpec", episodes: list["Episode"], workers: int,
-                     address: str | None = None) -> Iterator[dict[str, Any]]:
+                     address: str | None = None, policy: "PolicySpec | None" = None) -> Iterator[dict[str, Any]]:
     """Records of ``episodes`` in completion order, from ``workers`` Ray actors."""
     if not episodes:
         return
     with ray_session(address, num_cpus=None if address else max(workers, 1)) as ray:
         from ray.util import ActorPool
 
+        from ycb_grasp.evaluate import PolicySpec
+
         actor = _actor_class(ray, EpisodeActor)
-        actors = [actor.remote(config, spec, 1) for _ in range(min(workers, len(episodes)))]
+        policy = policy or PolicySpec()
+        actors = [actor.remote(config, spec, policy, 1) for _ in range(min(workers, len(episodes)))]
         try:
             yield from ActorPool(actors).map_unordered(lambda a, e: a.run.remote(e), episodes)
         finally:

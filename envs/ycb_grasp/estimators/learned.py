@@ -43,8 +43,8 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
     missing = [str(p) for p in (weights, meta) if not p.is_file()]
     if missing:
         raise FileNotFoundError(
-            f"YOLOPose checkpoint not found: {', '.join(missing)} missing. The repository ships "
-            f"{DEFAULT_CHECKPOINT.relative_to(REPO_ROOT)} (+ .json; fetch it with `git lfs pull` if it is a "
+            f"YOLOPose checkpoint not found: {', '.join(missing)} missing. The package ships "
+            f"assets/checkpoints/{DEFAULT_CHECKPOINT.name} (+ .json; fetch it with `git lfs pull` if it is a "
             "pointer, or pull the latest main); or train one with `benchmarks/train_cpu_checkpoint.sh OUT` "
             "(renders the data, then `yolopose train --config cpu ...`; see docs/training.md) and pass "
             "its checkpoint with --checkpoint / checkpoint=PATH")

@@ -1,0 +1,76 @@
+"""Entry-point registries: estimators and policies, built-in or third-party, are found the same way.
+
+A plugin package registers a class or factory under a name in an entry-point group::
+
+    [project.entry-points."ycb_grasp.estimators"]      # or "ycb_grasp.policies"
+    my-estimator = "my_package.estimator:MyEstimator"
+
+Entry points load lazily, so listing names imports no plugin (and no torch).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any
+
+
+class PluginRegistry:
+    """The plugins of one entry-point ``group`` (``kind`` names them in messages, e.g. "estimator").
+
+    Args:
+        builtins: names this project registers itself (listed first; the first one must exist,
+            else the package metadata is stale).
+        check: validates a built object (raises TypeError naming what is wrong).
+    """
+
+    def __init__(self, group: str, kind: str, builtins: tuple[str, ...], check: Callable[[str, Any], None],
+                 docs: str) -> None:
+        self.group, self.kind, self.builtins, self._check, self.docs = group, kind, builtins, check, docs
+
+    def registered(self) -> dict[str, EntryPoint]:
+        """Name -> entry point of every installed plugin; a clear error if even the built-ins are missing."""
+        found = {ep.name: ep for ep in entry_points(group=self.group)}
+        if self.builtins[0] not in found:
+            raise RuntimeError(f"the built-in {self.kind}s are not registered (entry-point group {self.group!r} has no "
+                               f"{self.builtins[0]!r}): the ycb-grasp package metadata is missing or stale; reinstall "
+                               "it with `pip install -e .` (or `pip install .`) from the repository")
+        return found
+
+    def names(self) -> list[str]:
+        """Installed names: the built-ins first, then plugins in alphabetical order."""
+        names = self.registered()
+        return [n for n in self.builtins if n in names] + sorted(set(names) - set(self.builtins))
+
+    def factory(self, name: str):
+        """The class or factory registered as ``name``; ``ValueError`` naming the installed ones if unknown."""
+        eps = self.registered()
+        if name not in eps:
+            raise ValueError(f"unknown {self.kind} {name!r}; installed: {self.names()}. Third-party {self.kind}s "
+                             f"register in the entry-point group {self.group!r} (see {self.docs})")
+        try:
+            return eps[name].load()
+        except Exception as err:  # a plugin that fails to import: say which one
+            raise ImportError(f"{self.kind} {name!r} ({eps[name].value}) failed to import: {err}") from err
+
+    def parameters(self, name: str) -> dict[str, inspect.Parameter]:
+        """Keyword parameters the plugin ``name`` takes (for validation and help)."""
+        return dict(inspect.signature(self.factory(name)).parameters)
+
+    def run_label(self, name: str, kwargs: dict[str, Any]) -> str:
+        """The run name of a plugin and its arguments: its ``run_label`` classmethod, else ``name``."""
+        label = getattr(self.factory(name), "run_label", None)
+        return label(kwargs) if callable(label) else name
+
+    def make(self, name: str, **kwargs: Any):
+        """Build the plugin ``name`` with its keyword arguments (ValueError for arguments it does not take)."""
+        factory = self.factory(name)
+        try:
+            inspect.signature(factory).bind(**kwargs)
+        except TypeError as err:
+            raise ValueError(f"bad arguments for {self.kind} {name!r} ({err}); it takes "
+                             f"{list(inspect.signature(factory).parameters)}") from err
+        built = factory(**kwargs)
+        self._check(name, built)
+        return built
