@@ -90,6 +90,8 @@ from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
 from ycb_grasp.render import OffscreenRenderer
 from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
+from ycb_grasp.servo import MAX_DELTA_POS, MAX_DELTA_YAW, next_targets, opening_of
+from ycb_grasp.servo import action_towards as servo_action_towards
 from ycb_grasp.spawn import deepest_penetration, max_speeds, sample_layout
 from ycb_grasp.stable_poses import stable_poses
 
@@ -98,8 +100,6 @@ if TYPE_CHECKING:
 
 MAX_SLOTS = 5
 N_SUBSTEPS = 50
-MAX_DELTA_POS = 0.02
-MAX_DELTA_YAW = 0.2
 LIFT_SUCCESS = 0.10
 HOLD_TIME = 1.0
 PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
@@ -462,10 +462,7 @@ class YCBGraspEnv(gym.Env):
         (metres, 0..0.18) directly.
         """
         tpos, tyaw, _ = self.gripper.target(self.data)
-        dpos = np.clip((np.asarray(pos, float) - tpos) / MAX_DELTA_POS, -1.0, 1.0)
-        dyaw = float(np.clip((yaw - tyaw) / MAX_DELTA_YAW, -1.0, 1.0))
-        grip = float(np.clip(1.0 - 2.0 * opening / MAX_OPENING, -1.0, 1.0))
-        return np.array([*dpos, dyaw, grip], dtype=np.float32)
+        return servo_action_towards(tpos, tyaw, pos, yaw, opening, MAX_OPENING)
 
     def grasp_action(self, x: float, y: float, yaw: float, height: float) -> np.ndarray:
         """Normalised grasp-mode action (4,) for a grasp at (x, y) m, yaw rad, TCP height m above the table."""
@@ -732,11 +729,8 @@ class YCBGraspEnv(gym.Env):
     def _apply_delta(self, a: np.ndarray) -> None:
         tpos, tyaw, _ = self.gripper.target(self.data)
         st = self.gripper_state()
-        pos = tpos + a[:3] * MAX_DELTA_POS
-        # anti-windup: the target never runs more than 2 steps ahead of the measured TCP
-        pos = np.clip(pos, st.pos - 2 * MAX_DELTA_POS, st.pos + 2 * MAX_DELTA_POS)
-        yaw = float(np.clip(tyaw + a[3] * MAX_DELTA_YAW, st.yaw - 2 * MAX_DELTA_YAW, st.yaw + 2 * MAX_DELTA_YAW))
-        self.gripper.command(self.data, pos, yaw, MAX_OPENING * (1.0 - a[4]) / 2.0)
+        pos, yaw = next_targets(tpos, tyaw, st.pos, st.yaw, a)  # anti-windup: at most 2 steps ahead of the TCP
+        self.gripper.command(self.data, pos, yaw, opening_of(a[4], MAX_OPENING))
 
     def _simulate(self, nstep: int) -> str | None:
         mujoco.mj_step(self.model, self.data, nstep=nstep)

@@ -52,9 +52,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from ycb_grasp.objects import ObjectModel
-
-#: Wrist/TCP heights of the env's workspace (table frame, metres); see ycb_grasp.scene.Workspace.
-DEFAULT_MIN_TCP_Z = 0.022
+from ycb_grasp.scene import MIN_TCP_HEIGHT as DEFAULT_MIN_TCP_Z  # the workspace's lowest TCP height, m
 
 
 @dataclass(frozen=True)

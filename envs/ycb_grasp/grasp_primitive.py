@@ -35,12 +35,13 @@ import numpy as np
 
 from ycb_grasp.grasp_planner import wrap_half_turn
 from ycb_grasp.robot import MAX_OPENING
+from ycb_grasp.scene import MIN_TCP_HEIGHT
 
 if TYPE_CHECKING:
     from ycb_grasp.env import YCBGraspEnv
 
 GRASP_X_HALF, GRASP_Y_HALF = 0.22, 0.22  # m: reach of the grasp mode around the table centre
-GRASP_HEIGHT = (0.022, 0.25)  # m: TCP height above the table, lowest .. highest
+GRASP_HEIGHT = (MIN_TCP_HEIGHT, 0.25)  # m: TCP height above the table, lowest .. highest
 GRASP_LIFT = 0.20  # m: how far the primitive lifts
 CHUNK = 10  # physics steps per servo-target update (20 ms at the 2 ms timestep)
 

@@ -28,12 +28,12 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from ycb_grasp.env import MAX_DELTA_POS, MAX_DELTA_YAW
-from ycb_grasp.grasp_primitive import GraspCommand
 from ycb_grasp.grasp_planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
+from ycb_grasp.grasp_primitive import GraspCommand
 from ycb_grasp.objects import ObjectModel
 from ycb_grasp.robot import MAX_OPENING
 from ycb_grasp.scene import Workspace
+from ycb_grasp.servo import MAX_DELTA_POS, MAX_DELTA_YAW, action_towards, next_targets
 
 
 @dataclass(frozen=True)
@@ -232,17 +232,13 @@ class ScriptedGraspPolicy:
     def _drive(self, proprio: np.ndarray, pos: np.ndarray, yaw: float, opening: float, speed: float = 1.0) -> np.ndarray:
         """ee_delta action towards a TCP pose; mirrors the env's servo-target update to stay exact."""
         sp = self.spec
-        dpos = np.clip((np.asarray(pos, float) - self._target_pos) / sp.max_delta_pos, -speed, speed)
-        dyaw = float(np.clip((yaw - self._target_yaw) / sp.max_delta_yaw, -speed, speed))
-        measured = np.asarray(proprio[:3], dtype=np.float64)
-        new = np.clip(self._target_pos + dpos * sp.max_delta_pos,
-                      measured - 2 * sp.max_delta_pos, measured + 2 * sp.max_delta_pos)
-        self._target_pos = np.clip(new, self._lo, self._hi)
-        yaw_new = np.clip(self._target_yaw + dyaw * sp.max_delta_yaw,
-                          proprio[3] - 2 * sp.max_delta_yaw, proprio[3] + 2 * sp.max_delta_yaw)
+        action = action_towards(self._target_pos, self._target_yaw, pos, yaw, opening, sp.max_opening, speed,
+                                sp.max_delta_pos, sp.max_delta_yaw)
+        new, yaw_new = next_targets(self._target_pos, self._target_yaw, proprio[:3], float(proprio[3]),
+                                    action, sp.max_delta_pos, sp.max_delta_yaw)
+        self._target_pos = np.clip(new, self._lo, self._hi)  # as the gripper clips its targets
         self._target_yaw = float(np.clip(yaw_new, *sp.workspace.yaw))
-        grip = float(np.clip(1.0 - 2.0 * opening / sp.max_opening, -1.0, 1.0))
-        return np.array([*dpos, dyaw, grip], dtype=np.float32)
+        return action
 
     def _arrived(self, proprio: np.ndarray, pos: np.ndarray, yaw: float) -> bool:
         c = self.config

@@ -90,6 +90,10 @@ class RenderSettings:
         return presets[name]()
 
 
+#: Lowest TCP height above the table (m): the fingertips stay 2 mm above it (the gripper's z range).
+MIN_TCP_HEIGHT = 0.022
+
+
 @dataclass(frozen=True)
 class Workspace:
     """Limits in the table frame (origin at the table-top centre, z up), metres / radians.
@@ -103,7 +107,7 @@ class Workspace:
 
     tcp_x: tuple[float, float] = (-0.30, 0.30)
     tcp_y: tuple[float, float] = (-0.30, 0.36)
-    tcp_z: tuple[float, float] = (0.022, 0.45)
+    tcp_z: tuple[float, float] = (MIN_TCP_HEIGHT, 0.45)  # table_height 0
     yaw: tuple[float, float] = (-np.pi, np.pi)
     spawn_x: tuple[float, float] = (-0.17, 0.12)
     spawn_y: tuple[float, float] = (-0.17, 0.17)
