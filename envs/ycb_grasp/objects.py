@@ -30,6 +30,8 @@ import numpy as np
 import platformdirs
 import trimesh
 
+from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+
 ENV_VAR = "YCB_GRASP_MODELS"
 DOWNLOAD_HINT = "run `ycb-grasp download-assets` (or set YCB_GRASP_MODELS to a folder holding the models)"
 
@@ -53,30 +55,18 @@ class ObjectSpec:
     friction: float = 0.9
 
 
-# Masses: Calli et al., "The YCB Object and Model Set" (2015), Table 1, in kg.
-CATALOG: tuple[ObjectSpec, ...] = (
-    ObjectSpec(1, "002_master_chef_can", 0.414),
-    ObjectSpec(2, "003_cracker_box", 0.411),
-    ObjectSpec(3, "004_sugar_box", 0.514),
-    ObjectSpec(4, "005_tomato_soup_can", 0.349),
-    ObjectSpec(5, "006_mustard_bottle", 0.603),
-    ObjectSpec(6, "007_tuna_fish_can", 0.171),
-    ObjectSpec(7, "008_pudding_box", 0.187),
-    ObjectSpec(8, "009_gelatin_box", 0.097),
-    ObjectSpec(9, "010_potted_meat_can", 0.370),
-    ObjectSpec(10, "011_banana", 0.066),
-    ObjectSpec(11, "019_pitcher_base", 0.178),
-    ObjectSpec(12, "021_bleach_cleanser", 1.131),
-    ObjectSpec(13, "024_bowl", 0.147, symmetric=True),
-    ObjectSpec(14, "025_mug", 0.118),
-    ObjectSpec(15, "035_power_drill", 0.895),
-    ObjectSpec(16, "036_wood_block", 0.729, symmetric=True),
-    ObjectSpec(17, "037_scissors", 0.082),
-    ObjectSpec(18, "040_large_marker", 0.0158),
-    ObjectSpec(19, "051_large_clamp", 0.125, symmetric=True),
-    ObjectSpec(20, "052_extra_large_clamp", 0.102, symmetric=True),
-    ObjectSpec(21, "061_foam_brick", 0.028, symmetric=True),
-)
+# Masses: Calli et al., "The YCB Object and Model Set" (2015), Table 1, in kg. Names, obj_ids
+# (the order) and the paper's symmetric set come from yolopose.ycbv, the one catalogue of YCB-V.
+MASS_KG: dict[str, float] = {
+    "002_master_chef_can": 0.414, "003_cracker_box": 0.411, "004_sugar_box": 0.514, "005_tomato_soup_can": 0.349,
+    "006_mustard_bottle": 0.603, "007_tuna_fish_can": 0.171, "008_pudding_box": 0.187, "009_gelatin_box": 0.097,
+    "010_potted_meat_can": 0.370, "011_banana": 0.066, "019_pitcher_base": 0.178, "021_bleach_cleanser": 1.131,
+    "024_bowl": 0.147, "025_mug": 0.118, "035_power_drill": 0.895, "036_wood_block": 0.729, "037_scissors": 0.082,
+    "040_large_marker": 0.0158, "051_large_clamp": 0.125, "052_extra_large_clamp": 0.102, "061_foam_brick": 0.028,
+}
+assert set(MASS_KG) == set(YCBV_CLASS_NAMES), "every YCB-V object needs its mass"
+CATALOG: tuple[ObjectSpec, ...] = tuple(
+    ObjectSpec(i, name, MASS_KG[name], symmetric=i in YCBV_SYMMETRIC_IDS) for i, name in enumerate(YCBV_CLASS_NAMES, 1))
 NAMES: tuple[str, ...] = tuple(s.name for s in CATALOG)
 SYMMETRIC_IDS: tuple[int, ...] = tuple(s.obj_id for s in CATALOG if s.symmetric)
 
