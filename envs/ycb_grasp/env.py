@@ -87,6 +87,7 @@ from ycb_grasp.collision import DecompositionSettings, collision_geometries
 from ycb_grasp.grasp_primitive import GraspCommand, execute_grasp
 from ycb_grasp.health import HealthMonitor
 from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
+from ycb_grasp.randomization import SceneLook, randomization_parts
 from ycb_grasp.render import OffscreenRenderer
 from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
@@ -109,28 +110,7 @@ SETTLE_MAX_TIME = 3.0
 SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05
 MAX_PENETRATION = 0.003
 MAX_LAYOUT_ATTEMPTS = 50
-#: domain randomisation: the parts it can vary, and the camera's magnitudes
-RANDOMIZABLE = ("lighting", "table", "camera")
 SPAWN_ORIENTATIONS = ("resting", "random")
-DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)
-
-
-def randomization_parts(value: bool | str | Iterable[str] | None) -> frozenset[str]:
-    """The parts of :data:`RANDOMIZABLE` that ``domain_randomization=value`` varies.
-
-    ``True`` = all, ``False``/``None``/``""`` = none, a comma list (``"lighting,table"``) or an
-    iterable of names = those.
-
-    Raises:
-        ValueError: naming an unknown part, listing the valid ones.
-    """
-    if value is None or isinstance(value, bool):
-        return frozenset(RANDOMIZABLE) if value else frozenset()
-    names = [p.strip() for p in (value.split(",") if isinstance(value, str) else value) if p.strip()]
-    unknown = sorted(set(names) - set(RANDOMIZABLE))
-    if unknown:
-        raise ValueError(f"unknown domain randomisation part(s) {unknown}; name some of {', '.join(RANDOMIZABLE)}")
-    return frozenset(names)
 
 
 def _parse_count(num_objects: int | tuple[int, int] | None, n_available: int) -> tuple[int, int]:
@@ -160,7 +140,7 @@ class YCBGraspEnv(gym.Env):
         render_mode: None or ``"rgb_array"`` (the camera image).
         render_settings: ``"fast"`` (default), ``"realistic"`` or a :class:`RenderSettings`.
         domain_randomization: vary the scene's look per episode: True = all of lighting, table look
-            and camera pose (1 cm, 1 deg); a subset of :data:`RANDOMIZABLE` (names or a comma list)
+            and camera pose (1 cm, 1 deg); a subset of :data:`ycb_grasp.randomization.RANDOMIZABLE` (names or a comma list)
             = only those parts; False = none.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
         collision_settings: CoACD settings for the concave objects.
@@ -246,14 +226,7 @@ class YCBGraspEnv(gym.Env):
         self._resting = ([stable_poses(m.name, h, self.model.body_ipos[self.index.obj_body[i]])
                           for i, (m, h) in enumerate(zip(self.object_models, self._hulls))]
                          if spawn_orientation == "resting" else None)
-        self._nominal = {
-            "cam_pos": self.model.cam_pos[self.index.camera].copy(),
-            "cam_quat": self.model.cam_quat[self.index.camera].copy(),
-            "light_pos": self.model.light_pos.copy(), "light_dir": self.model.light_dir.copy(),
-            "light_diffuse": self.model.light_diffuse.copy(),
-            "mat_rgba": self.model.mat_rgba.copy(),
-            "table_matid": int(self.model.geom_matid[self.index.table_geom]),
-        }
+        self._look = SceneLook(self.model, self.index)
         self.K = cam.intrinsics(self.camera_size)
         self._renderer = OffscreenRenderer(self.camera_size)
 
@@ -514,8 +487,8 @@ class YCBGraspEnv(gym.Env):
     def nominal_T_world_cam(self) -> np.ndarray:
         """(4, 4) OpenCV camera -> world of the camera as built, before randomisation or moves."""
         R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, self._nominal["cam_quat"])
-        return cam.T_world_cam_cv(self._nominal["cam_pos"], R)
+        mujoco.mju_quat2Mat(R, self._look.cam_quat)
+        return cam.T_world_cam_cv(self._look.cam_pos, R)
 
     def set_camera_pose(self, T_world_cam: np.ndarray) -> None:
         """Move the camera to ``T_world_cam`` ((4, 4) OpenCV camera -> world, metres) until the next
@@ -536,7 +509,12 @@ class YCBGraspEnv(gym.Env):
         mujoco.mju_mat2Quat(quat, (R @ cam.MJ_TO_CV).reshape(-1))  # OpenCV -> MuJoCo camera axes
         c = self.index.camera
         self.model.cam_pos[c], self.model.cam_quat[c] = T[:3, 3], quat
-        mujoco.mj_camlight(self.model, self.data)
+        flags = self.model.opt.enableflags  # island sleeping skips the resting world's cameras: not this once
+        self.model.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        try:
+            mujoco.mj_camlight(self.model, self.data)
+        finally:
+            self.model.opt.enableflags = flags
         self._update_camera_pose()
 
     # ------------------------------------------------------------------ reset
@@ -560,9 +538,9 @@ class YCBGraspEnv(gym.Env):
         n = int(rng.integers(lo, hi + 1))
         for _ in range(MAX_LAYOUT_ATTEMPTS):
             chosen = self._choose_objects(rng, n, target_name)
-            self._restore_nominal()
+            self._look.restore()
             if self.domain_randomization:
-                self._randomize(rng)
+                self._look.randomize(rng, self.randomized_parts)
             mujoco.mj_resetData(m, d)
             self._park_all()
             chosen.sort(key=lambda i: -self._footprint[i])  # big objects first: they are hardest to fit
@@ -654,38 +632,6 @@ class YCBGraspEnv(gym.Env):
         if not inside.all():
             return False
         return deepest_penetration(d, idx.geom_object, self.active) <= MAX_PENETRATION
-
-    def _restore_nominal(self) -> None:
-        m, nom, idx = self.model, self._nominal, self.index
-        m.cam_pos[idx.camera], m.cam_quat[idx.camera] = nom["cam_pos"], nom["cam_quat"]
-        m.light_pos[:], m.light_dir[:], m.light_diffuse[:] = nom["light_pos"], nom["light_dir"], nom["light_diffuse"]
-        m.mat_rgba[:] = nom["mat_rgba"]
-        m.geom_matid[idx.table_geom] = nom["table_matid"]
-
-    def _randomize(self, rng: np.random.Generator) -> None:
-        """Domain randomisation of ``randomized_parts``: light intensity/placement, table look,
-        small camera jitter. All draws are made whichever parts apply, so a seed gives the same
-        layout for every non-empty subset."""
-        m, idx, nom = self.model, self.index, self._nominal
-        parts = self.randomized_parts
-        diffuse = nom["light_diffuse"] * rng.uniform(0.6, 1.3, (m.nlight, 1))
-        light_pos = nom["light_pos"] + rng.uniform(-0.25, 0.25, nom["light_pos"].shape)
-        light_dir = nom["light_dir"] + rng.uniform(-0.2, 0.2, nom["light_dir"].shape)
-        mat = int(rng.choice(idx.table_materials))
-        rgb = rng.uniform(0.4, 1.0, 3)
-        cam_pos = nom["cam_pos"] + rng.uniform(-DR_CAMERA_POS, DR_CAMERA_POS, 3)
-        axis = rng.normal(size=3)
-        dq = np.zeros(4)
-        mujoco.mju_axisAngle2Quat(dq, axis / np.linalg.norm(axis), rng.uniform(0, DR_CAMERA_ROT))
-        if "lighting" in parts:
-            m.light_diffuse[:], m.light_pos[:], m.light_dir[:] = diffuse, light_pos, light_dir
-        if "table" in parts:
-            m.geom_matid[idx.table_geom] = mat
-            m.mat_rgba[mat, :3] = rgb
-        if "camera" in parts:
-            q = np.zeros(4)
-            mujoco.mju_mulQuat(q, nom["cam_quat"], dq)
-            m.cam_pos[idx.camera], m.cam_quat[idx.camera] = cam_pos, q
 
     def _update_camera_pose(self) -> None:
         c = self.index.camera

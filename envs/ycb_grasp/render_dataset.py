@@ -69,7 +69,8 @@ from ycb_grasp import __version__
 from ycb_grasp import bop_gt_info, bop_models, camera, collision, objects, render, scene, scene_views, spawn
 from ycb_grasp import env as env_module
 from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
-from ycb_grasp.env import MAX_SLOTS, YCBGraspEnv, randomization_parts
+from ycb_grasp.env import MAX_SLOTS, YCBGraspEnv
+from ycb_grasp.randomization import randomization_parts
 from ycb_grasp.objects import resolve_names, spec
 from ycb_grasp.scene_views import orbit_view, silhouettes
 
