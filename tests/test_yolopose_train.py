@@ -28,7 +28,7 @@ from yolopose.dataset import collate, open_datasets
 from yolopose.distributed import init_world
 from yolopose.keypoints import ibb_keypoints_3d, project
 from yolopose.run_state import (LATEST, checkpoint_name, checkpoints_dir, latest_checkpoint, load_train_state,
-                                save_checkpoint)
+                                save_train_checkpoint)
 from yolopose.sampling import DrawSampler
 from yolopose.model import YOLOPose
 from yolopose.train import Trainer, TrainOptions, lr_factor, param_groups
@@ -239,7 +239,7 @@ def test_interrupted_checkpoint_write_leaves_the_previous_one(trained, tmp_path)
     ckpt = load(latest_checkpoint(run))
     state = load_train_state(latest_checkpoint(run))
     with pytest.raises(FileExistsError, match="already exists"):
-        save_checkpoint(run, ckpt.model, ckpt.config, ckpt.class_names, ckpt.models_hash, state, {}, keep=2)
+        save_train_checkpoint(run, ckpt.model, ckpt.config, ckpt.class_names, ckpt.models_hash, state, {}, keep=2)
 
 
 def _torchrun(tiny: Path, out: Path, *extra: str) -> None:

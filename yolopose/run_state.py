@@ -60,7 +60,7 @@ def checkpoint_name(iteration: int) -> str:
     return f"{PREFIX}{iteration:07d}"
 
 
-def save_checkpoint(run_dir: Path, model, config, class_names, models_hash: str, state: TrainState,
+def save_train_checkpoint(run_dir: Path, model, config, class_names, models_hash: str, state: TrainState,
                     metadata: dict, keep: int) -> Path:
     """Write checkpoint ``iter_<state.iteration>`` atomically, point ``latest.txt`` at it, prune old ones.
 

@@ -45,7 +45,7 @@ from yolopose.distributed import World, all_gather_tensor, all_reduce_mean, barr
 from yolopose.loss_plot import plot_losses
 from yolopose.model import YOLOPose
 from yolopose.precision import autocast, resolve_precision
-from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, save_checkpoint
+from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, save_train_checkpoint
 from yolopose.sampling import DrawSampler
 
 PAPER_LR_DROP = 271_000 / 335_000
@@ -270,7 +270,7 @@ class Trainer:
         if self.world.is_main:
             state = TrainState(iteration, self.optimizer.state_dict(), rng_cpu, rng_cuda,
                                self._run_key())
-            path = save_checkpoint(self.out, self.model, self.options.config, self.dataset.class_names,
+            path = save_train_checkpoint(self.out, self.model, self.options.config, self.dataset.class_names,
                                    self.dataset.objects.models_hash, state, {"iteration": iteration},
                                    self.options.keep_checkpoints)
             if (self.out / "log.jsonl").is_file():
