@@ -32,8 +32,8 @@ Observations (``obs_mode``)
 
 Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf raise ValueError
 ------------------------------------------------------------------------------------------------
-``"ee_delta"``: Box(-1, 1, (5,)): dx, dy, dz (x ``MAX_DELTA_POS`` = 0.02 m per step), dyaw
-  (x ``MAX_DELTA_YAW`` = 0.2 rad per step), gripper (absolute: -1 fully open 0.18 m, +1 closed;
+``"ee_delta"``: Box(-1, 1, (5,)): dx, dy, dz (x ``servo.MAX_DELTA_POS`` = 0.02 m per step), dyaw
+  (x ``servo.MAX_DELTA_YAW`` = 0.2 rad per step), gripper (absolute: -1 fully open 0.18 m, +1 closed;
   opening = 0.09 * (1 - a)). The TCP target moves by the delta (table frame) and is clipped to the
   workspace; the force-limited servos track it for ``N_SUBSTEPS`` x 2 ms = 0.1 s (10 Hz control).
 ``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.22 a0, y = 0.22 a1 (m, table frame),
@@ -91,7 +91,7 @@ from ycb_grasp.randomization import SceneLook, randomization_parts
 from ycb_grasp.render import OffscreenRenderer
 from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
-from ycb_grasp.servo import MAX_DELTA_POS, MAX_DELTA_YAW, next_targets, opening_of
+from ycb_grasp.servo import next_targets, opening_of
 from ycb_grasp.servo import action_towards as servo_action_towards
 from ycb_grasp.spawn import deepest_penetration, max_speeds, sample_layout
 from ycb_grasp.stable_poses import stable_poses

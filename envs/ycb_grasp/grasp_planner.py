@@ -347,14 +347,14 @@ class GraspPlanner:
         s, w, z = pts @ a, pts @ b, pts[:, 2]  # (N,) coordinates along a, b, up
         ns = nrm @ a  # (N,) normal component along the jaw axis
         os_, ow, oz = obs @ a, obs @ b, obs[:, 2]
-        com_s, com_b = float(com @ a), float(com @ b)
+        frame = _JawFrame(yaw, a, float(com @ a), float(com @ b), float(com[2]))
         top = float(z.max())
         tip_min = self.table_height + g.min_tcp_z - g.pad_half_height
         # fingertip heights: from the lowest reachable up to just below the top, as deep as the palm allows
         tip_lo = max(tip_min, top + cfg.palm_margin - g.finger_top - g.pad_half_height)
         tips = np.arange(tip_lo, top - 0.005, cfg.height_step)
         n_off = int(np.floor((w.max() - w.min()) / 2 / cfg.offset_step))
-        offsets = com_b + cfg.offset_step * np.arange(-n_off - 1, n_off + 2)
+        offsets = frame.com_b + cfg.offset_step * np.arange(-n_off - 1, n_off + 2)
         offsets = offsets[(offsets >= w.min()) & (offsets <= w.max())]
         out = []
         for beta in offsets:
@@ -368,18 +368,15 @@ class GraspPlanner:
             oband = np.abs(ow[opalm] - beta) <= g.finger_half_width + cfg.collision_margin
             sp, zp, nsp = s[palm], z[palm], ns[palm]
             for tip in tips:
-                out.extend(self._candidate(yaw, a, float(beta), float(tip), sp, zp, nsp, band, pad, os_[opalm],
-                                           oz[opalm], oband, com_s, com_b, float(com[2]), fixed_opening, rejects))
+                cut = _Slice(float(beta), float(tip), sp, zp, nsp, band, pad, os_[opalm], oz[opalm], oband)
+                out.extend(self._candidate(frame, cut, fixed_opening, rejects))
         return out
 
-    def _candidate(self, yaw, a, beta, tip, s, z, ns, band, pad, os_, oz, oband,
-                   com_s, com_b, com_z, fixed_opening, rejects) -> list[GraspCandidate]:
-        """All runs of occupied intervals at one (yaw, offset, fingertip height) that pass the checks.
-
-        ``s, z, ns`` (and ``os_, oz`` for other objects) hold the points under the palm's band;
-        the masks ``band`` / ``pad`` (``oband``) select those in the fingers' / pads' band.
-        """
+    def _candidate(self, frame: _JawFrame, cut: _Slice, fixed_opening: float | None,
+                   rejects: dict[str, int]) -> list[GraspCandidate]:
+        """All runs of occupied intervals at one (yaw, offset, fingertip height) that pass the checks."""
         cfg, g = self.config, self.gripper
+        tip, s, z, band, pad, os_, oz, oband = cut.tip, cut.s, cut.z, cut.band, cut.pad, cut.os_, cut.oz, cut.oband
         tcp_z = tip + g.pad_half_height
         finger_need = g.finger_thickness + cfg.min_clearance + cfg.collision_margin
         col = band & (z >= tip - cfg.collision_margin)  # target points a descending finger would hit
@@ -448,27 +445,31 @@ class GraspPlanner:
                 if np.any(high & (np.abs(s - centre) <= span)) or np.any(o_high & (np.abs(os_ - centre) <= span)):
                     _count(rejects, "palm would hit the object")
                     continue
-                out.append(self._score(yaw, a, beta, tcp_z, centre, c_lo, c_hi, half, need_half, s, z, ns,
-                                       near_lo, near_hi, edge, com_s, com_b, com_z, left_nb, right_nb, o_s.size > 0))
+                grip = _Grip(tcp_z, centre, c_lo, c_hi, half, need_half, near_lo, near_hi, edge, left_nb, right_nb,
+                             o_s.size > 0)
+                out.append(self._score(frame, cut, grip))
         return out
 
-    def _score(self, yaw, a, beta, tcp_z, centre, c_lo, c_hi, half, need_half, s, z, ns,
-               near_lo, near_hi, edge, com_s, com_b, com_z, left_nb, right_nb, has_others) -> GraspCandidate:
+    def _score(self, frame: _JawFrame, cut: _Slice, grip: _Grip) -> GraspCandidate:
         cfg, g, wts = self.config, self.gripper, self.config.weights
-        width = c_hi - c_lo
+        yaw, a, beta, z, ns = frame.yaw, frame.a, cut.beta, cut.z, cut.ns
+        tcp_z, centre, half, need_half = grip.tcp_z, grip.centre, grip.half, grip.need_half
+        near_lo, near_hi, left_nb, right_nb = grip.near_lo, grip.near_hi, grip.left_nb, grip.right_nb
+        com_s, com_b, com_z = frame.com_s, frame.com_b, frame.com_z
+        width = grip.c_hi - grip.c_lo
         # antipodal: outward normals at the contacts point against the closing directions (-a at lo, +a at hi)
         align = float(min(np.clip(-ns[near_lo].mean(), 0, 1), np.clip(ns[near_hi].mean(), 0, 1)))
         patch = min(np.ptp(z[near_lo]), np.ptp(z[near_hi])) / (2 * g.pad_half_height)
         d_b, d_s, d_z = com_b - beta, com_s - centre, com_z - tcp_z
         gap = min(centre - left_nb, right_nb - centre) - half - g.finger_thickness  # to the nearest obstacle
-        clearance = float(gap) if has_others else float("inf")
+        clearance = float(gap) if grip.has_others else float("inf")
         terms = {
             "width": 1.0 - width / g.max_opening,
             "com": float(np.exp(-((d_b / 0.02) ** 2) - (d_s / 0.06) ** 2 - (d_z / 0.15) ** 2)),
             "alignment": align,
             "clearance": float(min(1.0, (half - need_half) / cfg.clearance) * min(1.0, gap / 0.03)),
             "contact_height": float(np.clip(patch, 0, 1)),
-            "pad_centring": float(np.clip(edge / g.pad_half_height, 0, 1)),
+            "pad_centring": float(np.clip(grip.edge / g.pad_half_height, 0, 1)),
         }
         score = sum(getattr(wts, k) * v for k, v in terms.items())
         xy = np.array([centre * a[0] + beta * np.cos(yaw), centre * a[1] + beta * np.sin(yaw)])
@@ -476,6 +477,58 @@ class GraspPlanner:
             position=np.array([xy[0], xy[1], tcp_z]), yaw=float(wrap_half_turn(yaw)), jaw_axis=a.copy(),
             width=float(width), opening=float(2 * half), tcp_height=float(tcp_z - self.table_height),
             score=float(score), terms=terms, com_offset=np.array([d_s, d_b, d_z]), clearance=clearance)
+
+
+@dataclass(frozen=True)
+class _JawFrame:
+    """One jaw yaw: closing axis ``a`` (3,), and the target's centre of mass along a, b and up (m)."""
+
+    yaw: float
+    a: np.ndarray
+    com_s: float
+    com_b: float
+    com_z: float
+
+
+@dataclass(frozen=True)
+class _Slice:
+    """The points under the palm at one finger offset ``beta`` and fingertip height ``tip`` (m).
+
+    ``s, z, ns``: target points' coordinate along the jaw axis, height, normal along the axis;
+    ``band`` / ``pad``: masks of those in the fingers' / pads' band; ``os_, oz, oband``: the
+    same for the other objects' points.
+    """
+
+    beta: float
+    tip: float
+    s: np.ndarray
+    z: np.ndarray
+    ns: np.ndarray
+    band: np.ndarray
+    pad: np.ndarray
+    os_: np.ndarray
+    oz: np.ndarray
+    oband: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Grip:
+    """One accepted closing: TCP height, jaw centre and contacts along the axis, the half opening and
+    the half width it needs, the contact patches (masks into the slice), pad-edge distance, and the
+    nearest neighbours along the axis (m)."""
+
+    tcp_z: float
+    centre: float
+    c_lo: float
+    c_hi: float
+    half: float
+    need_half: float
+    near_lo: np.ndarray
+    near_hi: np.ndarray
+    edge: float
+    left_nb: float
+    right_nb: float
+    has_others: bool
 
 
 def _overlaps_footprint(target: np.ndarray, other: np.ndarray, inset: float = 0.005) -> bool:
