@@ -61,9 +61,16 @@ def test_demo_writes_frames_and_reports_success(ycb_root, tmp_path, capsys, cont
             frames.append(np.asarray(im))
     assert np.abs(frames[0].astype(int) - frames[1]).max() > 50  # the brick was lifted off the table
     with Image.open(tmp_path / "demo.gif") as gif:
-        # first frame + every 10th step + the last step (ee_delta); before + after (grasp mode)
+        # first frame + every 10th step + the last step (ee_delta); before + after (grasp mode). Pillow merges
+        # identical consecutive frames (e.g. while the gripper is out of view) and adds up their durations.
         expected = 2 if control == "grasp" else 1 + steps // 10 + (steps % 10 != 0)
-        assert gif.n_frames == expected and gif.size == (80, 60)
+        frame_ms = 1000  # ee_delta: 10 steps of 0.1 s per frame; grasp mode: 1 s per frame (GRASP_MODE_FRAME_MS)
+        durations = []
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            durations.append(gif.info["duration"])
+        assert 2 <= gif.n_frames <= expected and gif.size == (80, 60)
+        assert sum(durations) == (expected - 1) * frame_ms + 1000  # the last frame shows for at least 1 s
 
 
 @pytest.mark.parametrize("argv", [["evaluate", "--estimator", "oracle", "--episodes", "1"],
