@@ -41,3 +41,15 @@ def test_a_built_wheel_carries_the_assets_and_runs_the_loop_from_another_folder(
                               "--out", "results", "--no-progress"], env=env, cwd=elsewhere, capture_output=True, text=True)
         assert run.returncode == 0, run.stderr[-2000:]
         assert (elsewhere / "results" / estimator / "episodes.jsonl").is_file()
+
+
+def test_an_oracle_pose_env_and_the_cli_do_not_import_torch(ycb_root):
+    """yolopose's package API is lazy: the env side pulls in its torch-free modules (catalogue, metrics) only."""
+    probe = ("import sys, gymnasium as gym, ycb_grasp, ycb_grasp.cli\n"
+             "env = gym.make(ycb_grasp.ENV_ID, obs_mode='pose', objects=['061_foam_brick'], num_objects=1,"
+             " camera_size=(64, 48))\n"
+             "env.reset(seed=0)\nenv.step(env.action_space.sample())\n"
+             "print('torch' in sys.modules)")
+    env = {**os.environ, "YCB_GRASP_MODELS": str(ycb_root)}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, check=True, capture_output=True, text=True).stdout
+    assert out.split()[-1] == "False"
