@@ -23,6 +23,6 @@ C="--episodes 63 --workers 2 --out benchmarks/results/closed_loop --no-progress"
 ycb-grasp evaluate --estimator oracle $C | head -1
 ycb-grasp evaluate --estimator yolopose $C | head -1
 ycb-grasp evaluate --estimator yolopose --no-support-plane $C | head -1
-ycb-grasp evaluate --estimator noisy --noise-t 0.01 --noise-r 5 $C | head -1
-ycb-grasp evaluate --estimator noisy --noise-t 0.02 --noise-r 5 $C | tail -1
+ycb-grasp evaluate --estimator noisy --sweep --sweep-levels 0.005 0.01 0.02 0.04 --noise-r 5 $C | head -4
+ycb-grasp evaluate --estimator noisy --noise-t 0.01 --noise-r 5 --miss 0.1 $C | tail -2
 date; echo done
