@@ -86,11 +86,11 @@ def scripted(tree: Path, episodes: int, out: Path) -> dict:
             "success_by_seed": {r["seed"]: bool(r["success"]) for r in records}}
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate k / n."""
-    p = k / n
-    centre, half = (p + z * z / (2 * n)) / (1 + z * z / n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return centre - half, centre + half
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate k / n (the evaluation's own, scipy's binomtest)."""
+    from ycb_grasp.evaluate import success_interval
+
+    return success_interval(k, n)
 
 
 def main() -> None:
