@@ -40,7 +40,8 @@ import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
-from ycb_grasp.estimators.registry import estimator_parameters, run_label
+from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
+from ycb_grasp.estimators.registry import run_label
 from ycb_grasp.objects import find_model_files, models_root, resolve_names
 from ycb_grasp.objects import spec as object_spec
 
@@ -101,10 +102,7 @@ class EstimatorSpec:
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        params = estimator_parameters(self.name)  # raises for an unknown name, listing the installed ones
-        unknown = set(self.kwargs) - set(params)
-        if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
-            raise ValueError(f"estimator {self.name!r} has no parameters {sorted(unknown)}; it takes {list(params)}")
+        params = ESTIMATOR_REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
         if self.name == "noisy":  # fill the defaults: the label and run.json name every noise setting
             defaults = {k: p.default for k, p in params.items()}
             object.__setattr__(self, "kwargs", {**defaults, **self.kwargs})
@@ -128,10 +126,7 @@ class PolicySpec:
     def __post_init__(self) -> None:
         from ycb_grasp.policy_api import REGISTRY
 
-        params = REGISTRY.parameters(self.name)  # raises for an unknown name, listing the installed ones
-        unknown = set(self.kwargs) - set(params)
-        if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
-            raise ValueError(f"policy {self.name!r} has no parameters {sorted(unknown)}; it takes {list(params)}")
+        REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
 
     @property
     def is_default(self) -> bool:
@@ -222,14 +217,20 @@ def _check_models(config: EpisodeConfig) -> None:
         find_model_files(root, object_spec(name))
 
 
+def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec, torch_threads: int) -> EpisodeRunner:
+    """The runner of one worker process (local pool or Ray actor), torch limited to its share of the cores."""
+    runner = EpisodeRunner(config, spec, policy)
+    if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin)
+        sys.modules["torch"].set_num_threads(torch_threads)
+    return runner
+
+
 def _init_worker(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec, torch_threads: int) -> None:
     """Build the worker's runner; a failure is kept for :func:`_run_in_worker` to raise (a Pool whose
     initializer raises respawns the worker forever instead of failing)."""
     global _RUNNER, _START_ERROR
     try:
-        _RUNNER = EpisodeRunner(config, spec, policy)
-        if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin): its share of the cores
-            sys.modules["torch"].set_num_threads(torch_threads)
+        _RUNNER = worker_runner(config, spec, policy, torch_threads)
     except Exception as err:  # e.g. an estimator argument out of range, a bad camera size
         _START_ERROR = err
 

@@ -58,6 +58,14 @@ class PluginRegistry:
         """Keyword parameters the plugin ``name`` takes (for validation and help)."""
         return dict(inspect.signature(self.factory(name)).parameters)
 
+    def check_kwargs(self, name: str, kwargs: dict[str, Any]) -> dict[str, inspect.Parameter]:
+        """The parameters of ``name``; ValueError if ``kwargs`` names one it does not take (unknown names raise too)."""
+        params = self.parameters(name)
+        unknown = set(kwargs) - set(params)
+        if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            raise ValueError(f"{self.kind} {name!r} has no parameters {sorted(unknown)}; it takes {list(params)}")
+        return params
+
     def run_label(self, name: str, kwargs: dict[str, Any]) -> str:
         """The run name of a plugin and its arguments: its ``run_label`` classmethod, else ``name``."""
         label = getattr(self.factory(name), "run_label", None)

@@ -56,24 +56,31 @@ class ScriptedPolicy:
 
     def __init__(self) -> None:
         self._policy, self._env = None, None
+        self._models: dict = {}  # obj_id -> ObjectModel, kept across episodes
         self._grasp_action: np.ndarray | None = None
+
+    def _model(self, obj_id: int):
+        """ObjectModel of an estimated obj_id (false positives may name objects outside the scene's pool)."""
+        from ycb_grasp.objects import load_model
+
+        if obj_id not in self._models:
+            self._models[obj_id] = load_model(obj_id)
+        return self._models[obj_id]
 
     def reset(self, env: gym.Env, obs: dict[str, Any]) -> None:
         from ycb_grasp.grasp_planner import NoGraspError
-        from ycb_grasp.objects import load_model
         from ycb_grasp.policies import ScriptedGraspPolicy
         from ycb_grasp.robot import MAX_OPENING
 
         u = env.unwrapped
-        if self._env is not u:  # the planner is built once per env
+        if self._env is not u:  # the planner and the models are set up once per env
             self._policy, self._env = ScriptedGraspPolicy(env), u
-        models = {m.obj_id: m for m in u.object_models}
-        model = lambda obj_id: models[obj_id] if obj_id in models else load_model(obj_id)  # noqa: E731
+            self._models = {m.obj_id: m for m in u.object_models}
         target = u.target_estimate
-        others = [(e.R, e.t, model(e.obj_id)) for e in u.pose_estimates if e is not target]
+        others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]
         grasp_mode = u.control_mode == "grasp"
         try:
-            self._policy.reset(target.R, target.t, model(target.obj_id), others,
+            self._policy.reset(target.R, target.t, self._model(target.obj_id), others,
                                opening=MAX_OPENING if grasp_mode else None)
         except NoGraspError as err:
             raise PolicyFailure("no_grasp", str(err)) from err

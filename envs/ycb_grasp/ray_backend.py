@@ -87,48 +87,40 @@ def backend_session(args: "argparse.Namespace"):
     return ray_session(args.ray_address, num_cpus=None if args.ray_address else args.workers)
 
 
-def _actor_class(ray, cls: type):
-    """``cls`` as a Ray actor that is restarted, and its task retried, when its process dies."""
-    return ray.remote(num_cpus=1, max_restarts=MAX_RETRIES, max_task_retries=MAX_RETRIES)(cls)
+def _map_on_actors(address: str | None, workers: int, cls: type, init_args: tuple, items: list,
+                   call: str, args_of) -> Iterator[Any]:
+    """Results of ``actor.<call>(*args_of(item))`` for every item, in completion order, on ``workers``
+    actors of ``cls(*init_args)`` that are restarted (and their task retried) when their process dies."""
+    if not items:
+        return
+    with ray_session(address, num_cpus=None if address else max(workers, 1)) as ray:
+        from ray.util import ActorPool
+
+        actor = ray.remote(num_cpus=1, max_restarts=MAX_RETRIES, max_task_retries=MAX_RETRIES)(cls)
+        actors = [actor.remote(*init_args) for _ in range(min(workers, len(items)))]
+        try:
+            yield from ActorPool(actors).map_unordered(lambda a, item: getattr(a, call).remote(*args_of(item)), items)
+        finally:
+            for a in actors:
+                ray.kill(a)
 
 
 class EpisodeActor:
     """One worker of the evaluation: an :class:`~ycb_grasp.evaluate.EpisodeRunner` built once."""
 
-    def __init__(self, config: "EpisodeConfig", spec: "EstimatorSpec", policy: "PolicySpec", torch_threads: int) -> None:
-        import sys
+    def __init__(self, config: "EpisodeConfig", spec: "EstimatorSpec", policy: "PolicySpec") -> None:
+        from ycb_grasp.evaluate import worker_runner
 
-        from ycb_grasp.evaluate import EpisodeRunner
-
-        self.runner = EpisodeRunner(config, spec, policy)
-        if "torch" in sys.modules:  # an estimator that runs torch: its share of the node's cores
-            sys.modules["torch"].set_num_threads(torch_threads)
+        self.runner = worker_runner(config, spec, policy, torch_threads=1)  # an actor holds one CPU
 
     def run(self, episode: "Episode") -> dict[str, Any]:
         return self.runner.run(episode)
 
-    def pid(self) -> int:
-        return os.getpid()
-
 
 def ray_run_episodes(config: "EpisodeConfig", spec: "EstimatorSpec", episodes: list["Episode"], workers: int,
-                     address: str | None = None, policy: "PolicySpec | None" = None) -> Iterator[dict[str, Any]]:
+                     address: str | None, policy: "PolicySpec") -> Iterator[dict[str, Any]]:
     """Records of ``episodes`` in completion order, from ``workers`` Ray actors."""
-    if not episodes:
-        return
-    with ray_session(address, num_cpus=None if address else max(workers, 1)) as ray:
-        from ray.util import ActorPool
-
-        from ycb_grasp.evaluate import PolicySpec
-
-        actor = _actor_class(ray, EpisodeActor)
-        policy = policy or PolicySpec()
-        actors = [actor.remote(config, spec, policy, 1) for _ in range(min(workers, len(episodes)))]
-        try:
-            yield from ActorPool(actors).map_unordered(lambda a, e: a.run.remote(e), episodes)
-        finally:
-            for a in actors:
-                ray.kill(a)
+    return _map_on_actors(address, workers, EpisodeActor, (config, spec, policy), episodes, "run", lambda e: (e,))
 
 
 class SceneActor:
@@ -143,24 +135,10 @@ class SceneActor:
         """Render one scene into ``folder`` (the scene's files are written atomically, last one last)."""
         return sum(1 for _ in self.renderer.render_scene(Path(folder), scene_id, n_images))
 
-    def pid(self) -> int:
-        return os.getpid()
-
 
 def ray_render_scenes(config: "RenderConfig", split_dir: Path, scenes: list[tuple[int, int]], workers: int,
                       models_root: str | os.PathLike | None = None, address: str | None = None) -> Iterator[int]:
     """Render ``scenes`` ((scene_id, n_images) pairs) into ``split_dir`` on Ray; yields images per finished scene."""
-    if not scenes:
-        return
-    with ray_session(address, num_cpus=None if address else max(workers, 1)) as ray:
-        from ray.util import ActorPool
-
-        actor = _actor_class(ray, SceneActor)
-        root = None if models_root is None else str(models_root)
-        actors = [actor.remote(config, root) for _ in range(min(workers, len(scenes)))]
-        try:
-            yield from ActorPool(actors).map_unordered(
-                lambda a, s: a.render.remote(str(split_dir / f"{s[0]:06d}"), s[0], s[1]), scenes)
-        finally:
-            for a in actors:
-                ray.kill(a)
+    root = None if models_root is None else str(models_root)
+    return _map_on_actors(address, workers, SceneActor, (config, root), scenes, "render",
+                          lambda s: (str(split_dir / f"{s[0]:06d}"), s[0], s[1]))

@@ -47,8 +47,7 @@ def target_features(env: gym.Env, obs: dict[str, Any]) -> tuple[np.ndarray, np.n
     t_cam = np.asarray(obs["obj_pos"], np.float64).reshape(-1, 3)[slot]
     T = u.T_world_cam
     pos, R = T[:3, :3] @ t_cam + T[:3, 3], T[:3, :3] @ R_cam
-    extents = next(m.extents for m in u.object_models if m.obj_id == target_id)
-    f[0], f[1:4], f[4:13], f[13:16] = 1.0, pos, R.reshape(9), extents
+    f[0], f[1:4], f[4:13], f[13:16] = 1.0, pos, R.reshape(9), u.models[target_id].extents  # the target is spawned
     return np.clip(f, -5.0, 5.0), pos[:2]
 
 
