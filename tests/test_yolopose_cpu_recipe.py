@@ -367,3 +367,66 @@ def test_cpu_preset_exports_to_onnx(cpu_model, tmp_path):
     got = OnnxYOLOPose(path, num_threads=2)(x.numpy())
     for k in OUTPUT_KEYS:
         np.testing.assert_allclose(got[k], ref[k].numpy(), atol=2e-4, rtol=0, err_msg=k)
+
+
+# ------------------------------------------------------------------ keypoint head options
+
+
+def test_box_anchored_keypoints_start_at_the_box_centre_and_scale_with_it():
+    from yolopose.heads import PredictionHeads
+    torch.manual_seed(0)
+    heads = PredictionHeads(d_model=16, hidden=8, num_layers=3, num_logits=5, num_keypoints=32, keypoint_anchor="box")
+    out = heads(torch.randn(2, 3, 7, 16))
+    boxes, kps = out["pred_boxes"], out["pred_keypoints"]
+    torch.testing.assert_close(kps, boxes[..., None, :2].expand_as(kps))  # zero-initialised offsets
+    with torch.no_grad():
+        heads.keypoint_head.layers[-1].bias.fill_(0.5)  # every offset +0.5 box sizes
+    out = heads(torch.randn(2, 3, 7, 16))
+    torch.testing.assert_close(out["pred_keypoints"], (out["pred_boxes"][..., :2] + 0.5 * out["pred_boxes"][..., 2:])
+                               [..., None, :].expand_as(out["pred_keypoints"]))
+    out["pred_keypoints"].sum().backward()
+    assert heads.bbox_head.layers[-1].weight.grad is None  # the anchor is detached: keypoints leave the box alone
+    with pytest.raises(ValueError, match="keypoint_anchor"):
+        PredictionHeads(16, 8, 3, 5, 32, keypoint_anchor="centre")
+
+
+def test_box_pooled_features_sample_the_map_inside_the_box():
+    from yolopose.roi_features import BoxPooledFeatures
+    pool = BoxPooledFeatures(d_model=2, size=5, context=1.0)
+    H, W = 15, 20
+    xs = ((torch.arange(W) + 0.5) / W).expand(H, W)  # each cell holds its own normalised centre
+    ys = ((torch.arange(H) + 0.5) / H)[:, None].expand(H, W)
+    memory = torch.stack([xs, ys])[None].expand(2, 2, H, W)
+    boxes = torch.tensor([[0.5, 0.4, 0.2, 0.3], [0.3, 0.6, 0.1, 0.2]]).expand(3, 2, 2, 4)  # (L, B, N, 4)
+    samples = pool.sample(memory, boxes)  # (L, B, N, S, S, 2)
+    assert samples.shape == (3, 2, 2, 5, 5, 2)
+    steps = (torch.arange(5) + 0.5) / 5 - 0.5
+    torch.testing.assert_close(samples[2, 1, 0, 0, :, 0], 0.5 + 0.2 * steps)  # x across a row
+    torch.testing.assert_close(samples[0, 0, 1, :, 3, 1], 0.6 + 0.2 * steps)  # y down a column
+    assert pool(memory, boxes).abs().max() == 0  # zero-initialised output layer
+
+
+def test_box_features_need_the_hybrid_encoders_map():
+    config = get_config("cpu")
+    config.keypoint_box_features, config.hybrid_encoder, config.feature_strides = True, False, (32,)
+    with pytest.raises(ValueError, match="keypoint_box_features=true needs hybrid_encoder"):
+        config.validate()
+
+
+def test_init_from_a_checkpoint_without_the_keypoint_options(tiny, tmp_path, capsys):
+    """The shipped file's weights start a run with box-anchored, box-pooled keypoints: every
+    shared parameter is loaded, the new ones start fresh, so detections are unchanged."""
+    assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
+    options = ["--set", *CPU_OVERRIDES, "keypoint_anchor=box", "keypoint_box_features=true"]
+    first_ckpt = latest_checkpoint(tmp_path / "first")
+    args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt),
+                 "--lr", "0", "--lr-backbone", "0")  # one step that changes nothing: the loaded weights are saved
+    assert main(args[:args.index("--set")] + options + args[args.index("--set") + 1 + len(CPU_OVERRIDES):]) == 0
+    assert "keypoint head options ['keypoint_anchor', 'keypoint_box_features'] are new" in capsys.readouterr().out
+    first = load_file(str(first_ckpt / "yolopose.safetensors"))
+    second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))
+    fresh = {k for k in second if k.startswith("heads.box_features.") or k.startswith("heads.keypoint_head.layers.2.")}
+    assert fresh and set(second) - set(first) == {k for k in fresh if k.startswith("heads.box_features.")}
+    for k in set(first) - fresh:
+        torch.testing.assert_close(second[k], first[k])
+    assert all(second[k].abs().max() == 0 for k in fresh if k.endswith(("out.weight", "layers.2.weight")))

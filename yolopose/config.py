@@ -77,6 +77,12 @@ class YOLOPoseConfig:
     num_queries: int = 20
     num_classes: int = 21  # YCB-V objects; index num_classes is the no-object class
     num_keypoints: int = 32  # interpolated bounding box: 8 corners + 24 edge points
+    # Where the keypoint head's output is placed: "image" = the paper, (x/W, y/H) = 0.5 + a;
+    # "box" = (cx, cy) + (w, h) * a around the query's predicted box (yolopose.heads).
+    keypoint_anchor: str = "image"
+    # True: the keypoint head also reads the decoder's memory pooled under the query's predicted
+    # box (7 x 7 bilinear samples, yolopose.roi_features; needs hybrid_encoder). Not the paper's.
+    keypoint_box_features: bool = False
     image_size: tuple[int, int] = (480, 640)  # (H, W) of the network input
     head_hidden: int = 256
     head_layers: int = 3
@@ -116,6 +122,10 @@ class YOLOPoseConfig:
         if not 0.0 <= float(self.loss.pose_grad_to_decoder) <= 1.0:
             raise ValueError(f"loss.pose_grad_to_decoder must lie in [0, 1] (a gradient fraction), "
                              f"got {self.loss.pose_grad_to_decoder!r}")
+        if self.keypoint_anchor not in KEYPOINT_ANCHORS:
+            raise ValueError(f"keypoint_anchor must be one of {KEYPOINT_ANCHORS}, got {self.keypoint_anchor!r}")
+        if self.keypoint_box_features and not self.hybrid_encoder:
+            raise ValueError("keypoint_box_features=true needs hybrid_encoder=true (it pools the stride-16 memory map)")
         if self.freeze_backbone and self.backbone_norm != "frozen":
             raise ValueError("freeze_backbone=true needs backbone_norm=frozen (fixed BatchNorm statistics)")
 
@@ -126,6 +136,7 @@ class YOLOPoseConfig:
 
 
 CLASS_LOSSES = ("softmax", "focal")
+KEYPOINT_ANCHORS = ("image", "box")
 
 PRESETS = {
     "paper": YOLOPoseConfig,

@@ -13,7 +13,11 @@ decoder embedding to:
   ``z = softplus(a)`` metres (positive, about linear for z above ~1 m; 0.69 m at a = 0);
 * keypoints ``(..., K, 2)`` as ``(x/W, y/H) = 0.5 + a``, linear and unbounded, because IBB
   corners of objects near the border or close to the camera project outside the image, which
-  a sigmoid could reach only with infinite logits.
+  a sigmoid could reach only with infinite logits (``keypoint_anchor="image"``, the paper); or,
+  with ``keypoint_anchor="box"``, as ``(cx, cy) + (w, h) * a`` around the query's own predicted
+  box (detached, so the keypoint terms leave the box head alone): the head then regresses only
+  the object's shape in box units, not its position in the image again. Its last layer starts
+  at zero (every keypoint at the box centre). The loss on the keypoints is the paper's either way.
 """
 
 from __future__ import annotations
@@ -23,6 +27,9 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from yolopose.config import KEYPOINT_ANCHORS
+from yolopose.roi_features import BoxPooledFeatures
 
 
 class MLP(nn.Module):
@@ -47,27 +54,50 @@ class PredictionHeads(nn.Module):
     """(..., d) decoder embeddings -> dict of class logits, boxes, translation codes, keypoints."""
 
     def __init__(self, d_model: int, hidden: int, num_layers: int, num_logits: int, num_keypoints: int,
-                 class_prior: float | None = None):
+                 class_prior: float | None = None, keypoint_anchor: str = "image",
+                 box_features: BoxPooledFeatures | None = None):
         super().__init__()
+        if keypoint_anchor not in KEYPOINT_ANCHORS:
+            raise ValueError(f"keypoint_anchor must be one of {KEYPOINT_ANCHORS}, got {keypoint_anchor!r}")
         self.num_keypoints = num_keypoints
+        self.keypoint_anchor = keypoint_anchor
+        self.box_features = box_features
         self.class_head = MLP(d_model, hidden, num_logits, num_layers)
         if class_prior is not None:
             nn.init.constant_(self.class_head.layers[-1].bias, -math.log((1 - class_prior) / class_prior))
         self.bbox_head = MLP(d_model, hidden, 4, num_layers)
         self.translation_head = MLP(d_model, hidden, 3, num_layers)
         self.keypoint_head = MLP(d_model, hidden, 2 * num_keypoints, num_layers)
+        if keypoint_anchor == "box":
+            nn.init.zeros_(self.keypoint_head.layers[-1].weight)
+            nn.init.zeros_(self.keypoint_head.layers[-1].bias)
 
-    def forward(self, hs: torch.Tensor, pose_grad: float = 1.0) -> dict[str, torch.Tensor]:
-        """``pose_grad`` scales the gradient that the keypoint and translation heads pass down to
-        ``hs``: 1 = end to end, 0 = detached (their losses train those heads and RotEst only), in
+    def forward(self, hs: torch.Tensor, pose_grad: float = 1.0, memory: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """``hs`` (L, B, N, d) decoder embeddings -> outputs (L, B, N, ...).
+
+        ``pose_grad`` scales the gradient that the keypoint and translation heads pass down to
+        ``hs`` (and, with ``box_features``, to ``memory``, the (B, d, h, w) map the decoder read):
+        1 = end to end, 0 = detached (their losses train those heads and RotEst only), in
         between the decoder sees that fraction of it. The forward values never change."""
         pose_in = scale_gradient(hs, float(pose_grad))
         t = self.translation_head(pose_in)  # (..., 3)
+        boxes = self.bbox_head(hs).sigmoid()  # (..., 4) cx, cy, w, h in [0, 1]
+        keypoint_in = pose_in
+        if self.box_features is not None:
+            if memory is None:
+                raise ValueError("these heads pool box features: pass the decoder's memory map")
+            keypoint_in = pose_in + self.box_features(scale_gradient(memory, float(pose_grad)), boxes.detach())
+        offsets = self.keypoint_head(keypoint_in).unflatten(-1, (self.num_keypoints, 2))  # (..., K, 2)
+        if self.keypoint_anchor == "box":
+            anchor = boxes.detach()[..., None, :]  # (..., 1, 4)
+            keypoints = anchor[..., :2] + anchor[..., 2:] * offsets
+        else:
+            keypoints = 0.5 + offsets
         return {
             "pred_logits": self.class_head(hs),  # (..., C + 1) softmax or (..., C) focal
-            "pred_boxes": self.bbox_head(hs).sigmoid(),  # (..., 4) cx, cy, w, h in [0, 1]
+            "pred_boxes": boxes,
             "pred_translation": torch.cat([0.5 + t[..., :2], F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
-            "pred_keypoints": 0.5 + self.keypoint_head(pose_in).unflatten(-1, (self.num_keypoints, 2)),  # (..., K, 2)
+            "pred_keypoints": keypoints,  # (..., K, 2) normalised (x/W, y/H)
         }
 
 

@@ -28,6 +28,7 @@ from yolopose.config import YOLOPoseConfig
 from yolopose.heads import PredictionHeads
 from yolopose.inference import Detection, predict
 from yolopose.position_encoding import PositionEmbeddingSine
+from yolopose.roi_features import BoxPooledFeatures
 from yolopose.rotest import RotEst
 from yolopose.transformer import Transformer
 
@@ -60,7 +61,9 @@ class YOLOPose(nn.Module):
         self.query_embed = nn.Embedding(config.num_queries, d)
         self.transformer = Transformer(d, config.n_heads, config.enc_layers, config.dec_layers, config.dim_feedforward, config.dropout)
         self.heads = PredictionHeads(d, config.head_hidden, config.head_layers, config.num_logits, config.num_keypoints,
-                                     class_prior=0.01 if config.loss.class_loss == "focal" else None)
+                                     class_prior=0.01 if config.loss.class_loss == "focal" else None,
+                                     keypoint_anchor=config.keypoint_anchor,
+                                     box_features=BoxPooledFeatures(d) if config.keypoint_box_features else None)
         self.rotest = RotEst(config.num_keypoints, config.rotest_hidden, config.rotest_layers, config.rotest_dropout)
 
     def train(self, mode: bool = True) -> "YOLOPose":
@@ -108,12 +111,15 @@ class YOLOPose(nn.Module):
             pos, key_padding_mask = self._positions(memory, mask)
             hs = self.transformer.decode(memory.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)
         else:
+            memory = None
             if self.input_proj_c4 is not None:
                 src = self._join_c4(features[0], src)  # (B, d, h16, w16)
             pos, key_padding_mask = self._positions(src, mask)
             hs = self.transformer(src.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
         with torch.autocast(hs.device.type, enabled=False):  # heads in full precision under bf16 autocast
-            per_layer = self.heads(hs.to(self.query_embed.weight.dtype), pose_grad=self.config.loss.pose_grad_to_decoder)
+            dtype = self.query_embed.weight.dtype
+            per_layer = self.heads(hs.to(dtype), pose_grad=self.config.loss.pose_grad_to_decoder,
+                                   memory=None if memory is None else memory.to(dtype))
         per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3), hidden layers autocast
         out: dict = {k: v[-1] for k, v in per_layer.items()}
         if self.config.loss.aux_loss:

@@ -54,6 +54,9 @@ LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "
                 "loss_rotation", "loss_translation")
 
 
+KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
+
+
 @dataclass
 class TrainOptions:
     """Settings of one training run (the ``yolopose train`` flags).
@@ -240,14 +243,27 @@ class Trainer:
         self.start_iteration = state.iteration
 
     def _init_from(self, path: Path) -> None:
-        """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ)."""
+        """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ).
+
+        The keypoint-head options may differ (:data:`KEYPOINT_HEAD_OPTIONS`): parameters the checkpoint
+        lacks (``keypoint_box_features``) keep this run's initialisation, and with another
+        ``keypoint_anchor`` the head's output means something else, so its last layer does too
+        (zeros for ``"box"``: every keypoint at the box centre).
+        """
         ckpt = load_model_checkpoint(path)
         theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
         theirs["loss"], ours["loss"] = theirs["loss"]["class_loss"], ours["loss"]["class_loss"]  # it sizes the class head
+        changed = {k for k in KEYPOINT_HEAD_OPTIONS if theirs.pop(k) != ours.pop(k)}
         if theirs != ours:
             diff = {k: (theirs.get(k), v) for k, v in ours.items() if theirs.get(k) != v}
             raise ValueError(f"--init-from {path}: its network config differs from this run's: {diff}")
-        self.model.load_state_dict({k: v.float() for k, v in ckpt.model.state_dict().items()})
+        weights = self.model.state_dict()
+        keep = f"heads.keypoint_head.layers.{len(self.model.heads.keypoint_head.layers) - 1}."
+        weights.update({k: v.float() for k, v in ckpt.model.state_dict().items()
+                        if k in weights and not ("keypoint_anchor" in changed and k.startswith(keep))})
+        self.model.load_state_dict(weights)
+        if changed:
+            print(f"--init-from {path}: keypoint head options {sorted(changed)} are new; their parameters start fresh")
 
     def _run_key(self) -> dict:
         """Settings a resumed run must share with this one: options, world size, dataset size."""
