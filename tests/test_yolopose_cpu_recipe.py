@@ -406,6 +406,18 @@ def test_box_pooled_features_sample_the_map_inside_the_box():
     assert pool(memory, boxes).abs().max() == 0  # zero-initialised output layer
 
 
+def test_box_pooled_features_reduce_before_sampling_as_after():
+    """forward() reduces the channels on the map, then samples: the same as sampling the full map
+    and reducing each sample, for boxes inside the map."""
+    from yolopose.roi_features import BoxPooledFeatures
+    torch.manual_seed(0)
+    pool = BoxPooledFeatures(d_model=8, size=3, reduced=4)
+    torch.nn.init.normal_(pool.out.weight)
+    memory, boxes = torch.randn(2, 8, 6, 9), torch.rand(3, 2, 5, 4) * 0.3 + 0.35
+    reference = pool.out(torch.relu(pool.reduce(pool.sample(memory, boxes))).flatten(-3))
+    torch.testing.assert_close(pool(memory, boxes), reference)
+
+
 def test_box_features_need_the_hybrid_encoders_map():
     config = get_config("cpu")
     config.keypoint_box_features, config.hybrid_encoder, config.feature_strides = True, False, (32,)

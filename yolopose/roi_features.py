@@ -4,9 +4,8 @@ A query's decoder embedding says *what* and *where* an object is; the layout of 
 keypoints depends on its orientation, which the embedding has to learn to carry through
 global cross-attention. This module gives the keypoint head the feature map under the
 query's own predicted box as well: an ``S x S`` grid (bilinear, the box enlarged by
-``context``) is sampled from the decoder's memory map (RoIAlign with one sample per bin,
-as in Mask R-CNN's heads), reduced per cell to ``reduced`` channels, flattened and mapped
-to ``d``; the result is added to the embedding the keypoint head reads. The last layer
+``context``) is sampled from the decoder's memory map reduced to ``reduced`` channels
+(RoIAlign with one sample per bin, as in Mask R-CNN's heads), flattened and mapped to ``d``; the result is added to the embedding the keypoint head reads. The last layer
 starts at zero, so a model initialised from a checkpoint without it predicts as before.
 """
 
@@ -45,5 +44,9 @@ class BoxPooledFeatures(nn.Module):
         return pooled.reshape(B, *lead, N, self.size, self.size, -1).movedim(0, len(lead))
 
     def forward(self, memory: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-        cells = F.relu(self.reduce(self.sample(memory, boxes)))  # (..., B, N, S, S, reduced)
+        # reduce the channels on the map, then sample: bilinear sampling is linear, so this equals
+        # sampling first wherever a sample lies inside the map, at ~1/10 of the cost (the map has
+        # fewer cells than there are samples, and grid_sample's backward scales with channels)
+        reduced = self.reduce(memory.movedim(1, -1)).movedim(-1, 1)  # (B, reduced, h, w)
+        cells = F.relu(self.sample(reduced, boxes))  # (..., B, N, S, S, reduced)
         return self.out(cells.flatten(-3))  # (..., B, N, d)
