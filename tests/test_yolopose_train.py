@@ -162,6 +162,18 @@ def test_backbone_weights_are_loaded_and_get_the_pretrained_lr(tiny, tmp_path):
     assert [g["lr"] for g in trainer.optimizer.param_groups] == [2e-4, 1e-5]
 
 
+def test_adam_eps_reaches_the_optimiser_and_old_run_folders_still_resume(tiny, tmp_path):
+    config = load_config("small", OVERRIDES)
+    options = TrainOptions(data=[tiny / "train"], out=tmp_path / "run", config=config, adam_eps=1e-12)
+    trainer = Trainer(options, init_world("cpu"))
+    assert {g["eps"] for g in trainer.optimizer.param_groups} == {1e-12}
+    assert options.resume_key()["adam_eps"] == 1e-12
+    default = TrainOptions(data=[tiny / "train"], out=tmp_path / "run", config=config)
+    assert "adam_eps" not in default.resume_key()  # the key of run folders written before the option existed
+    with pytest.raises(ValueError, match="--adam-eps must be > 0"):
+        TrainOptions(data=[tiny / "train"], out=tmp_path / "run", config=config, adam_eps=0.0).validate()
+
+
 def test_config_overrides_are_validated():
     assert load_config("small", ["image_size=[64,96]", "loss.aux_loss=false"]).loss.aux_loss is False
     with pytest.raises(ValueError, match="unknown config key"):

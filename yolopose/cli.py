@@ -60,6 +60,8 @@ def _add_train(sub) -> None:
     p.add_argument("--lr-backbone", type=float, default=None,
                    help="backbone lr (default: 1e-5 as DETR with --backbone-weights, else --lr)")
     p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--adam-eps", type=float, default=1e-8,
+                   help="AdamW epsilon (1e-12 lets clipped, tiny RotEst gradients move it; docs/yolopose.md)")
     p.add_argument("--lr-drop", type=float, default=271 / 335, help="fraction of --iters after which lr drops 10x")
     p.add_argument("--clip", type=float, default=0.1, help="gradient clipping max-norm")
     p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes per training process")
@@ -91,7 +93,7 @@ def _run_train(args: argparse.Namespace) -> int:
 
     options = TrainOptions(
         data=args.data, out=args.out, config=load_config(args.config, args.overrides), iters=args.iters,
-        batch=args.batch, lr=args.lr, lr_backbone=args.lr_backbone, weight_decay=args.weight_decay,
+        batch=args.batch, lr=args.lr, lr_backbone=args.lr_backbone, weight_decay=args.weight_decay, adam_eps=args.adam_eps,
         lr_drop_fraction=args.lr_drop, clip_max_norm=args.clip, workers=args.workers, ckpt_every=args.ckpt_every,
         keep_checkpoints=args.keep_checkpoints, resume=args.resume, stop_at=args.stop_at,
         backbone_weights=args.backbone_weights, device=args.device, seed=args.seed, augment=not args.no_augment,

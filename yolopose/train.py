@@ -49,6 +49,7 @@ from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, 
 from yolopose.sampling import DrawSampler
 
 PAPER_LR_DROP = 271_000 / 335_000
+ADAM_EPS = 1e-8  # torch.optim.AdamW's default
 PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
                 "loss_rotation", "loss_translation")
@@ -70,6 +71,11 @@ class TrainOptions:
         stop_at: end this session after this iteration (checkpointed); the schedule stays
             that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
         keep_checkpoints: newest checkpoints kept on disk.
+        adam_eps: AdamW's epsilon. PyTorch's 1e-8 is large against gradients that clipping to
+            ``clip_max_norm`` 0.1 has scaled down: the pose term (weight 0.02, metres) reaches
+            RotEst's weights with gradients ~5e-10 after clipping, so at 1e-8 RotEst moves at ~1/20
+            of the learning rate (measured on the ``cpu`` preset; docs/yolopose.md). 1e-12 lets
+            Adam normalise them as intended.
         log_every: iterations between tensorboard / ``log.jsonl`` entries.
         precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
         cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.feature_cache`).
@@ -89,6 +95,7 @@ class TrainOptions:
     lr: float = 2e-4
     lr_backbone: float | None = None
     weight_decay: float = 1e-4
+    adam_eps: float = ADAM_EPS
     lr_drop_fraction: float = PAPER_LR_DROP
     clip_max_norm: float = 0.1
     workers: int = 2
@@ -113,6 +120,8 @@ class TrainOptions:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.workers < 0:
             raise ValueError(f"--workers must be >= 0, got {self.workers}")
+        if not self.adam_eps > 0:
+            raise ValueError(f"--adam-eps must be > 0, got {self.adam_eps}")
         if not 0.0 < self.lr_drop_fraction <= 1.0:
             raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
         if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
@@ -141,6 +150,7 @@ class TrainOptions:
         """The settings a resumed run must share with the original one."""
         return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
                 "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
+                **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
                 "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
@@ -210,7 +220,7 @@ class Trainer:
                                         progress=world.is_main and options.progress, workers=options.workers)
             self.inputs = CachedFeatureDataset(self.dataset, levels)
         self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
-                                           weight_decay=options.weight_decay, fused=True)
+                                           weight_decay=options.weight_decay, eps=options.adam_eps, fused=True)
         self.start_iteration = 0
         torch.manual_seed(_rank_seed(options.seed, world.rank))  # dropout streams differ per rank
         if world.device.type == "cuda":
