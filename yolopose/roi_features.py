@@ -32,7 +32,7 @@ class BoxPooledFeatures(nn.Module):
         (cx, cy, w, h normalised by the image, which the map covers edge to edge)
         -> (..., B, N, S, S, d). Samples outside the map read zeros."""
         lead, (B, N) = boxes.shape[:-3], boxes.shape[-3:-1]
-        per_image = boxes.movedim(-3, 0).reshape(B, -1, 4)  # (B, R, 4), R = prod(lead) * N
+        per_image = boxes.movedim(len(lead), 0).reshape(B, -1, 4)  # (B, R, 4), R = prod(lead) * N
         steps = (torch.arange(self.size, device=boxes.device, dtype=boxes.dtype) + 0.5) / self.size - 0.5
         centre, extent = per_image[..., :2], per_image[..., 2:] * self.context  # (B, R, 2)
         xs = centre[..., 0:1] + steps * extent[..., 0:1]  # (B, R, S) normalised x
@@ -47,6 +47,6 @@ class BoxPooledFeatures(nn.Module):
         # reduce the channels on the map, then sample: bilinear sampling is linear, so this equals
         # sampling first wherever a sample lies inside the map, at ~1/10 of the cost (the map has
         # fewer cells than there are samples, and grid_sample's backward scales with channels)
-        reduced = self.reduce(memory.movedim(1, -1)).movedim(-1, 1)  # (B, reduced, h, w)
+        reduced = self.reduce(memory.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, reduced, h, w)
         cells = F.relu(self.sample(reduced, boxes))  # (..., B, N, S, S, reduced)
         return self.out(cells.flatten(-3))  # (..., B, N, d)
