@@ -25,7 +25,7 @@ from ycb_grasp.estimators import make_estimator
 
 def untrained_checkpoint(preset: str, folder: Path) -> Path:
     from yolopose import YOLOPose, get_config, save_checkpoint
-    from yolopose.ycbv import YCBV_CLASS_NAMES
+    from yolopose.data.ycbv import YCBV_CLASS_NAMES
 
     config = get_config(preset)
     torch.manual_seed(0)

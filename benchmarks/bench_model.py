@@ -39,7 +39,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
 from yolopose import YOLOPose, get_config
-from yolopose.export import OnnxYOLOPose, export_onnx
+from yolopose.engine.export import OnnxYOLOPose, export_onnx
 from yolopose.precision import autocast
 
 CAMERA_HW = (480, 640)

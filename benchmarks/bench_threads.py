@@ -26,7 +26,7 @@ CHILD = r"""
 import json, statistics, sys, time
 import numpy as np, torch
 from yolopose import YOLOPose, get_config
-from yolopose.checkpoint import load
+from yolopose.engine.checkpoint import load
 ckpt, threads, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 torch.set_num_threads(threads)
 model = load(ckpt).model if ckpt != "-" else YOLOPose(get_config("cpu")).eval()

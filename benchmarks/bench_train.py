@@ -1,6 +1,6 @@
 """Training throughput of YOLOPose (images/s) on this machine, with the real training step, side by side.
 
-Runs :class:`yolopose.train.Trainer` (the loop of ``yolopose train``: DataLoader, forward,
+Runs :class:`yolopose.engine.train.Trainer` (the loop of ``yolopose train``: DataLoader, forward,
 Hungarian loss, backward, clipping, AdamW) for ``--warmup`` untimed and ``--iters`` timed
 iterations per setting and reports, for each preset x precision (x feature cache where the
 preset's backbone is frozen):
@@ -34,8 +34,8 @@ from pathlib import Path
 import torch
 
 from yolopose.cli import load_config
-from yolopose.distributed import init_world
-from yolopose.train import Trainer, TrainOptions
+from yolopose.engine.distributed import init_world
+from yolopose.engine.train import Trainer, TrainOptions
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results" / "train_throughput.md"

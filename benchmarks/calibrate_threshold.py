@@ -19,15 +19,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from yolopose.bop import BopDataset
-from yolopose.box_ops import box_iou
-from yolopose.checkpoint import load
-from yolopose.inference import predict
-from yolopose.run_state import resolve_model_checkpoint
+from yolopose.data.bop import BopDataset
+from yolopose.engine.checkpoint import load
+from yolopose.engine.run_state import resolve_model_checkpoint
+from yolopose.models.box_ops import box_iou
+from yolopose.models.inference import predict
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xyxy pixel boxes (:func:`yolopose.box_ops.box_iou`)."""
+    """IoU of two xyxy pixel boxes (:func:`yolopose.models.box_ops.box_iou`)."""
     return float(box_iou(torch.as_tensor(a[None], dtype=torch.float64), torch.as_tensor(b[None], dtype=torch.float64))[0][0, 0])
 
 

@@ -22,8 +22,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from yolopose.evaluate import EvalOptions, evaluate  # noqa: E402
-from yolopose.run_state import checkpoints_dir  # noqa: E402
+from yolopose.engine.evaluate import EvalOptions, evaluate  # noqa: E402
+from yolopose.engine.run_state import checkpoints_dir  # noqa: E402
 
 
 def run_points(label: str, run: Path, every: int) -> list[tuple[str, Path, int]]:

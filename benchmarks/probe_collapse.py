@@ -22,8 +22,8 @@ from pathlib import Path
 
 import torch
 
-from yolopose.checkpoint import load
-from yolopose.dataset import open_datasets
+from yolopose.data.dataset import open_datasets
+from yolopose.engine.checkpoint import load
 
 
 def probe(checkpoint: Path, images: torch.Tensor) -> dict[str, float]:

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from ycb_grasp.bop_models import SYMMETRY_TOLERANCE, detect_symmetries, write_bop_models
 from ycb_grasp.objects import load_model
-from yolopose.bop import load_models_info
+from yolopose.data.bop import load_models_info
 
 
 def _deviation(model, T: np.ndarray) -> float:

@@ -1,4 +1,4 @@
-"""yolopose.bop: a hand-written two-scene BOP dataset read back (units, filters, errors)."""
+"""yolopose.data.bop: a hand-written two-scene BOP dataset read back (units, filters, errors)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from yolopose.bop import BopDataset, BopFormatError, list_splits, load_models_info, load_target_images
+from yolopose.data.bop import BopDataset, BopFormatError, list_splits, load_models_info, load_target_images
 
 # The two YCB-V cameras (uw: scenes 0-59, cmu: 60-91), one per scene here.
 K_UW = [1066.778, 0.0, 312.9869, 0.0, 1067.487, 241.3109, 0.0, 0.0, 1.0]

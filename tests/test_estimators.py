@@ -272,7 +272,7 @@ def test_estimate_every_step_reruns_the_estimator_after_each_step(ycb_root):
 def tiny_checkpoint(tmp_path_factory):
     """A randomly initialised small network at 72x96 input, saved as a checkpoint (plumbing, not accuracy)."""
     from yolopose import YOLOPose, get_config, save_checkpoint
-    from yolopose.ycbv import YCBV_CLASS_NAMES
+    from yolopose.data.ycbv import YCBV_CLASS_NAMES
 
     config = get_config("small")
     config.image_size = (72, 96)

@@ -20,7 +20,7 @@ from ycb_grasp import cli
 from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
 from ycb_grasp.objects import load_model
 from ycb_grasp.render_dataset import RenderConfig, parse_shard, render_dataset, scene_seed
-from yolopose.bop import BopDataset, load_models_info
+from yolopose.data.bop import BopDataset, load_models_info
 
 OBJECTS = ("004_sugar_box", "007_tuna_fish_can", "011_banana")  # not symmetric: models/ is written fast
 

@@ -13,7 +13,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from yolopose import OUTPUT_KEYS, CheckpointError, YOLOPose, get_config, load_checkpoint, save_checkpoint
-from yolopose.checkpoint import checkpoint_paths
+from yolopose.engine.checkpoint import checkpoint_paths
 
 NAMES = [f"{i:03d}_object" for i in range(1, 22)]
 

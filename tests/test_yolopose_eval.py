@@ -12,17 +12,17 @@ import pytest
 import torch
 
 from yolopose_data import NETWORK_OVERRIDES, OBJ_IDS, tiny_dataset
-from yolopose import evaluate as evaluate_module
-from yolopose.bop import BopDataset
-from yolopose.bop_results import HEADER, PoseEstimate, read_bop_csv, write_bop_csv
-from yolopose.checkpoint import save
 from yolopose.cli import load_config, main
-from yolopose.evaluate import VARIANT_LABELS, best_per_class, variant_poses
-from yolopose.inference import Detection, predict
-from yolopose.keypoints import ibb_keypoints_3d, project
-from yolopose.model import YOLOPose
-from yolopose.object_models import load_object_models
-from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from yolopose.data.bop import BopDataset
+from yolopose.data.bop_results import HEADER, PoseEstimate, read_bop_csv, write_bop_csv
+from yolopose.data.object_models import load_object_models
+from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from yolopose.engine import evaluate as evaluate_module
+from yolopose.engine.checkpoint import save
+from yolopose.engine.evaluate import VARIANT_LABELS, best_per_class, variant_poses
+from yolopose.geometry.keypoints import ibb_keypoints_3d, project
+from yolopose.models.inference import Detection, predict
+from yolopose.models.model import YOLOPose
 
 
 

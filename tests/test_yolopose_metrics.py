@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from yolopose.metrics import PoseEvaluator, add, add_s, recall_below, short_name, vocap_auc
+from yolopose.geometry.metrics import PoseEvaluator, add, add_s, recall_below, short_name, vocap_auc
 
 I3 = np.eye(3)
 

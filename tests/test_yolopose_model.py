@@ -9,12 +9,12 @@ import pytest
 import torch
 
 from yolopose import OUTPUT_KEYS, Detection, YOLOPose, get_config
-from yolopose.backbone import FrozenBatchNorm2d, ResNet, load_backbone_weights
-from yolopose.heads import PredictionHeads
-from yolopose.inference import preprocess, select
-from yolopose.position_encoding import PositionEmbeddingSine
-from yolopose.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
-from yolopose.transformer import Transformer
+from yolopose.models.backbone import FrozenBatchNorm2d, ResNet, load_backbone_weights
+from yolopose.models.heads import PredictionHeads
+from yolopose.models.inference import preprocess, select
+from yolopose.models.position_encoding import PositionEmbeddingSine
+from yolopose.models.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
+from yolopose.models.transformer import Transformer
 
 @pytest.fixture(scope="module")
 def small_model() -> YOLOPose:
@@ -399,7 +399,7 @@ def test_predict_rejects_bad_threshold(small_model):
 
 
 def test_onnx_matches_eager(small_model, tmp_path):
-    from yolopose.export import OnnxYOLOPose, export_onnx
+    from yolopose.engine.export import OnnxYOLOPose, export_onnx
 
     path = export_onnx(small_model, tmp_path / "small.onnx", image_hw=(96, 128))
     session = OnnxYOLOPose(path, num_threads=2)

@@ -1,7 +1,7 @@
 """Over-fit: the ``small`` YOLOPose memorises two synthetic images (model, targets and criterion together).
 
 Two random-textured images show 2 and 1 objects (filled projected boxes of distinct colours)
-with known poses; their targets come from :func:`yolopose.targets.build_target`. Training the
+with known poses; their targets come from :func:`yolopose.data.targets.build_target`. Training the
 ``small`` preset on them alone must drive the total loss down at least 10x and put the
 matched queries' keypoints within 2 px. Changes to the preset for the test: input 64 x 80
 (CPU time) and dropout 0 (a memorisation test needs deterministic forward passes). The
@@ -22,10 +22,10 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from yolopose.config import get_config
-from yolopose.criterion import SetCriterion, stack_model_points
-from yolopose.keypoints import ibb_keypoints_3d, project
-from yolopose.model import YOLOPose
-from yolopose.targets import build_target
+from yolopose.data.targets import build_target
+from yolopose.geometry.keypoints import ibb_keypoints_3d, project
+from yolopose.losses.criterion import SetCriterion, stack_model_points
+from yolopose.models.model import YOLOPose
 
 H, W = 64, 80
 K = np.array([[1.125 * W, 0, W / 2], [0, 1.125 * W, H / 2], [0, 0, 1]])

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from yolopose.keypoints import ibb_keypoints_3d, project
-from yolopose.pnp import VARIANTS, PnPError, keypoints_to_pixels, pose_for_variant, solve_ibb_epnp
+from yolopose.geometry.keypoints import ibb_keypoints_3d, project
+from yolopose.geometry.pnp import VARIANTS, PnPError, keypoints_to_pixels, pose_for_variant, solve_ibb_epnp
 
 K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
 EXTENTS = np.array([0.09, 0.16, 0.21])

@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from yolopose_data import OBJ_IDS, tiny_dataset
-from yolopose.backbone import ResNet, load_backbone_weights
-from yolopose.backbone_pretrain import CropClassifier, ObjectCrops, PretrainOptions, evaluate_crops, pretrain
-from yolopose.bop import BopDataset
 from yolopose.cli import main
-from yolopose.inference import IMAGENET_MEAN, IMAGENET_STD
+from yolopose.data.bop import BopDataset
+from yolopose.engine.backbone_pretrain import CropClassifier, ObjectCrops, PretrainOptions, evaluate_crops, pretrain
+from yolopose.models.backbone import ResNet, load_backbone_weights
+from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD
 
 
 @pytest.fixture(scope="module")

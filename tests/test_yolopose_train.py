@@ -20,18 +20,18 @@ import torch
 from safetensors.torch import load_file
 
 from yolopose_data import NETWORK_OVERRIDES, OBJ_IDS, tiny_dataset
-from yolopose.augment import AugmentConfig, PhotometricAugment
-from yolopose.backbone import ResNet
-from yolopose.checkpoint import load
 from yolopose.cli import load_config, main
-from yolopose.dataset import collate, open_datasets
-from yolopose.distributed import init_world
-from yolopose.keypoints import ibb_keypoints_3d, project
-from yolopose.run_state import (LATEST, checkpoint_name, checkpoints_dir, latest_checkpoint, load_train_state,
+from yolopose.data.augment import AugmentConfig, PhotometricAugment
+from yolopose.data.dataset import collate, open_datasets
+from yolopose.engine.checkpoint import load
+from yolopose.engine.distributed import init_world
+from yolopose.geometry.keypoints import ibb_keypoints_3d, project
+from yolopose.models.backbone import ResNet
+from yolopose.engine.run_state import (LATEST, checkpoint_name, checkpoints_dir, latest_checkpoint, load_train_state,
                                 save_train_checkpoint)
-from yolopose.sampling import DrawSampler
-from yolopose.model import YOLOPose
-from yolopose.train import Trainer, TrainOptions, lr_factor, param_groups
+from yolopose.data.sampling import DrawSampler
+from yolopose.engine.train import Trainer, TrainOptions, lr_factor, param_groups
+from yolopose.models.model import YOLOPose
 
 REPO = Path(__file__).resolve().parents[1]
 OVERRIDES = NETWORK_OVERRIDES
@@ -207,7 +207,7 @@ def test_training_loss_falls_and_run_folder_is_complete(trained):
 
 
 def test_plot_losses_compares_runs_and_reports_missing_logs(trained, tmp_path, capsys):
-    from yolopose.loss_plot import _smooth
+    from yolopose.engine.loss_plot import _smooth
 
     np.testing.assert_allclose(_smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
     out = tmp_path / "cmp.png"

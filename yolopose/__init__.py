@@ -1,11 +1,16 @@
 """YOLOPose: Transformer-based multi-object 6D pose estimation (Amini, Periyasamy, Behnke 2022).
 
-Public API (explicit; ONNX export lives in :mod:`yolopose.export` so that importing the package
+Public API (explicit; ONNX export lives in :mod:`yolopose.engine.export` so that importing the package
 does not load onnxruntime)::
 
     from yolopose import YOLOPose, get_config
     model = YOLOPose.from_pretrained("runs/best")        # .safetensors + .json checkpoint
     detections = model.predict(rgb_uint8, K, score_threshold=0.5)
+
+Layout: :mod:`yolopose.models` (the network and its inference), :mod:`yolopose.losses` (matcher,
+criterion), :mod:`yolopose.data` (BOP reader, YCB-V catalogue, dataset and targets),
+:mod:`yolopose.engine` (training, evaluation, checkpoints, export) and :mod:`yolopose.geometry`
+(keypoints, metrics, EPnP; torch-free); :mod:`yolopose.config` and :mod:`yolopose.cli` at the top.
 
 Unless ``OMP_WAIT_POLICY`` is set, importing the package sets it to ``PASSIVE`` (before torch
 loads OpenMP): idle OpenMP threads then sleep instead of spinning, which on a shared machine
@@ -16,19 +21,19 @@ import os
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-# Lazy public API (PEP 562): ``import yolopose.paths`` or ``yolopose.metrics`` does not load torch.
+# Lazy public API (PEP 562): ``import yolopose.paths`` or ``yolopose.geometry.metrics`` does not load torch.
 _EXPORTS = {
-    "CheckpointError": ("yolopose.checkpoint", "CheckpointError"),
-    "Detection": ("yolopose.inference", "Detection"),
+    "CheckpointError": ("yolopose.engine.checkpoint", "CheckpointError"),
+    "Detection": ("yolopose.models.inference", "Detection"),
     "LossConfig": ("yolopose.config", "LossConfig"),
-    "OUTPUT_KEYS": ("yolopose.model", "OUTPUT_KEYS"),
-    "YOLOPose": ("yolopose.model", "YOLOPose"),
+    "OUTPUT_KEYS": ("yolopose.models.model", "OUTPUT_KEYS"),
+    "YOLOPose": ("yolopose.models.model", "YOLOPose"),
     "YOLOPoseConfig": ("yolopose.config", "YOLOPoseConfig"),
     "get_config": ("yolopose.config", "get_config"),
-    "load_checkpoint": ("yolopose.checkpoint", "load"),
-    "matrix_to_rotation_6d": ("yolopose.rotest", "matrix_to_rotation_6d"),
-    "rotation_6d_to_matrix": ("yolopose.rotest", "rotation_6d_to_matrix"),
-    "save_checkpoint": ("yolopose.checkpoint", "save"),
+    "load_checkpoint": ("yolopose.engine.checkpoint", "load"),
+    "matrix_to_rotation_6d": ("yolopose.models.rotest", "matrix_to_rotation_6d"),
+    "rotation_6d_to_matrix": ("yolopose.models.rotest", "rotation_6d_to_matrix"),
+    "save_checkpoint": ("yolopose.engine.checkpoint", "save"),
 }
 __all__ = sorted(_EXPORTS)
 

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from yolopose.config import PRESETS, YOLOPoseConfig, get_config
-from yolopose.efficientnet_lite import VARIANTS
+from yolopose.models.efficientnet_lite import VARIANTS
 from yolopose.paths import check_output_folder
 from yolopose.precision import PRECISIONS
 
@@ -89,7 +89,7 @@ def _add_train(sub) -> None:
 
 def _run_train(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
-    from yolopose.train import TrainOptions, train
+    from yolopose.engine.train import TrainOptions, train
 
     options = TrainOptions(
         data=args.data, out=args.out, config=load_config(args.config, args.overrides), iters=args.iters,
@@ -128,7 +128,7 @@ def _add_eval(sub) -> None:
 def _run_eval(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_output_folder(args.out)
-    from yolopose.evaluate import EvalOptions, evaluate
+    from yolopose.engine.evaluate import EvalOptions, evaluate
 
     report = evaluate(EvalOptions(
         data=args.data, checkpoint=args.checkpoint, split=args.split, out=args.out, visualize=args.visualize,
@@ -160,7 +160,7 @@ def _add_pretrain(sub) -> None:
 
 
 def _run_pretrain(args: argparse.Namespace) -> int:
-    from yolopose.backbone_pretrain import PretrainOptions, pretrain
+    from yolopose.engine.backbone_pretrain import PretrainOptions, pretrain
 
     config = load_config(args.config, [])
     report = pretrain(PretrainOptions(
@@ -181,7 +181,7 @@ def _add_plot(sub) -> None:
 
 
 def _run_plot(args: argparse.Namespace) -> int:
-    from yolopose.loss_plot import plot_losses
+    from yolopose.engine.loss_plot import plot_losses
 
     runs = {}
     for item in args.runs:
@@ -204,8 +204,8 @@ def _add_convert(sub) -> None:
 
 
 def _run_convert(args: argparse.Namespace) -> int:
-    from yolopose.checkpoint import convert
-    from yolopose.run_state import resolve_model_checkpoint
+    from yolopose.engine.checkpoint import convert
+    from yolopose.engine.run_state import resolve_model_checkpoint
 
     if args.score_threshold is not None and not 0.0 <= args.score_threshold < 1.0:
         raise ValueError(f"--score-threshold must be in [0, 1), got {args.score_threshold}")
@@ -229,7 +229,7 @@ def _add_convert_backbone(sub) -> None:
 
 
 def _run_convert_backbone(args: argparse.Namespace) -> int:
-    from yolopose.backbone_convert import convert_efficientnet_lite, default_weights_path
+    from yolopose.models.backbone_convert import convert_efficientnet_lite, default_weights_path
 
     path = convert_efficientnet_lite(args.arch, args.out or default_weights_path(args.arch), args.source)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")

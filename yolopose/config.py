@@ -54,7 +54,7 @@ class LossConfig:
 class YOLOPoseConfig:
     """Model sizes. Defaults are the paper's (ResNet50, d=256, 6+6 layers, 8 heads, N=20)."""
 
-    backbone: str = "resnet50"  # resnet18/34/50 or efficientnet_lite0/1/2 (yolopose.backbone.BACKBONES)
+    backbone: str = "resnet50"  # resnet18/34/50 or efficientnet_lite0/1/2 (yolopose.models.backbone.BACKBONES)
     # "frozen": FrozenBatchNorm2d + frozen stem/layer1 (DETR; for ImageNet-pretrained weights).
     # "batch": trainable BatchNorm2d, everything trains (for training from scratch).
     backbone_norm: str = "frozen"
@@ -78,10 +78,10 @@ class YOLOPoseConfig:
     num_classes: int = 21  # YCB-V objects; index num_classes is the no-object class
     num_keypoints: int = 32  # interpolated bounding box: 8 corners + 24 edge points
     # Where the keypoint head's output is placed: "image" = the paper, (x/W, y/H) = 0.5 + a;
-    # "box" = (cx, cy) + (w, h) * a around the query's predicted box (yolopose.heads).
+    # "box" = (cx, cy) + (w, h) * a around the query's predicted box (yolopose.models.heads).
     keypoint_anchor: str = "image"
     # True: the keypoint head also reads the decoder's memory pooled under the query's predicted
-    # box (7 x 7 bilinear samples, yolopose.roi_features; needs hybrid_encoder). Not the paper's.
+    # box (7 x 7 bilinear samples, yolopose.models.roi_features; needs hybrid_encoder). Not the paper's.
     keypoint_box_features: bool = False
     image_size: tuple[int, int] = (480, 640)  # (H, W) of the network input
     head_hidden: int = 256

@@ -4,7 +4,7 @@
 CPUs with a bf16 matrix engine (Intel AMX) or AVX-512 BF16, where oneDNN's bf16 convolutions
 and matmuls run several times faster than float32. Elsewhere ``auto`` is float32. Autocast
 covers the backbone and the transformer; the heads, RotEst and the losses run in float32
-(:class:`yolopose.model.YOLOPose` leaves autocast around them).
+(:class:`yolopose.models.model.YOLOPose` leaves autocast around them).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from yolopose.keypoints import EDGES
+from yolopose.geometry.keypoints import EDGES
 
 GT_COLOUR = (0, 255, 0)  # RGB green
 PRED_COLOUR = (0, 0, 255)  # RGB blue

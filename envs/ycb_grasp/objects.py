@@ -30,7 +30,7 @@ import numpy as np
 import platformdirs
 import trimesh
 
-from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
 
 ENV_VAR = "YCB_GRASP_MODELS"
 DOWNLOAD_HINT = "run `ycb-grasp download-assets` (or set YCB_GRASP_MODELS to a folder holding the models)"
@@ -56,7 +56,7 @@ class ObjectSpec:
 
 
 # Masses: Calli et al., "The YCB Object and Model Set" (2015), Table 1, in kg. Names, obj_ids
-# (the order) and the paper's symmetric set come from yolopose.ycbv, the one catalogue of YCB-V.
+# (the order) and the paper's symmetric set come from yolopose.data.ycbv, the one catalogue of YCB-V.
 MASS_KG: dict[str, float] = {
     "002_master_chef_can": 0.414, "003_cracker_box": 0.411, "004_sugar_box": 0.514, "005_tomato_soup_can": 0.349,
     "006_mustard_bottle": 0.603, "007_tuna_fish_can": 0.171, "008_pudding_box": 0.187, "009_gelatin_box": 0.097,

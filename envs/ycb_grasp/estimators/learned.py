@@ -2,7 +2,7 @@
 
 * ``yolopose``: the network's own pose, R from RotEst and t from the translation head (the
   paper's full model);
-* ``yolopose-epnp``: R and t from RANSAC EPnP (:func:`yolopose.pnp.solve_ibb_epnp`) between the
+* ``yolopose-epnp``: R and t from RANSAC EPnP (:func:`yolopose.geometry.pnp.solve_ibb_epnp`) between the
   32 predicted IBB keypoints and the object's interpolated bounding box (the paper's
   "IBB + EPnP" ablation). A detection for which EPnP finds no pose is dropped (a miss).
 
@@ -37,7 +37,7 @@ DEFAULT_SCORE_THRESHOLD = 0.5  # for checkpoints without a calibrated metadata["
 
 def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
     """The checkpoint's ``.safetensors`` path (default :data:`DEFAULT_CHECKPOINT`); raises if either file is missing."""
-    from yolopose.checkpoint import checkpoint_paths
+    from yolopose.engine.checkpoint import checkpoint_paths
 
     weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT if path is None else path)
     missing = [str(p) for p in (weights, meta) if not p.is_file()]
@@ -76,7 +76,7 @@ class YOLOPoseEstimator(PoseEstimator):
                  max_plane_gap: float = DEFAULT_MAX_GAP) -> None:
         if score_threshold is not None and not 0.0 <= score_threshold < 1.0:
             raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
-        from yolopose.checkpoint import load
+        from yolopose.engine.checkpoint import load
 
         self.checkpoint = resolve_checkpoint(checkpoint)
         ckpt = load(self.checkpoint, device=device)
@@ -126,7 +126,7 @@ class YOLOPoseEstimator(PoseEstimator):
         return self._extents[obj_id]
 
     def estimate(self, rgb: np.ndarray, K: np.ndarray) -> list[Estimate]:
-        from yolopose.pnp import PnPError, solve_ibb_epnp
+        from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
 
         check_inputs(rgb, K)
         plane = self._calibration() if self.support_plane else None

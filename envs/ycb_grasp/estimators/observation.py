@@ -42,6 +42,6 @@ def pose_errors(points: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray,
     """
     if estimate is None:
         return math.inf, math.inf
-    from yolopose.metrics import add, add_s  # numpy/scipy only; yolopose's package init imports torch
+    from yolopose.geometry.metrics import add, add_s  # numpy/scipy only (no torch)
 
     return add(points, R_gt, t_gt, estimate.R, estimate.t), add_s(points, R_gt, t_gt, estimate.R, estimate.t)

@@ -6,7 +6,7 @@ image size) becomes the dict the matcher and criterion consume::
     labels       (n,)       int64   obj_id - 1 (0..num_classes-1)
     boxes        (n, 4)     float32 cxcywh, normalised by (W, H)
     keypoints    (n, 32, 2) float32 IBB keypoints projected, normalised (x / W, y / H)
-    translation  (n, 3)     float32 (u / W, v / H, z [m]) (yolopose.pose_coding)
+    translation  (n, 3)     float32 (u / W, v / H, z [m]) (yolopose.models.pose_coding)
     rotation     (n, 3, 3)  float32 model frame -> camera frame
 
 The 2D box is the caller's (e.g. from the visible mask, :func:`boxes_from_masks`), or else
@@ -20,9 +20,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import torch
 
-from yolopose.box_ops import box_xyxy_to_cxcywh
-from yolopose.keypoints import ibb_keypoints_3d, project
-from yolopose.pose_coding import encode_translation
+from yolopose.geometry.keypoints import ibb_keypoints_3d, project
+from yolopose.models.box_ops import box_xyxy_to_cxcywh
+from yolopose.models.pose_coding import encode_translation
 
 
 def boxes_from_masks(masks: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ criterion)::
     pred_logits       (B, N, C + 1)  class logits; index C is no-object (softmax classification)
                       (B, N, C)      per-class sigmoid logits (``loss.class_loss = "focal"``)
     pred_boxes        (B, N, 4)      cx, cy, w, h normalised by the input (W, H)
-    pred_translation  (B, N, 3)      (u/W, v/H, z [m]) of yolopose.pose_coding
+    pred_translation  (B, N, 3)      (u/W, v/H, z [m]) of yolopose.models.pose_coding
     pred_keypoints    (B, N, K, 2)   IBB keypoints (x/W, y/H), normalised
     pred_rotation     (B, N, 3, 3)   model frame -> camera frame, from RotEst
     aux_outputs       list of dec_layers - 1 dicts with the five keys above, one per earlier
@@ -23,14 +23,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from yolopose.backbone import build_backbone
 from yolopose.config import YOLOPoseConfig
-from yolopose.heads import PredictionHeads
-from yolopose.inference import Detection, predict
-from yolopose.position_encoding import PositionEmbeddingSine
-from yolopose.roi_features import BoxPooledFeatures
-from yolopose.rotest import RotEst
-from yolopose.transformer import Transformer
+from yolopose.models.backbone import build_backbone
+from yolopose.models.heads import PredictionHeads
+from yolopose.models.inference import Detection, predict
+from yolopose.models.position_encoding import PositionEmbeddingSine
+from yolopose.models.roi_features import BoxPooledFeatures
+from yolopose.models.rotest import RotEst
+from yolopose.models.transformer import Transformer
 
 OUTPUT_KEYS = ("pred_logits", "pred_boxes", "pred_translation", "pred_keypoints", "pred_rotation")
 
@@ -149,14 +149,14 @@ class YOLOPose(nn.Module):
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> "YOLOPose":
-        """Load a checkpoint written by :func:`yolopose.checkpoint.save` (see there for ``path``), in eval mode."""
-        from yolopose.checkpoint import load  # checkpoint builds YOLOPose, so it imports this module
+        """Load a checkpoint written by :func:`yolopose.engine.checkpoint.save` (``path``: see there), in eval mode."""
+        from yolopose.engine.checkpoint import load  # checkpoint builds YOLOPose, so it imports this module
 
         return load(path, device=device).model
 
     def predict(self, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
                 score_threshold: float = 0.5, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
-        """Detect objects and their 6D poses in uint8 RGB images; see :func:`yolopose.inference.predict`."""
+        """Detect objects and their 6D poses in uint8 RGB images; see :func:`yolopose.models.inference.predict`."""
         return predict(self, images, K, score_threshold=score_threshold, precision=precision)
 
 

@@ -4,7 +4,7 @@ Three ways to turn one detection into a pose (model frame -> camera frame, metre
 
 * ``"ibb_epnp"``: R and t from OpenCV's RANSAC EPnP (``cv2.solvePnPRansac``,
   ``flags=cv2.SOLVEPNP_EPNP``) between the 2D keypoints (pixels) and the 3D IBB keypoints
-  of the model (:func:`yolopose.keypoints.ibb_keypoints_3d`);
+  of the model (:func:`yolopose.geometry.keypoints.ibb_keypoints_3d`);
 * ``"ibb_epnp_r_head_t"``: R from EPnP, t from the network's translation head;
 * ``"ibb_rotest_r_head_t"``: R from RotEst, t from the head (the network's own pose).
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from yolopose.keypoints import ibb_keypoints_3d
+from yolopose.geometry.keypoints import ibb_keypoints_3d
 
 VARIANTS = ("ibb_epnp", "ibb_epnp_r_head_t", "ibb_rotest_r_head_t")
 

@@ -13,7 +13,7 @@ Outputs in ``--out``: ``results.md`` and ``results.json`` (per-class Table 1 lay
 RotEst variant with AUC of ADD-S, AUC of ADD(-S) and ADD(-S) 0.1d, the Table 3 rows, mean
 inference time per image), the BOP results file ``yolopose_<dataset>-<split>.csv``
 (translations in mm, per-image time in s), and with ``--visualize N`` the first N overlays in
-``vis/``. Inference time is the wall time of :func:`yolopose.inference.predict` (resize,
+``vis/``. Inference time is the wall time of :func:`yolopose.models.inference.predict` (resize,
 network, decoding) per image, after one warm-up batch; EPnP time is reported separately.
 """
 
@@ -28,17 +28,17 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from yolopose.bop import BopDataset, BopSample
-from yolopose.bop_results import PoseEstimate, write_bop_csv
-from yolopose.checkpoint import load
-from yolopose.inference import Detection, predict
+from yolopose.data.bop import BopDataset, BopSample
+from yolopose.data.bop_results import PoseEstimate, write_bop_csv
+from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
+from yolopose.data.ycbv import YCBV_SYMMETRIC_IDS
+from yolopose.engine.checkpoint import load
+from yolopose.engine.run_state import resolve_model_checkpoint
+from yolopose.geometry.metrics import COLUMNS, PoseEvaluator, ResultsTable
+from yolopose.geometry.pnp import VARIANTS, PnPError, solve_ibb_epnp
+from yolopose.models.inference import Detection, predict
 from yolopose.precision import resolve_precision
-from yolopose.metrics import COLUMNS, PoseEvaluator, ResultsTable
-from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
-from yolopose.pnp import VARIANTS, PnPError, solve_ibb_epnp
-from yolopose.run_state import resolve_model_checkpoint
 from yolopose.visualize import PosedObject, pose_overlay, save_overlay
-from yolopose.ycbv import YCBV_SYMMETRIC_IDS
 
 MAIN_VARIANT = "ibb_rotest_r_head_t"
 VARIANT_LABELS = {

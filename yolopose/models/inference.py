@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 import torch
 
-from yolopose.box_ops import box_cxcywh_to_xyxy
-from yolopose.heads import class_probabilities
-from yolopose.pose_coding import decode_translation
+from yolopose.models.box_ops import box_cxcywh_to_xyxy
+from yolopose.models.heads import class_probabilities
+from yolopose.models.pose_coding import decode_translation
 from yolopose.precision import autocast
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
@@ -104,7 +104,7 @@ def select(logits: torch.Tensor, score_threshold: float,
            class_loss: str = "softmax") -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     """(B, N, num_logits) logits -> per image (query indices, class indices 0..C-1, scores) above the threshold.
 
-    Score = probability of the best real class (:func:`yolopose.heads.class_probabilities`:
+    Score = probability of the best real class (:func:`yolopose.models.heads.class_probabilities`:
     softmax without the no-object class, or the focal model's sigmoid).
     """
     scores, labels = class_probabilities(logits, class_loss).max(-1)  # (B, N)

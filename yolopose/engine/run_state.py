@@ -2,7 +2,7 @@
 
 A run folder looks like::
 
-    RUN/checkpoints/iter_0001000/yolopose.safetensors   model weights   (yolopose.checkpoint)
+    RUN/checkpoints/iter_0001000/yolopose.safetensors   model weights   (yolopose.engine.checkpoint)
     RUN/checkpoints/iter_0001000/yolopose.json          config, classes, models hash
     RUN/checkpoints/iter_0001000/train_state.pt         optimiser, per-rank RNG, iteration
     RUN/checkpoints/latest.txt                          name of the newest complete checkpoint
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from yolopose import checkpoint as model_checkpoint
+from yolopose.engine import checkpoint as model_checkpoint
 
 STATE_FILE = "train_state.pt"
 LATEST = "latest.txt"
@@ -68,7 +68,7 @@ def save_train_checkpoint(run_dir: Path, model, config, class_names, models_hash
         model: the bare (not DDP-wrapped) YOLOPose.
         keep: number of newest checkpoints to keep (>= 1).
     Returns:
-        The checkpoint folder (loadable by :func:`yolopose.checkpoint.load`).
+        The checkpoint folder (loadable by :func:`yolopose.engine.checkpoint.load`).
     """
     if keep < 1:
         raise ValueError(f"keep must be >= 1 checkpoints, got {keep}")
@@ -105,7 +105,7 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 
 
 def resolve_model_checkpoint(path: str | os.PathLike) -> Path:
-    """Accept a run folder (-> its latest checkpoint) or any path :func:`yolopose.checkpoint.load` takes."""
+    """Accept a run folder (-> its latest checkpoint) or any path :func:`yolopose.engine.checkpoint.load` takes."""
     path = Path(path)
     if (checkpoints_dir(path) / LATEST).is_file():
         return latest_checkpoint(path)

@@ -17,8 +17,8 @@ from __future__ import annotations
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from yolopose.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 from yolopose.config import LossConfig
+from yolopose.models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 
 Indices = list[tuple[torch.Tensor, torch.Tensor]]
 
@@ -89,6 +89,6 @@ def _check_inputs(outputs: dict, targets: list[dict]) -> None:
         raise ValueError(f"got {len(targets)} target dicts for a batch of {B} images; pass one dict per image")
     for i, t in enumerate(targets):
         if "labels" not in t or "boxes" not in t:
-            raise KeyError(f"targets[{i}] needs 'labels' and 'boxes' (build them with yolopose.targets)")
+            raise KeyError(f"targets[{i}] needs 'labels' and 'boxes' (build them with yolopose.data.targets)")
         if len(t["labels"]) != len(t["boxes"]):
             raise ValueError(f"targets[{i}] has {len(t['labels'])} labels but {len(t['boxes'])} boxes")

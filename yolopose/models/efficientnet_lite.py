@@ -8,10 +8,10 @@ official weights reproduce the official ImageNet predictions.
 Parameter names follow the published PyTorch port (``efficientnet_pytorch`` key layout) with
 the leading underscores removed: ``conv_stem``, ``bn0``, ``blocks.<i>.{expand_conv, bn0,
 depthwise_conv, bn1, project_conv, bn2}``, ``conv_head``, ``bn1`` and, for classification,
-``fc``. :func:`yolopose.backbone_convert.convert_efficientnet_lite` writes such a state dict
+``fc``. :func:`yolopose.models.backbone_convert.convert_efficientnet_lite` writes such a state dict
 from the wheel's file.
 
-Input: (B, 3, H, W) ImageNet-normalised RGB (the project's :func:`yolopose.inference.preprocess`);
+Input: (B, 3, H, W) ImageNet-normalised RGB (the project's :func:`yolopose.models.inference.preprocess`);
 the trunk maps it to the ``(x - 127) / 128`` scaling on 0..255 that the Lite weights were
 trained with. Output: the feature maps at strides 16 (end of stage 5) and 32 (after the head
 conv, 1280 channels).

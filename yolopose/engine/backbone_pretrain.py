@@ -30,10 +30,10 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from yolopose.backbone import ResNet
-from yolopose.bop import BopDataset, BopSample
-from yolopose.inference import IMAGENET_MEAN, IMAGENET_STD
-from yolopose.sampling import DrawSampler
+from yolopose.data.bop import BopDataset, BopSample
+from yolopose.data.sampling import DrawSampler
+from yolopose.models.backbone import ResNet
+from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD
 
 CROP_SCALE = (1.1, 1.6)  # side of the square crop / longer side of the visible box
 CROP_SHIFT = 0.15  # centre shift, fraction of the crop side
@@ -41,7 +41,7 @@ CROP_SHIFT = 0.15  # centre shift, fraction of the crop side
 
 class ObjectCrops(Dataset):
     """(image index, object index) -> ((3, crop, crop) float32 crop, obj_id - 1); keyed by ``(index, seed)``
-    (the keys :class:`yolopose.sampling.DrawSampler` yields).
+    (the keys :class:`yolopose.data.sampling.DrawSampler` yields).
 
     Args:
         samples: BOP samples (visibility-filtered annotations).

@@ -23,7 +23,7 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 
 from yolopose.config import YOLOPoseConfig
-from yolopose.model import YOLOPose
+from yolopose.models.model import YOLOPose
 
 FORMAT = "yolopose-checkpoint"
 FORMAT_VERSION = 1

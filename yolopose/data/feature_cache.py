@@ -21,7 +21,7 @@ from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from yolopose.dataset import PoseDataset
+from yolopose.data.dataset import PoseDataset
 from yolopose.paths import user_cache
 from yolopose.precision import autocast
 

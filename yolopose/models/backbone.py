@@ -23,7 +23,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import nn
 
-from yolopose.efficientnet_lite import VARIANTS, EfficientNetLite
+from yolopose.models.efficientnet_lite import VARIANTS, EfficientNetLite
 
 # name -> (block type, blocks per stage)
 ARCHS: dict[str, tuple[str, tuple[int, int, int, int]]] = {

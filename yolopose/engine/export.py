@@ -2,8 +2,8 @@
 
 The graph takes ``images`` (B, 3, H, W) float32, ImageNet-normalised, at the fixed H, W of the
 export (default ``config.image_size``; the batch size is dynamic), and returns the five final
-outputs of :class:`yolopose.model.YOLOPose` without the auxiliary decoder layers, in the
-order of :data:`yolopose.model.OUTPUT_KEYS`. Uses the TorchScript-based exporter
+outputs of :class:`yolopose.models.model.YOLOPose` without the auxiliary decoder layers, in the
+order of :data:`yolopose.models.model.OUTPUT_KEYS`. Uses the TorchScript-based exporter
 (``dynamo=False``), which needs no extra package.
 """
 
@@ -18,7 +18,7 @@ import onnxruntime as ort
 import torch
 from torch import nn
 
-from yolopose.model import OUTPUT_KEYS, YOLOPose
+from yolopose.models.model import OUTPUT_KEYS, YOLOPose
 
 MIN_OPSET = 17
 
@@ -69,7 +69,8 @@ class OnnxYOLOPose:
     def __init__(self, path: str | os.PathLike, num_threads: int | None = None):
         path = Path(path)
         if not path.is_file():
-            raise FileNotFoundError(f"ONNX model {path} does not exist; create it with yolopose.export.export_onnx")
+            raise FileNotFoundError(f"ONNX model {path} does not exist; "
+                                    "create it with yolopose.engine.export.export_onnx")
         options = ort.SessionOptions()
         if num_threads is not None:
             options.intra_op_num_threads = num_threads

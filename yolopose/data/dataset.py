@@ -1,17 +1,17 @@
 """Training and evaluation data: BOP images -> (network input, target dict, metadata).
 
 One :class:`PoseDataset` mixes the images of one or several BOP split folders (read by
-:class:`yolopose.bop.BopDataset`, which drops objects below the visibility threshold, 0.1).
+:class:`yolopose.data.bop.BopDataset`, which drops objects below the visibility threshold, 0.1).
 An item is
 
 * ``image``: (3, H, W) float32, resized to ``config.image_size`` and ImageNet-normalised by
-  :func:`yolopose.inference.preprocess`, the same code inference runs;
-* ``target``: the dict of :func:`yolopose.targets.build_target`, built with the ORIGINAL camera
+  :func:`yolopose.models.inference.preprocess`, the same code inference runs;
+* ``target``: the dict of :func:`yolopose.data.targets.build_target`, built with the ORIGINAL camera
   matrix and image size (targets are normalised image coordinates, which the resize does not
   change); the 2D box is BOP's ``bbox_visib``;
 * ``meta``: ``split``, ``scene_id``, ``im_id``, ``K`` (3, 3) and ``image_hw`` of the original.
 
-Keys are ``index`` (no augmentation) or ``(index, seed)`` from :class:`yolopose.sampling.DrawSampler`
+Keys are ``index`` (no augmentation) or ``(index, seed)`` from :class:`yolopose.data.sampling.DrawSampler`
 (photometric augmentation drawn from ``seed``, so a draw is the same in every worker and after
 a resume). Only photometric augmentation is applied: geometric changes would alter K and the
 poses.
@@ -27,13 +27,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from yolopose.augment import PhotometricAugment
-from yolopose.bop import BopDataset, BopSample
 from yolopose.config import YOLOPoseConfig
-from yolopose.inference import preprocess
-from yolopose.object_models import ObjectModels, load_object_models, models_dir_of_split
-from yolopose.targets import build_target
-from yolopose.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from yolopose.data.augment import PhotometricAugment
+from yolopose.data.bop import BopDataset, BopSample
+from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
+from yolopose.data.targets import build_target
+from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from yolopose.models.inference import preprocess
 
 
 def xywh_to_xyxy(boxes: np.ndarray) -> np.ndarray:

@@ -11,8 +11,8 @@ Schedule (paper, Sec. Hyperparameters; DETR for what the paper leaves open):
 * batch 32 in the paper: ``--batch`` is per process, so 8 processes x 4 reproduce it.
 
 The learning rate is a pure function of the iteration and the data order a pure function of
-(seed, iteration) (:mod:`yolopose.sampling`), and checkpoints carry the optimiser and the
-per-rank RNG state (:mod:`yolopose.run_state`); a run resumed from iteration ``k`` therefore
+(seed, iteration) (:mod:`yolopose.data.sampling`), and checkpoints carry the optimiser and the
+per-rank RNG state (:mod:`yolopose.engine.run_state`); a run resumed from iteration ``k`` therefore
 continues exactly as if it had never stopped.
 
 Distributed: under ``torchrun`` every process trains a DistributedDataParallel replica on its
@@ -35,18 +35,18 @@ from torch.utils.data import DataLoader, Dataset
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from yolopose.backbone import load_backbone_weights
-from yolopose.checkpoint import load as load_model_checkpoint
 from yolopose.config import YOLOPoseConfig
-from yolopose.criterion import SetCriterion, pose_loss_scale
-from yolopose.dataset import PoseDataset, collate, open_datasets
-from yolopose.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
-from yolopose.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
-from yolopose.loss_plot import plot_losses
-from yolopose.model import YOLOPose
+from yolopose.data.dataset import PoseDataset, collate, open_datasets
+from yolopose.data.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
+from yolopose.data.sampling import DrawSampler
+from yolopose.engine.checkpoint import load as load_model_checkpoint
+from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
+from yolopose.engine.loss_plot import plot_losses
+from yolopose.engine.run_state import TrainState, latest_checkpoint, load_train_state, save_train_checkpoint
+from yolopose.losses.criterion import SetCriterion, pose_loss_scale
+from yolopose.models.backbone import load_backbone_weights
+from yolopose.models.model import YOLOPose
 from yolopose.precision import autocast, resolve_precision
-from yolopose.run_state import TrainState, latest_checkpoint, load_train_state, save_train_checkpoint
-from yolopose.sampling import DrawSampler
 
 PAPER_LR_DROP = 271_000 / 335_000
 ADAM_EPS = 1e-8  # torch.optim.AdamW's default
@@ -78,7 +78,7 @@ class TrainOptions:
             Adam normalise them as intended.
         log_every: iterations between tensorboard / ``log.jsonl`` entries.
         precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
-        cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.feature_cache`).
+        cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.data.feature_cache`).
         feature_cache_dir: where those maps are stored (None: ``<user cache>/yolopose/features``).
         init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
             e.g. from the committed release file on a machine that lost the run folder). With

@@ -1,6 +1,6 @@
 """Hungarian loss of YOLOPose (paper Sec. "Loss Function"), DETR-style ``SetCriterion``.
 
-After matching (:class:`yolopose.matcher.HungarianMatcher`) every matched pair contributes
+After matching (:class:`yolopose.losses.matcher.HungarianMatcher`) every matched pair contributes
 the paper's per-object formula; each sum over matched objects is divided by ``num_boxes``
 (the number of ground-truth objects, averaged over ``torch.distributed`` ranks when running
 distributed). With the default :class:`yolopose.config.LossConfig` weights the terms are::
@@ -37,10 +37,10 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from scipy.spatial import cKDTree
 
-from yolopose.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 from yolopose.config import LossConfig, YOLOPoseConfig
-from yolopose.keypoints import CROSS_RATIO_SQ, cross_ratio_sq
-from yolopose.matcher import HungarianMatcher, Indices
+from yolopose.geometry.keypoints import CROSS_RATIO_SQ, EDGE_QUADS
+from yolopose.losses.matcher import HungarianMatcher, Indices
+from yolopose.models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 
 OUTPUT_KEYS = ("pred_logits", "pred_boxes", "pred_keypoints", "pred_translation", "pred_rotation")
 TARGET_KEYS = ("labels", "boxes", "keypoints", "translation", "rotation")
@@ -107,6 +107,20 @@ def sigmoid_focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float
     ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
     p_t = prob * targets + (1 - prob) * (1 - targets)
     return (alpha * targets + (1 - alpha) * (1 - targets)) * ce * (1 - p_t).pow(gamma)
+
+
+def cross_ratio_sq(kp: torch.Tensor) -> torch.Tensor:
+    """Squared cross-ratio of every edge: (..., 32, 2) keypoints -> (..., 12).
+
+    Uses |c-a|^2 |d-b|^2 / (|c-b|^2 |d-a|^2); equals 16/9 for an exact projection.
+    """
+    q = torch.as_tensor(EDGE_QUADS, device=kp.device)
+    a, b, c, d = (kp[..., q[:, i], :] for i in range(4))
+
+    def sq(u, v):
+        return ((u - v) ** 2).sum(-1)
+
+    return sq(c, a) * sq(d, b) / (sq(c, b) * sq(d, a)).clamp_min(1e-12)
 
 
 def cross_ratio_loss(keypoints: torch.Tensor, image_hw: tuple[int, int]) -> torch.Tensor:
@@ -222,4 +236,4 @@ def _check(outputs: dict, targets: list[dict]) -> None:
     for i, t in enumerate(targets):
         lacking = [k for k in TARGET_KEYS if k not in t]
         if lacking:
-            raise KeyError(f"targets[{i}] lacks {lacking}; build targets with yolopose.targets.build_target")
+            raise KeyError(f"targets[{i}] lacks {lacking}; build targets with yolopose.data.targets.build_target")

@@ -7,7 +7,7 @@ everything is converted to METRES:
 * ``points``: 1.5k points per object sampled uniformly on the surface (seeded; PoseCNN's
   PLoss/SLoss and the ADD metrics use them);
 * ``extents``: bounding-box size (for the IBB keypoints) and ``diameters`` (the BOP value the
-  0.1 d threshold refers to), from ``models_info.json`` via :func:`yolopose.bop.load_models_info`;
+  0.1 d threshold refers to), from ``models_info.json`` via :func:`yolopose.data.bop.load_models_info`;
 * ``meshes``: vertices and faces, for the contour overlays;
 * ``models_hash``: sha256 over the ply files, stored in checkpoints.
 """
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 import trimesh
 
-from yolopose.bop import load_models_info
+from yolopose.data.bop import load_models_info
 from yolopose.visualize import Mesh
 
 MM = 1e-3
@@ -46,7 +46,7 @@ class ObjectModels:
         return sorted(self.points)
 
     def stacked_points(self, num_classes: int) -> torch.Tensor:
-        """(C, P, 3) points indexed by label = obj_id - 1, for :class:`yolopose.criterion.SetCriterion`.
+        """(C, P, 3) points indexed by label = obj_id - 1, for :class:`yolopose.losses.criterion.SetCriterion`.
 
         Classes without a model get zeros: they never occur in the targets, because the dataset
         refuses annotations of objects without a model.

@@ -1,9 +1,10 @@
-"""Interpolated bounding box (IBB) keypoints and their cross-ratio.
+"""Interpolated bounding box (IBB) keypoints, their cross-ratio and projection (numpy; no torch).
 
 The 32 keypoints are the 8 corners of the model's 3D bounding box followed by 2 points on
 each of its 12 edges, at 1/3 and 2/3 of the edge. For an edge A-B-C-D (A, D corners) the
 cross-ratio |C-A||D-B| / (|C-B||D-A|) = (2/3 * 2/3) / (1/3 * 1) = 4/3, and perspective
-projection preserves it, which the cross-ratio loss enforces in 2D.
+projection preserves it, which the cross-ratio loss enforces in 2D
+(:func:`yolopose.losses.criterion.cross_ratio_sq`).
 
 Frames: 3D keypoints are in the model frame (bbox-centred, metres). 2D keypoints are pixels,
 or normalised image coordinates (x / W, y / H) where noted.
@@ -12,7 +13,6 @@ or normalised image coordinates (x / W, y / H) where noted.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 CROSS_RATIO = 4.0 / 3.0
 CROSS_RATIO_SQ = CROSS_RATIO**2  # 16/9, the target of the squared cross-ratio loss
@@ -37,17 +37,3 @@ def project(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> 
     cam = points @ np.asarray(R).T + np.asarray(t).reshape(1, 3)
     uvw = cam @ np.asarray(K).T
     return uvw[:, :2] / uvw[:, 2:3]
-
-
-def cross_ratio_sq(kp: torch.Tensor) -> torch.Tensor:
-    """Squared cross-ratio of every edge: (..., 32, 2) keypoints -> (..., 12).
-
-    Uses |c-a|^2 |d-b|^2 / (|c-b|^2 |d-a|^2); equals 16/9 for an exact projection.
-    """
-    q = torch.as_tensor(EDGE_QUADS, device=kp.device)
-    a, b, c, d = (kp[..., q[:, i], :] for i in range(4))
-
-    def sq(u, v):
-        return ((u - v) ** 2).sum(-1)
-
-    return sq(c, a) * sq(d, b) / (sq(c, b) * sq(d, a)).clamp_min(1e-12)
