@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ycb_grasp.evaluate import EpisodeConfig, EstimatorSpec, evaluate
+from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate
 
 RESULTS = Path(__file__).resolve().parent / "results"
 RUNS = (("local", 1), ("local", 2), ("ray", 2))

@@ -1,6 +1,6 @@
 """Speed of YCBGrasp-v0 against bare MuJoCo on the same model; writes ``benchmarks/results/env_speed.md``.
 
-Runs ``ycb-grasp bench`` (the measuring code is :mod:`ycb_grasp.bench`) with ``--out`` set to
+Runs ``ycb-grasp bench`` (the measuring code is :mod:`ycb_grasp.tools.bench`) with ``--out`` set to
 the results file; every other argument is passed through (a later ``--out`` wins):
 
     MUJOCO_GL=egl python benchmarks/bench_env.py                 # 5 objects, 640x480, 10 episodes x 20 steps

@@ -1,7 +1,7 @@
 """Scripted grasp benchmark: :class:`ycb_grasp.policies.ScriptedGraspPolicy` with ground-truth poses.
 
 Per scenario, 210 seeded ``ee_delta`` episodes (10 per object: episode ``i`` has seed ``S + i``
-and targets object ``i % 21``) run through ``ycb_grasp.evaluate`` with the ``oracle`` estimator:
+and targets object ``i % 21``) run through ``ycb_grasp.tools.evaluate`` with the ``oracle`` estimator:
 the target's exact camera-frame pose (``env.unwrapped.target_pose_cam()``) and the other
 objects' poses are handed to the policy once, after reset, as an estimator's output would be.
 
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ycb_grasp.evaluate import EpisodeConfig, EstimatorSpec, evaluate, group_stats
 from ycb_grasp.objects import NAMES, find_model_files, models_root, spec
+from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate, group_stats
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SCENARIOS = {"clutter": None, "alone": (1, 1)}  # num_objects of EpisodeConfig (None: the env's 1..5)

@@ -44,8 +44,8 @@ import psutil  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from ycb_grasp import ENV_ID  # noqa: E402
-from ycb_grasp.bench import parse_objects  # noqa: E402
 from ycb_grasp.render import OffscreenRenderer  # noqa: E402
+from ycb_grasp.tools.bench import parse_objects  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MB = 2**20

@@ -1,4 +1,4 @@
-"""ycb_grasp.download and ``ycb-grasp download-assets`` against a loopback HTTP server.
+"""ycb_grasp.tools.download and ``ycb-grasp download-assets`` against a loopback HTTP server.
 
 The server serves archives the tests build from ``../shared/ycb`` in the official layout
 (``<name>/google_16k/...``), honours ``Range`` requests, logs every request, and can cut a
@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ycb_grasp import download
 from ycb_grasp.bop_models import write_bop_models
 from ycb_grasp.cli import main
-from ycb_grasp.download import (
+from ycb_grasp.tools import download
+from ycb_grasp.tools.download import (
     AssetDownloadError,
     CorruptArchiveError,
     UnsafeArchiveError,

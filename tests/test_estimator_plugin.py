@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from ycb_grasp.estimators import BUILTIN_ESTIMATORS, estimator_names, make_estimator
-from ycb_grasp.evaluate_cli import parse_estimator_args
+from ycb_grasp.tools.evaluate_cli import parse_estimator_args
 
 PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "estimator_plugin"
 

@@ -14,10 +14,10 @@ import pytest
 import ray
 
 from test_render_dataset import small_config, tree
-from ycb_grasp import ray_backend
 from ycb_grasp.cli import main
-from ycb_grasp.evaluate import EpisodeConfig, EstimatorSpec, evaluate, run_episodes
-from ycb_grasp.render_dataset import render_dataset
+from ycb_grasp.tools import ray_backend
+from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate, run_episodes
+from ycb_grasp.tools.render_dataset import render_dataset
 
 CONFIG = EpisodeConfig(objects=("004_sugar_box", "061_foam_brick"), num_objects=(1, 2), seed=300,
                        control_mode="grasp", camera_size=(160, 120))

@@ -19,7 +19,7 @@ import pytest
 from ycb_grasp import cli
 from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
 from ycb_grasp.objects import load_model
-from ycb_grasp.render_dataset import RenderConfig, parse_shard, render_dataset, scene_seed
+from ycb_grasp.tools.render_dataset import RenderConfig, parse_shard, render_dataset, scene_seed
 from yolopose.data.bop import BopDataset, load_models_info
 
 OBJECTS = ("004_sugar_box", "007_tuna_fish_can", "011_banana")  # not symmetric: models/ is written fast
@@ -277,7 +277,7 @@ def test_shared_silhouette_renders_equal_one_render_per_object(ycb_root):
 
 def test_resume_with_other_code_is_checked_by_rerendering(tmp_path, ycb_root, monkeypatch):
     """A code change is fine when it reproduces the split's files, and refused when it does not."""
-    from ycb_grasp import render_dataset as rd
+    from ycb_grasp.tools import render_dataset as rd
 
     config = small_config(images=2)
     whole, out = tmp_path / "whole", tmp_path / "out"

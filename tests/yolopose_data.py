@@ -1,6 +1,6 @@
 """A tiny BOP dataset for the yolopose training and evaluation tests, rendered by the environment.
 
-``ycb-grasp render-dataset`` (:func:`ycb_grasp.render_dataset.render_dataset`) writes a
+``ycb-grasp render-dataset`` (:func:`ycb_grasp.tools.render_dataset.render_dataset`) writes a
 ``train`` split (8 images) and a ``test`` split (6 images) of three objects at 96 x 72 pixels
 into the session's temporary folder; the first test module that asks renders it, later ones
 reuse it (the renderer skips complete scenes).
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ycb_grasp.render_dataset import RenderConfig, render_dataset
+from ycb_grasp.tools.render_dataset import RenderConfig, render_dataset
 
 OBJ_IDS = (2, 5, 13)  # cracker box, mustard bottle, bowl (symmetric: exercises SLoss and ADD-S)
 CAMERA_SIZE = (96, 72)  # (W, H) pixels

@@ -1,6 +1,6 @@
-"""The ``ycb-grasp`` command line.
+"""The ``ycb-grasp`` command line (the console script's entry point).
 
-Each subcommand lives in its own module as ``add_subcommand(subparsers)``, which calls
+Each subcommand lives in its own module of :mod:`ycb_grasp.tools` as ``add_subcommand(subparsers)``, which calls
 ``subparsers.add_parser(...)`` once and sets ``handler=<function(args) -> exit code>``; add
 the function to :data:`SUBCOMMANDS` to register it. Keep heavy imports (MuJoCo, torch)
 inside the handlers so ``ycb-grasp --help`` stays fast.
@@ -16,7 +16,8 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from ycb_grasp import __version__, bench_cli, demo_cli, download, evaluate_cli, render_dataset_cli
+from ycb_grasp import __version__
+from ycb_grasp.tools import bench_cli, demo_cli, download, evaluate_cli, render_dataset_cli
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     download.add_subcommand,

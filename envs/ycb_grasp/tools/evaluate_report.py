@@ -1,6 +1,6 @@
 """Report over every evaluation run in one ``--out`` folder: summary table and plots.
 
-Runs are the ``<out>/<label>/`` folders written by :func:`ycb_grasp.evaluate.evaluate`. They
+Runs are the ``<out>/<label>/`` folders written by :func:`ycb_grasp.tools.evaluate.evaluate`. They
 must share one episode configuration (objects, scene sizes, seed, control mode, camera), and
 the summary compares them on the (object, seed) episodes that all of them finished, so every
 estimator is scored on the same scenes.
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ycb_grasp.evaluate import RECORDS, RUN_FILE, group_stats, load_records, success_interval
+from ycb_grasp.tools.evaluate import RECORDS, RUN_FILE, group_stats, load_records, success_interval
 
 #: ADD bin edges of ``success_vs_add.png``, millimetres
 ADD_BINS_MM = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)

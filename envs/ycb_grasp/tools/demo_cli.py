@@ -1,4 +1,4 @@
-"""``ycb-grasp demo``: the command line of :mod:`ycb_grasp.demo`.
+"""``ycb-grasp demo``: the command line of :mod:`ycb_grasp.tools.demo`.
 
 Kept apart from that module so that ``ycb-grasp --help`` does not import MuJoCo.
 """
@@ -42,7 +42,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
 
 def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
-    from ycb_grasp.demo import run_demo
+    from ycb_grasp.tools.demo import run_demo
 
     objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None
     results = run_demo(args.out, episodes=args.episodes, objects=objects,

@@ -1,4 +1,4 @@
-"""``ycb-grasp evaluate``: the command line of :mod:`ycb_grasp.evaluate` and :mod:`ycb_grasp.evaluate_report`.
+"""``ycb-grasp evaluate``: the command line of :mod:`ycb_grasp.tools.evaluate` and :mod:`ycb_grasp.tools.evaluate_report`.
 
 Kept apart from those modules so that ``ycb-grasp --help`` does not import MuJoCo or torch
 (:mod:`ycb_grasp.estimators` imports neither until a YOLOPose estimator is built).
@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from ycb_grasp.estimators import estimator_names
-from ycb_grasp.ray_backend import add_backend_arguments, backend_session
+from ycb_grasp.tools.ray_backend import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
 
 DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
@@ -100,7 +100,7 @@ def parse_estimator_args(items: list[str], flag: str = "--estimator-arg") -> dic
 
 def estimator_specs(args: argparse.Namespace) -> list:
     """The runs the arguments ask for (one, or one per sweep level); raises ValueError on inconsistent flags."""
-    from ycb_grasp.evaluate import EstimatorSpec
+    from ycb_grasp.tools.evaluate import EstimatorSpec
 
     noise = {k: getattr(args, k) for k in DEFAULT_NOISE}
     extra = parse_estimator_args(args.estimator_args)
@@ -134,8 +134,8 @@ def estimator_specs(args: argparse.Namespace) -> list:
 
 def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
-    from ycb_grasp.evaluate import EpisodeConfig, PolicySpec, evaluate, object_table, run_name
-    from ycb_grasp.evaluate_report import write_report
+    from ycb_grasp.tools.evaluate import EpisodeConfig, PolicySpec, evaluate, object_table, run_name
+    from ycb_grasp.tools.evaluate_report import write_report
 
     objects = tuple(int(k) if k.isdigit() else k for k in args.objects) if args.objects else ()
     config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,

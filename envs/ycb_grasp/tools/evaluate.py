@@ -18,10 +18,10 @@ Output, per run (``<out>/<label>/``, label e.g. ``oracle``, ``noisy_t10mm_r5deg_
   (object, seed) pairs not yet recorded (a final line cut off by a kill is dropped first);
 * ``table.md`` / ``table.json``: success per target object.
 
-The report over all runs in ``<out>`` (summary table and plots) is :mod:`ycb_grasp.evaluate_report`.
+The report over all runs in ``<out>`` (summary table and plots) is :mod:`ycb_grasp.tools.evaluate_report`.
 Episodes run in ``workers`` processes (``multiprocessing`` spawn context; each builds its own env,
 estimator and policy), or with ``backend="ray"`` in as many Ray actors, on this machine or a cluster
-(:mod:`ycb_grasp.ray_backend`).
+(:mod:`ycb_grasp.tools.ray_backend`).
 """
 
 from __future__ import annotations
@@ -245,8 +245,8 @@ def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Epis
                  backend: str = "local", ray_address: str | None = None,
                  policy: PolicySpec = PolicySpec()) -> Iterator[dict[str, Any]]:
     """Records of ``episodes`` in completion order; ``workers > 1`` runs them in spawned processes,
-    ``backend="ray"`` in Ray actors (:mod:`ycb_grasp.ray_backend`; ``ray_address`` = a cluster)."""
-    from ycb_grasp.ray_backend import BACKENDS, ray_run_episodes
+    ``backend="ray"`` in Ray actors (:mod:`ycb_grasp.tools.ray_backend`; ``ray_address`` = a cluster)."""
+    from ycb_grasp.tools.ray_backend import BACKENDS, ray_run_episodes
 
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")

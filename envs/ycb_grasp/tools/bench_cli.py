@@ -1,4 +1,4 @@
-"""``ycb-grasp bench``: the command line of :mod:`ycb_grasp.bench`.
+"""``ycb-grasp bench``: the command line of :mod:`ycb_grasp.tools.bench`.
 
 Kept apart from that module so that ``ycb-grasp --help`` does not import MuJoCo.
 """
@@ -36,7 +36,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
-    from ycb_grasp.bench import BenchConfig, parse_objects, run_benchmark
+    from ycb_grasp.tools.bench import BenchConfig, parse_objects, run_benchmark
 
     objects = parse_objects(args.objects)
     config = BenchConfig(objects=objects, num_objects=args.num_objects or min(5, len(objects)),

@@ -70,8 +70,8 @@ from ycb_grasp import bop_gt_info, bop_models, camera, collision, objects, rende
 from ycb_grasp import env as env_module
 from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
 from ycb_grasp.env import MAX_SLOTS, YCBGraspEnv
-from ycb_grasp.randomization import randomization_parts
 from ycb_grasp.objects import resolve_names, spec
+from ycb_grasp.randomization import randomization_parts
 from ycb_grasp.scene_views import orbit_view, silhouettes
 
 DEFAULT_SPLIT = "train_synt"
@@ -436,7 +436,7 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the cache).
         progressbar: show a tqdm bar over this shard's images.
         backend: ``"local"`` (this process) or ``"ray"``: the scenes as Ray tasks on ``workers``
-            actors (:mod:`ycb_grasp.ray_backend`; ``ray_address`` = a cluster, whose nodes must all
+            actors (:mod:`ycb_grasp.tools.ray_backend`; ``ray_address`` = a cluster, whose nodes must all
             see ``out``). The files are the same either way.
 
     Raises:
@@ -444,7 +444,7 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
             ``out/dataset_info.json`` for this split, or other code that renders the split's
             scenes differently.
     """
-    from ycb_grasp.ray_backend import BACKENDS, ray_render_scenes
+    from ycb_grasp.tools.ray_backend import BACKENDS, ray_render_scenes
 
     index, count = parse_shard(f"{shard[0]}/{shard[1]}")
     if backend not in BACKENDS:

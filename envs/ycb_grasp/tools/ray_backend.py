@@ -25,8 +25,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import argparse
 
-    from ycb_grasp.evaluate import Episode, EpisodeConfig, EstimatorSpec, PolicySpec
-    from ycb_grasp.render_dataset import RenderConfig
+    from ycb_grasp.tools.evaluate import Episode, EpisodeConfig, EstimatorSpec, PolicySpec
+    from ycb_grasp.tools.render_dataset import RenderConfig
 
 BACKENDS = ("local", "ray")
 MAX_RETRIES = 3
@@ -106,10 +106,10 @@ def _map_on_actors(address: str | None, workers: int, cls: type, init_args: tupl
 
 
 class EpisodeActor:
-    """One worker of the evaluation: an :class:`~ycb_grasp.evaluate.EpisodeRunner` built once."""
+    """One worker of the evaluation: an :class:`~ycb_grasp.tools.evaluate.EpisodeRunner` built once."""
 
     def __init__(self, config: "EpisodeConfig", spec: "EstimatorSpec", policy: "PolicySpec") -> None:
-        from ycb_grasp.evaluate import worker_runner
+        from ycb_grasp.tools.evaluate import worker_runner
 
         self.runner = worker_runner(config, spec, policy, torch_threads=1)  # an actor holds one CPU
 
@@ -124,10 +124,10 @@ def ray_run_episodes(config: "EpisodeConfig", spec: "EstimatorSpec", episodes: l
 
 
 class SceneActor:
-    """One worker of render-dataset: a :class:`~ycb_grasp.render_dataset.SceneRenderer` built once."""
+    """One worker of render-dataset: a :class:`~ycb_grasp.tools.render_dataset.SceneRenderer` built once."""
 
     def __init__(self, config: "RenderConfig", models_root: str | None) -> None:
-        from ycb_grasp.render_dataset import SceneRenderer
+        from ycb_grasp.tools.render_dataset import SceneRenderer
 
         self.renderer = SceneRenderer(config, models_root)
 

@@ -1,4 +1,4 @@
-"""``ycb-grasp render-dataset``: the command line of :mod:`ycb_grasp.render_dataset`.
+"""``ycb-grasp render-dataset``: the command line of :mod:`ycb_grasp.tools.render_dataset`.
 
 Kept apart from that module so that ``ycb-grasp --help`` does not import MuJoCo.
 """
@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ycb_grasp.ray_backend import add_backend_arguments, backend_session
+from ycb_grasp.tools.ray_backend import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
 
 RANDOMIZE_HELP = "comma list of lighting, table, camera (default: none)"
@@ -54,7 +54,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
 
 def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
-    from ycb_grasp.render_dataset import RenderConfig, parse_shard, render_dataset
+    from ycb_grasp.tools.render_dataset import RenderConfig, parse_shard, render_dataset
 
     objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None
     config = RenderConfig(
