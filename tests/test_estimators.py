@@ -12,10 +12,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from scipy.spatial.transform import Rotation
 
 import ycb_grasp
-from ycb_grasp.env import MAX_SLOTS
 from ycb_grasp.estimators import (ESTIMATORS, Estimate, NoisyEstimator, OracleEstimator, PoseEstimator,
                                   check_inputs, make_estimator)
-from ycb_grasp.estimators.observation import select_slots
+from ycb_grasp.observations import MAX_SLOTS, select_slots
 
 OBJECTS = ["004_sugar_box", "005_tomato_soup_can", "061_foam_brick"]
 SMALL = (160, 120)

@@ -10,8 +10,8 @@ Frames and units
 * Object frame = model frame of :class:`ycb_grasp.objects.ObjectModel` (bbox-centred,
   the BOP YCB-V convention). Object poses are camera-frame ``R`` (row-major 9 floats) and ``t``.
 
-Observations (``obs_mode``)
----------------------------
+Observations (``obs_mode``; built by :mod:`ycb_grasp.observations`)
+--------------------------------------------------------------------
 ``"state"`` (Dict), 5 slots sorted by obj_id, padded with zeros:
   ``obj_ids`` (5,) int64 (0 = empty slot), ``obj_mask`` (5,) int8, ``obj_rot`` (5, 9) float32
   (R_cam_obj row-major), ``obj_pos`` (5, 3) float32 (t_cam_obj, m), ``target_slot`` int,
@@ -87,6 +87,7 @@ from ycb_grasp.collision import DecompositionSettings, collision_geometries
 from ycb_grasp.grasp_primitive import GraspCommand, execute_grasp
 from ycb_grasp.health import HealthMonitor
 from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
+from ycb_grasp.observations import MAX_SLOTS, OBS_MODES, observation_space, observe, pose_errors, select_slots
 from ycb_grasp.randomization import SceneLook, randomization_parts
 from ycb_grasp.render import OffscreenRenderer
 from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
@@ -99,11 +100,9 @@ from ycb_grasp.stable_poses import stable_poses
 if TYPE_CHECKING:
     from ycb_grasp.estimators import Estimate, PoseEstimator
 
-MAX_SLOTS = 5
 N_SUBSTEPS = 50
 LIFT_SUCCESS = 0.10
 HOLD_TIME = 1.0
-PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 #: grasp-mode mapping of the normalised action (see the module docstring)
 #: settling at reset
 SETTLE_MAX_TIME = 3.0
@@ -186,7 +185,7 @@ class YCBGraspEnv(gym.Env):
         flat_slots: bool = False,
         sleep: bool = True,
     ) -> None:
-        for arg, value, allowed in (("obs_mode", obs_mode, self._OBS_MODES),
+        for arg, value, allowed in (("obs_mode", obs_mode, OBS_MODES),
                                     ("control_mode", control_mode, ("ee_delta", "grasp")),
                                     ("reward_mode", reward_mode, ("sparse", "dense")),
                                     ("spawn_orientation", spawn_orientation, SPAWN_ORIENTATIONS)):
@@ -231,7 +230,7 @@ class YCBGraspEnv(gym.Env):
         self._renderer = OffscreenRenderer(self.camera_size)
 
         self._setup_estimator(estimator, estimator_kwargs, estimate_every_step)
-        self.observation_space = self._observation_space()
+        self.observation_space = observation_space(obs_mode, self.workspace, self.camera_size, self.flat_slots)
         if control_mode == "ee_delta":
             self.action_space = spaces.Box(-1.0, 1.0, (5,), np.float32)
         else:
@@ -247,86 +246,6 @@ class YCBGraspEnv(gym.Env):
         self.T_world_cam = np.eye(4)
         self._last_obs: dict[str, Any] | None = None
         self._closed = False
-
-    # ------------------------------------------------------------------ spaces and observations
-    _OBS_MODES = ("state", "rgb", "pose")
-
-    def _common_spaces(self) -> dict[str, spaces.Space]:
-        ws = self.workspace
-        lo = np.array([ws.tcp_x[0] - 0.05, ws.tcp_y[0] - 0.05, ws.tcp_z[0] - 0.05, ws.yaw[0] - 0.5, -0.01, 0.0])
-        hi = np.array([ws.tcp_x[1] + 0.05, ws.tcp_y[1] + 0.05, ws.tcp_z[1] + 0.05, ws.yaw[1] + 0.5, MAX_OPENING + 0.01, 1.0])
-        return {"proprio": spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32),
-                "target_obj_id": spaces.Discrete(22)}
-
-    def _observation_space(self) -> spaces.Dict:
-        """Observation space of ``obs_mode``: common keys plus the mode's own (``_space_<mode>``)."""
-        return spaces.Dict({**self._common_spaces(), **getattr(self, f"_space_{self.obs_mode}")()})
-
-    def _space_state(self) -> dict[str, spaces.Space]:
-        return {
-            "obj_ids": spaces.Box(0, 21, (MAX_SLOTS,), np.int64),
-            "obj_mask": spaces.MultiBinary(MAX_SLOTS),
-            "obj_rot": spaces.Box(-1.0, 1.0, self._slot_shape(9), np.float32),
-            "obj_pos": spaces.Box(-3.0, 3.0, self._slot_shape(3), np.float32),
-            "target_slot": spaces.Discrete(MAX_SLOTS),
-        }
-
-    def _slot_shape(self, width: int) -> tuple[int, ...]:
-        return (MAX_SLOTS * width,) if self.flat_slots else (MAX_SLOTS, width)
-
-    def _space_rgb(self) -> dict[str, spaces.Space]:
-        w, h = self.camera_size
-        return {"image": spaces.Box(0, 255, (h, w, 3), np.uint8)}
-
-    def _space_pose(self) -> dict[str, spaces.Space]:
-        space = self._space_state()
-        space["obj_score"] = spaces.Box(0.0, 1.0, (MAX_SLOTS,), np.float32)
-        space["target_slot"] = spaces.Discrete(MAX_SLOTS + 1)  # MAX_SLOTS = target not detected
-        return space
-
-    def _get_obs(self) -> dict[str, Any]:
-        """Common keys plus the mode's own (``_obs_<mode>``); every value lies in its space."""
-        st = self.gripper_state()
-        proprio = np.array([*st.pos, st.yaw, st.opening, float(self.is_grasped())], dtype=np.float64)
-        box = self.observation_space["proprio"]
-        obs = {"proprio": np.clip(proprio, box.low, box.high).astype(np.float32),
-               "target_obj_id": int(self.object_models[self.target_index].obj_id)}
-        obs.update(getattr(self, f"_obs_{self.obs_mode}")())
-        if self.flat_slots and "obj_rot" in obs:
-            obs["obj_rot"], obs["obj_pos"] = obs["obj_rot"].reshape(-1), obs["obj_pos"].reshape(-1)
-        return obs
-
-    def _obs_state(self) -> dict[str, Any]:
-        ids = np.zeros(MAX_SLOTS, np.int64)
-        mask = np.zeros(MAX_SLOTS, np.int8)
-        rot = np.zeros((MAX_SLOTS, 9), np.float32)
-        pos = np.zeros((MAX_SLOTS, 3), np.float32)
-        for slot, i in enumerate(self.active):
-            T = self.object_pose_cam(i)
-            ids[slot], mask[slot] = self.object_models[i].obj_id, 1
-            rot[slot] = np.clip(T[:3, :3].reshape(9), -1.0, 1.0)
-            pos[slot] = np.clip(T[:3, 3], -3.0, 3.0)
-        return {"obj_ids": ids, "obj_mask": mask, "obj_rot": rot, "obj_pos": pos,
-                "target_slot": int(np.nonzero(self.active == self.target_index)[0][0])}
-
-    def _obs_rgb(self) -> dict[str, Any]:
-        return {"image": self.render_camera()}
-
-    def _obs_pose(self) -> dict[str, Any]:
-        ids = np.zeros(MAX_SLOTS, np.int64)
-        mask = np.zeros(MAX_SLOTS, np.int8)
-        score = np.zeros(MAX_SLOTS, np.float32)
-        rot = np.zeros((MAX_SLOTS, 9), np.float32)
-        pos = np.zeros((MAX_SLOTS, 3), np.float32)
-        target_slot = MAX_SLOTS
-        for slot, e in enumerate(self.pose_estimates):
-            ids[slot], mask[slot], score[slot] = e.obj_id, 1, e.score
-            rot[slot] = np.clip(e.R.reshape(9), -1.0, 1.0)
-            pos[slot] = np.clip(e.t, -3.0, 3.0)
-            if e is self.target_estimate:
-                target_slot = slot
-        return {"obj_ids": ids, "obj_mask": mask, "obj_score": score, "obj_rot": rot, "obj_pos": pos,
-                "target_slot": target_slot}
 
     # ------------------------------------------------------------------ pose estimation (obs_mode="pose")
     def _setup_estimator(self, estimator: "str | PoseEstimator | None", kwargs: dict[str, Any] | None,
@@ -358,8 +277,6 @@ class YCBGraspEnv(gym.Env):
 
     def _estimate_poses(self) -> None:
         """Run the estimator on the current camera image; fill the slots and the target's pose error."""
-        from ycb_grasp.estimators.observation import pose_errors, select_slots
-
         rgb = self.render_camera()
         start = time.perf_counter()
         raw = self.estimator.estimate(rgb, self.K.copy())
@@ -570,7 +487,7 @@ class YCBGraspEnv(gym.Env):
         if self.estimator is not None:
             self.estimator.reset(seed)
             self._estimate_poses()
-        obs = self._get_obs()
+        obs = observe(self)
         self._last_obs = obs
         return obs, self._info(estimated=self.estimator is not None)
 
@@ -667,7 +584,7 @@ class YCBGraspEnv(gym.Env):
         estimated = self.estimator is not None and self.estimate_every_step
         if estimated:
             self._estimate_poses()
-        obs = self._get_obs()
+        obs = observe(self)
         self._last_obs = obs
         terminated = self.success or self.control_mode == "grasp"
         return obs, self._reward(), terminated, False, self._info(estimated)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -56,6 +56,17 @@ class Estimate:
         object.__setattr__(self, "score", float(self.score))
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)
+
+
+def as_estimate(item: Any) -> Estimate:
+    """An :class:`Estimate` from any object with ``obj_id``, ``score``, ``R``, ``t`` (e.g. a yolopose Detection)."""
+    if isinstance(item, Estimate):
+        return item
+    try:
+        return Estimate(item.obj_id, item.score, item.R, item.t)
+    except AttributeError as err:
+        raise TypeError(f"an estimator must return objects with obj_id, score, R (3, 3) and t (3,); "
+                        f"got {type(item).__name__} ({err})") from err
 
 
 def check_inputs(rgb: np.ndarray, K: np.ndarray) -> None:

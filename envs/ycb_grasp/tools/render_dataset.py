@@ -66,11 +66,13 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ycb_grasp import __version__
-from ycb_grasp import bop_gt_info, bop_models, camera, collision, objects, render, scene, scene_views, spawn
+from ycb_grasp import (bop_gt_info, bop_models, camera, collision, objects, observations, render, scene, scene_views,
+                       spawn)
 from ycb_grasp import env as env_module
 from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
-from ycb_grasp.env import MAX_SLOTS, YCBGraspEnv
+from ycb_grasp.env import YCBGraspEnv
 from ycb_grasp.objects import resolve_names, spec
+from ycb_grasp.observations import MAX_SLOTS
 from ycb_grasp.randomization import randomization_parts
 from ycb_grasp.scene_views import orbit_view, silhouettes
 
@@ -81,8 +83,8 @@ PNG_COMPRESSION = 3  # zlib level of the RGB PNGs (masks use the same)
 IMAGE_FORMATS = ("png", "jpg")
 RENDER_QUALITIES = ("fast", "realistic")
 #: Modules whose source decides what is rendered (hashed into dataset_info.json).
-_CODE_MODULES = (env_module, scene, spawn, collision, objects, render, camera, scene_views, bop_gt_info, bop_models,
-                 sys.modules[__name__])
+_CODE_MODULES = (env_module, observations, scene, spawn, collision, objects, render, camera, scene_views, bop_gt_info,
+                 bop_models, sys.modules[__name__])
 
 
 @dataclass(frozen=True)
