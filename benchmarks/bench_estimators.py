@@ -37,7 +37,7 @@ def untrained_checkpoint(preset: str, folder: Path) -> Path:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=20)
-    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480))
+    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"))
     p.add_argument("--checkpoint", type=Path, default=None)
     p.add_argument("--untrained", default=None, metavar="PRESET", help="time a random-weight network of this preset")
     p.add_argument("--device", default="cpu")

@@ -71,7 +71,7 @@ def main() -> None:
     parser.add_argument("--images", type=int, default=60)
     parser.add_argument("--shards", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--camera-size", type=int, nargs=2, default=(640, 480))
+    parser.add_argument("--camera-size", type=int, nargs=2, default=(640, 480), metavar=("W", "H"))
     parser.add_argument("--images-per-scene", type=int, default=1)
     parser.add_argument("--extra", default="", help="more render-dataset arguments, e.g. '--masks --format jpg'")
     args = parser.parse_args()

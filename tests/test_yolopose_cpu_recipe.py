@@ -157,7 +157,7 @@ def test_focal_matcher_and_criterion():
     targets = [_targets([1], [[0.5, 0.5, 0.2, 0.2]])]
     (src, tgt), = HungarianMatcher(cfg)(outputs, targets)
     assert src.tolist() == [2] and tgt.tolist() == [0]  # same boxes: the class decides
-    crit = SetCriterion(torch.zeros(4, 10, 3), torch.zeros(4, dtype=torch.bool), cfg, num_classes=4, image_size=(240, 320))
+    crit = SetCriterion(torch.zeros(4, 10, 3), torch.zeros(4, dtype=torch.bool), cfg, num_classes=4, image_hw=(240, 320))
     onehot = torch.zeros(1, 3, 4)
     onehot[0, 2, 1] = 1
     expected = 2.0 * sigmoid_focal_loss(logits, onehot).sum() / 1
@@ -304,7 +304,7 @@ def test_pose_warmup_turns_the_pose_terms_off_then_ramps_them_in():
     assert [pose_loss_scale(cfg, i) for i in (0, 99, 100, 150, 200, 10_000)] == [0.0, 0.0, 0.0, 0.5, 1.0, 1.0]
     assert pose_loss_scale(LossConfig(), 0) == 1.0  # the paper: no warm-up
     crit = SetCriterion(torch.zeros(4, 10, 3), torch.zeros(4, dtype=torch.bool), LossConfig(n_model_points=10, aux_loss=False),
-                        num_classes=4, image_size=(240, 320))
+                        num_classes=4, image_hw=(240, 320))
     outputs = {"pred_logits": torch.zeros(1, 3, 5), "pred_boxes": torch.tensor([[[0.5, 0.5, 0.2, 0.2]] * 3]),
                "pred_keypoints": torch.full((1, 3, 32, 2), 0.3), "pred_translation": torch.tensor([[[0.4, 0.5, 0.8]] * 3]),
                "pred_rotation": torch.eye(3).expand(1, 3, 3, 3).clone()}

@@ -87,7 +87,7 @@ def noisy_outputs(targets, seed: int = 1) -> dict:
 
 def make_criterion(model_points, symmetric, **overrides) -> SetCriterion:
     cfg = dataclasses.replace(LossConfig(n_model_points=P), **overrides)
-    return SetCriterion(model_points, symmetric, cfg, num_classes=C, image_size=HW)
+    return SetCriterion(model_points, symmetric, cfg, num_classes=C, image_hw=HW)
 
 
 # ----------------------------------------------------------------------------- box ops

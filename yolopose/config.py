@@ -83,7 +83,9 @@ class YOLOPoseConfig:
     # True: the keypoint head also reads the decoder's memory pooled under the query's predicted
     # box (7 x 7 bilinear samples, yolopose.models.roi_features; needs hybrid_encoder). Not the paper's.
     keypoint_box_features: bool = False
-    image_size: tuple[int, int] = (480, 640)  # (H, W) of the network input
+    # (H, W) of the network input (the env's camera_size is (W, H)); stored under this name in checkpoints
+    # and training states, and set with --set image_size=[H,W]
+    image_size: tuple[int, int] = (480, 640)
     head_hidden: int = 256
     head_layers: int = 3
     rotest_layers: int = 6

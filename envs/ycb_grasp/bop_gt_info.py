@@ -50,19 +50,19 @@ def project_vertices(vertices_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
     return vertices_cam[:, :2] / z[:, None] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
 
 
-def off_image_silhouette(uv: np.ndarray, faces: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def off_image_silhouette(uv: np.ndarray, faces: np.ndarray, image_wh: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Pixels of a mesh's projection that lie outside the image window.
 
     Args:
         uv: (V, 2) projected vertices (:func:`project_vertices`), pixels.
         faces: (F, 3) vertex indices of the triangles.
-        size: (W, H) of the image.
+        image_wh: (W, H) of the image, pixels.
 
     Returns:
         (ys, xs): int arrays of the covered pixels outside ``0 <= x < W, 0 <= y < H``
         (image coordinates, so negative or >= W/H), empty when the projection fits the image.
     """
-    w, h = size
+    w, h = image_wh
     lo, hi = np.floor(uv.min(axis=0)).astype(int), np.ceil(uv.max(axis=0)).astype(int)
     empty = np.zeros(0, dtype=np.int64)
     if lo[0] >= 0 and lo[1] >= 0 and hi[0] <= w - 1 and hi[1] <= h - 1:

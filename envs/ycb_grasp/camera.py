@@ -23,48 +23,48 @@ import numpy as np
 
 #: YCB-Video camera (Xiang et al. 2018) at 640x480: fx, fy, cx, cy in pixels.
 YCBV_INTRINSICS = (1066.778, 1067.487, 312.9869, 241.3109)
-YCBV_SIZE = (640, 480)
+YCBV_WH = (640, 480)  # (W, H) pixels
 MAX_SIDE = 4096
 
 #: MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV camera frame.
 MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
 
 
-def validate_size(size: tuple[int, int]) -> tuple[int, int]:
+def validate_wh(wh: tuple[int, int]) -> tuple[int, int]:
     """Check a (W, H) image size: two integers in 16..4096.
 
     Raises:
         ValueError: naming the bad value and the allowed range.
     """
     try:
-        w, h = (int(size[0]), int(size[1]))
-        ok = len(size) == 2 and w == size[0] and h == size[1]
+        w, h = (int(wh[0]), int(wh[1]))
+        ok = len(wh) == 2 and w == wh[0] and h == wh[1]
     except (TypeError, ValueError, IndexError):
         ok = False
     if not ok or not (16 <= w <= MAX_SIDE and 16 <= h <= MAX_SIDE):
         raise ValueError(
-            f"camera_size must be (width, height) in pixels, two integers in 16..{MAX_SIDE}; got {size!r}"
+            f"camera_size must be (width, height) in pixels, two integers in 16..{MAX_SIDE}; got {wh!r}"
         )
     return w, h
 
 
-def intrinsics(size: tuple[int, int] = YCBV_SIZE) -> np.ndarray:
-    """(3, 3) K for an image of ``size`` = (W, H): the YCB-Video K scaled from 640x480.
+def intrinsics(wh: tuple[int, int] = YCBV_WH) -> np.ndarray:
+    """(3, 3) K for an image of (W, H) = ``wh`` pixels: the YCB-Video K scaled from 640x480.
 
     Scaling keeps the field of view: ``fx' = fx * W/640``, and the principal point moves with
     the pixel grid, ``cx' = (cx + 0.5) * W/640 - 0.5`` (pixel centres at integers).
     """
-    w, h = validate_size(size)
+    w, h = validate_wh(wh)
     fx, fy, cx, cy = YCBV_INTRINSICS
-    sx, sy = w / YCBV_SIZE[0], h / YCBV_SIZE[1]
+    sx, sy = w / YCBV_WH[0], h / YCBV_WH[1]
     return np.array(
         [[fx * sx, 0.0, (cx + 0.5) * sx - 0.5], [0.0, fy * sy, (cy + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]]
     )
 
 
-def mujoco_camera_attributes(K: np.ndarray, size: tuple[int, int]) -> dict[str, list[float]]:
-    """MJCF camera attributes (resolution, sensorsize, focalpixel, principalpixel) that render K."""
-    w, h = validate_size(size)
+def mujoco_camera_attributes(K: np.ndarray, wh: tuple[int, int]) -> dict[str, list[float]]:
+    """MJCF camera attributes (resolution, sensorsize, focalpixel, principalpixel) that render K at (W, H) = ``wh``."""
+    w, h = validate_wh(wh)
     return {
         "resolution": [w, h],
         # any positive sensor size works with focalpixel; 1 "unit" per 1000 px keeps numbers small

@@ -172,7 +172,7 @@ class YCBGraspEnv(gym.Env):
         obs_mode: str = "state",
         control_mode: str = "ee_delta",
         reward_mode: str = "sparse",
-        camera_size: tuple[int, int] = cam.YCBV_SIZE,
+        camera_size: tuple[int, int] = cam.YCBV_WH,
         render_mode: str | None = None,
         render_settings: str | RenderSettings = "fast",
         domain_randomization: bool | str | Iterable[str] = False,
@@ -195,7 +195,7 @@ class YCBGraspEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r} is not supported; use None or 'rgb_array' (headless)")
         self.obs_mode, self.control_mode, self.reward_mode = obs_mode, control_mode, reward_mode
         self.render_mode = render_mode
-        self.camera_size = cam.validate_size(camera_size)
+        self.camera_size = cam.validate_wh(camera_size)
         self.render_settings = RenderSettings.from_name(render_settings)
         self.randomized_parts = randomization_parts(domain_randomization)
         self.domain_randomization = bool(self.randomized_parts)

@@ -47,8 +47,8 @@ os.register_at_fork(after_in_child=_after_fork_in_child)
 class OffscreenRenderer:
     """Renders the camera of a model at a fixed (W, H); one GL context, created on demand."""
 
-    def __init__(self, size: tuple[int, int]) -> None:
-        self.size = size
+    def __init__(self, wh: tuple[int, int]) -> None:
+        self.wh = wh  # (W, H) pixels
         self._renderer: mujoco.Renderer | None = None
         self._model: mujoco.MjModel | None = None
         _LIVE.add(self)
@@ -64,7 +64,7 @@ class OffscreenRenderer:
             global _GL_PID
             if _FORKED_AFTER_GL:
                 raise RuntimeError(FORK_MESSAGE)
-            w, h = self.size
+            w, h = self.wh
             self._renderer = mujoco.Renderer(model, height=h, width=w)
             self._model = model
             _GL_PID = os.getpid()

@@ -198,7 +198,7 @@ def _configure_gripper(spec: mujoco.MjSpec, ws: Workspace) -> None:
 
 def build_model(
     objects: list[tuple[ObjectModel, CollisionGeometry]],
-    camera_size: tuple[int, int] = cam.YCBV_SIZE,
+    camera_size: tuple[int, int] = cam.YCBV_WH,
     render: RenderSettings | None = None,
     camera_pose: cam.CameraPose | None = None,
     workspace: Workspace | None = None,
@@ -215,7 +215,7 @@ def build_model(
     render = render or RenderSettings.fast()
     camera_pose = camera_pose or cam.CameraPose()
     ws = workspace or Workspace()
-    w, h = cam.validate_size(camera_size)
+    w, h = cam.validate_wh(camera_size)
 
     if not SCENE_XML.is_file():
         raise FileNotFoundError(

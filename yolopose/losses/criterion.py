@@ -20,7 +20,7 @@ Cross-ratio scale: the squared cross-ratio of four collinear points is invariant
 scaling of the image plane, even an anisotropic one, so exact projections give 16/9 in
 normalised as well as pixel coordinates. Predicted points are not exactly collinear,
 though, and then the (W, H) aspect matters; the criterion therefore evaluates the ratio in
-pixel units (normalised keypoints times (W, H) of ``image_size``), the image-plane geometry
+pixel units (normalised keypoints times the (W, H) of the network input), the image-plane geometry
 of the paper's formula. The overall scale does not change the value.
 
 With ``aux_loss`` every entry of ``outputs["aux_outputs"]`` (one per earlier decoder layer)
@@ -144,13 +144,14 @@ class SetCriterion(torch.nn.Module):
     """All YOLOPose loss terms, weighted by :class:`LossConfig` (see the module docstring)."""
 
     def __init__(self, model_points: torch.Tensor, symmetric: torch.Tensor, loss_config: LossConfig | None = None,
-                 num_classes: int = 21, image_size: tuple[int, int] = (480, 640),
+                 num_classes: int = 21, image_hw: tuple[int, int] = (480, 640),
                  matcher: HungarianMatcher | None = None) -> None:
         """
         Args:
             model_points: (C, P, 3) points per class (index = label = obj_id - 1), model frame, metres.
             symmetric: (C,) bool; True = symmetric class (SLoss).
-            image_size: (H, W) of the network input; only used to measure cross-ratios in pixels.
+            image_hw: (H, W) of the network input (``config.image_size``); only used to measure
+                cross-ratios in pixels.
         """
         super().__init__()
         self.cfg = loss_config or LossConfig()
@@ -162,7 +163,7 @@ class SetCriterion(torch.nn.Module):
         if symmetric.shape != (num_classes,):
             raise ValueError(f"symmetric must be a (num_classes={num_classes},) bool tensor, got {tuple(symmetric.shape)}")
         self.num_classes = num_classes
-        self.image_size = tuple(image_size)
+        self.image_hw = tuple(image_hw)
         self.matcher = matcher or HungarianMatcher(self.cfg)
         self.register_buffer("model_points", model_points.float())
         self.register_buffer("symmetric", symmetric.bool())
@@ -200,7 +201,7 @@ class SetCriterion(torch.nn.Module):
             "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().sum() / num_boxes,
             "loss_giou": cfg.bbox_giou * (1 - giou).sum() / num_boxes,
             "loss_keypoints": cfg.keypoint_l1 * (kps - tgt["keypoints"]).abs().sum() / num_boxes,
-            "loss_cross_ratio": cfg.cross_ratio * cross_ratio_loss(kps, self.image_size).sum() / num_boxes,
+            "loss_cross_ratio": cfg.cross_ratio * cross_ratio_loss(kps, self.image_hw).sum() / num_boxes,
             "loss_rotation": cfg.pose * rot.sum() / num_boxes,
             "loss_translation": cfg.pose * (outputs["pred_translation"][idx] - tgt["translation"]).abs().sum() / num_boxes,
         }

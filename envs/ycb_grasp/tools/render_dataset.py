@@ -114,7 +114,7 @@ class RenderConfig:
     objects: tuple[str, ...] | None = None
     num_objects: tuple[int, int] | None = None
     randomize: frozenset[str] = field(default_factory=frozenset)
-    camera_size: tuple[int, int] = camera.YCBV_SIZE
+    camera_size: tuple[int, int] = camera.YCBV_WH
     image_format: str = "png"
     masks: bool = False
     depth: bool = False
@@ -145,7 +145,7 @@ class RenderConfig:
                   f"(at most {MAX_SLOTS} and the number of objects), got {self.num_objects!r}")
             object.__setattr__(self, "num_objects", (int(lo), int(hi)))
         object.__setattr__(self, "randomize", randomization_parts(self.randomize))
-        object.__setattr__(self, "camera_size", camera.validate_size(self.camera_size))
+        object.__setattr__(self, "camera_size", camera.validate_wh(self.camera_size))
 
     @property
     def scene_sizes(self) -> list[int]:
