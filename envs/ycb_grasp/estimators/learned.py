@@ -45,7 +45,7 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
         raise FileNotFoundError(
             f"YOLOPose checkpoint not found: {', '.join(missing)} missing. The package ships "
             f"assets/checkpoints/{DEFAULT_CHECKPOINT.name} (+ .json; fetch it with `git lfs pull` if it is a "
-            "pointer, or pull the latest main); or train one with `benchmarks/train_cpu_checkpoint.sh OUT` "
+            "pointer, or pull the latest main); or train one with `benchmarks/recipes/train_cpu_checkpoint.sh OUT` "
             "(renders the data, then `yolopose train --config cpu ...`; see docs/training.md) and pass "
             "its checkpoint with --checkpoint / checkpoint=PATH")
     return weights

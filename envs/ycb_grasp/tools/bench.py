@@ -1,4 +1,4 @@
-"""Speed of YCBGrasp-v0 against bare MuJoCo on the same model (``ycb-grasp bench``, ``benchmarks/bench_env.py``).
+"""Speed of YCBGrasp-v0 against bare MuJoCo on the same model (``ycb-grasp bench``, ``benchmarks/speed/bench_env.py``).
 
 Every env measurement is paired with a bare-MuJoCo baseline on the same compiled model in the
 same run, interleaved with it (per episode or per frame) so that a change of machine load hits

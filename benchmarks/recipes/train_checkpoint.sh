@@ -2,15 +2,15 @@
 # Reproduce the shipped `yolopose_small` checkpoint end to end: render the training and held-out
 # sets, pretrain the backbone on object crops, train YOLOPose, evaluate, and convert to fp16.
 #
-#   benchmarks/train_checkpoint.sh OUT            # CPU, the settings of assets/checkpoints/yolopose_small.md
-#   DEVICE=cuda SHARDS=16 IMAGES=40000 ITERS=40000 BATCH=32 benchmarks/train_checkpoint.sh OUT   # a GPU box
+#   benchmarks/recipes/train_checkpoint.sh OUT            # CPU, the settings of assets/checkpoints/yolopose_small.md
+#   DEVICE=cuda SHARDS=16 IMAGES=40000 ITERS=40000 BATCH=32 benchmarks/recipes/train_checkpoint.sh OUT   # a GPU box
 #
 # Environment overrides (defaults = the shipped checkpoint): IMAGES (6000), TEST_IMAGES (300),
 # SHARDS (2, render processes), PRETRAIN_ITERS (2000), ITERS (4500), BATCH (8), LR_BACKBONE (5e-5),
 # WORKERS (1), DEVICE (cpu). Every step resumes: rerun the same command after an interruption.
 # Needs the YCB models ($YCB_GRASP_MODELS or `ycb-grasp download-assets`).
 set -euo pipefail
-OUT=${1:?usage: benchmarks/train_checkpoint.sh OUT_DIR}
+OUT=${1:?usage: benchmarks/recipes/train_checkpoint.sh OUT_DIR}
 IMAGES=${IMAGES:-6000} TEST_IMAGES=${TEST_IMAGES:-300} SHARDS=${SHARDS:-2}
 PRETRAIN_ITERS=${PRETRAIN_ITERS:-2000} ITERS=${ITERS:-4500} BATCH=${BATCH:-8}
 LR_BACKBONE=${LR_BACKBONE:-5e-5} WORKERS=${WORKERS:-1} DEVICE=${DEVICE:-cpu}

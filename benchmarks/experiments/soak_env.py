@@ -16,7 +16,7 @@ grows by less than ``--threshold-mb`` from the 5th create/close cycle to the las
 Writes ``soak_env.md`` (summary and samples) and ``soak_env_rss.png`` (RSS vs episode and
 vs cycle) to ``--out-dir``; exits 1 on failure.
 
-    MUJOCO_GL=egl python benchmarks/soak_env.py                   # 500 episodes, all 21 objects, 640x480
+    MUJOCO_GL=egl python benchmarks/experiments/soak_env.py                   # 500 episodes, all 21 objects, 640x480
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from ycb_grasp import ENV_ID  # noqa: E402
 from ycb_grasp.render import OffscreenRenderer  # noqa: E402
 from ycb_grasp.tools.bench import parse_objects  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 MB = 2**20
 LAST_EPISODES = 400
 CYCLE_WARMUP = 5
@@ -208,7 +208,7 @@ def main() -> int:
         *[f"| cycle {o.at}: open / closed | {o.rss_mb:.1f} / {c.rss_mb:.1f} | {o.gl_contexts} / {c.gl_contexts} | "
           f"{o.open_renderers} / {c.open_renderers} | {o.fds} / {c.fds} | {c.load1:.2f} |"
           for o, c in zip(opened, closed)],
-        "", f"Command: `{shlex.join(['python', 'benchmarks/soak_env.py', *sys.argv[1:]])}`",
+        "", f"Command: `{shlex.join(['python', 'benchmarks/experiments/soak_env.py', *sys.argv[1:]])}`",
     ]
     text = "\n".join(lines) + "\n"
     (args.out_dir / "soak_env.md").write_text(text)

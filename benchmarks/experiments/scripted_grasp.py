@@ -16,8 +16,8 @@ outcome) while the gripper's contacts are watched, to name why it failed. Writes
 failure with its reason, and the objects no parallel-jaw grasp lifted in any episode) and the
 bar plot ``scripted_grasp.png``.
 
-    python benchmarks/scripted_grasp.py                        # clutter and alone, 2 workers
-    python benchmarks/scripted_grasp.py --scenarios clutter --episodes 42
+    python benchmarks/experiments/scripted_grasp.py                        # clutter and alone, 2 workers
+    python benchmarks/experiments/scripted_grasp.py --scenarios clutter --episodes 42
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from tqdm import tqdm
 from ycb_grasp.objects import NAMES, find_model_files, models_root, spec
 from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate, group_stats
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 SCENARIOS = {"clutter": None, "alone": (1, 1)}  # num_objects of EpisodeConfig (None: the env's 1..5)
 
 

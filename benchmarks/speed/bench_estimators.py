@@ -6,7 +6,7 @@ The YOLOPose estimators use ``--checkpoint`` (default: the shipped one); ``--unt
 instead times a randomly initialised network of that preset, which costs the same compute
 as a trained one (the number of detections, and so the EPnP work, differs).
 
-    MUJOCO_GL=egl python benchmarks/bench_estimators.py --untrained small --frames 20
+    MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py --untrained small --frames 20
 """
 
 from __future__ import annotations

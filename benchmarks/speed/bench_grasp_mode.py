@@ -14,7 +14,7 @@ a temporary git worktree and imported from there) and for this tree:
 
 Writes ``<out>/grasp_mode_speed.md`` and ``.json``.
 
-    python benchmarks/bench_grasp_mode.py --baseline-commit 5e85d17 --random-steps 120 --episodes 210
+    python benchmarks/speed/bench_grasp_mode.py --baseline-commit 5e85d17 --random-steps 120 --episodes 210
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results"
 
 RANDOM_ACTIONS = r"""
@@ -134,7 +134,7 @@ def main() -> None:
     lines.append(f"| scripted on ground truth: success (95 % CI) | {cells[0]} | {cells[1]} | {flips} episodes differ |")
     lines.append(f"| random actions: successes | {random[base_name]['successes']}/{random[base_name]['steps']} | "
                  f"{random[ours]['successes']}/{random[ours]['steps']} | |")
-    lines += ["", f"Command: `python benchmarks/bench_grasp_mode.py --baseline-commit {args.baseline_commit} "
+    lines += ["", f"Command: `python benchmarks/speed/bench_grasp_mode.py --baseline-commit {args.baseline_commit} "
               f"--random-steps {args.random_steps} --rounds {args.rounds} --episodes {args.episodes}`"]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "grasp_mode_speed.md").write_text("\n".join(lines) + "\n")

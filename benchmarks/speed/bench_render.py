@@ -14,8 +14,8 @@ including process start and env build. The load average is printed beside the nu
 the machine may be shared. Prints a Markdown table and writes it to
 ``benchmarks/results/render_throughput.md``.
 
-    python benchmarks/bench_render.py                       # 60 images, 2 shards, fast, png
-    python benchmarks/bench_render.py --extra=--masks       # with mask/ and mask_visib/
+    python benchmarks/speed/bench_render.py                       # 60 images, 2 shards, fast, png
+    python benchmarks/speed/bench_render.py --extra=--masks       # with mask/ and mask_visib/
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results" / "render_throughput.md"
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "render_throughput.md"
 SUMMARY = re.compile(r"rendered (\d+) images .* in ([0-9.]+) s: ([0-9.]+) images/s \(setup ([0-9.]+) s\)")
 
 
@@ -105,7 +105,7 @@ def main() -> None:
     for name, n, rate, e2e, setup, l0, l1 in rows:
         lines.append(f"| {name} | {n} | {rate} | {e2e} | {setup} | "
                      f"{l0[0]:.2f}/{l0[1]:.2f}/{l0[2]:.2f} -> {l1[0]:.2f}/{l1[1]:.2f}/{l1[2]:.2f} |")
-    lines += ["", f"Command: `python benchmarks/bench_render.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}`"]
+    lines += ["", f"Command: `python benchmarks/speed/bench_render.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
     print(text)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

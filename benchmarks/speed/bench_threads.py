@@ -7,7 +7,7 @@ policy x thread count, a fresh process (the policy is read when OpenMP loads) ti
 ``YOLOPose.predict`` (bf16 where native) on one frame, first alone, then while a second process
 keeps one core busy. Writes ``benchmarks/results/thread_latency.md``.
 
-    python benchmarks/bench_threads.py --checkpoint assets/checkpoints/yolopose_cpu
+    python benchmarks/speed/bench_threads.py --checkpoint assets/checkpoints/yolopose_cpu
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results" / "thread_latency.md"
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "thread_latency.md"
 
 CHILD = r"""
 import json, statistics, sys, time
@@ -77,7 +77,7 @@ def main() -> None:
                      f"({b['p90_ms']:.1f}) | {b['median_ms'] / a['median_ms']:.1f}x |")
     lines += ["", f"`YOLOPose.predict` on one 640x480 frame (precision auto), {args.repeats} frames 20 ms apart after 3 "
               f"warm-up frames, each setting in a fresh process; checkpoint {args.checkpoint}. The competing process "
-              "is a Python busy loop on one core.", f"Command: `python benchmarks/bench_threads.py {' '.join(sys.argv[1:])}`"]
+              "is a Python busy loop on one core.", f"Command: `python benchmarks/speed/bench_threads.py {' '.join(sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
     print(text)
     RESULTS.write_text(text)

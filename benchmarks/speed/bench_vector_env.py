@@ -6,7 +6,7 @@ finished episode is reset within the step that ends it (``AutoresetMode.SAME_STE
 timed. AsyncVectorEnv pays off when a step costs much more than the inter-process round trip and
 there are idle cores; on a 2-core machine that is shared it may not. Writes ``<out>/vector_env_speed_<control>_<obs>.md``.
 
-    python benchmarks/bench_vector_env.py --envs 2 --steps 60
+    python benchmarks/speed/bench_vector_env.py --envs 2 --steps 60
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 
 import ycb_grasp
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def make(control_mode: str, obs_mode: str):
@@ -67,7 +67,7 @@ def main() -> None:
              f"before {'/'.join(f'{v:.2f}' for v in load)}, after {'/'.join(f'{v:.2f}' for v in os.getloadavg())}.", "",
              "| configuration | env steps/s | x one env |", "|---|---:|---:|"]
     lines += [f"| {name} | {rate:.1f} | {rate / rows[0][1]:.2f} |" for name, rate in rows]
-    lines += ["", f"Command: `python benchmarks/bench_vector_env.py --envs {args.envs} --steps {args.steps} "
+    lines += ["", f"Command: `python benchmarks/speed/bench_vector_env.py --envs {args.envs} --steps {args.steps} "
               f"--control-mode {args.control_mode} --obs-mode {args.obs_mode}`"]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"vector_env_speed_{args.control_mode}_{args.obs_mode}.md").write_text("\n".join(lines) + "\n")

@@ -3,8 +3,8 @@
 Runs ``ycb-grasp bench`` (the measuring code is :mod:`ycb_grasp.tools.bench`) with ``--out`` set to
 the results file; every other argument is passed through (a later ``--out`` wins):
 
-    MUJOCO_GL=egl python benchmarks/bench_env.py                 # 5 objects, 640x480, 10 episodes x 20 steps
-    MUJOCO_GL=egl python benchmarks/bench_env.py --episodes 20 --frames 60
+    MUJOCO_GL=egl python benchmarks/speed/bench_env.py                 # 5 objects, 640x480, 10 episodes x 20 steps
+    MUJOCO_GL=egl python benchmarks/speed/bench_env.py --episodes 20 --frames 60
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import os
 import sys
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results" / "env_speed.md"
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "env_speed.md"
 
 
 def main() -> int:

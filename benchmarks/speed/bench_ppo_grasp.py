@@ -8,7 +8,7 @@ then ``evaluate_policy`` on ``--eval-episodes`` deterministic seeded episodes. R
 (= grasp attempts) per second of training, steps reached, training success of the last 200
 episodes and the evaluated success. Writes ``<out>/ppo_grasp_speed.md`` / ``.json``.
 
-    python benchmarks/bench_ppo_grasp.py --baseline-commit 5e85d17 --budget 180
+    python benchmarks/speed/bench_ppo_grasp.py --baseline-commit 5e85d17 --budget 180
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def main() -> None:
     args = parser.parse_args()
     load_before = os.getloadavg()
     with worktree(args.baseline_commit) as base:
-        trees = {f"commit {args.baseline_commit}": base, "this tree": Path(__file__).resolve().parents[1]}
+        trees = {f"commit {args.baseline_commit}": base, "this tree": Path(__file__).resolve().parents[2]}
         results = {name: run(tree, args.budget, args.eval_episodes, args.camera_size) for name, tree in trees.items()}
     names = list(trees)
     rate = {n: r["steps"] / r["seconds"] for n, r in results.items()}
@@ -86,7 +86,7 @@ def main() -> None:
              f"| training success, last 200 episodes | {100 * results[names[0]]['train_last200']:.0f} % | "
              f"{100 * results[names[1]]['train_last200']:.0f} % | |",
              f"| deterministic evaluation (95 % CI) | {evals[0]} | {evals[1]} | |", "",
-             f"Command: `python benchmarks/bench_ppo_grasp.py --baseline-commit {args.baseline_commit} --budget {args.budget:.0f}`"]
+             f"Command: `python benchmarks/speed/bench_ppo_grasp.py --baseline-commit {args.baseline_commit} --budget {args.budget:.0f}`"]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "ppo_grasp_speed.md").write_text("\n".join(lines) + "\n")
     (args.out / "ppo_grasp_speed.json").write_text(json.dumps(results, indent=2) + "\n")

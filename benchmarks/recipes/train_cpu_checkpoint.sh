@@ -3,9 +3,9 @@
 # training and held-out sets, convert the ImageNet EfficientNet-Lite0 weights, train with cached
 # backbone features and bf16, evaluate on both held-out sets, and convert to fp16 for release.
 #
-#   benchmarks/train_cpu_checkpoint.sh OUT                   # the settings of assets/checkpoints/yolopose_cpu.md
-#   DEVICE=cuda ITERS=20000 benchmarks/train_cpu_checkpoint.sh OUT   # the same recipe on a GPU
-#   INIT_FROM=assets/checkpoints/yolopose_cpu.safetensors benchmarks/train_cpu_checkpoint.sh OUT
+#   benchmarks/recipes/train_cpu_checkpoint.sh OUT                   # the settings of assets/checkpoints/yolopose_cpu.md
+#   DEVICE=cuda ITERS=20000 benchmarks/recipes/train_cpu_checkpoint.sh OUT   # the same recipe on a GPU
+#   INIT_FROM=assets/checkpoints/yolopose_cpu.safetensors benchmarks/recipes/train_cpu_checkpoint.sh OUT
 #                                                            # continue from the committed weights: the last phase
 #                                                            # only (a new schedule of ITERS iterations)
 #
@@ -15,7 +15,7 @@
 # Every step resumes: rerun the same command after an interruption. Needs the YCB models
 # ($YCB_GRASP_MODELS or `ycb-grasp download-assets`) and `pip install -e ".[weights]"`.
 set -euo pipefail
-OUT=${1:?usage: benchmarks/train_cpu_checkpoint.sh OUT_DIR}
+OUT=${1:?usage: benchmarks/recipes/train_cpu_checkpoint.sh OUT_DIR}
 IMAGES_A=${IMAGES_A:-12000} IMAGES_B=${IMAGES_B:-16000} TEST_IMAGES=${TEST_IMAGES:-300} SHARDS=${SHARDS:-2}
 ITERS=${ITERS:-4500} BATCH=${BATCH:-32} RANKS=${RANKS:-2} DEVICE=${DEVICE:-cpu}
 export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}

@@ -6,7 +6,7 @@ instance on 127.0.0.1), so the per-episode overhead of Ray is ``(t_ray - t_local
 The records of every configuration must be equal (all fields but ``latency_s``), else the run fails.
 Writes ``<out>/backends_speed.md`` / ``.json``.
 
-    python benchmarks/bench_backends.py --episodes 40
+    python benchmarks/speed/bench_backends.py --episodes 40
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 RUNS = (("local", 1), ("local", 2), ("ray", 2))
 
 
@@ -64,7 +64,7 @@ def main() -> None:
                      f"{r['episodes_per_s'] / base:.2f} | {r['successes']}/{args.episodes} |")
     lines += ["", f"Records equal across the three runs (all fields but latency_s). Ray's overhead over local "
               f"with 2 workers: {overhead * 1000:.0f} ms per episode (start-up included).", "",
-              f"Command: `python benchmarks/bench_backends.py --episodes {args.episodes} --control-mode {args.control_mode}`"]
+              f"Command: `python benchmarks/speed/bench_backends.py --episodes {args.episodes} --control-mode {args.control_mode}`"]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "backends_speed.md").write_text("\n".join(lines) + "\n")
     (args.out / "backends_speed.json").write_text(json.dumps({"rows": rows, "overhead_s_per_episode": overhead}, indent=2) + "\n")

@@ -6,7 +6,7 @@ every other detection above the threshold is a false positive, every unmatched o
 Prints precision, recall and F1 per threshold and writes them to ``--out`` (JSON); pass the
 best one to ``yolopose convert --score-threshold``.
 
-    python benchmarks/calibrate_threshold.py --checkpoint RUN --data HELDOUT --split val --out calib.json
+    python benchmarks/experiments/calibrate_threshold.py --checkpoint RUN --data HELDOUT --split val --out calib.json
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ It also measures the machine's fp32 matmul throughput (square 1024 and 2048 matm
 run and counts FLOPs with ``torch.utils.flop_counter.FlopCounterMode``. Prints a Markdown table
 and writes it to ``benchmarks/results/model_latency.md``.
 
-    python benchmarks/bench_model.py            # 2 threads, 20 repeats
+    python benchmarks/speed/bench_model.py            # 2 threads, 20 repeats
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from yolopose.precision import autocast
 
 CAMERA_HW = (480, 640)
 K_CAMERA = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]])
-RESULTS = Path(__file__).resolve().parent / "results" / "model_latency.md"
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "model_latency.md"
 
 
 def time_ms(fn, repeats: int, clock=time.perf_counter, warmup: int = 3) -> tuple[float, float]:
@@ -156,7 +156,7 @@ def main() -> None:
     table = markdown(rows, args, gflops_mm, (load_before, os.getloadavg()[0]))
     print(table)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(table + f"\n\nCommand: `python benchmarks/bench_model.py {' '.join(sys.argv[1:])}`\n")
+    args.out.write_text(table + f"\n\nCommand: `python benchmarks/speed/bench_model.py {' '.join(sys.argv[1:])}`\n")
 
 
 if __name__ == "__main__":

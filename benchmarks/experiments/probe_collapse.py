@@ -12,7 +12,7 @@ images of a BOP split:
 
 Collapse shows as memory std(pos) falling towards 0 and box std(q) ~1e-4.
 
-    python benchmarks/probe_collapse.py --data data/ycb_synt/train_synt runs/small/checkpoints/iter_0000250 ...
+    python benchmarks/experiments/probe_collapse.py --data data/ycb_synt/train_synt runs/small/checkpoints/iter_0000250 ...
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ points (``--point LABEL=CHECKPOINT@IMAGES``, e.g. an earlier recipe's shipped ch
 the plot. Results accumulate in ``<out>/curve.json`` (a rerun evaluates only what is missing)
 and are drawn into ``<out>/learning_curve.png``.
 
-    python benchmarks/learning_curve.py --run cpu=~/.cache/yolopose/runs/cpu_v1 \\
+    python benchmarks/experiments/learning_curve.py --run cpu=~/.cache/yolopose/runs/cpu_v1 \\
         --data ~/.cache/yolopose/data/ycbsim_test --splits test test_randomized \\
         --point "#5 recipe=assets/checkpoints/yolopose_small@30000" --out benchmarks/results/learning_curve
 """

@@ -10,11 +10,12 @@ preset's backbone is frozen):
 * the share of an iteration spent waiting for data, and the shares of the step's phases
   (forward, criterion, backward, optimiser) from ``Trainer.phase_s``.
 
-``--baseline-commit C`` also runs commit C's own ``benchmarks/bench_train.py`` (from a temporary
-``git worktree``) on the same data in the same run, so speed-ups are ratios measured together.
+``--baseline-commit C`` also runs commit C's own ``bench_train.py`` (in ``benchmarks/speed/``, or in
+``benchmarks/`` before that folder was split; from a temporary ``git worktree``) on the same data in
+the same run, so speed-ups are ratios measured together.
 Writes a Markdown table to ``benchmarks/results/train_throughput.md``.
 
-    python benchmarks/bench_train.py --data DATA/train_synt --presets small cpu --precisions fp32 bf16 \\
+    python benchmarks/speed/bench_train.py --data DATA/train_synt --presets small cpu --precisions fp32 bf16 \\
         --baseline-commit 5e85d17 --backbone-weights ~/.cache/yolopose/backbones/efficientnet_lite0_imagenet.safetensors
 """
 
@@ -37,7 +38,7 @@ from yolopose.cli import load_config
 from yolopose.engine.distributed import init_world
 from yolopose.engine.train import Trainer, TrainOptions
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results" / "train_throughput.md"
 PHASES = ("forward", "criterion", "backward", "optimizer")
 
@@ -88,7 +89,9 @@ def baseline(args: argparse.Namespace, preset: str) -> float:
                        check=True, capture_output=True)
         try:
             env = {**os.environ, "PYTHONPATH": f"{tree}{os.pathsep}{tree / 'envs'}"}
-            cmd = [sys.executable, str(tree / "benchmarks" / "bench_train.py"), "--data", *map(str, args.data),
+            script = next(p for p in (tree / "benchmarks" / "speed" / "bench_train.py", tree / "benchmarks" / "bench_train.py")
+                          if p.is_file())  # commits before benchmarks/ was split keep it at the top
+            cmd = [sys.executable, str(script), "--data", *map(str, args.data),
                    "--config", preset, "--batch", str(args.batch), "--workers", str(args.workers),
                    "--iters", str(args.iters), "--warmup", str(args.warmup), "--threads", str(args.threads)]
             if args.overrides:
@@ -138,7 +141,7 @@ def main() -> None:
               f"threads, device {args.device}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}; "
               f"{cpu_name()}, torch {torch.__version__}. Shares are of a whole iteration (data wait + step). "
               f"1-min load average before / after: {load_before:.1f} / {os.getloadavg()[0]:.1f}.",
-              f"Command: `python benchmarks/bench_train.py {' '.join(sys.argv[1:])}`"]
+              f"Command: `python benchmarks/speed/bench_train.py {' '.join(sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
     print(text)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
