@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -41,6 +40,8 @@ from tqdm import tqdm
 from yolopose import YOLOPose, get_config
 from yolopose.engine.export import OnnxYOLOPose, export_onnx
 from yolopose.precision import autocast
+
+from machine import cpu_name  # benchmarks/speed/machine.py
 
 CAMERA_HW = (480, 640)
 K_CAMERA = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]])
@@ -69,16 +70,6 @@ def count_gflops(model: YOLOPose, x: torch.Tensor) -> float:
     with counter:  # FlopCounterMode's module tracker fails under no_grad
         model(x)
     return counter.get_total_flops() / 1e9
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int, onnx_path: Path, end_to_end: bool) -> dict:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import re
 import statistics
 import subprocess
@@ -38,16 +37,11 @@ from yolopose.cli import load_config
 from yolopose.engine.distributed import init_world
 from yolopose.engine.train import Trainer, TrainOptions
 
+from machine import cpu_name  # benchmarks/speed/machine.py
+
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results" / "train_throughput.md"
 PHASES = ("forward", "criterion", "backward", "optimizer")
-
-
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").is_file() else []:
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown CPU"
 
 
 def measure(args: argparse.Namespace, preset: str, precision: str, cache: bool) -> dict:
