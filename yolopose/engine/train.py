@@ -1,0 +1,410 @@
+"""``yolopose train``: iteration-based training of YOLOPose on BOP datasets.
+
+Schedule (paper, Sec. Hyperparameters; DETR for what the paper leaves open):
+
+* AdamW, lr 2e-4 for the transformer and heads, weight decay 1e-4 (DETR); the backbone
+  trains at 1e-5 (DETR) when it starts from pretrained weights (``--backbone-weights``) and at
+  the main lr when it starts from scratch, where 1e-5 would leave it nearly untrained;
+* the learning rate drops 10x after ``lr_drop_fraction`` of the iterations (paper: 271K of
+  335K, 0.809);
+* gradient clipping at max-norm 0.1;
+* batch 32 in the paper: ``--batch`` is per process, so 8 processes x 4 reproduce it.
+
+The learning rate is a pure function of the iteration and the data order a pure function of
+(seed, iteration) (:mod:`yolopose.data.sampling`), and checkpoints carry the optimiser and the
+per-rank RNG state (:mod:`yolopose.engine.run_state`); a run resumed from iteration ``k`` therefore
+continues exactly as if it had never stopped.
+
+Distributed: under ``torchrun`` every process trains a DistributedDataParallel replica on its
+own shard of each global batch (gloo on CPU, nccl on GPU). The forward pass runs under bfloat16
+autocast where the device supports it natively (``--precision auto``: CUDA, and CPUs with AMX or
+AVX-512 BF16); the heads, RotEst and the losses are computed in float32.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Dataset
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from yolopose.config import YOLOPoseConfig
+from yolopose.data.dataset import PoseDataset, collate, open_datasets
+from yolopose.data.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
+from yolopose.data.sampling import DrawSampler
+from yolopose.engine.checkpoint import load as load_model_checkpoint
+from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
+from yolopose.engine.loss_plot import plot_losses
+from yolopose.engine.run_state import TrainState, latest_checkpoint, load_train_state, save_train_checkpoint
+from yolopose.losses.criterion import SetCriterion, pose_loss_scale
+from yolopose.models.backbone import load_backbone_weights
+from yolopose.models.model import YOLOPose
+from yolopose.precision import autocast, resolve_precision
+
+PAPER_LR_DROP = 271_000 / 335_000
+ADAM_EPS = 1e-8  # torch.optim.AdamW's default
+PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
+LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
+                "loss_rotation", "loss_translation")
+
+
+KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
+
+
+@dataclass
+class TrainOptions:
+    """Settings of one training run (the ``yolopose train`` flags).
+
+    Attributes:
+        data: BOP split folders (e.g. ``ycbv/train_real``) whose images are mixed.
+        out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``, ``loss.png``).
+        iters: total iterations of the schedule.
+        batch: images per process and iteration.
+        lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
+        stop_at: end this session after this iteration (checkpointed); the schedule stays
+            that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
+        keep_checkpoints: newest checkpoints kept on disk.
+        adam_eps: AdamW's epsilon. PyTorch's 1e-8 is large against gradients that clipping to
+            ``clip_max_norm`` 0.1 has scaled down: the pose term (weight 0.02, metres) reaches
+            RotEst's weights with gradients ~5e-10 after clipping, so at 1e-8 RotEst moves at ~1/20
+            of the learning rate (measured on the ``cpu`` preset; docs/yolopose.md). 1e-12 lets
+            Adam normalise them as intended.
+        log_every: iterations between tensorboard / ``log.jsonl`` entries.
+        precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
+        cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.data.feature_cache`).
+        feature_cache_dir: where those maps are stored (None: ``<user cache>/yolopose/features``).
+        init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
+            e.g. from the committed release file on a machine that lost the run folder). With
+            ``backbone_weights`` too, the backbone comes from that file (e.g. the exact fp32
+            ImageNet weights of a frozen backbone instead of a release file's fp16-rounded copy,
+            so the feature cache computed for them is reused).
+    """
+
+    data: list[Path]
+    out: Path
+    config: YOLOPoseConfig
+    iters: int = 10_000
+    batch: int = 8
+    lr: float = 2e-4
+    lr_backbone: float | None = None
+    weight_decay: float = 1e-4
+    adam_eps: float = ADAM_EPS
+    lr_drop_fraction: float = PAPER_LR_DROP
+    clip_max_norm: float = 0.1
+    workers: int = 2
+    ckpt_every: int = 1000
+    keep_checkpoints: int = 2
+    resume: bool = False
+    stop_at: int | None = None
+    backbone_weights: Path | None = None
+    device: str = "cpu"
+    seed: int = 0
+    augment: bool = True
+    log_every: int = 10
+    progress: bool = True
+    precision: str = "auto"
+    cache_features: bool = False
+    feature_cache_dir: Path | None = None
+    init_from: Path | None = None
+
+    def validate(self) -> None:
+        for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.workers < 0:
+            raise ValueError(f"--workers must be >= 0, got {self.workers}")
+        if not self.adam_eps > 0:
+            raise ValueError(f"--adam-eps must be > 0, got {self.adam_eps}")
+        if not 0.0 < self.lr_drop_fraction <= 1.0:
+            raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
+        if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
+            raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
+        resolve_precision(self.precision, self.device)
+        if self.cache_features and self.augment:
+            raise ValueError("--cache-features stores each image's features once, so it needs --no-augment")
+        if self.cache_features and not self.config.freeze_backbone:
+            raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
+        if self.init_from is not None and self.resume:
+            raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
+
+    @property
+    def backbone_lr(self) -> float:
+        """The backbone's learning rate after resolving the ``lr_backbone=None`` default."""
+        if self.lr_backbone is not None:
+            return self.lr_backbone
+        return PRETRAINED_BACKBONE_LR if self.backbone_weights is not None else self.lr
+
+    @property
+    def lr_drop_iteration(self) -> int:
+        """First iteration (0-based) trained with the dropped learning rate."""
+        return round(self.lr_drop_fraction * self.iters)
+
+    def resume_key(self) -> dict:
+        """The settings a resumed run must share with the original one."""
+        return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
+                "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
+                **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
+                "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
+                "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
+                "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
+
+
+def lr_factor(options: TrainOptions, iteration: int) -> float:
+    """Learning-rate multiplier of 0-based ``iteration``: 1, then 0.1 from the drop on."""
+    return 0.1 if iteration >= options.lr_drop_iteration else 1.0
+
+
+def param_groups(model: YOLOPose, options: TrainOptions) -> list[dict]:
+    """Backbone parameters at ``options.backbone_lr``, the rest at ``lr`` (DETR); frozen ones left out."""
+    backbone = [p for n, p in model.named_parameters() if n.startswith("backbone.") and p.requires_grad]
+    rest = [p for n, p in model.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
+    return [{"params": rest, "lr": options.lr, "base_lr": options.lr},
+            {"params": backbone, "lr": options.backbone_lr, "base_lr": options.backbone_lr}]
+
+
+def _float_outputs(outputs: dict) -> dict:
+    """Network outputs (maybe bf16 under autocast) -> float32, aux layers included."""
+    out = {k: v.float() for k, v in outputs.items() if k != "aux_outputs"}
+    if "aux_outputs" in outputs:
+        out["aux_outputs"] = [{k: v.float() for k, v in aux.items()} for aux in outputs["aux_outputs"]]
+    return out
+
+
+class _PhaseClock:
+    """Wall seconds of the phases of one step (``Trainer.phase_s``; CUDA is synchronised at each lap)."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.cuda = device.type == "cuda"
+        self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        if self.cuda:
+            torch.cuda.synchronize()
+        now = time.perf_counter()
+        self.laps[name], self._last = now - self._last, now
+
+
+def _rank_seed(seed: int, rank: int) -> int:
+    return int.from_bytes(hashlib.sha256(f"yolopose-train:{seed}:{rank}".encode()).digest()[:8], "little")
+
+
+class Trainer:
+    """One process of a training run; :meth:`run` trains from the start or the last checkpoint."""
+
+    def __init__(self, options: TrainOptions, world: World) -> None:
+        options.validate()
+        self.options, self.world = options, world
+        self.out = Path(options.out)
+        self.dataset: PoseDataset = open_datasets(options.data, options.config, augment=options.augment)
+        torch.manual_seed(options.seed)  # identical initial weights on every rank
+        self.model = YOLOPose(options.config, self.dataset.class_names).to(world.device)
+        if options.init_from is not None:
+            self._init_from(options.init_from)
+        if options.backbone_weights is not None:  # after init_from: the explicit file wins for the backbone
+            load_backbone_weights(self.model.backbone, options.backbone_weights)
+        objects = self.dataset.objects
+        self.criterion = SetCriterion.from_config(options.config, objects.stacked_points(options.config.num_classes),
+                                                  objects.symmetric_mask(options.config.num_classes)).to(world.device)
+        self.precision = resolve_precision(options.precision, world.device)
+        self.inputs: Dataset = self.dataset
+        if options.cache_features:
+            levels, _ = load_or_compute(self.dataset, self.model, self.precision, options.feature_cache_dir,
+                                        progress=world.is_main and options.progress, workers=options.workers)
+            self.inputs = CachedFeatureDataset(self.dataset, levels)
+        self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
+                                           weight_decay=options.weight_decay, eps=options.adam_eps, fused=True)
+        self.start_iteration = 0
+        torch.manual_seed(_rank_seed(options.seed, world.rank))  # dropout streams differ per rank
+        if world.device.type == "cuda":
+            torch.cuda.manual_seed(_rank_seed(options.seed, world.rank))
+        if options.resume:
+            self._resume()
+        elif latest_checkpoint(self.out) is not None:
+            raise FileExistsError(f"{self.out} already holds checkpoints; pass --resume to continue that run "
+                                  "or choose a new --out")
+        self.ddp = (DistributedDataParallel(self.model, device_ids=[world.local_rank] if world.device.type == "cuda" else None)
+                    if world.distributed else self.model)
+
+    def _resume(self) -> None:
+        folder = latest_checkpoint(self.out)
+        if folder is None:
+            raise FileNotFoundError(f"--resume: {self.out} has no checkpoint yet; start the run without --resume")
+        state = load_train_state(folder)
+        expected = self._run_key()
+        changed = {k: (state.run.get(k), v) for k, v in expected.items() if state.run.get(k) != v}
+        if changed:
+            details = "; ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in changed.items())
+            raise ValueError(f"--resume from {folder}: the run settings differ ({details}); "
+                             "resume with the original settings so the schedule and data order stay the same")
+        self.model.load_state_dict(load_model_checkpoint(folder).model.state_dict())
+        self.optimizer.load_state_dict(state.optimizer)
+        # clone(): set_rng_state reads a row view's storage from its start, not from the row
+        torch.set_rng_state(state.rng_cpu[self.world.rank].clone())
+        if state.rng_cuda is not None and self.world.device.type == "cuda":
+            torch.cuda.set_rng_state(state.rng_cuda[self.world.rank].clone())
+        self.start_iteration = state.iteration
+
+    def _init_from(self, path: Path) -> None:
+        """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ).
+
+        The keypoint-head options may differ (:data:`KEYPOINT_HEAD_OPTIONS`): parameters the checkpoint
+        lacks (``keypoint_box_features``) keep this run's initialisation, and with another
+        ``keypoint_anchor`` the head's output means something else, so its last layer does too
+        (zeros for ``"box"``: every keypoint at the box centre).
+        """
+        ckpt = load_model_checkpoint(path)
+        theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
+        theirs["loss"], ours["loss"] = theirs["loss"]["class_loss"], ours["loss"]["class_loss"]  # it sizes the class head
+        changed = {k for k in KEYPOINT_HEAD_OPTIONS if theirs.pop(k) != ours.pop(k)}
+        if theirs != ours:
+            diff = {k: (theirs.get(k), v) for k, v in ours.items() if theirs.get(k) != v}
+            raise ValueError(f"--init-from {path}: its network config differs from this run's: {diff}")
+        weights = self.model.state_dict()
+        keep = f"heads.keypoint_head.layers.{len(self.model.heads.keypoint_head.layers) - 1}."
+        weights.update({k: v.float() for k, v in ckpt.model.state_dict().items()
+                        if k in weights and not ("keypoint_anchor" in changed and k.startswith(keep))})
+        self.model.load_state_dict(weights)
+        if changed:
+            print(f"--init-from {path}: keypoint head options {sorted(changed)} are new; their parameters start fresh")
+
+    def _run_key(self) -> dict:
+        """Settings a resumed run must share with this one: options, world size, dataset size."""
+        return self.options.resume_key() | {"world_size": self.world.size, "images": len(self.dataset)}
+
+    def loader(self) -> DataLoader:
+        o = self.options
+        sampler = DrawSampler(len(self.dataset), o.batch, o.seed, self.start_iteration, self.world.rank, self.world.size)
+        # cached maps live in memory: workers would only copy them between processes
+        return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0 if o.cache_features else o.workers,
+                          collate_fn=collate_features if o.cache_features else collate,
+                          pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed))
+
+    def _save(self, iteration: int) -> Path | None:
+        """Checkpoint after ``iteration`` completed iterations (all ranks take part, rank 0 writes)."""
+        cuda = self.world.device.type == "cuda"
+        rng_cpu = all_gather_tensor(self.world, torch.get_rng_state())
+        rng_cuda = all_gather_tensor(self.world, torch.cuda.get_rng_state().to(self.world.device)).cpu() if cuda else None
+        path = None
+        if self.world.is_main:
+            state = TrainState(iteration, self.optimizer.state_dict(), rng_cpu, rng_cuda,
+                               self._run_key())
+            path = save_train_checkpoint(self.out, self.model, self.options.config, self.dataset.class_names,
+                                   self.dataset.objects.models_hash, state, {"iteration": iteration},
+                                   self.options.keep_checkpoints)
+            if (self.out / "log.jsonl").is_file():
+                plot_losses({self.out.name: self.out}, self.out / "loss.png")
+        barrier(self.world)
+        return path
+
+    def _write_run_file(self) -> None:
+        o = self.options
+        info = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(o).items() if k != "config"}
+        info.update(config=o.config.to_dict(), data=[str(d) for d in o.data], world_size=self.world.size,
+                    images=len(self.dataset), class_names=list(self.dataset.class_names))
+        (self.out / "run.json").write_text(json.dumps(info, indent=2))
+
+    def step(self, iteration: int, images: torch.Tensor, targets: list[dict]) -> dict[str, torch.Tensor]:
+        """One optimiser step at 0-based ``iteration``; returns the detached loss terms."""
+        o, dev = self.options, self.world.device
+        for group in self.optimizer.param_groups:
+            group["lr"] = group["base_lr"] * lr_factor(o, iteration)
+        if isinstance(images, list):  # cached backbone maps
+            images = [m.to(dev, non_blocking=True) for m in images]
+        else:
+            images = images.to(dev, non_blocking=True)
+        targets = [{k: v.to(dev, non_blocking=True) for k, v in t.items()} for t in targets]
+        clock = _PhaseClock(dev)
+        with autocast(self.precision, dev):
+            outputs = self.ddp(images)
+        clock.lap("forward")
+        losses = self.criterion(_float_outputs(outputs), targets, pose_loss_scale(o.config.loss, iteration))
+        clock.lap("criterion")
+        if not torch.isfinite(losses["loss"]):
+            bad = {k: float(v) for k, v in losses.items() if not torch.isfinite(v)}
+            raise FloatingPointError(f"non-finite loss at iteration {iteration}: {bad}; lower --lr or check the data")
+        self.optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        clock.lap("backward")
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), o.clip_max_norm)
+        self.optimizer.step()
+        clock.lap("optimizer")
+        self.phase_s = clock.laps
+        return {k: v.detach() for k, v in losses.items() if k in LOGGED_TERMS}
+
+    def run(self) -> Path | None:
+        """Train to ``stop_at`` (or ``iters``); returns the last checkpoint folder (on rank 0)."""
+        o, main = self.options, self.world.is_main
+        end = o.stop_at or o.iters
+        last = latest_checkpoint(self.out) if o.resume else None
+        if self.start_iteration >= end:
+            return last
+        if main:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self._write_run_file()
+            self._truncate_log()
+        writer = SummaryWriter(str(self.out / "tensorboard"), purge_step=self.start_iteration) if main else None
+        log = (self.out / "log.jsonl").open("a") if main else None
+        bar = tqdm(total=end, initial=self.start_iteration, desc="train", unit="it", dynamic_ncols=True,
+                   disable=not (main and o.progress))
+        self.model.train()
+        batches = iter(self.loader())
+        started, seen = time.perf_counter(), 0
+        try:
+            for iteration in range(self.start_iteration, end):
+                images, targets, _ = next(batches)
+                losses = self.step(iteration, images, targets)
+                seen += len(targets) * self.world.size
+                done = iteration + 1
+                if done % o.log_every == 0 or done == end:
+                    terms = dict(zip(losses, all_reduce_mean(self.world, torch.stack(list(losses.values()))).tolist()))
+                    if main:
+                        rate = seen / (time.perf_counter() - started)
+                        self._log(writer, log, done, terms, rate)
+                        bar.set_postfix(loss=f"{terms['loss']:.3f}", img_s=f"{rate:.1f}")
+                bar.update(1)
+                if done % o.ckpt_every == 0 or done == end:
+                    last = self._save(done)
+        finally:
+            bar.close()
+            if main:
+                writer.close()
+                log.close()
+        return last
+
+    def _truncate_log(self) -> None:
+        """Drop ``log.jsonl`` entries past the checkpoint being resumed (left by a crashed session)."""
+        path = self.out / "log.jsonl"
+        if path.is_file():
+            keep = [line for line in path.read_text().splitlines()
+                    if line.strip() and json.loads(line)["iteration"] <= self.start_iteration]
+            path.write_text("".join(line + "\n" for line in keep))
+
+    def _log(self, writer: SummaryWriter, log, iteration: int, terms: dict[str, float], images_per_s: float) -> None:
+        lrs = {f"lr/group{i}": g["lr"] for i, g in enumerate(self.optimizer.param_groups)}
+        for k, v in terms.items():
+            writer.add_scalar(f"train/{k}", v, iteration)
+        for k, v in lrs.items():
+            writer.add_scalar(k, v, iteration)
+        writer.add_scalar("train/images_per_s", images_per_s, iteration)
+        log.write(json.dumps({"iteration": iteration, **terms, **lrs, "images_per_s": images_per_s}) + "\n")
+        log.flush()
+
+
+def train(options: TrainOptions) -> Path | None:
+    """Run training in this process (one rank of a ``torchrun`` world, or alone).
+
+    Returns the newest checkpoint folder on rank 0 (None on other ranks).
+    """
+    world = init_world(options.device)
+    try:
+        return Trainer(options, world).run()
+    finally:
+        shutdown(world)
