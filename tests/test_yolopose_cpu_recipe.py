@@ -198,7 +198,7 @@ def test_hybrid_encoder_attends_within_stride_32_and_decodes_stride_16(cpu_model
     finally:
         hook_enc.remove(), hook_dec.remove()
     assert seen["enc"] == (1, 8 * 10, 256) and seen["mem"] == (1, 15 * 20, 256)
-    assert out["pred_logits"].shape == (1, 20, 21) and len(out["aux_outputs"]) == 2
+    assert out["pred_logits"].shape == (1, 20, 21) and "aux_outputs" not in out  # eval mode: last layer only
 
 
 def test_cached_features_give_the_same_outputs_as_images(cpu_model):
@@ -428,12 +428,15 @@ def test_box_features_need_the_hybrid_encoders_map():
 def test_init_from_a_checkpoint_without_the_keypoint_options(tiny, tmp_path, capsys):
     """The shipped file's weights start a run with box-anchored, box-pooled keypoints: every
     shared parameter is loaded, the new ones start fresh, so detections are unchanged."""
-    assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
-    options = ["--set", *CPU_OVERRIDES, "keypoint_anchor=box", "keypoint_box_features=true"]
+    def with_head(args: list[str], anchor: str, box_features: str) -> list[str]:
+        at = args.index("--set") + 1 + len(CPU_OVERRIDES)
+        return args[:at] + [f"keypoint_anchor={anchor}", f"keypoint_box_features={box_features}"] + args[at:]
+
+    assert main(with_head(_args(tiny, tmp_path / "first", 1, "--precision", "fp32"), "image", "false")) == 0
     first_ckpt = latest_checkpoint(tmp_path / "first")
     args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt),
                  "--lr", "0", "--lr-backbone", "0")  # one step that changes nothing: the loaded weights are saved
-    assert main(args[:args.index("--set")] + options + args[args.index("--set") + 1 + len(CPU_OVERRIDES):]) == 0
+    assert main(with_head(args, "box", "true")) == 0
     assert "keypoint head options ['keypoint_anchor', 'keypoint_box_features'] are new" in capsys.readouterr().out
     first = load_file(str(first_ckpt / "yolopose.safetensors"))
     second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))

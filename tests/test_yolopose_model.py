@@ -237,7 +237,7 @@ def check_outputs(out: dict, B: int, N: int, C: int, K: int) -> None:
     shapes = {"pred_logits": (B, N, C + 1), "pred_boxes": (B, N, 4), "pred_translation": (B, N, 3),
               "pred_keypoints": (B, N, K, 2), "pred_rotation": (B, N, 3, 3)}
     assert {k: tuple(out[k].shape) for k in OUTPUT_KEYS} == shapes
-    for aux in out["aux_outputs"]:
+    for aux in out.get("aux_outputs", []):  # training mode only
         assert {k: tuple(aux[k].shape) for k in aux} == shapes
 
 
@@ -246,9 +246,24 @@ def test_output_contract(preset, small_model, paper_model):
     model = {"small": small_model, "paper": paper_model}[preset]
     cfg = model.config
     with torch.no_grad():
-        out = model(torch.randn(2, 3, 128, 160))
+        out = model.train()(torch.randn(2, 3, 128, 160))
+    model.eval()
     check_outputs(out, 2, cfg.num_queries, cfg.num_classes, cfg.num_keypoints)
     assert len(out["aux_outputs"]) == cfg.dec_layers - 1
+
+
+def test_eval_mode_runs_the_heads_on_the_last_layer_only():
+    """Without dropout, eval mode gives the training-mode outputs of the last layer, no aux outputs."""
+    cfg = get_config("small")
+    cfg.dropout = cfg.rotest_dropout = 0.0
+    cfg.backbone_norm = "frozen"
+    torch.manual_seed(0)
+    model, x = YOLOPose(cfg), torch.randn(2, 3, 128, 160)
+    with torch.no_grad():
+        full, inference = model.train()(x), model.eval()(x)
+    assert len(full["aux_outputs"]) == cfg.dec_layers - 1 and set(inference) == set(OUTPUT_KEYS)
+    for k in OUTPUT_KEYS:
+        torch.testing.assert_close(inference[k], full[k])
 
 
 def test_no_aux_outputs_without_aux_loss():

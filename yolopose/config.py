@@ -162,8 +162,9 @@ PRESETS = {
     # (pose terms off for 700 iterations, then ramped in over 700) and pose terms that train the
     # pose heads and RotEst but not the decoder: with them on the decoder from the start the class
     # term stayed at chance, and ramping them in undid the class term's progress (measured;
-    # docs/yolopose.md). Keypoints, RotEst, the translation head and the Hungarian terms and
-    # weights are the paper's.
+    # docs/yolopose.md); and a keypoint head that places the keypoints around the query's box and
+    # reads the memory under it (with the paper's head the keypoints stayed at the box centre).
+    # The IBB keypoints, RotEst, the translation head and the Hungarian terms and weights are the paper's.
     "cpu": lambda: YOLOPoseConfig(
         backbone="efficientnet_lite0",
         freeze_backbone=True,
@@ -174,6 +175,8 @@ PRESETS = {
         dec_layers=3,
         dim_feedforward=1024,
         image_size=(240, 320),
+        keypoint_anchor="box",
+        keypoint_box_features=True,
         loss=LossConfig(class_loss="focal", ce=2.0, cost_class=2.0, pose_warmup_iters=700, pose_grad_to_decoder=0.0),
     ),
 }

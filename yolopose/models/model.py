@@ -10,7 +10,8 @@ criterion)::
     pred_keypoints    (B, N, K, 2)   IBB keypoints (x/W, y/H), normalised
     pred_rotation     (B, N, 3, 3)   model frame -> camera frame, from RotEst
     aux_outputs       list of dec_layers - 1 dicts with the five keys above, one per earlier
-                      decoder layer (only when ``config.loss.aux_loss``)
+                      decoder layer (only in training mode with ``config.loss.aux_loss``: in
+                      eval mode the heads and RotEst run on the last layer alone)
 """
 
 from __future__ import annotations
@@ -116,13 +117,16 @@ class YOLOPose(nn.Module):
                 src = self._join_c4(features[0], src)  # (B, d, h16, w16)
             pos, key_padding_mask = self._positions(src, mask)
             hs = self.transformer(src.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)  # (L, B, N, d)
+        aux = self.training and self.config.loss.aux_loss
+        if not aux:  # only the aux losses read the earlier layers: skip their heads and RotEst
+            hs = hs[-1:]
         with torch.autocast(hs.device.type, enabled=False):  # heads in full precision under bf16 autocast
             dtype = self.query_embed.weight.dtype
             per_layer = self.heads(hs.to(dtype), pose_grad=self.config.loss.pose_grad_to_decoder,
                                    memory=None if memory is None else memory.to(dtype))
         per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3), hidden layers autocast
         out: dict = {k: v[-1] for k, v in per_layer.items()}
-        if self.config.loss.aux_loss:
+        if aux:
             out["aux_outputs"] = [{k: v[i] for k, v in per_layer.items()} for i in range(hs.shape[0] - 1)]
         return out
 
