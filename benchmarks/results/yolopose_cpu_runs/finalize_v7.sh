@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# After phase 6c (cpu_v7): calibrate, convert to the shipped file, held-out evals, closed loop (as launched, session 5).
+set -euo pipefail
+R=~/.cache/yolopose/runs; D=~/.cache/yolopose/data/ycbsim_test; M=/work/main
+CK=${CK:-$R/cpu_v7/checkpoints/iter_0002400}
+export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS=/work/shared/ycb
+cd "$M"
+E=benchmarks/results/yolopose_cpu_eval
+echo "== calibrate $CK"; date
+python benchmarks/experiments/calibrate_threshold.py --checkpoint "$CK" --data "$D" --split val --out $E/calibration.json | tail -1
+T=$(python -c "import json; print(json.load(open('$E/calibration.json'))['best']['threshold'])")
+echo "== convert (threshold $T)"
+yolopose convert --checkpoint "$CK" --out assets/checkpoints/yolopose_cpu --score-threshold "$T"
+echo "== held-out evals of the shipped file"; date
+rm -rf $E/test $E/test_randomized
+OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test --checkpoint assets/checkpoints/yolopose_cpu --out $E/test --visualize 4 --no-progress > /tmp/f_test.log 2>&1 &
+OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test_randomized --checkpoint assets/checkpoints/yolopose_cpu --out $E/test_randomized --visualize 4 --no-progress > /tmp/f_rand.log 2>&1 &
+wait
+grep -A5 "| Method" $E/test/results.md $E/test_randomized/results.md
+echo "== closed loop"; date
+rm -rf benchmarks/results/closed_loop
+C="--episodes 63 --workers 2 --out benchmarks/results/closed_loop --no-progress"
+ycb-grasp evaluate --estimator oracle $C | head -1
+ycb-grasp evaluate --estimator yolopose $C | head -1
+ycb-grasp evaluate --estimator yolopose --no-support-plane $C | head -1
+ycb-grasp evaluate --estimator noisy --sweep --sweep-levels 0.005 0.01 0.02 0.04 --noise-r 5 $C | head -4
+ycb-grasp evaluate --estimator noisy --noise-t 0.01 --noise-r 5 --miss 0.1 $C | tail -2
+date; echo done
