@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import write_report  # benchmarks/speed/machine.py
+
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "render_throughput.md"
 SUMMARY = re.compile(r"rendered (\d+) images .* in ([0-9.]+) s: ([0-9.]+) images/s \(setup ([0-9.]+) s\)")
 
@@ -107,9 +109,7 @@ def main() -> None:
                      f"{l0[0]:.2f}/{l0[1]:.2f}/{l0[2]:.2f} -> {l1[0]:.2f}/{l1[1]:.2f}/{l1[2]:.2f} |")
     lines += ["", f"Command: `python benchmarks/speed/bench_render.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
-    print(text)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(text)
+    write_report(RESULTS, text)
 
 
 if __name__ == "__main__":

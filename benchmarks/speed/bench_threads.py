@@ -27,6 +27,7 @@ import json, statistics, sys, time
 import numpy as np, torch
 from yolopose import YOLOPose, get_config
 from yolopose.engine.checkpoint import load
+from machine import write_report  # benchmarks/speed/machine.py
 ckpt, threads, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 torch.set_num_threads(threads)
 model = load(ckpt).model if ckpt != "-" else YOLOPose(get_config("cpu")).eval()
@@ -79,8 +80,7 @@ def main() -> None:
               f"warm-up frames, each setting in a fresh process; checkpoint {args.checkpoint}. The competing process "
               "is a Python busy loop on one core.", f"Command: `python benchmarks/speed/bench_threads.py {' '.join(sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
-    print(text)
-    RESULTS.write_text(text)
+    write_report(RESULTS, text)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from yolopose.cli import load_config
 from yolopose.engine.distributed import init_world
 from yolopose.engine.train import Trainer, TrainOptions
 
-from machine import cpu_name  # benchmarks/speed/machine.py
+from machine import cpu_name, write_report  # benchmarks/speed/machine.py
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results" / "train_throughput.md"
@@ -137,9 +137,7 @@ def main() -> None:
               f"1-min load average before / after: {load_before:.1f} / {os.getloadavg()[0]:.1f}.",
               f"Command: `python benchmarks/speed/bench_train.py {' '.join(sys.argv[1:])}`"]
     text = "\n".join(lines) + "\n"
-    print(text)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(text)
+    write_report(RESULTS, text)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""The machine a speed table was measured on, for the ``bench_*.py`` scripts beside this file
-(run as ``python benchmarks/speed/<script>.py``, which puts this folder on ``sys.path``)."""
+"""The machine a speed table was measured on, and where the table goes, for the ``bench_*.py``
+scripts beside this file (run as ``python benchmarks/speed/<script>.py``, which puts this folder
+on ``sys.path``)."""
 
 from __future__ import annotations
 
@@ -16,3 +17,10 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown CPU"
+
+
+def write_report(path: Path, text: str) -> None:
+    """Print a finished results table and write it to ``path`` (its folder created if missing)."""
+    print(text)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
