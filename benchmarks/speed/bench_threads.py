@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from machine import write_report  # benchmarks/speed/machine.py
+
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "thread_latency.md"
 
 CHILD = r"""
@@ -27,7 +29,6 @@ import json, statistics, sys, time
 import numpy as np, torch
 from yolopose import YOLOPose, get_config
 from yolopose.engine.checkpoint import load
-from machine import write_report  # benchmarks/speed/machine.py
 ckpt, threads, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 torch.set_num_threads(threads)
 model = load(ckpt).model if ckpt != "-" else YOLOPose(get_config("cpu")).eval()
