@@ -20,9 +20,12 @@ grep -A5 "| Method" $E/test/results.md $E/test_randomized/results.md
 echo "== closed loop"; date
 rm -rf benchmarks/results/closed_loop
 C="--episodes 63 --workers 2 --out benchmarks/results/closed_loop --no-progress"
-ycb-grasp evaluate --estimator oracle $C | head -1
-ycb-grasp evaluate --estimator yolopose $C | head -1
-ycb-grasp evaluate --estimator yolopose --no-support-plane $C | head -1
-ycb-grasp evaluate --estimator noisy --sweep --sweep-levels 0.005 0.01 0.02 0.04 --noise-r 5 $C | head -4
-ycb-grasp evaluate --estimator noisy --noise-t 0.01 --noise-r 5 --miss 0.1 $C | tail -2
+ycb-grasp evaluate --estimator oracle $C
+# (as launched, these lines ended in `| head -1`: the oracle run's second output line (the summary) hit the pipe
+#  head had closed, and set -e stopped the script there; the oracle records were complete; the runs below were
+#  then launched as written here)
+ycb-grasp evaluate --estimator yolopose $C
+ycb-grasp evaluate --estimator yolopose --no-support-plane $C
+ycb-grasp evaluate --estimator noisy --sweep --sweep-levels 0.005 0.01 0.02 0.04 --noise-r 5 $C
+ycb-grasp evaluate --estimator noisy --noise-t 0.01 --noise-r 5 --miss 0.1 $C
 date; echo done
