@@ -236,6 +236,20 @@ def test_resume_continues_exactly(tiny, tmp_path):
                                                                           rel=1e-5)
 
 
+def test_resume_accepts_run_folders_older_than_a_config_field(tiny, trained, tmp_path):
+    """A run saved before a config field existed (its stored config lacks it) resumes when the
+    field keeps its default; the defaults are what the older code did."""
+    run = tmp_path / "old"
+    shutil.copytree(trained, run)
+    state_file = latest_checkpoint(run) / "train_state.pt"
+    state = torch.load(state_file, weights_only=True)
+    for key in ("keypoint_anchor", "keypoint_box_features"):
+        del state["run"]["config"][key]
+    torch.save(state, state_file)
+    assert main(_train_args(tiny, run, 8, "--log-every", "1", "--ckpt-every", "4", "--workers", "1", "--stop-at", "8",
+                            "--resume")) == 0
+
+
 def test_resume_refuses_other_settings_and_fresh_runs_refuse_old_folders(tiny, trained, capsys):
     assert main(_train_args(tiny, trained, 8, "--batch", "3", "--resume")) == 2
     assert "batch: checkpoint 2 vs now 3" in capsys.readouterr().err

@@ -53,8 +53,6 @@ ADAM_EPS = 1e-8  # torch.optim.AdamW's default
 PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
                 "loss_rotation", "loss_translation")
-
-
 KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
 
 
@@ -239,7 +237,10 @@ class Trainer:
             raise FileNotFoundError(f"--resume: {self.out} has no checkpoint yet; start the run without --resume")
         state = load_train_state(folder)
         expected = self._run_key()
-        changed = {k: (state.run.get(k), v) for k, v in expected.items() if state.run.get(k) != v}
+        stored = dict(state.run)
+        if isinstance(stored.get("config"), dict):  # config fields added since the run began take their defaults
+            stored["config"] = YOLOPoseConfig.from_dict(stored["config"]).to_dict()
+        changed = {k: (stored.get(k), v) for k, v in expected.items() if stored.get(k) != v}
         if changed:
             details = "; ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in changed.items())
             raise ValueError(f"--resume from {folder}: the run settings differ ({details}); "

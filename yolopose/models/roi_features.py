@@ -5,8 +5,9 @@ keypoints depends on its orientation, which the embedding has to learn to carry 
 global cross-attention. This module gives the keypoint head the feature map under the
 query's own predicted box as well: an ``S x S`` grid (bilinear, the box enlarged by
 ``context``) is sampled from the decoder's memory map reduced to ``reduced`` channels
-(RoIAlign with one sample per bin, as in Mask R-CNN's heads), flattened and mapped to ``d``; the result is added to the embedding the keypoint head reads. The last layer
-starts at zero, so a model initialised from a checkpoint without it predicts as before.
+(RoIAlign with one sample per bin, as in Mask R-CNN's heads), flattened and mapped to ``d``;
+the result is added to the embedding the keypoint head reads. The last layer starts at zero,
+so a model initialised from a checkpoint without it predicts as before.
 """
 
 from __future__ import annotations
