@@ -1,6 +1,7 @@
 """Pose estimators (oracle, noisy, yolopose, yolopose-epnp) and the env's obs_mode="pose"."""
 
 import math
+import os
 import warnings
 
 import gymnasium as gym
@@ -324,3 +325,43 @@ def test_yolopose_uses_the_checkpoints_calibrated_threshold(tiny_checkpoint, tmp
     assert make_estimator("yolopose", checkpoint=tiny_checkpoint).score_threshold == 0.5  # no calibration stored
     assert yolopose_main(["convert", "--checkpoint", str(tiny_checkpoint), "--out", str(calibrated),
                           "--score-threshold", "1.5"]) == 2
+
+
+def test_yolopose_runtimes_agree_and_take_their_thread_count(tiny_checkpoint):
+    """``runtime`` auto = OpenVINO on the CPU with the given threads; in fp32 it equals torch's estimates."""
+    from yolopose.precision import cpu_has_bf16
+
+    default = make_estimator("yolopose", checkpoint=tiny_checkpoint, num_threads=1, support_plane=False)
+    assert default.runtime == "openvino" and default.model.num_threads == 1
+    assert default.precision == ("bf16" if cpu_has_bf16() else "fp32")
+    rgb = np.random.default_rng(1).integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    K = np.array([[266.0, 0, 78], [0, 266.0, 60], [0, 0, 1]])
+    kwargs = dict(checkpoint=tiny_checkpoint, score_threshold=0.0, support_plane=False, precision="fp32")
+    ov_out = make_estimator("yolopose", runtime="openvino", **kwargs).estimate(rgb, K)
+    torch_out = make_estimator("yolopose", runtime="torch", **kwargs).estimate(rgb, K)
+    assert [e.obj_id for e in ov_out] == [e.obj_id for e in torch_out]
+    for a, b in zip(ov_out, torch_out):
+        assert a.score == pytest.approx(b.score, abs=1e-4)
+        np.testing.assert_allclose(a.t, b.t, atol=1e-4)
+    with pytest.raises(ValueError, match="runtime must be one of"):
+        make_estimator("yolopose", checkpoint=tiny_checkpoint, runtime="onnx")
+
+
+def test_evaluation_workers_fix_the_thread_count_before_the_estimator_is_built(monkeypatch):
+    """A worker's share of the cores reaches torch (OMP_NUM_THREADS) before its estimator compiles."""
+    from ycb_grasp.tools import evaluate as evaluate_tool
+
+    seen = {}
+
+    class Runner:
+        def __init__(self, config, spec, policy):
+            seen["threads"] = os.environ.get("OMP_NUM_THREADS")
+
+    monkeypatch.setattr(evaluate_tool, "EpisodeRunner", Runner)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    threads = torch.get_num_threads()
+    try:
+        evaluate_tool.worker_runner(None, None, None, torch_threads=1)
+        assert seen["threads"] == "1" and torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(threads)

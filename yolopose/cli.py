@@ -16,6 +16,7 @@ from pathlib import Path
 from yolopose.config import PRESETS, YOLOPoseConfig, get_config
 from yolopose.models.efficientnet_lite import VARIANTS
 from yolopose.paths import check_output_folder
+from yolopose.engine.runtime import RUNTIMES
 from yolopose.precision import PRECISIONS
 
 
@@ -121,6 +122,8 @@ def _add_eval(sub) -> None:
                    help="only these images: 'bop19' (test_targets_bop19.json) or a target .json / YCB-V keyframe.txt")
     p.add_argument("--max-images", type=int, default=None, help="evaluate only the first N images")
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help="forward precision (auto: bf16 where native)")
+    p.add_argument("--runtime", choices=RUNTIMES, default="auto",
+                   help="what runs the network: auto = OpenVINO on the CPU, torch on a GPU")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_eval)
 
@@ -133,7 +136,7 @@ def _run_eval(args: argparse.Namespace) -> int:
     report = evaluate(EvalOptions(
         data=args.data, checkpoint=args.checkpoint, split=args.split, out=args.out, visualize=args.visualize,
         device=args.device, batch=args.batch, score_threshold=args.score_threshold, max_images=args.max_images,
-        targets=args.targets, progress=not args.no_progress, precision=args.precision))
+        targets=args.targets, progress=not args.no_progress, precision=args.precision, runtime=args.runtime))
     print(report.markdown)
     print(f"\nreport: {report.out}")
     return 0

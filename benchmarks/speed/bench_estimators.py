@@ -1,18 +1,21 @@
 """Per-frame latency of the pose estimators on rendered YCBGrasp camera images.
 
 Resets ``--frames`` seeded scenes (640x480 by default) and times each estimator's
-``estimate(rgb, K)`` on each camera image (the same call the env times for ``info["estimator_latency"]``).
-The YOLOPose estimators use ``--checkpoint`` (default: the shipped one); ``--untrained PRESET``
-instead times a randomly initialised network of that preset, which costs the same compute
-as a trained one (the number of detections, and so the EPnP work, differs).
+``estimate(rgb, K)`` on each camera image (the same call the env times for ``info["estimator_latency"]``),
+each estimator on all frames in turn after an untimed pass (its per-object caches filled). The YOLOPose estimators use ``--checkpoint``
+(default: the shipped one), once per ``--runtimes`` entry (torch eager, OpenVINO; precision auto);
+``--untrained PRESET`` instead times a randomly initialised network of that preset, which costs
+the same compute as a trained one (the number of detections, and so the EPnP work, differs).
+Writes ``benchmarks/results/estimator_latency.md``.
 
-    MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py --untrained small --frames 20
+    MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py --frames 40
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -21,6 +24,10 @@ import numpy as np
 import torch
 
 from ycb_grasp.estimators import make_estimator
+
+from machine import cpu_name, write_report  # benchmarks/speed/machine.py
+
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "estimator_latency.md"
 
 
 def untrained_checkpoint(preset: str, folder: Path) -> Path:
@@ -41,9 +48,12 @@ def main() -> None:
     p.add_argument("--checkpoint", type=Path, default=None)
     p.add_argument("--untrained", default=None, metavar="PRESET", help="time a random-weight network of this preset")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--warmup", type=int, default=2, help="untimed calls per estimator first")
+    p.add_argument("--warmup", type=int, default=1, help="untimed passes over the frames per estimator first")
+    p.add_argument("--runtimes", nargs="+", default=["torch", "openvino"], choices=["torch", "openvino"])
+    p.add_argument("--out", type=Path, default=RESULTS)
     args = p.parse_args()
     import gymnasium as gym
+    load_before = os.getloadavg()[0]
 
     import ycb_grasp
 
@@ -51,30 +61,48 @@ def main() -> None:
     u = env.unwrapped
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = untrained_checkpoint(args.untrained, Path(tmp)) if args.untrained else args.checkpoint
-        learned = {"checkpoint": ckpt, "device": args.device}
-        estimators = {name: make_estimator(name, **kw) for name, kw in
-                      [("oracle", {}), ("noisy", {}), ("yolopose", learned), ("yolopose-epnp", learned)]}
+        estimators = {"oracle": make_estimator("oracle"), "noisy": make_estimator("noisy")}
+        for runtime in args.runtimes:
+            learned = {"checkpoint": ckpt, "device": args.device, "runtime": runtime}
+            for name in ("yolopose", "yolopose-epnp"):
+                estimators[f"{name} ({runtime})"] = make_estimator(name, **learned)
     times = {name: [] for name in estimators}
     counts = {name: [] for name in estimators}
     for est in estimators.values():
         est.bind(env)
-    for k in range(args.warmup + args.frames):
+    state_based = ("oracle", "noisy")  # they read the scene's state: timed right after each reset
+    frames = []
+    for k in range(args.frames):
         env.reset(seed=k)
-        rgb = u.render_camera()
-        for name, est in estimators.items():
+        frames.append(u.render_camera())
+        for name in state_based:
+            start = time.perf_counter()
+            out = estimators[name].estimate(frames[-1], u.K)
+            times[name].append(1000.0 * (time.perf_counter() - start))
+            counts[name].append(len(out))
+    for name, est in estimators.items():  # the image-based ones one at a time, as in a run
+        if name in state_based:
+            continue
+        for _ in range(args.warmup):  # untimed passes: per-object caches (model hulls) filled
+            for rgb in frames:
+                est.estimate(rgb, u.K)
+        for rgb in frames:
             start = time.perf_counter()
             out = est.estimate(rgb, u.K)
-            if k >= args.warmup:
-                times[name].append(1000.0 * (time.perf_counter() - start))
-                counts[name].append(len(out))
+            times[name].append(1000.0 * (time.perf_counter() - start))
+            counts[name].append(len(out))
     env.close()
     rows = [f"| {name} | {np.mean(t):.1f} | {np.median(t):.1f} | {np.percentile(t, 90):.1f} | {np.mean(counts[name]):.1f} |"
             for name, t in times.items()]
     source = f"untrained {args.untrained} preset" if args.untrained else str(args.checkpoint or "shipped checkpoint")
-    print(f"{args.frames} frames {args.camera_size[0]}x{args.camera_size[1]}, network: {source}, device {args.device}, "
-          f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    print("| estimator | mean ms/frame | median | p90 | estimates/frame |\n|---|---:|---:|---:|---:|")
-    print("\n".join(rows))
+    lines = ["| estimator | mean ms/frame | median | p90 | estimates/frame |", "|---|---:|---:|---:|---:|", *rows, "",
+             f"{args.frames} rendered frames {args.camera_size[0]}x{args.camera_size[1]} (seeds 0..{args.frames - 1}), each estimator "
+             f"timed on all of them after {args.warmup} untimed pass(es), "
+             f"network: {source}, device {args.device}, torch threads {torch.get_num_threads()} (OpenVINO: the same), "
+             f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}; {cpu_name()}, {os.cpu_count()} CPUs, torch {torch.__version__}; "
+             f"1-min load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after.",
+             f"Command: `MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py {' '.join(sys.argv[1:])}`"]
+    write_report(args.out, "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ RotEst variant with AUC of ADD-S, AUC of ADD(-S) and ADD(-S) 0.1d, the Table 3 r
 inference time per image), the BOP results file ``yolopose_<dataset>-<split>.csv``
 (translations in mm, per-image time in s), and with ``--visualize N`` the first N overlays in
 ``vis/``. Inference time is the wall time of :func:`yolopose.models.inference.predict` (resize,
-network, decoding) per image, after one warm-up batch; EPnP time is reported separately.
+network, decoding) per image, after one warm-up batch; EPnP time is reported separately. The
+network runs on ``runtime`` (:mod:`yolopose.engine.runtime`: ``auto`` = OpenVINO on the CPU).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from yolopose.data.object_models import ObjectModels, load_object_models, models
 from yolopose.data.ycbv import YCBV_SYMMETRIC_IDS
 from yolopose.engine.checkpoint import load
 from yolopose.engine.run_state import resolve_model_checkpoint
+from yolopose.engine.runtime import build_runtime, resolve_runtime
 from yolopose.geometry.metrics import COLUMNS, PoseEvaluator, ResultsTable
 from yolopose.geometry.pnp import VARIANTS, PnPError, solve_ibb_epnp
 from yolopose.models.inference import Detection, predict
@@ -68,6 +70,7 @@ class EvalOptions:
     targets: str | None = None
     progress: bool = True
     precision: str = "auto"
+    runtime: str = "auto"
 
 
 @dataclass
@@ -140,7 +143,7 @@ def _markdown(title: str, table: ResultsTable, ablation: dict, inference_s: floa
 
     lines = [f"# YOLOPose evaluation: {title}", "",
              f"Checkpoint `{info['checkpoint']}`, {info['images']} images, {info['instances']} object instances, "
-             f"device {info['device']}, batch {info['batch']}.", "",
+             f"device {info['device']}, batch {info['batch']}, runtime {info['runtime']}, precision {info['precision']}.", "",
              "## Per-class results (Table 1 layout; IBB + RotEst for R and head for t)", "",
              "Percentages; `*` = symmetric (ADD-S inside ADD(-S)); AUC over thresholds 0-0.1 m.", "",
              table.to_markdown(), "",
@@ -170,8 +173,9 @@ def evaluate(options: EvalOptions) -> EvalReport:
     samples = list(BopDataset(options.data, options.split, targets=options.targets))
     objects = load_object_models(models_dir_of_split(Path(options.data) / options.split), YCBV_SYMMETRIC_IDS)
     ckpt_path = resolve_model_checkpoint(options.checkpoint)
+    runtime = resolve_runtime(options.runtime, options.device)
     ckpt = load(ckpt_path, device=options.device)
-    model = ckpt.model
+    model = build_runtime(ckpt.model, runtime, options.precision)
     if options.max_images is not None:
         samples = samples[: options.max_images]
     if not samples:
@@ -219,7 +223,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
     info = {"checkpoint": str(ckpt_path), "data": str(options.data), "split": options.split, "images": len(samples),
             "instances": instances, "device": options.device, "batch": options.batch,
             "score_threshold": options.score_threshold, "models_hash_matches": ckpt.models_hash == objects.models_hash,
-            "precision": resolve_precision(options.precision, options.device)}
+            "precision": resolve_precision(options.precision, options.device), "runtime": runtime}
     markdown = _markdown(f"{dataset_name}/{options.split}", table, ablation, inference_s, epnp_s, info)
     json_path = out / "results.json"
     json_path.write_text(json.dumps({**info, "table1": table.to_dict(),

@@ -86,18 +86,28 @@ def as_camera_list(K: np.ndarray | Sequence[np.ndarray], n: int) -> list[np.ndar
     return list(Ks)
 
 
-def preprocess(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> torch.Tensor:
-    """uint8 (H, W, 3) RGB images -> (B, 3, h, w) float32, resized to ``image_hw`` = (h, w), ImageNet-normalised.
+def resize_batch(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> np.ndarray:
+    """uint8 (H, W, 3) RGB images -> (B, h, w, 3) uint8, each resized to ``image_hw`` = (h, w).
 
     Shrinking uses area interpolation, enlarging bilinear.
     """
     h, w = image_hw
-    batch = np.empty((len(images), h, w, 3), dtype=np.float32)
+    batch = np.empty((len(images), h, w, 3), dtype=np.uint8)
     for i, img in enumerate(images):
         shrink = img.shape[0] > h or img.shape[1] > w
-        resized = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-        batch[i] = (resized.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-    return torch.from_numpy(batch).permute(0, 3, 1, 2).contiguous()
+        batch[i] = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return batch
+
+
+def normalise(batch: np.ndarray) -> torch.Tensor:
+    """(B, h, w, 3) uint8 RGB -> (B, 3, h, w) float32, ImageNet-normalised (the network's input)."""
+    x = (batch.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
+
+
+def preprocess(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> torch.Tensor:
+    """uint8 (H, W, 3) RGB images -> (B, 3, h, w) float32, resized to ``image_hw`` = (h, w), ImageNet-normalised."""
+    return normalise(resize_batch(images, image_hw))
 
 
 def select(logits: torch.Tensor, score_threshold: float,
@@ -113,11 +123,14 @@ def select(logits: torch.Tensor, score_threshold: float,
 
 
 @torch.inference_mode()
-def predict(model: torch.nn.Module, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
+def predict(model, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
             score_threshold: float = 0.5, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
-    """Run ``model`` (a YOLOPose) on uint8 RGB images with original-image intrinsics ``K`` (pixels).
+    """Run ``model`` on uint8 RGB images with original-image intrinsics ``K`` (pixels).
 
     Args:
+        model: a YOLOPose (torch), or a compiled runtime of one such as
+            :class:`yolopose.engine.openvino_runtime.OpenVINOYOLOPose` (its precision was fixed when
+            it was compiled: ``precision`` must then be ``auto`` or that one).
         images: one (H, W, 3) uint8 RGB image, a (B, H, W, 3) batch, or a list of images of any sizes.
         K: (3, 3) camera matrix of the original images, or one per image ((B, 3, 3) or a list).
         score_threshold: keep detections whose class probability exceeds this, in [0, 1).
@@ -131,21 +144,36 @@ def predict(model: torch.nn.Module, images: np.ndarray | Sequence[np.ndarray], K
         raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
     items, single = as_image_list(images)
     Ks = as_camera_list(K, len(items))
-    device = next(model.parameters()).device
-    x = preprocess(items, model.config.image_size).to(device)
-    was_training = model.training
-    model.eval()
-    try:
-        with autocast(precision, device):
-            out = model(x)
-    finally:
-        model.train(was_training)
-    out = {k: v.float().cpu() for k, v in out.items() if k != "aux_outputs"}
+    out = network_outputs(model, resize_batch(items, model.config.image_size), precision)
     results = [
         _detections(out, b, idx, labels, scores, items[b].shape[:2], Ks[b], model.class_names)
         for b, (idx, labels, scores) in enumerate(select(out["pred_logits"], score_threshold, model.config.loss.class_loss))
     ]
     return results[0] if single else results
+
+
+@torch.inference_mode()
+def network_outputs(model, batch: np.ndarray, precision: str = "auto") -> dict[str, torch.Tensor]:
+    """(B, h, w, 3) uint8 resized images -> the five final outputs as float32 CPU tensors, in eval mode.
+
+    ``model``: a torch YOLOPose (the images normalised here, run under ``precision``'s autocast
+    on its device) or a compiled runtime (``model.runtime``; it normalises inside its graph, and
+    ``precision`` must be ``auto`` or the one it was compiled with).
+    """
+    if not isinstance(model, torch.nn.Module):
+        if precision not in ("auto", model.precision):
+            raise ValueError(f"this {model.runtime} model was compiled for {model.precision}; "
+                             f"precision {precision!r} needs another compile (or pass precision='auto')")
+        return model(batch)
+    device = next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    try:
+        with autocast(precision, device):
+            out = model(normalise(batch).to(device))
+    finally:
+        model.train(was_training)
+    return {k: v.float().cpu() for k, v in out.items() if k != "aux_outputs"}
 
 
 def _detections(out: dict, b: int, idx: torch.Tensor, labels: torch.Tensor, scores: torch.Tensor,

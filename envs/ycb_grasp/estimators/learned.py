@@ -26,7 +26,7 @@ import numpy as np
 
 from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
-from ycb_grasp.objects import load_model
+from ycb_grasp.objects import ObjectModel, find_model_files, load_model, models_root
 
 #: The shipped checkpoint (``.safetensors`` + ``.json``), package data of ``ycb_grasp.assets``.
 DEFAULT_CHECKPOINT = Path(str(files("ycb_grasp.assets"))) / "checkpoints" / "yolopose_cpu.safetensors"
@@ -66,6 +66,11 @@ class YOLOPoseEstimator(PoseEstimator):
         support_plane: refine estimates onto the table plane (needs :meth:`bind` to an env, or
             :meth:`set_support_plane`).
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
+        runtime: what runs the network: ``auto`` (OpenVINO on the CPU, torch on a GPU), ``torch``
+            or ``openvino`` (:mod:`yolopose.engine.runtime`).
+        precision: ``auto`` (bf16 where the device runs it natively), ``bf16`` or ``fp32``.
+        num_threads: OpenVINO's inference threads (None: ``torch.get_num_threads()`` when built);
+            torch's come from :func:`torch.set_num_threads`.
     """
 
     pose = "rotest"  # "rotest" (network R and t) or "epnp" (EPnP on the predicted keypoints)
@@ -73,18 +78,24 @@ class YOLOPoseEstimator(PoseEstimator):
     def __init__(self, checkpoint: str | os.PathLike | None = None,
                  score_threshold: float | None = None, device: str = "cpu",
                  models_root: str | os.PathLike | None = None, support_plane: bool = True,
-                 max_plane_gap: float = DEFAULT_MAX_GAP) -> None:
+                 max_plane_gap: float = DEFAULT_MAX_GAP, runtime: str = "auto", precision: str = "auto",
+                 num_threads: int | None = None) -> None:
         if score_threshold is not None and not 0.0 <= score_threshold < 1.0:
             raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
         from yolopose.engine.checkpoint import load
+        from yolopose.engine.runtime import build_runtime, resolve_runtime
+        from yolopose.precision import resolve_precision
 
+        self.runtime = resolve_runtime(runtime, device)  # argument errors before the checkpoint is read
+        self.precision = resolve_precision(precision, device)
         self.checkpoint = resolve_checkpoint(checkpoint)
         ckpt = load(self.checkpoint, device=device)
-        self.model = ckpt.model
+        self.model = build_runtime(ckpt.model, self.runtime, self.precision, num_threads)
         if score_threshold is None:
             score_threshold = float(ckpt.metadata.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         self.score_threshold, self.models_root = float(score_threshold), models_root
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
+        self._models: dict[int, ObjectModel] = {}
         self._extents: dict[int, np.ndarray] = {}
         self._hulls: dict[int, np.ndarray] = {}
         self._env = None
@@ -98,8 +109,17 @@ class YOLOPoseEstimator(PoseEstimator):
         return cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
 
     def bind(self, env) -> None:
-        """Keep the env to read its camera calibration and table height (not object state)."""
+        """Keep the env to read its camera calibration and table height (not object state).
+
+        The env's object models that are the files this estimator would read (same mesh path)
+        are taken over, and their convex hulls computed now: reading a textured mesh costs
+        ~90 ms, which would otherwise land on the first frame that shows each object.
+        """
         self._env = env.unwrapped
+        for m in getattr(self._env, "object_models", ()):
+            if m.mesh_path == find_model_files(models_root(self.models_root), m.spec)[0]:
+                self._models.setdefault(m.obj_id, m)
+                self.hull(m.obj_id)
 
     def set_support_plane(self, T_world_cam: np.ndarray, table_height: float) -> None:
         """Fix the calibration for use without an env: (4, 4) camera -> world, table z in metres."""
@@ -116,21 +136,28 @@ class YOLOPoseEstimator(PoseEstimator):
     def hull(self, obj_id: int) -> np.ndarray:
         """(V, 3) convex-hull vertices of an object's model, metres (cached): its candidate lowest points."""
         if obj_id not in self._hulls:
-            self._hulls[obj_id] = np.asarray(load_model(obj_id, self.models_root).trimesh().convex_hull.vertices)
+            self._hulls[obj_id] = np.asarray(self.object_model(obj_id).trimesh().convex_hull.vertices)
         return self._hulls[obj_id]
 
     def extents(self, obj_id: int) -> np.ndarray:
         """(3,) bounding-box size of an object's model, metres (cached)."""
         if obj_id not in self._extents:
-            self._extents[obj_id] = load_model(obj_id, self.models_root).extents
+            self._extents[obj_id] = self.object_model(obj_id).extents
         return self._extents[obj_id]
+
+    def object_model(self, obj_id: int) -> ObjectModel:
+        """The YCB model of ``obj_id`` from ``models_root`` (cached; the bound env's when it is the same file)."""
+        if obj_id not in self._models:
+            self._models[obj_id] = load_model(obj_id, self.models_root)
+        return self._models[obj_id]
 
     def estimate(self, rgb: np.ndarray, K: np.ndarray) -> list[Estimate]:
         from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
+        from yolopose.models.inference import predict
 
         check_inputs(rgb, K)
         plane = self._calibration() if self.support_plane else None
-        detections = sorted(self.model.predict(rgb, K, score_threshold=self.score_threshold),
+        detections = sorted(predict(self.model, rgb, K, score_threshold=self.score_threshold, precision=self.precision),
                             key=lambda d: -d.score)
         out = []
         for d in detections:

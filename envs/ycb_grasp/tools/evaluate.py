@@ -218,7 +218,12 @@ def _check_models(config: EpisodeConfig) -> None:
 
 
 def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec, torch_threads: int) -> EpisodeRunner:
-    """The runner of one worker process (local pool or Ray actor), torch limited to its share of the cores."""
+    """The runner of one worker process (local pool or Ray actor), torch limited to its share of the cores.
+
+    ``OMP_NUM_THREADS`` is set before the estimator is built: a worker imports torch only then, and
+    a runtime that fixes its threads when it compiles (OpenVINO) reads torch's count.
+    """
+    os.environ["OMP_NUM_THREADS"] = str(torch_threads)
     runner = EpisodeRunner(config, spec, policy)
     if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin)
         sys.modules["torch"].set_num_threads(torch_threads)
