@@ -1,4 +1,4 @@
-"""YOLOPose forward latency and FLOPs per camera frame on this CPU, eager PyTorch and onnxruntime.
+"""YOLOPose forward latency and FLOPs per camera frame on this CPU: eager PyTorch, onnxruntime, OpenVINO.
 
 For each preset it times batch-1 inference of
 
@@ -7,7 +7,9 @@ For each preset it times batch-1 inference of
   (resize, normalise, network, decoding);
 * the raw 640x480 frame fed to the network without resizing (``small`` only, for comparison).
 
-Two measures per runtime:
+OpenVINO (:class:`yolopose.engine.openvino_runtime.OpenVINOYOLOPose`, the estimator's default
+runtime on the CPU) runs at the preset's input size only; its network time includes the
+ImageNet normalisation, which runs inside its graph. Two measures per runtime:
 
 * wall time with ``--threads`` threads (median and min of ``--repeats`` after 3 warm-up runs);
   other jobs on the machine inflate it, badly so for PyTorch's spinning OpenMP threads;
@@ -33,12 +35,15 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+import openvino
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
 from yolopose import YOLOPose, get_config
 from yolopose.engine.export import OnnxYOLOPose, export_onnx
+from yolopose.engine.openvino_runtime import OpenVINOYOLOPose
+from yolopose.models.inference import predict, resize_batch
 from yolopose.precision import autocast
 
 from machine import cpu_name  # benchmarks/speed/machine.py
@@ -86,6 +91,12 @@ def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int,
             frame = np.random.default_rng(0).integers(0, 256, (*CAMERA_HW, 3), dtype=np.uint8)
             row["predict"] = time_ms(lambda: model.predict(frame, K_CAMERA, precision="fp32"), repeats)
             row["predict_bf16"] = time_ms(lambda: model.predict(frame, K_CAMERA, precision="bf16"), repeats)
+            batch = resize_batch([frame], hw)
+            for precision in ("fp32", "bf16"):
+                with tempfile.TemporaryDirectory() as cache:
+                    net = OpenVINOYOLOPose(model, precision=precision, num_threads=threads, cache_dir=cache)
+                row[f"openvino_{precision}"] = time_ms(lambda: net(batch), repeats)
+                row[f"predict_openvino_{precision}"] = time_ms(lambda: predict(net, frame, K_CAMERA), repeats)
         torch.set_num_threads(1)
         session1 = OnnxYOLOPose(onnx_path, num_threads=1)
         row["eager_cpu1"] = time_ms(lambda: model(x), repeats, clock=time.process_time)[0]
@@ -99,25 +110,29 @@ def markdown(rows: list[dict], args, gflops_mm: dict, loads: tuple[float, float]
         return "-" if t is None else f"{t[0]:.0f} ({t[1]:.0f})"
 
     lines = [
-        f"Machine: {cpu_name()}, 2-core CPU, no GPU; torch {torch.__version__}, onnxruntime {ort.__version__}; batch 1.",
+        f"Machine: {cpu_name()}, 2-core CPU, no GPU; torch {torch.__version__}, onnxruntime {ort.__version__}, "
+        f"OpenVINO {openvino.__version__}; batch 1.",
         f"fp32 matmul in the same run ({args.threads} threads): 1024^3 {gflops_mm[1024]:.0f} GFLOP/s, 2048^3 {gflops_mm[2048]:.0f} GFLOP/s.",
         f"1-min load average before / after: {loads[0]:.1f} / {loads[1]:.1f} (other jobs share the cores and inflate wall times).",
         "",
         f"Wall: median (min) ms of {args.repeats} runs with {args.threads} threads (torch.set_num_threads, onnxruntime intra-op).",
         "CPU 1 thr: median CPU time (ms) of the process running with one thread; robust to other jobs.",
         "",
-        "eager bf16: under bfloat16 autocast (channels-last backbone, AMX); predict(): resize, normalise, network, "
-        "decoding of a 640x480 uint8 frame, the estimator's work per frame.",
+        "eager bf16: under bfloat16 autocast (channels-last backbone, AMX); OpenVINO: bf16 = every layer in bf16 "
+        "(AMX), normalisation inside the graph; predict(): resize, normalise, network, decoding of a 640x480 uint8 "
+        "frame, the estimator's work per frame.",
         "",
         "| preset | case | net input (WxH) | GFLOPs | eager fp32 wall | eager bf16 wall | eager fp32 CPU 1 thr "
-        "| onnxruntime wall | onnxruntime CPU 1 thr | predict() fp32 wall | predict() bf16 wall |",
-        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| onnxruntime wall | onnxruntime CPU 1 thr | OpenVINO fp32 wall | OpenVINO bf16 wall "
+        "| predict() eager fp32 | predict() eager bf16 | predict() OpenVINO fp32 | predict() OpenVINO bf16 |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         lines.append(
             f"| {r['preset']} | {r['what']} | {r['input']} | {r['gflops']:.1f} | {fmt(r['eager'])} | {fmt(r['eager_bf16'])} "
-            f"| {r['eager_cpu1']:.0f} | {fmt(r['onnx'])} | {r['onnx_cpu1']:.0f} | {fmt(r['predict'])} "
-            f"| {fmt(r.get('predict_bf16'))} |"
+            f"| {r['eager_cpu1']:.0f} | {fmt(r['onnx'])} | {r['onnx_cpu1']:.0f} | {fmt(r.get('openvino_fp32'))} "
+            f"| {fmt(r.get('openvino_bf16'))} | {fmt(r['predict'])} | {fmt(r.get('predict_bf16'))} "
+            f"| {fmt(r.get('predict_openvino_fp32'))} | {fmt(r.get('predict_openvino_bf16'))} |"
         )
     return "\n".join(lines)
 
