@@ -98,6 +98,26 @@ def test_photometric_augment_is_seeded_and_changes_only_colours():
         AugmentConfig(brightness=1.5)
 
 
+def test_augmenting_after_the_resize_matches_augmenting_before_it():
+    """Training augments at the network's size; blur and noise scale with the resize (yolopose.data.augment)."""
+    import cv2
+
+    rng = np.random.default_rng(1)
+    image = cv2.GaussianBlur(rng.random((96, 128, 3), dtype=np.float32), (0, 0), 3.0)  # smooth: no aliasing
+    down = lambda x: cv2.resize(x, (64, 48), interpolation=cv2.INTER_AREA)
+    jitter = PhotometricAugment(AugmentConfig(blur_prob=0, noise_prob=0))
+    before, after = down(jitter(image, np.random.default_rng(5))), jitter(down(image), np.random.default_rng(5), 0.5)
+    assert np.abs(before - after).max() < 0.01  # colour ops are per pixel: they commute with the resize
+    noise = PhotometricAugment(AugmentConfig(brightness=0, contrast=0, saturation=0, hue=0, blur_prob=0,
+                                             noise_prob=1, noise_std=(0.05, 0.05)))
+    flat = np.full((96, 128, 3), 0.5, np.float32)
+    std_before = down(noise(flat, np.random.default_rng(2))).std()
+    std_after = noise(down(flat), np.random.default_rng(2), 0.5).std()
+    assert std_after == pytest.approx(std_before, rel=0.1) and std_after == pytest.approx(0.025, rel=0.1)
+    with pytest.raises(ValueError, match="pixel_scale"):
+        noise(flat, np.random.default_rng(0), pixel_scale=2.0)
+
+
 def test_dataset_items_match_the_annotations(tiny):
     config = load_config("small", OVERRIDES)
     ds = open_datasets([tiny / "train"], config, augment=True)

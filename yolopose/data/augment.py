@@ -5,7 +5,13 @@ intrinsics ``K`` and the poses, so it is not done here. Every random draw comes 
 ``numpy.random.Generator`` the caller passes in, so one (seed, draw) pair always gives the same
 image, whichever DataLoader worker computes it.
 
-Images are float32 RGB in [0, 1], shape (H, W, 3).
+Images are float32 RGB in [0, 1], shape (H, W, 3). Training augments the image after it is
+resized to the network input (4x fewer pixels than the 640x480 camera image at 320x240, ~6x less
+time, measured): ``pixel_scale`` (network pixels per camera pixel) then scales the blur sigma
+and the noise std, so the result matches augmenting the camera image before the resize in
+distribution (an area resize by ``f`` averages 1/f^2 pixels: independent noise shrinks by ``f``).
+Brightness, contrast and saturation are one 3 x 3 colour transform (they are linear until the
+clip that follows them).
 """
 
 from __future__ import annotations
@@ -47,9 +53,7 @@ class AugmentConfig:
                 raise ValueError(f"AugmentConfig.{name} must be a probability, got {getattr(self, name)}")
 
 
-def _gray(image: np.ndarray) -> np.ndarray:
-    """(H, W, 3) RGB -> (H, W, 1) luma (ITU-R 601, as torchvision)."""
-    return (image @ np.array([0.299, 0.587, 0.114], dtype=np.float32))[..., None]
+LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)  # ITU-R 601 weights, as torchvision
 
 
 def _shift_hue(image: np.ndarray, shift: float) -> np.ndarray:
@@ -58,25 +62,37 @@ def _shift_hue(image: np.ndarray, shift: float) -> np.ndarray:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
 
+def colour_jitter_matrix(image: np.ndarray, brightness: float, contrast: float, saturation: float) -> np.ndarray:
+    """(3, 4) affine colour map of torchvision's brightness, then contrast, then saturation (no clipping between).
+
+    Brightness scales by ``b``; contrast blends with the mean luma ``m`` of the brightened image;
+    saturation blends each pixel with its luma. Luma weights sum to 1, so the saturation matrix
+    keeps grey, and the composition is ``c b S x + (1 - c) m``.
+    """
+    mean = brightness * float(np.asarray(cv2.mean(image)[:3], np.float32) @ LUMA)
+    sat = saturation * np.eye(3, dtype=np.float32) + (1 - saturation) * np.outer(np.ones(3, np.float32), LUMA)
+    return np.hstack([contrast * brightness * sat, np.full((3, 1), (1 - contrast) * mean, np.float32)]).astype(np.float32)
+
+
 class PhotometricAugment:
-    """Callable ``(image, rng) -> image`` applying the jitter in a fixed order, then blur and noise."""
+    """Callable ``(image, rng, pixel_scale) -> image``: the jitter in a fixed order, then blur and noise."""
 
     def __init__(self, config: AugmentConfig | None = None) -> None:
         self.config = config or AugmentConfig()
 
-    def __call__(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def __call__(self, image: np.ndarray, rng: np.random.Generator, pixel_scale: float = 1.0) -> np.ndarray:
         if image.dtype != np.float32 or image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"expected a float32 (H, W, 3) RGB image in [0, 1], got {image.dtype} {image.shape}")
+        if not 0.0 < pixel_scale <= 1.0:
+            raise ValueError(f"pixel_scale must be in (0, 1] (network pixels per camera pixel), got {pixel_scale}")
         c = self.config
-        out = image * np.float32(rng.uniform(1 - c.brightness, 1 + c.brightness))
-        mean = _gray(out).mean()
-        out = (out - mean) * np.float32(rng.uniform(1 - c.contrast, 1 + c.contrast)) + mean
-        gray = _gray(out)
-        out = (out - gray) * np.float32(rng.uniform(1 - c.saturation, 1 + c.saturation)) + gray
-        out = np.clip(out, 0.0, 1.0, dtype=np.float32)
+        factors = [float(rng.uniform(1 - f, 1 + f)) for f in (c.brightness, c.contrast, c.saturation)]
+        out = cv2.transform(image, colour_jitter_matrix(image, *factors))
+        out = np.clip(out, 0.0, 1.0, out=out)
         out = _shift_hue(out, float(rng.uniform(-c.hue, c.hue)))
         if rng.random() < c.blur_prob:
-            out = cv2.GaussianBlur(out, (0, 0), sigmaX=float(rng.uniform(*c.blur_sigma)))
+            out = cv2.GaussianBlur(out, (0, 0), sigmaX=float(rng.uniform(*c.blur_sigma)) * pixel_scale)
         if rng.random() < c.noise_prob:
-            out = out + rng.normal(0.0, rng.uniform(*c.noise_std), size=out.shape).astype(np.float32)
-        return np.clip(out, 0.0, 1.0, dtype=np.float32)
+            std = float(rng.uniform(*c.noise_std)) * pixel_scale
+            out = out + std * rng.standard_normal(out.shape, dtype=np.float32)
+        return np.clip(out, 0.0, 1.0, out=out)

@@ -33,7 +33,7 @@ from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.data.targets import build_target
 from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
-from yolopose.models.inference import preprocess
+from yolopose.models.inference import normalise, preprocess, resize_batch
 
 
 def xywh_to_xyxy(boxes: np.ndarray) -> np.ndarray:
@@ -79,10 +79,12 @@ class PoseDataset(Dataset):
     def image(self, index: int, seed: int | None = None) -> torch.Tensor:
         """(3, H, W) network input of sample ``index``, photometrically augmented from ``seed`` (if any)."""
         image = self.samples[index].load_image()
-        if self.augment is not None and seed is not None:
-            jittered = self.augment(image.astype(np.float32) / 255.0, np.random.default_rng(seed))
-            image = np.round(jittered * 255.0).astype(np.uint8)
-        return preprocess([image], self.config.image_size)[0]
+        if self.augment is None or seed is None:
+            return preprocess([image], self.config.image_size)[0]
+        small = resize_batch([image], self.config.image_size)[0]  # augmented at the network's size (yolopose.data.augment)
+        scale = float(np.sqrt(small.shape[0] * small.shape[1] / (image.shape[0] * image.shape[1])))
+        jittered = self.augment(small.astype(np.float32) / 255.0, np.random.default_rng(seed), pixel_scale=min(scale, 1.0))
+        return normalise(np.round(jittered * 255.0).astype(np.uint8)[None])[0]
 
     def target(self, index: int) -> tuple[dict, dict]:
         """Target dict and metadata of sample ``index`` (no image is read)."""

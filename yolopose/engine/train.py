@@ -217,6 +217,7 @@ class Trainer:
             levels, _ = load_or_compute(self.dataset, self.model, self.precision, options.feature_cache_dir,
                                         progress=world.is_main and options.progress, workers=options.workers)
             self.inputs = CachedFeatureDataset(self.dataset, levels)
+        self._trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
                                            weight_decay=options.weight_decay, eps=options.adam_eps, fused=True)
         self.start_iteration = 0
@@ -334,7 +335,7 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         losses["loss"].backward()
         clock.lap("backward")
-        torch.nn.utils.clip_grad_norm_(self.model.parameters(), o.clip_max_norm)
+        torch.nn.utils.clip_grad_norm_(self._trainable, o.clip_max_norm, foreach=True)  # one fused norm
         self.optimizer.step()
         clock.lap("optimizer")
         self.phase_s = clock.laps

@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 from yolopose.config import LossConfig, YOLOPoseConfig
 from yolopose.geometry.keypoints import CROSS_RATIO_SQ, EDGE_QUADS
 from yolopose.losses.matcher import HungarianMatcher, Indices
-from yolopose.models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
+from yolopose.models.box_ops import box_cxcywh_to_xyxy, paired_generalized_box_iou
 
 OUTPUT_KEYS = ("pred_logits", "pred_boxes", "pred_keypoints", "pred_translation", "pred_rotation")
 TARGET_KEYS = ("labels", "boxes", "keypoints", "translation", "rotation")
@@ -70,12 +70,24 @@ def pose_loss_scale(loss_config: LossConfig, iteration: int) -> float:
 def nearest_l1(query: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """(S, Q, 3) query and (S, P, 3) points -> (S, Q) index of each query's L1-nearest point.
 
-    On CPU a k-d tree per object (scipy; ~9x faster than the dense (Q, P) distance matrix at
-    1500 points), on other devices the chunked dense ``cdist``; both give the exact argmin.
+    On CPU one k-d tree (scipy) over all S point sets, each shifted along x by its own multiple
+    of a power-of-two spacing larger than 8x the largest coordinate, so a query's nearest point
+    always lies in its own set (in-set L1 distances are at most 6x it, cross-set ones more) and
+    the shifts are exact in float64: the same argmin as one tree per set, in one call on
+    ``torch.get_num_threads()`` threads. On other devices the chunked dense ``cdist``.
     """
     if query.device.type == "cpu":
-        q, p = query.float().numpy(), points.float().numpy()
-        return torch.from_numpy(np.stack([cKDTree(p[i]).query(q[i], p=1)[1] for i in range(len(q))])).long()
+        S, Q, P = query.shape[0], query.shape[1], points.shape[1]
+        if S == 0:
+            return torch.empty(0, Q, dtype=torch.int64)
+        q, p = query.double().numpy(), points.double().numpy()
+        reach = max(float(np.abs(q).max()), float(np.abs(p).max()), 1e-6)
+        shift = (2.0 ** np.ceil(np.log2(8 * reach + 1e-3))) * np.arange(S)  # (S,)
+        q, p = q.copy(), p.copy()
+        q[..., 0] += shift[:, None]
+        p[..., 0] += shift[:, None]
+        _, flat = cKDTree(p.reshape(-1, 3)).query(q.reshape(-1, 3), p=1, workers=torch.get_num_threads())
+        return torch.from_numpy(flat.reshape(S, Q) - P * np.arange(S)[:, None]).long()
     return torch.cat([torch.cdist(c, points, p=1).argmin(-1) for c in query.split(SLOSS_CHUNK, dim=1)], 1)
 
 
@@ -175,59 +187,68 @@ class SetCriterion(torch.nn.Module):
     def from_config(cls, config: YOLOPoseConfig, model_points: torch.Tensor, symmetric: torch.Tensor) -> "SetCriterion":
         return cls(model_points, symmetric, config.loss, config.num_classes, config.image_size)
 
-    def loss_labels(self, outputs: dict, targets: list[dict], indices: Indices, num_boxes: float) -> torch.Tensor:
-        logits = outputs["pred_logits"]  # (B, N, C+1) softmax or (B, N, C) focal
-        classes = torch.full(logits.shape[:2], self.num_classes, dtype=torch.int64, device=logits.device)
-        classes[_batch_idx(indices)] = torch.cat([t["labels"][j] for t, (_, j) in zip(targets, indices)]).to(logits.device)
+    def class_losses(self, logits: torch.Tensor, targets: list[dict], indices: list[Indices], num_boxes: float) -> torch.Tensor:
+        """(L, B, N, num_logits) logits of L layers -> (L,) weighted-mean NLL (softmax) or summed focal / num_boxes."""
+        L, B, N = logits.shape[:3]
+        classes = torch.full((L, B, N), self.num_classes, dtype=torch.int64, device=logits.device)
+        layer, batch, query = _matched(indices)
+        classes[layer, batch, query] = torch.cat([t["labels"][j] for layer_idx in indices
+                                                  for t, (_, j) in zip(targets, layer_idx)]).to(logits.device)
         if self.cfg.class_loss == "focal":
             onehot = F.one_hot(classes, self.num_classes + 1)[..., :-1].to(logits.dtype)  # no-object = all zeros
-            return sigmoid_focal_loss(logits, onehot, self.cfg.focal_alpha, self.cfg.focal_gamma).sum() / num_boxes
-        return F.cross_entropy(logits.transpose(1, 2), classes, self.empty_weight)
-
-    def layer_losses(self, outputs: dict, targets: list[dict], num_boxes: float) -> dict[str, torch.Tensor]:
-        """Weighted loss terms of one decoder layer's outputs."""
-        cfg = self.cfg
-        indices = self.matcher(outputs, targets)
-        idx = _batch_idx(indices)
-        tgt = {k: torch.cat([t[k][j] for t, (_, j) in zip(targets, indices)]).to(outputs["pred_boxes"].device)
-               for k in TARGET_KEYS}
-        boxes = outputs["pred_boxes"][idx]  # (M, 4)
-        kps = outputs["pred_keypoints"][idx]  # (M, 32, 2)
-        giou = torch.diag(generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(tgt["boxes"])))
-        rot = rotation_loss(tgt["rotation"], outputs["pred_rotation"][idx], self.model_points[tgt["labels"]],
-                            self.symmetric[tgt["labels"]])
-        return {
-            "loss_ce": cfg.ce * self.loss_labels(outputs, targets, indices, num_boxes),
-            "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().sum() / num_boxes,
-            "loss_giou": cfg.bbox_giou * (1 - giou).sum() / num_boxes,
-            "loss_keypoints": cfg.keypoint_l1 * (kps - tgt["keypoints"]).abs().sum() / num_boxes,
-            "loss_cross_ratio": cfg.cross_ratio * cross_ratio_loss(kps, self.image_hw).sum() / num_boxes,
-            "loss_rotation": cfg.pose * rot.sum() / num_boxes,
-            "loss_translation": cfg.pose * (outputs["pred_translation"][idx] - tgt["translation"]).abs().sum() / num_boxes,
-        }
+            focal = sigmoid_focal_loss(logits, onehot, self.cfg.focal_alpha, self.cfg.focal_gamma)
+            return focal.flatten(1).sum(1) / num_boxes
+        nll = F.cross_entropy(logits.flatten(0, 2), classes.flatten(), self.empty_weight, reduction="none")  # weighted
+        return nll.view(L, -1).sum(1) / self.empty_weight[classes].view(L, -1).sum(1)  # = reduction "mean" per layer
 
     def forward(self, outputs: dict, targets: list[dict], pose_scale: float = 1.0) -> dict[str, torch.Tensor]:
         """Weighted terms of the last layer (and of each aux layer, suffixed ``_i``) plus their sum ``loss``.
 
+        All layers are matched and scored together: each term is computed once for the matched
+        pairs of every layer and summed per layer (one SLoss nearest-neighbour search in all).
         ``pose_scale`` multiplies the pose terms (:data:`POSE_TERMS`) in ``loss`` (detection warm-up,
         :func:`pose_loss_scale`); the returned terms themselves are unscaled.
         """
-        _check(outputs, targets)
-        num_boxes = num_boxes_across_ranks(targets, outputs["pred_logits"].device)
-        losses = self.layer_losses(outputs, targets, num_boxes)
-        if self.cfg.aux_loss:
-            for i, aux in enumerate(outputs.get("aux_outputs", [])):
-                _check(aux, targets)
-                losses.update({f"{k}_{i}": v for k, v in self.layer_losses(aux, targets, num_boxes).items()})
-        losses["loss"] = torch.stack([v * pose_scale if k.rsplit("_", 1)[0] in POSE_TERMS or k in POSE_TERMS else v
-                                      for k, v in losses.items()]).sum()
+        cfg = self.cfg
+        layers = [outputs] + (list(outputs.get("aux_outputs", [])) if cfg.aux_loss else [])
+        for layer in layers:
+            _check(layer, targets)
+        device = outputs["pred_logits"].device
+        num_boxes = num_boxes_across_ranks(targets, device)
+        indices = self.matcher.match_layers(layers, targets)
+        pred = {k: torch.stack([layer[k] for layer in layers]) for k in OUTPUT_KEYS}  # (L, B, N, ...)
+        layer, batch, query = _matched(indices)
+        tgt = {k: torch.cat([t[k][j] for layer_idx in indices for t, (_, j) in zip(targets, layer_idx)]).to(device)
+               for k in TARGET_KEYS}  # (M, ...) over all layers' matches
+        boxes, kps = pred["pred_boxes"][layer, batch, query], pred["pred_keypoints"][layer, batch, query]
+        giou = paired_generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(tgt["boxes"]))
+        rot = rotation_loss(tgt["rotation"], pred["pred_rotation"][layer, batch, query], self.model_points[tgt["labels"]],
+                            self.symmetric[tgt["labels"]])
+        per_match = {
+            "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().flatten(1).sum(1),
+            "loss_giou": cfg.bbox_giou * (1 - giou),
+            "loss_keypoints": cfg.keypoint_l1 * (kps - tgt["keypoints"]).abs().flatten(1).sum(1),
+            "loss_cross_ratio": cfg.cross_ratio * cross_ratio_loss(kps, self.image_hw),
+            "loss_rotation": cfg.pose * rot,
+            "loss_translation": cfg.pose * (pred["pred_translation"][layer, batch, query] - tgt["translation"]).abs().sum(1),
+        }
+        per_layer = {"loss_ce": cfg.ce * self.class_losses(pred["pred_logits"], targets, indices, num_boxes)}
+        for k, v in per_match.items():
+            per_layer[k] = torch.zeros(len(layers), dtype=v.dtype, device=device).index_add(0, layer, v) / num_boxes
+        losses = {}
+        for i in range(len(layers)):  # layer 0 is the final one (no suffix), layer i the aux layer i - 1
+            losses.update({(k if i == 0 else f"{k}_{i - 1}"): v[i] for k, v in per_layer.items()})
+        weights = torch.tensor([pose_scale if k in POSE_TERMS else 1.0 for k in per_layer], device=device)
+        losses["loss"] = (torch.stack(list(per_layer.values())).sum(1) * weights).sum()
         return losses
 
 
-def _batch_idx(indices: Indices) -> tuple[torch.Tensor, torch.Tensor]:
-    """(image index, query index) of every matched prediction."""
-    batch = torch.cat([torch.full_like(src, b) for b, (src, _) in enumerate(indices)])
-    return batch, torch.cat([src for src, _ in indices])
+def _matched(indices: list[Indices]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(layer, image, query) index of every matched prediction of every layer, in target order."""
+    layer = torch.cat([torch.full_like(src, i) for i, layer_idx in enumerate(indices) for src, _ in layer_idx])
+    batch = torch.cat([torch.full_like(src, b) for layer_idx in indices for b, (src, _) in enumerate(layer_idx)])
+    query = torch.cat([src for layer_idx in indices for src, _ in layer_idx])
+    return layer, batch, query
 
 
 def _check(outputs: dict, targets: list[dict]) -> None:

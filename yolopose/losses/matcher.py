@@ -67,17 +67,29 @@ class HungarianMatcher(torch.nn.Module):
             B pairs ``(pred_idx, tgt_idx)`` of int64 tensors of length min(N, n): prediction
             ``pred_idx[k]`` is assigned to target ``tgt_idx[k]``.
         """
-        _check_inputs(outputs, targets)
+        return self.match_layers([outputs], targets)[0]
+
+    @torch.no_grad()
+    def match_layers(self, layers: list[dict], targets: list[dict]) -> list[Indices]:
+        """:meth:`forward` for each of several decoder layers' outputs; one cost computation for all."""
+        for outputs in layers:
+            _check_inputs(outputs, targets)
         sizes = [len(t["boxes"]) for t in targets]
         if sum(sizes) == 0:
             empty = torch.empty(0, dtype=torch.int64)
-            return [(empty, empty) for _ in targets]
-        cost = self.cost_matrix(outputs, targets).cpu()  # (B, N, T)
-        indices = []
-        for b, block in enumerate(cost.split(sizes, dim=-1)):
-            rows, cols = linear_sum_assignment(block[b].numpy())
-            indices.append((torch.as_tensor(rows, dtype=torch.int64), torch.as_tensor(cols, dtype=torch.int64)))
-        return indices
+            return [[(empty, empty) for _ in targets] for _ in layers]
+        stacked = {k: torch.cat([outputs[k] for outputs in layers]) for k in ("pred_logits", "pred_boxes")}  # (L*B, N, .)
+        cost = self.cost_matrix(stacked, targets).cpu().view(len(layers), len(targets), -1, sum(sizes))  # (L, B, N, T)
+        return [_assign(layer_cost, sizes) for layer_cost in cost]
+
+
+def _assign(cost: torch.Tensor, sizes: list[int]) -> Indices:
+    """(B, N, T) costs against the batch's T targets, ``sizes`` targets per image -> Hungarian indices per image."""
+    indices = []
+    for b, block in enumerate(cost.split(sizes, dim=-1)):
+        rows, cols = linear_sum_assignment(block[b].numpy())
+        indices.append((torch.as_tensor(rows, dtype=torch.int64), torch.as_tensor(cols, dtype=torch.int64)))
+    return indices
 
 
 def _check_inputs(outputs: dict, targets: list[dict]) -> None:

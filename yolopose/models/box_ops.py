@@ -36,24 +36,42 @@ def _check_xyxy(boxes: torch.Tensor, name: str) -> None:
         raise ValueError(f"{name} has boxes with x1 < x0 or y1 < y0; convert cxcywh boxes with box_cxcywh_to_xyxy")
 
 
+def _iou_union(boxes1: torch.Tensor, boxes2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """IoU and union of broadcastable (..., 4) xyxy boxes -> two (...) tensors."""
+    lt = torch.max(boxes1[..., :2], boxes2[..., :2])
+    rb = torch.min(boxes1[..., 2:], boxes2[..., 2:])
+    wh = (rb - lt).clamp(min=0)
+    inter = wh[..., 0] * wh[..., 1]
+    union = box_area(boxes1) + box_area(boxes2) - inter
+    return inter / (union + _EPS), union
+
+
+def _giou(boxes1: torch.Tensor, boxes2: torch.Tensor) -> torch.Tensor:
+    """Generalized IoU of broadcastable (..., 4) xyxy boxes -> (...)."""
+    iou, union = _iou_union(boxes1, boxes2)
+    lt = torch.min(boxes1[..., :2], boxes2[..., :2])
+    rb = torch.max(boxes1[..., 2:], boxes2[..., 2:])
+    wh = (rb - lt).clamp(min=0)
+    hull = wh[..., 0] * wh[..., 1]  # area of the smallest enclosing box
+    return iou - (hull - union) / (hull + _EPS)
+
+
 def box_iou(boxes1: torch.Tensor, boxes2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Pairwise IoU of (N, 4) and (M, 4) xyxy boxes -> (iou (N, M), union (N, M))."""
-    area1, area2 = box_area(boxes1), box_area(boxes2)  # (N,), (M,)
-    lt = torch.max(boxes1[:, None, :2], boxes2[None, :, :2])  # (N, M, 2)
-    rb = torch.min(boxes1[:, None, 2:], boxes2[None, :, 2:])  # (N, M, 2)
-    wh = (rb - lt).clamp(min=0)  # (N, M, 2)
-    inter = wh[..., 0] * wh[..., 1]  # (N, M)
-    union = area1[:, None] + area2[None, :] - inter
-    return inter / (union + _EPS), union
+    return _iou_union(boxes1[:, None], boxes2[None])
 
 
 def generalized_box_iou(boxes1: torch.Tensor, boxes2: torch.Tensor) -> torch.Tensor:
     """Pairwise generalized IoU of (N, 4) and (M, 4) xyxy boxes -> (N, M), values in [-1, 1]."""
     _check_xyxy(boxes1, "boxes1")
     _check_xyxy(boxes2, "boxes2")
-    iou, union = box_iou(boxes1, boxes2)
-    lt = torch.min(boxes1[:, None, :2], boxes2[None, :, :2])  # (N, M, 2)
-    rb = torch.max(boxes1[:, None, 2:], boxes2[None, :, 2:])  # (N, M, 2)
-    wh = (rb - lt).clamp(min=0)
-    hull = wh[..., 0] * wh[..., 1]  # (N, M) area of the smallest enclosing box
-    return iou - (hull - union) / (hull + _EPS)
+    return _giou(boxes1[:, None], boxes2[None])
+
+
+def paired_generalized_box_iou(boxes1: torch.Tensor, boxes2: torch.Tensor) -> torch.Tensor:
+    """Generalized IoU of each row of (M, 4) ``boxes1`` with the same row of (M, 4) ``boxes2`` -> (M,)."""
+    _check_xyxy(boxes1, "boxes1")
+    _check_xyxy(boxes2, "boxes2")
+    if boxes1.shape != boxes2.shape:
+        raise ValueError(f"paired boxes need equal shapes, got {tuple(boxes1.shape)} and {tuple(boxes2.shape)}")
+    return _giou(boxes1, boxes2)
