@@ -6,6 +6,7 @@ Runs the ``small`` preset at a 72 x 96 input on a tiny BOP set rendered by the e
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import shutil
@@ -312,3 +313,25 @@ def test_torchrun_two_process_gloo_training_resumes_exactly(tiny, tmp_path):
     a, b = _weights(tmp_path / "straight"), _weights(tmp_path / "split")
     for k in a:
         torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-7, msg=k)
+
+
+def test_optimizer_states_take_their_parameters_layout():
+    """Fused AdamW pairs elements by memory position: states are re-laid out like channels-last weights."""
+    from yolopose.engine.train import match_state_layout
+
+    torch.manual_seed(0)
+    w, g = torch.randn(8, 4, 3, 3), torch.randn(8, 4, 3, 3)
+    reference = torch.nn.Parameter(w.clone())
+    ref_opt = torch.optim.AdamW([reference], lr=0.1, fused=True)
+    reference.grad = g.clone()
+    ref_opt.step()
+    state = copy.deepcopy(ref_opt.state_dict())  # standard (NCHW) layout, as read back from a checkpoint
+    param = torch.nn.Parameter(reference.detach().clone().contiguous(memory_format=torch.channels_last))
+    opt = torch.optim.AdamW([param], lr=0.1, fused=True)
+    opt.load_state_dict(state)
+    match_state_layout(opt)
+    assert opt.state[param]["exp_avg"].is_contiguous(memory_format=torch.channels_last)
+    reference.grad, param.grad = g.clone(), g.clone().contiguous(memory_format=torch.channels_last)
+    ref_opt.step()
+    opt.step()
+    torch.testing.assert_close(param.detach().contiguous(), reference.detach(), rtol=0, atol=1e-6)

@@ -56,7 +56,8 @@ def _add_train(sub) -> None:
     p.add_argument("--set", dest="overrides", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--iters", type=int, default=10_000, help="total iterations of the schedule")
-    p.add_argument("--batch", type=int, default=8, help="images per process and iteration")
+    p.add_argument("--batch", type=int, default=32,
+                   help="images per process and iteration (the paper's 32; distributed: 32 / processes)")
     p.add_argument("--lr", type=float, default=2e-4)
     p.add_argument("--lr-backbone", type=float, default=None,
                    help="backbone lr (default: 1e-5 as DETR with --backbone-weights, else --lr)")

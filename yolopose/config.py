@@ -1,8 +1,8 @@
 """Typed configuration of YOLOPose: one design, three presets (``paper``, ``small``, ``cpu``).
 
 Every number of the paper (Amini, Periyasamy, Behnke 2022, Method and Hyperparameters) is a
-field here, and ``paper`` is exactly the paper. ``small`` shrinks sizes; ``cpu`` adds the
-options that make training converge on a 2-core CPU (frozen pretrained EfficientNet-Lite,
+field here, and ``paper`` is exactly the paper. ``small`` shrinks sizes (and averages the SLoss
+over 300 of its 1500 points per step); ``cpu`` adds the options that make training converge on a 2-core CPU (frozen pretrained EfficientNet-Lite,
 stride-16 tokens, focal classification). No preset drops a part of the paper's design.
 """
 
@@ -37,6 +37,9 @@ class LossConfig:
     # Pose: 0.02 * (PLoss/SLoss on model points + L1 translation).
     pose: float = 0.02
     n_model_points: int = 1500
+    # SLoss query points: None = all n_model_points (the paper); k = an unbiased estimate from k
+    # points x1 drawn per step, the min over all points x2 (yolopose.losses.criterion.rotation_loss).
+    sloss_points: int | None = None
     # DETR-style auxiliary losses on every decoder layer.
     aux_loss: bool = True
     # Detection warm-up (0 = off, the paper): the keypoint, cross-ratio, rotation and translation
@@ -124,6 +127,9 @@ class YOLOPoseConfig:
         if not 0.0 <= float(self.loss.pose_grad_to_decoder) <= 1.0:
             raise ValueError(f"loss.pose_grad_to_decoder must lie in [0, 1] (a gradient fraction), "
                              f"got {self.loss.pose_grad_to_decoder!r}")
+        if self.loss.sloss_points is not None and not 1 <= self.loss.sloss_points <= self.loss.n_model_points:
+            raise ValueError(f"loss.sloss_points must be null (all points) or in 1..n_model_points="
+                             f"{self.loss.n_model_points}, got {self.loss.sloss_points!r}")
         if self.keypoint_anchor not in KEYPOINT_ANCHORS:
             raise ValueError(f"keypoint_anchor must be one of {KEYPOINT_ANCHORS}, got {self.keypoint_anchor!r}")
         if self.keypoint_box_features and not self.hybrid_encoder:
@@ -154,6 +160,9 @@ PRESETS = {
         image_size=(240, 320),
         head_hidden=128,
         rotest_hidden=256,
+        # an unbiased SLoss from 300 of the 1500 points per step: 1/5 of its nearest-neighbour searches,
+        # which were ~60 % of the criterion's time (measured; yolopose.losses.criterion.rotation_loss)
+        loss=LossConfig(sloss_points=300),
     ),
     # This CPU (2 cores, bf16 AMX): a frozen ImageNet EfficientNet-Lite0 whose features are
     # computed once per image, C4 + C5 tokens through RT-DETR's hybrid encoder, a 3 + 3 layer

@@ -8,7 +8,7 @@ Schedule (paper, Sec. Hyperparameters; DETR for what the paper leaves open):
 * the learning rate drops 10x after ``lr_drop_fraction`` of the iterations (paper: 271K of
   335K, 0.809);
 * gradient clipping at max-norm 0.1;
-* batch 32 in the paper: ``--batch`` is per process, so 8 processes x 4 reproduce it.
+* batch 32 in the paper, the default: ``--batch`` is per process, so 8 processes x 4 reproduce it too.
 
 The learning rate is a pure function of the iteration and the data order a pure function of
 (seed, iteration) (:mod:`yolopose.data.sampling`), and checkpoints carry the optimiser and the
@@ -64,7 +64,7 @@ class TrainOptions:
         data: BOP split folders (e.g. ``ycbv/train_real``) whose images are mixed.
         out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``, ``loss.png``).
         iters: total iterations of the schedule.
-        batch: images per process and iteration.
+        batch: images per process and iteration (default 32, the paper's batch in one process).
         lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
         stop_at: end this session after this iteration (checkpointed); the schedule stays
             that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
@@ -89,7 +89,7 @@ class TrainOptions:
     out: Path
     config: YOLOPoseConfig
     iters: int = 10_000
-    batch: int = 8
+    batch: int = 32
     lr: float = 2e-4
     lr_backbone: float | None = None
     weight_decay: float = 1e-4
@@ -167,6 +167,21 @@ def param_groups(model: YOLOPose, options: TrainOptions) -> list[dict]:
             {"params": backbone, "lr": options.backbone_lr, "base_lr": options.backbone_lr}]
 
 
+def match_state_layout(optimizer: torch.optim.Optimizer) -> None:
+    """Give every optimiser state tensor its parameter's memory layout (strides), in place.
+
+    A run resumed with channels-last weights from states stored in another layout would
+    otherwise be stepped wrongly by the fused AdamW kernel, which pairs elements by memory
+    position (measured: a 0.16 weight error after one step).
+    """
+    for group in optimizer.param_groups:
+        for p in group["params"]:
+            state = optimizer.state.get(p, {})
+            for key, value in state.items():
+                if torch.is_tensor(value) and value.shape == p.shape and value.stride() != p.stride():
+                    state[key] = torch.empty_like(p, dtype=value.dtype).copy_(value)
+
+
 def _float_outputs(outputs: dict) -> dict:
     """Network outputs (maybe bf16 under autocast) -> float32, aux layers included."""
     out = {k: v.float() for k, v in outputs.items() if k != "aux_outputs"}
@@ -212,6 +227,8 @@ class Trainer:
         self.criterion = SetCriterion.from_config(options.config, objects.stacked_points(options.config.num_classes),
                                                   objects.symmetric_mask(options.config.num_classes)).to(world.device)
         self.precision = resolve_precision(options.precision, world.device)
+        if self.precision == "bf16" and world.device.type == "cpu":  # oneDNN's bf16 layout for weights too:
+            self.model.backbone.to(memory_format=torch.channels_last)  # ~12 % less backbone time per step (measured)
         self.inputs: Dataset = self.dataset
         if options.cache_features:
             levels, _ = load_or_compute(self.dataset, self.model, self.precision, options.feature_cache_dir,
@@ -248,6 +265,7 @@ class Trainer:
                              "resume with the original settings so the schedule and data order stay the same")
         self.model.load_state_dict(load_model_checkpoint(folder).model.state_dict())
         self.optimizer.load_state_dict(state.optimizer)
+        match_state_layout(self.optimizer)
         # clone(): set_rng_state reads a row view's storage from its start, not from the row
         torch.set_rng_state(state.rng_cpu[self.world.rank].clone())
         if state.rng_cuda is not None and self.world.device.type == "cuda":

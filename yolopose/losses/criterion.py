@@ -91,13 +91,18 @@ def nearest_l1(query: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     return torch.cat([torch.cdist(c, points, p=1).argmin(-1) for c in query.split(SLOSS_CHUNK, dim=1)], 1)
 
 
-def rotation_loss(R_gt: torch.Tensor, R_pred: torch.Tensor, points: torch.Tensor, symmetric: torch.Tensor) -> torch.Tensor:
+def rotation_loss(R_gt: torch.Tensor, R_pred: torch.Tensor, points: torch.Tensor, symmetric: torch.Tensor,
+                  sloss_points: int | None = None) -> torch.Tensor:
     """PoseCNN's PLoss / SLoss per object (metres).
 
     Args:
         R_gt, R_pred: (M, 3, 3) rotations.
         points: (M, P, 3) model points of each object's class (model frame, m).
         symmetric: (M,) bool; True selects SLoss.
+        sloss_points: SLoss averages over this many of the P points x1, drawn at random (torch's
+            generator) for each call, the min still running over all P points x2: an unbiased
+            estimate of the full SLoss at 1/P-th of the nearest-neighbour searches per point.
+            None (the paper) = all P.
 
     Returns:
         (M,) mean over model points of the L1 distance (to the closest point for SLoss).
@@ -107,8 +112,10 @@ def rotation_loss(R_gt: torch.Tensor, R_pred: torch.Tensor, points: torch.Tensor
     loss = (gt - pred).abs().sum(-1).mean(-1)  # (M,) PLoss
     if symmetric.any():
         gt_s, pred_s = gt[symmetric], pred[symmetric]  # (S, P, 3)
+        if sloss_points is not None and sloss_points < gt_s.shape[1]:
+            gt_s = gt_s[:, torch.randperm(gt_s.shape[1], device=gt_s.device)[:sloss_points]]  # (S, Q, 3) query points
         nearest = nearest_l1(gt_s.detach(), pred_s.detach())  # the min's gradient flows through the selected pair only
-        closest = torch.gather(pred_s, 1, nearest[..., None].expand(-1, -1, 3))  # (S, P, 3)
+        closest = torch.gather(pred_s, 1, nearest[..., None].expand(-1, -1, 3))  # (S, Q, 3)
         loss = loss.masked_scatter(symmetric, (gt_s - closest).abs().sum(-1).mean(-1))  # SLoss rows
     return loss
 
@@ -223,7 +230,7 @@ class SetCriterion(torch.nn.Module):
         boxes, kps = pred["pred_boxes"][layer, batch, query], pred["pred_keypoints"][layer, batch, query]
         giou = paired_generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(tgt["boxes"]))
         rot = rotation_loss(tgt["rotation"], pred["pred_rotation"][layer, batch, query], self.model_points[tgt["labels"]],
-                            self.symmetric[tgt["labels"]])
+                            self.symmetric[tgt["labels"]], cfg.sloss_points)
         per_match = {
             "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().flatten(1).sum(1),
             "loss_giou": cfg.bbox_giou * (1 - giou),
