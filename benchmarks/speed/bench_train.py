@@ -10,12 +10,13 @@ preset's backbone is frozen):
 * the share of an iteration spent waiting for data, and the shares of the step's phases
   (forward, criterion, backward, optimiser) from ``Trainer.phase_s``.
 
-``--baseline-commit C`` also runs commit C's own ``bench_train.py`` (in ``benchmarks/speed/``, or in
+``--baseline-commit C`` also runs commit C's own ``bench_train.py`` (before and after this tree's
+settings; the ratio uses the mean of the two) (in ``benchmarks/speed/``, or in
 ``benchmarks/`` before that folder was split; from a temporary ``git worktree``) on the same data in
 the same run, so speed-ups are ratios measured together.
 Writes a Markdown table to ``benchmarks/results/train_throughput.md``.
 
-    python benchmarks/speed/bench_train.py --data DATA/train_synt --presets small cpu --precisions fp32 bf16 \\
+    python benchmarks/speed/bench_train.py --data DATA/train_synt --presets small cpu --precisions fp32 bf16 --batches 8 32 \\
         --baseline-commit 5e85d17 --backbone-weights ~/.cache/yolopose/backbones/efficientnet_lite0_imagenet.safetensors
 """
 
@@ -44,12 +45,12 @@ RESULTS = REPO / "benchmarks" / "results" / "train_throughput.md"
 PHASES = ("forward", "criterion", "backward", "optimizer")
 
 
-def measure(args: argparse.Namespace, preset: str, precision: str, cache: bool) -> dict:
+def measure(args: argparse.Namespace, preset: str, precision: str, cache: bool, batch: int) -> dict:
     """Time one setting; returns images/s, CPU s/image, data-wait share and phase shares."""
     config = load_config(preset, args.overrides)
     with tempfile.TemporaryDirectory() as tmp:
         options = TrainOptions(data=args.data, out=Path(tmp), config=config, iters=args.warmup + args.iters,
-                               batch=args.batch, workers=0 if cache else args.workers, device=args.device,
+                               batch=batch, workers=0 if cache else args.workers, device=args.device,
                                progress=False, precision=precision, cache_features=cache, augment=not cache,
                                backbone_weights=args.backbone_weights if config.backbone.startswith("efficientnet") else None)
         trainer = Trainer(options, init_world(args.device))
@@ -70,8 +71,8 @@ def measure(args: argparse.Namespace, preset: str, precision: str, cache: bool) 
                     phases[p].append(trainer.phase_s[p])
         cpu_s = time.process_time() - cpu_start
     per_iter = statistics.mean(d + s for d, s in zip(data_s, step_s))
-    return {"preset": preset, "precision": precision, "cache": cache, "images_per_s": args.batch / per_iter,
-            "cpu_s_per_image": cpu_s / (args.batch * args.iters), "data_share": statistics.mean(data_s) / per_iter,
+    return {"preset": preset, "precision": precision, "cache": cache, "batch": batch, "images_per_s": batch / per_iter,
+            "cpu_s_per_image": cpu_s / (batch * args.iters), "data_share": statistics.mean(data_s) / per_iter,
             **{f"{p}_share": statistics.mean(phases[p]) / per_iter for p in PHASES}}
 
 
@@ -86,7 +87,7 @@ def baseline(args: argparse.Namespace, preset: str) -> float:
             script = next(p for p in (tree / "benchmarks" / "speed" / "bench_train.py", tree / "benchmarks" / "bench_train.py")
                           if p.is_file())  # commits before benchmarks/ was split keep it at the top
             cmd = [sys.executable, str(script), "--data", *map(str, args.data),
-                   "--config", preset, "--batch", str(args.batch), "--workers", str(args.workers),
+                   "--config", preset, "--batch", str(args.baseline_batch), "--workers", str(args.workers),
                    "--iters", str(args.iters), "--warmup", str(args.warmup), "--threads", str(args.threads)]
             if args.overrides:
                 cmd += ["--set", *args.overrides]
@@ -103,7 +104,8 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["small", "cpu"])
     parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
     parser.add_argument("--set", dest="overrides", nargs="*", default=[])
-    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--batches", type=int, nargs="+", default=[32], help="batch sizes to time (32: the default)")
+    parser.add_argument("--baseline-batch", type=int, default=8, help="the baseline commit's batch (8: its default)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--iters", type=int, default=8, help="timed iterations")
     parser.add_argument("--warmup", type=int, default=2, help="untimed iterations first")
@@ -114,24 +116,29 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     load_before = os.getloadavg()[0]
-    rows = []
+    baseline_presets = [p for p in args.presets if p in ("small", "paper")] if args.baseline_commit else []
+    before = {p: baseline(args, p) for p in baseline_presets}  # the baseline runs before and after this tree's
+    rows = []                                                  # rows: a VM that speeds up or slows down shows
     for preset in args.presets:
         frozen = load_config(preset, args.overrides).freeze_backbone
         for precision in args.precisions:
             for cache in ((False, True) if frozen else (False,)):
-                rows.append(measure(args, preset, precision, cache))
-                print(rows[-1], flush=True)
-    base = {p: baseline(args, p) for p in args.presets if p in ("small", "paper")} if args.baseline_commit else {}
-    lines = ["| Preset | Precision | Feature cache | Images/s | x baseline | CPU s/image | data wait | forward | criterion "
-             "| backward | optimiser |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                for batch in args.batches:
+                    rows.append(measure(args, preset, precision, cache, batch))
+                    print(rows[-1], flush=True)
+    after = {p: baseline(args, p) for p in baseline_presets}
+    base = {p: (before[p] + after[p]) / 2 for p in baseline_presets}
+    lines = ["| Preset | Precision | Feature cache | Batch | Images/s | x baseline | CPU s/image | data wait | forward "
+             "| criterion | backward | optimiser |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for p, v in base.items():
-        lines.append(f"| {p} | commit {args.baseline_commit} | - | {v:.2f} | 1.00 | - | - | - | - | - | - |")
+        lines.append(f"| {p} | commit {args.baseline_commit} | - | {args.baseline_batch} | {v:.2f} (before {before[p]:.2f}, "
+                     f"after {after[p]:.2f}) | 1.00 | - | - | - | - | - | - |")
     for r in rows:
         ratio = f"{r['images_per_s'] / base[r['preset']]:.2f}" if r["preset"] in base else "-"
-        lines.append(f"| {r['preset']} | {r['precision']} | {'yes' if r['cache'] else 'no'} | {r['images_per_s']:.2f} "
+        lines.append(f"| {r['preset']} | {r['precision']} | {'yes' if r['cache'] else 'no'} | {r['batch']} | {r['images_per_s']:.2f} "
                      f"| {ratio} | {r['cpu_s_per_image']:.3f} | {r['data_share']:.0%} | "
                      + " | ".join(f"{r[f'{ph}_share']:.0%}" for ph in PHASES) + " |")
-    lines += ["", f"Batch {args.batch}, {args.iters} timed iterations after {args.warmup} warm-up, {args.threads} torch "
+    lines += ["", f"{args.iters} timed iterations after {args.warmup} warm-up, {args.threads} torch "
               f"threads, device {args.device}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}; "
               f"{cpu_name()}, torch {torch.__version__}. Shares are of a whole iteration (data wait + step). "
               f"1-min load average before / after: {load_before:.1f} / {os.getloadavg()[0]:.1f}.",
