@@ -12,14 +12,11 @@ criterion), :mod:`yolopose.data` (BOP reader, YCB-V catalogue, dataset and targe
 :mod:`yolopose.engine` (training, evaluation, checkpoints, export) and :mod:`yolopose.geometry`
 (keypoints, metrics, EPnP; torch-free); :mod:`yolopose.config` and :mod:`yolopose.cli` at the top.
 
-Unless ``OMP_WAIT_POLICY`` is set, importing the package sets it to ``PASSIVE`` (before torch
-loads OpenMP): idle OpenMP threads then sleep instead of spinning, which on a shared machine
-(a simulator in the same process, a second process) otherwise slows a forward pass many times.
+OpenMP's wait policy is left as it is: libgomp's default (idle threads spin briefly, then
+sleep) trains 1.4x faster than ``PASSIVE`` on a 2-core CPU (measured; docs/training.md). The
+closed loop, where MuJoCo and evaluation workers share the cores, sets ``PASSIVE`` when
+``ycb_grasp`` is imported, and the estimators run on OpenVINO's threads there by default.
 """
-
-import os
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # Lazy public API (PEP 562): ``import yolopose.paths`` or ``yolopose.geometry.metrics`` does not load torch.
 _EXPORTS = {

@@ -12,7 +12,8 @@ Threads: unless ``OMP_WAIT_POLICY`` is already set, importing this package sets 
 (before torch is imported), so the estimator's OpenMP threads sleep instead of spinning between
 frames: spinning threads steal the core MuJoCo renders on (measured: a 2-thread forward took
 77 ms alone and 1223 ms while another process held a core; 77 ms with ``PASSIVE``). It only
-takes effect when ``ycb_grasp`` (or ``yolopose``) is imported before torch.
+takes effect when ``ycb_grasp`` is imported before torch. (The YOLOPose estimators run on
+OpenVINO's own threads by default; ``PASSIVE`` matters for ``runtime="torch"`` and plugins.)
 """
 
 import os
