@@ -50,7 +50,9 @@ BURN = "import time\nend = time.time() + 600\nwhile time.time() < end:\n    pass
 
 
 def run_child(checkpoint: str, threads: int, repeats: int, policy: str, runtime: str) -> dict:
-    env = {**os.environ, "OMP_WAIT_POLICY": policy}
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if policy != "default":  # "default": unset, libgomp's spin-then-sleep
+        env["OMP_WAIT_POLICY"] = policy
     out = subprocess.run([sys.executable, "-c", CHILD, checkpoint, str(threads), str(repeats), runtime], env=env,
                          capture_output=True, text=True, check=True, timeout=900).stdout
     return json.loads(out.strip().splitlines()[-1])
@@ -60,7 +62,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", default="-", help="checkpoint to time (default: an untrained cpu-preset model)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--policies", nargs="+", default=["ACTIVE", "PASSIVE"])
+    parser.add_argument("--policies", nargs="+", default=["ACTIVE", "default", "PASSIVE"],
+                        help="OMP_WAIT_POLICY values; 'default' leaves it unset (libgomp spins briefly, then sleeps)")
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--runtimes", nargs="+", default=["torch", "openvino"], choices=["torch", "openvino"])
     args = parser.parse_args()
