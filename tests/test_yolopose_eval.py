@@ -54,8 +54,9 @@ def _csv_rows(path: Path) -> list[dict]:
 def test_eval_writes_table_json_markdown_and_bop_csv_in_mm(tiny, checkpoint, tmp_path):
     out = tmp_path / "report"
     assert main(["eval", "--data", str(tiny), "--checkpoint", str(checkpoint), "--out", str(out),
-                 "--visualize", "2", "--no-progress"]) == 0
+                 "--visualize", "2", "--no-progress", "--runtime", "torch"]) == 0  # compared with torch's predict below
     md = (out / "results.md").read_text()
+    assert "runtime torch" in md
     for row in ("| cracker_box |", "| mustard_bottle |", "| bowl* |", "| MEAN |", *VARIANT_LABELS.values()):
         assert row in md
     report = json.loads((out / "results.json").read_text())
@@ -189,3 +190,19 @@ def test_ycbv_facts_agree_with_the_environment_catalogue():
 
     assert YCBV_CLASS_NAMES == NAMES
     assert YCBV_SYMMETRIC_IDS == frozenset(SYMMETRIC_IDS)
+
+
+def test_eval_on_openvino_matches_torch_in_fp32(tiny, checkpoint, tmp_path):
+    """The default runtime on the CPU is OpenVINO; in fp32 its BOP rows equal torch's."""
+    rows = {}
+    for runtime in ("torch", "openvino"):
+        out = tmp_path / runtime
+        assert main(["eval", "--data", str(tiny), "--checkpoint", str(checkpoint), "--out", str(out), "--no-progress",
+                     "--runtime", runtime, "--precision", "fp32"]) == 0
+        report = json.loads((out / "results.json").read_text())
+        assert report["runtime"] == runtime
+        with open(next(out.glob("*.csv"))) as f:
+            rows[runtime] = [r for r in csv.DictReader(f)]
+    assert [(r["im_id"], r["obj_id"]) for r in rows["openvino"]] == [(r["im_id"], r["obj_id"]) for r in rows["torch"]]
+    for a, b in zip(rows["openvino"], rows["torch"]):
+        np.testing.assert_allclose(np.array(a["t"].split(), float), np.array(b["t"].split(), float), atol=0.05)  # mm

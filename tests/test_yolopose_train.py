@@ -335,3 +335,21 @@ def test_optimizer_states_take_their_parameters_layout():
     ref_opt.step()
     opt.step()
     torch.testing.assert_close(param.detach().contiguous(), reference.detach(), rtol=0, atol=1e-6)
+
+
+def test_bf16_training_tracks_fp32(tiny, tmp_path):
+    """Six seeded iterations in each precision: the bf16 loss curve stays within 5 % of fp32's.
+
+    Without the cross-ratio term: on an untrained network its value (ratios of near-zero
+    distances) swings by orders of magnitude between iterations and hides everything else.
+    """
+    curves = {}
+    for precision in ("fp32", "bf16"):
+        out = tmp_path / precision
+        args = ["train", "--data", str(tiny / "train"), "--config", "small", "--set", *OVERRIDES, "loss.cross_ratio=0",
+                "--out", str(out), "--iters", "6", "--batch", "2", "--no-progress", "--log-every", "1", "--no-augment",
+                "--precision", precision]
+        assert main(args) == 0
+        curves[precision] = np.array([e["loss"] for e in _log(out)])
+    assert not np.array_equal(curves["bf16"], curves["fp32"])  # the precisions did differ
+    np.testing.assert_allclose(curves["bf16"], curves["fp32"], rtol=0.05)
