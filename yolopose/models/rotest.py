@@ -17,6 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from yolopose.models.dropout import Dropout
+
 
 def rotation_6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     """(..., 6) -> (..., 3, 3) rotation matrices (orthonormal, det +1) by Gram-Schmidt.
@@ -52,7 +54,7 @@ class RotEst(nn.Module):
         dims = [2 * num_keypoints] + [hidden] * (num_layers - 1)
         blocks: list[nn.Module] = []
         for a, b in zip(dims[:-1], dims[1:]):
-            blocks += [nn.Linear(a, b), nn.ReLU(inplace=True), nn.Dropout(dropout)]
+            blocks += [nn.Linear(a, b), nn.ReLU(inplace=True), Dropout(dropout)]
         blocks.append(nn.Linear(hidden, 6))
         self.mlp = nn.Sequential(*blocks)
 

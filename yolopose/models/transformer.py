@@ -15,6 +15,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from yolopose.models.dropout import Dropout
+
 
 class FeedForward(nn.Module):
     """x -> LayerNorm(x + Dropout(W2 Dropout(ReLU(W1 x)))), (..., d) -> (..., d)."""
@@ -23,8 +25,8 @@ class FeedForward(nn.Module):
         super().__init__()
         self.linear1 = nn.Linear(d_model, dim_feedforward)
         self.linear2 = nn.Linear(dim_feedforward, d_model)
-        self.dropout = nn.Dropout(dropout)
-        self.dropout_out = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
+        self.dropout_out = Dropout(dropout)
         self.norm = nn.LayerNorm(d_model)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -37,7 +39,7 @@ class Attention(nn.Module):
     def __init__(self, d_model: int, n_heads: int, dropout: float):
         super().__init__()
         self.attn = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
         self.norm = nn.LayerNorm(d_model)
 
     def forward(self, x: torch.Tensor, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
