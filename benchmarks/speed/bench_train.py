@@ -10,8 +10,9 @@ preset's backbone is frozen):
 * the share of an iteration spent waiting for data, and the shares of the step's phases
   (forward, criterion, backward, optimiser) from ``Trainer.phase_s``.
 
-``--baseline-commit C`` also runs commit C's own ``bench_train.py`` (before and after this tree's
-settings; the ratio uses the mean of the two) (in ``benchmarks/speed/``, or in
+``--baseline-commit C`` also runs commit C's own ``bench_train.py`` (before the first and after each
+of ``--rounds`` rounds of this tree's settings; a round's ratio uses the mean of the baseline runs
+around it, and the table gives the median and range over rounds) (in ``benchmarks/speed/``, or in
 ``benchmarks/`` before that folder was split; from a temporary ``git worktree``) on the same data in
 the same run, so speed-ups are ratios measured together.
 Writes a Markdown table to ``benchmarks/results/train_throughput.md``.
@@ -113,32 +114,44 @@ def main() -> None:
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     parser.add_argument("--backbone-weights", type=Path, default=None, help="EfficientNet-Lite weights (cpu preset)")
     parser.add_argument("--baseline-commit", default=None, help="also time this commit's bench_train.py (same data)")
+    parser.add_argument("--rounds", type=int, default=1, help="repeat the settings, with a baseline run between rounds")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     load_before = os.getloadavg()[0]
     baseline_presets = [p for p in args.presets if p in ("small", "paper")] if args.baseline_commit else []
-    before = {p: baseline(args, p) for p in baseline_presets}  # the baseline runs before and after this tree's
-    rows = []                                                  # rows: a VM that speeds up or slows down shows
-    for preset in args.presets:
-        frozen = load_config(preset, args.overrides).freeze_backbone
-        for precision in args.precisions:
-            for cache in ((False, True) if frozen else (False,)):
-                for batch in args.batches:
-                    rows.append(measure(args, preset, precision, cache, batch))
-                    print(rows[-1], flush=True)
-    after = {p: baseline(args, p) for p in baseline_presets}
-    base = {p: (before[p] + after[p]) / 2 for p in baseline_presets}
-    lines = ["| Preset | Precision | Feature cache | Batch | Images/s | x baseline | CPU s/image | data wait | forward "
-             "| criterion | backward | optimiser |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for p, v in base.items():
-        lines.append(f"| {p} | commit {args.baseline_commit} | - | {args.baseline_batch} | {v:.2f} (before {before[p]:.2f}, "
-                     f"after {after[p]:.2f}) | 1.00 | - | - | - | - | - | - |")
-    for r in rows:
-        ratio = f"{r['images_per_s'] / base[r['preset']]:.2f}" if r["preset"] in base else "-"
-        lines.append(f"| {r['preset']} | {r['precision']} | {'yes' if r['cache'] else 'no'} | {r['batch']} | {r['images_per_s']:.2f} "
-                     f"| {ratio} | {r['cpu_s_per_image']:.3f} | {r['data_share']:.0%} | "
-                     + " | ".join(f"{r[f'{ph}_share']:.0%}" for ph in PHASES) + " |")
-    lines += ["", f"{args.iters} timed iterations after {args.warmup} warm-up, {args.threads} torch "
+    settings = [(preset, precision, cache, batch) for preset in args.presets
+                for precision in args.precisions
+                for cache in ((False, True) if load_config(preset, args.overrides).freeze_backbone else (False,))
+                for batch in args.batches]
+    # baseline, rows, baseline, rows, ..., baseline: each round's rows are compared with the mean of the
+    # baseline runs just before and after them, so a VM that speeds up or slows down over minutes shows
+    # as spread across rounds instead of as a bias
+    bases = [{p: baseline(args, p) for p in baseline_presets}]
+    rounds = []
+    for _ in range(args.rounds):
+        rounds.append([measure(args, *setting) for setting in settings])
+        print(rounds[-1], flush=True)
+        bases.append({p: baseline(args, p) for p in baseline_presets})
+    lines = ["| Preset | Precision | Feature cache | Batch | Images/s (median of rounds) | x baseline (median; range) "
+             "| CPU s/image | data wait | forward | criterion | backward | optimiser |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for p in baseline_presets:
+        runs = [b[p] for b in bases]
+        lines.append(f"| {p} | commit {args.baseline_commit} | - | {args.baseline_batch} | {statistics.median(runs):.2f} "
+                     f"(runs: {', '.join(f'{v:.2f}' for v in runs)}) | 1.00 | - | - | - | - | - | - |")
+    for k, (preset, precision, cache, batch) in enumerate(settings):
+        rs = [rnd[k] for rnd in rounds]
+        speed = statistics.median(r["images_per_s"] for r in rs)
+        ratio = "-"
+        if preset in baseline_presets:
+            ratios = [r["images_per_s"] / ((bases[i][preset] + bases[i + 1][preset]) / 2) for i, r in enumerate(rs)]
+            ratio = f"{statistics.median(ratios):.2f}" + (f" ({min(ratios):.2f}-{max(ratios):.2f})" if len(ratios) > 1 else "")
+        med = {key: statistics.median(r[key] for r in rs) for key in ("cpu_s_per_image", "data_share",
+                                                                        *(f"{ph}_share" for ph in PHASES))}
+        lines.append(f"| {preset} | {precision} | {'yes' if cache else 'no'} | {batch} | {speed:.2f} | {ratio} "
+                     f"| {med['cpu_s_per_image']:.3f} | {med['data_share']:.0%} | "
+                     + " | ".join(f"{med[f'{ph}_share']:.0%}" for ph in PHASES) + " |")
+    lines += ["", f"{args.rounds} round(s) of {args.iters} timed iterations after {args.warmup} warm-up, {args.threads} torch "
               f"threads, device {args.device}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}; "
               f"{cpu_name()}, torch {torch.__version__}. Shares are of a whole iteration (data wait + step). "
               f"1-min load average before / after: {load_before:.1f} / {os.getloadavg()[0]:.1f}.",
