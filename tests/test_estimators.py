@@ -365,3 +365,19 @@ def test_evaluation_workers_fix_the_thread_count_before_the_estimator_is_built(m
         assert seen["threads"] == "1" and torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(threads)
+
+
+def test_yolopose_takes_the_envs_object_models_at_bind(ycb_root, tiny_checkpoint, monkeypatch):
+    """bind() reuses the env's meshes and computes the hulls then: no mesh is read on a frame."""
+    from ycb_grasp.estimators import learned
+
+    env = make_env(estimator="yolopose", estimator_kwargs={"checkpoint": str(tiny_checkpoint)})
+    try:
+        est = env.unwrapped.estimator
+        ids = {m.obj_id for m in env.unwrapped.object_models}
+        assert set(est._models) == ids and set(est._hulls) == ids
+        monkeypatch.setattr(learned, "load_model", lambda *a, **k: pytest.fail("a mesh was read after bind"))
+        for obj_id in ids:
+            assert est.hull(obj_id).shape[1] == 3 and est.extents(obj_id).shape == (3,)
+    finally:
+        env.close()

@@ -112,14 +112,16 @@ class YOLOPoseEstimator(PoseEstimator):
         """Keep the env to read its camera calibration and table height (not object state).
 
         The env's object models that are the files this estimator would read (same mesh path)
-        are taken over, and their convex hulls computed now: reading a textured mesh costs
-        ~90 ms, which would otherwise land on the first frame that shows each object.
+        are taken over, and with the support plane their convex hulls computed now (~10 ms each):
+        reading a textured mesh costs ~90 ms, which would otherwise land on the first frame that
+        shows each object.
         """
         self._env = env.unwrapped
         for m in getattr(self._env, "object_models", ()):
             if m.mesh_path == find_model_files(models_root(self.models_root), m.spec)[0]:
                 self._models.setdefault(m.obj_id, m)
-                self.hull(m.obj_id)
+                if self.support_plane:
+                    self.hull(m.obj_id)
 
     def set_support_plane(self, T_world_cam: np.ndarray, table_height: float) -> None:
         """Fix the calibration for use without an env: (4, 4) camera -> world, table z in metres."""
