@@ -68,6 +68,13 @@ def main() -> None:
                 estimators[f"{name} ({runtime})"] = make_estimator(name, **learned)
     times = {name: [] for name in estimators}
     counts = {name: [] for name in estimators}
+
+    def timed(name: str, rgb: np.ndarray) -> None:
+        start = time.perf_counter()
+        out = estimators[name].estimate(rgb, u.K)
+        times[name].append(1000.0 * (time.perf_counter() - start))
+        counts[name].append(len(out))
+
     for est in estimators.values():
         est.bind(env)
     state_based = ("oracle", "noisy")  # they read the scene's state: timed right after each reset
@@ -76,10 +83,7 @@ def main() -> None:
         env.reset(seed=k)
         frames.append(u.render_camera())
         for name in state_based:
-            start = time.perf_counter()
-            out = estimators[name].estimate(frames[-1], u.K)
-            times[name].append(1000.0 * (time.perf_counter() - start))
-            counts[name].append(len(out))
+            timed(name, frames[-1])
     for name, est in estimators.items():  # the image-based ones one at a time, as in a run
         if name in state_based:
             continue
@@ -87,10 +91,7 @@ def main() -> None:
             for rgb in frames:
                 est.estimate(rgb, u.K)
         for rgb in frames:
-            start = time.perf_counter()
-            out = est.estimate(rgb, u.K)
-            times[name].append(1000.0 * (time.perf_counter() - start))
-            counts[name].append(len(out))
+            timed(name, rgb)
     env.close()
     rows = [f"| {name} | {np.mean(t):.1f} | {np.median(t):.1f} | {np.percentile(t, 90):.1f} | {np.mean(counts[name]):.1f} |"
             for name, t in times.items()]

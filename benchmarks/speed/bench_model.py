@@ -92,11 +92,11 @@ def bench_case(model: YOLOPose, hw: tuple[int, int], repeats: int, threads: int,
             row["predict"] = time_ms(lambda: model.predict(frame, K_CAMERA, precision="fp32"), repeats)
             row["predict_bf16"] = time_ms(lambda: model.predict(frame, K_CAMERA, precision="bf16"), repeats)
             batch = resize_batch([frame], hw)
-            for precision in ("fp32", "bf16"):
-                with tempfile.TemporaryDirectory() as cache:
+            with tempfile.TemporaryDirectory() as cache:  # one IR for both precisions (it is precision-free)
+                for precision in ("fp32", "bf16"):
                     net = OpenVINOYOLOPose(model, precision=precision, num_threads=threads, cache_dir=cache)
-                row[f"openvino_{precision}"] = time_ms(lambda: net(batch), repeats)
-                row[f"predict_openvino_{precision}"] = time_ms(lambda: predict(net, frame, K_CAMERA), repeats)
+                    row[f"openvino_{precision}"] = time_ms(lambda: net(batch), repeats)
+                    row[f"predict_openvino_{precision}"] = time_ms(lambda: predict(net, frame, K_CAMERA), repeats)
         torch.set_num_threads(1)
         session1 = OnnxYOLOPose(onnx_path, num_threads=1)
         row["eager_cpu1"] = time_ms(lambda: model(x), repeats, clock=time.process_time)[0]

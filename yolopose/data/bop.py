@@ -194,14 +194,14 @@ def _int(value, where: str, key: str, minimum: int) -> int:
     return value
 
 
-def _image_ids(data, path: Path) -> dict[int, object]:
-    """Map a per-image JSON object's keys ("12") to ints."""
+def _int_keyed(data, path: Path, what: str = "image id") -> dict[int, object]:
+    """Map a JSON object's decimal keys ("12") to ints; ``what`` names the keys in errors."""
     if not isinstance(data, dict):
-        raise BopFormatError(f"{path}: expected an object keyed by image id")
+        raise BopFormatError(f"{path}: expected an object keyed by {what}")
     out = {}
     for key, value in data.items():
         if not re.fullmatch(r"\d+", str(key)):
-            raise BopFormatError(f"{path}: key {key!r} is not an image id")
+            raise BopFormatError(f"{path}: key {key!r} is not an {what}")
         out[int(key)] = value
     return out
 
@@ -209,13 +209,8 @@ def _image_ids(data, path: Path) -> dict[int, object]:
 def load_models_info(path: str | Path) -> dict[int, ModelInfo]:
     """Read ``models_info.json`` (mm) into :class:`ModelInfo` records in metres, keyed by obj_id."""
     path = Path(path)
-    data = _read_json(path)
-    if not isinstance(data, dict):
-        raise BopFormatError(f"{path}: expected an object keyed by obj_id")
     out = {}
-    for key, entry in data.items():
-        if not re.fullmatch(r"\d+", str(key)):
-            raise BopFormatError(f"{path}: key {key!r} is not an obj_id")
+    for key, entry in _int_keyed(_read_json(path), path, "obj_id").items():
         where = f"{path.name}: object {key}"
         diameter = float(_numbers([_field(entry, "diameter", where)], 1, where, "diameter")[0])
         lo = np.array([float(_numbers([_field(entry, f"min_{a}", where)], 1, where, f"min_{a}")[0]) for a in "xyz"])
@@ -233,7 +228,7 @@ def load_models_info(path: str | Path) -> dict[int, ModelInfo]:
             if np.linalg.norm(axis) == 0:
                 raise BopFormatError(f"{w}: 'axis' is the zero vector")
             continuous.append((axis / np.linalg.norm(axis), offset))
-        out[int(key)] = ModelInfo(int(key), diameter * MM_TO_M, lo * MM_TO_M, size * MM_TO_M,
+        out[key] = ModelInfo(key, diameter * MM_TO_M, lo * MM_TO_M, size * MM_TO_M,
                                   np.array(discrete).reshape(-1, 4, 4), tuple(continuous))
     return out
 
@@ -336,9 +331,9 @@ def _read_scene(folder: Path, visib_threshold: float, obj_ids: set[int] | None,
     """Parse one scene. Numbers are checked in bulk; when a check fails, every entry is checked
     one by one to name the first bad file, image, object and field."""
     cam_path, gt_path, info_path = (folder / f for f in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json"))
-    cams = _image_ids(_read_json(cam_path), cam_path)
-    gts = _image_ids(_read_json(gt_path), gt_path)
-    infos = _image_ids(_read_json(info_path), info_path)
+    cams = _int_keyed(_read_json(cam_path), cam_path)
+    gts = _int_keyed(_read_json(gt_path), gt_path)
+    infos = _int_keyed(_read_json(info_path), info_path)
     rgb_dir = folder / "rgb"
     files = {p.stem: p for p in rgb_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES} if rgb_dir.is_dir() else {}
     im_ids, images, counts = [], {}, []

@@ -80,10 +80,10 @@ def nearest_l1(query: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
         S, Q, P = query.shape[0], query.shape[1], points.shape[1]
         if S == 0:
             return torch.empty(0, Q, dtype=torch.int64)
-        q, p = query.double().numpy(), points.double().numpy()
+        q = query.detach().to(torch.float64, copy=True).numpy()  # copies: shifted in place below
+        p = points.detach().to(torch.float64, copy=True).numpy()
         reach = max(float(np.abs(q).max()), float(np.abs(p).max()), 1e-6)
         shift = (2.0 ** np.ceil(np.log2(8 * reach + 1e-3))) * np.arange(S)  # (S,)
-        q, p = q.copy(), p.copy()
         q[..., 0] += shift[:, None]
         p[..., 0] += shift[:, None]
         _, flat = cKDTree(p.reshape(-1, 3)).query(q.reshape(-1, 3), p=1, workers=torch.get_num_threads())
@@ -194,13 +194,15 @@ class SetCriterion(torch.nn.Module):
     def from_config(cls, config: YOLOPoseConfig, model_points: torch.Tensor, symmetric: torch.Tensor) -> "SetCriterion":
         return cls(model_points, symmetric, config.loss, config.num_classes, config.image_size)
 
-    def class_losses(self, logits: torch.Tensor, targets: list[dict], indices: list[Indices], num_boxes: float) -> torch.Tensor:
-        """(L, B, N, num_logits) logits of L layers -> (L,) weighted-mean NLL (softmax) or summed focal / num_boxes."""
+    def class_losses(self, logits: torch.Tensor, matched: tuple[torch.Tensor, ...], labels: torch.Tensor,
+                     num_boxes: float) -> torch.Tensor:
+        """(L, B, N, num_logits) logits of L layers -> (L,) weighted-mean NLL (softmax) or summed focal / num_boxes.
+
+        ``matched``: the (layer, image, query) indices of :func:`_matched`; ``labels``: (M,) their target classes.
+        """
         L, B, N = logits.shape[:3]
         classes = torch.full((L, B, N), self.num_classes, dtype=torch.int64, device=logits.device)
-        layer, batch, query = _matched(indices)
-        classes[layer, batch, query] = torch.cat([t["labels"][j] for layer_idx in indices
-                                                  for t, (_, j) in zip(targets, layer_idx)]).to(logits.device)
+        classes[matched] = labels
         if self.cfg.class_loss == "focal":
             onehot = F.one_hot(classes, self.num_classes + 1)[..., :-1].to(logits.dtype)  # no-object = all zeros
             focal = sigmoid_focal_loss(logits, onehot, self.cfg.focal_alpha, self.cfg.focal_gamma)
@@ -224,7 +226,7 @@ class SetCriterion(torch.nn.Module):
         num_boxes = num_boxes_across_ranks(targets, device)
         indices = self.matcher.match_layers(layers, targets)
         pred = {k: torch.stack([layer[k] for layer in layers]) for k in OUTPUT_KEYS}  # (L, B, N, ...)
-        layer, batch, query = _matched(indices)
+        matched = layer, batch, query = _matched(indices)
         tgt = {k: torch.cat([t[k][j] for layer_idx in indices for t, (_, j) in zip(targets, layer_idx)]).to(device)
                for k in TARGET_KEYS}  # (M, ...) over all layers' matches
         boxes, kps = pred["pred_boxes"][layer, batch, query], pred["pred_keypoints"][layer, batch, query]
@@ -239,7 +241,7 @@ class SetCriterion(torch.nn.Module):
             "loss_rotation": cfg.pose * rot,
             "loss_translation": cfg.pose * (pred["pred_translation"][layer, batch, query] - tgt["translation"]).abs().sum(1),
         }
-        per_layer = {"loss_ce": cfg.ce * self.class_losses(pred["pred_logits"], targets, indices, num_boxes)}
+        per_layer = {"loss_ce": cfg.ce * self.class_losses(pred["pred_logits"], matched, tgt["labels"], num_boxes)}
         for k, v in per_match.items():
             per_layer[k] = torch.zeros(len(layers), dtype=v.dtype, device=device).index_add(0, layer, v) / num_boxes
         losses = {}
