@@ -136,6 +136,28 @@ def test_frozen_backbone_freezes_stem_and_layer1_only():
     assert all(p.requires_grad for p in ResNet("resnet18", "batch").parameters())
 
 
+
+@pytest.mark.parametrize("autocast", [False, True])
+def test_stem_relu_after_the_max_pool_equals_torchvisions_order(autocast):
+    """ResNet.forward_levels pools before the ReLU; values and every gradient equal conv-bn-relu-pool."""
+    torch.manual_seed(0)
+    net = ResNet("resnet18", "batch").train()
+    x = torch.randn(2, 3, 64, 96)
+    grad_out = torch.randn(2, 64, 16, 24, generator=torch.Generator().manual_seed(1))
+    results = []
+    for stem in ("ours", "torchvision"):
+        net.zero_grad()
+        with torch.autocast("cpu", torch.bfloat16, enabled=autocast):
+            y = net.bn1(net.conv1(x))
+            y = net.relu(net.maxpool(y)) if stem == "ours" else net.maxpool(net.relu(y))
+        (y.float() * grad_out).sum().backward()
+        results.append([y.detach().clone(), net.conv1.weight.grad.clone(), net.bn1.weight.grad.clone(), net.bn1.bias.grad.clone()])
+    for ours, theirs in zip(*results):
+        assert torch.equal(ours, theirs)
+    with torch.no_grad():  # and forward_levels is that stem
+        stem = net.relu(net.maxpool(net.bn1(net.conv1(x))))
+        torch.testing.assert_close(net.forward_levels(x)[0], net.layer3(net.layer2(net.layer1(stem))))
+
 def test_frozen_batchnorm_matches_batchnorm_eval():
     torch.manual_seed(0)
     bn = torch.nn.BatchNorm2d(8)
@@ -201,6 +223,37 @@ def test_transformer_outputs_every_layer_normed_and_ignores_padding():
     torch.testing.assert_close(hs.mean(-1), torch.zeros(3, 2, 5), atol=1e-5, rtol=0)  # final LayerNorm per layer
     torch.testing.assert_close(hs, hs2)
 
+
+
+def test_cpu_training_attention_matches_multihead_attention_and_drops_weights():
+    """Attention.attend (the CPU training path, numpy dropout masks) computes nn.MultiheadAttention."""
+    from yolopose.models.transformer import Attention
+
+    torch.manual_seed(0)
+    layer = Attention(32, 4, dropout=0.1)
+    q, k, v = torch.randn(2, 5, 32), torch.randn(2, 12, 32), torch.randn(2, 12, 32)
+    mask = torch.zeros(2, 12, dtype=torch.bool)
+    mask[1, 7:] = True
+    layer.eval()
+    with torch.no_grad():  # attn_dropout is off in eval mode: the same attention as torch's
+        expected = layer.attn(q, k, v, key_padding_mask=mask, need_weights=False)[0]
+        torch.testing.assert_close(layer.attend(q, k, v, mask), expected, rtol=1e-5, atol=1e-6)
+    layer.train()
+    torch.manual_seed(5)
+    a = layer(q, q, k, v, mask)
+    torch.manual_seed(5)
+    b = layer(q, q, k, v, mask)
+    assert torch.equal(a, b)  # the masks follow torch's seed (resumable)
+    with torch.no_grad():
+        torch.manual_seed(7)
+        dropped = layer.attend(q, k, v, mask)
+        k_padded = k.clone()
+        k_padded[1, 7:] += 100.0
+        torch.manual_seed(7)
+        assert torch.equal(layer.attend(q, k_padded, v, mask), dropped)  # padded keys are still ignored
+    assert not torch.allclose(dropped, expected)  # weights were dropped
+    a.sum().backward()
+    assert layer.attn.in_proj_weight.grad.abs().sum() > 0 and layer.attn.out_proj.weight.grad.abs().sum() > 0
 
 # ---------------------------------------------------------------- heads and RotEst
 
@@ -341,6 +394,22 @@ def test_rotest_input_is_not_detached(small_model):
 
 K_640 = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]])
 
+
+
+def test_normalise_takes_arrays_and_tensors_and_keeps_the_layout_asked_for():
+    from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD, normalise
+
+    batch = np.random.default_rng(0).integers(0, 256, (2, 6, 8, 3), dtype=np.uint8)
+    expected = torch.from_numpy((batch.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).permute(0, 3, 1, 2)
+    plain = normalise(batch)
+    assert plain.shape == (2, 3, 6, 8) and plain.dtype == torch.float32 and plain.is_contiguous()
+    torch.testing.assert_close(plain, expected, rtol=0, atol=1e-6)
+    channels_last = normalise(torch.from_numpy(batch), torch.channels_last)
+    assert channels_last.is_contiguous(memory_format=torch.channels_last) and torch.equal(channels_last, plain)
+    with pytest.raises(ValueError, match="uint8"):
+        normalise(batch.astype(np.float32))
+    with pytest.raises(ValueError, match=r"\(B, h, w, 3\)"):
+        normalise(batch[0])
 
 def test_select_postprocessing():
     logits = torch.full((2, 3, 5), -10.0)

@@ -99,6 +99,22 @@ def test_photometric_augment_is_seeded_and_changes_only_colours():
         AugmentConfig(brightness=1.5)
 
 
+
+def test_hue_shift_wraps_like_a_modulo_and_noise_follows_the_generator():
+    import cv2
+
+    from yolopose.data.augment import _shift_hue, gaussian_noise
+
+    image = np.random.default_rng(0).random((24, 32, 3), dtype=np.float32)
+    for shift in (-0.5, -0.2, 0.0, 0.03, 0.5):
+        hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
+        hsv[..., 0] = np.mod(hsv[..., 0] + 360.0 * shift, 360.0)
+        np.testing.assert_allclose(_shift_hue(image, shift), cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB), atol=1e-5)
+    a, b = gaussian_noise((240, 320, 3), np.random.default_rng(1)), gaussian_noise((240, 320, 3), np.random.default_rng(1))
+    assert a.dtype == np.float32 and a.shape == (240, 320, 3) and np.array_equal(a, b)
+    assert not np.array_equal(a, gaussian_noise((240, 320, 3), np.random.default_rng(2)))
+    assert abs(a.mean()) < 0.01 and a.std() == pytest.approx(1.0, abs=0.01)
+
 def test_augmenting_after_the_resize_matches_augmenting_before_it():
     """Training augments at the network's size; blur and noise scale with the resize (yolopose.data.augment)."""
     import cv2
@@ -126,7 +142,7 @@ def test_dataset_items_match_the_annotations(tiny):
     assert ds.class_names[12] == "024_bowl" and ds.objects.symmetric_ids >= {13}
     index = next(i for i, s in enumerate(ds.samples) if s.objects)
     image, target, meta = ds[index]
-    assert image.shape == (3, 72, 96) and image.dtype == torch.float32
+    assert image.shape == (72, 96, 3) and image.dtype == torch.uint8
     sample = ds.samples[index]
     o = sample.objects[0]
     H, W = meta["image_hw"]
@@ -139,7 +155,7 @@ def test_dataset_items_match_the_annotations(tiny):
     assert torch.equal(same, ds[(index, 11)][0]) and not torch.equal(same, other)
     assert not torch.equal(same, image)  # keyed access augments, plain index does not
     images, targets, metas = collate([ds[0], ds[1]])
-    assert images.shape == (2, 3, 72, 96) and len(targets) == 2 and len(metas) == 2
+    assert images.shape == (2, 72, 96, 3) and images.dtype == torch.uint8 and len(targets) == 2 and len(metas) == 2
 
 
 def test_dataset_refuses_objects_without_models(tiny, tmp_path):

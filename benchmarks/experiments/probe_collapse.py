@@ -24,6 +24,7 @@ import torch
 
 from yolopose.data.dataset import open_datasets
 from yolopose.engine.checkpoint import load
+from yolopose.models.inference import normalise
 
 
 def probe(checkpoint: Path, images: torch.Tensor) -> dict[str, float]:
@@ -52,7 +53,7 @@ def main() -> None:
     args = parser.parse_args()
     config = load(args.checkpoints[0]).config
     dataset = open_datasets([args.data], config)
-    images = torch.stack([dataset[i][0] for i in args.images])
+    images = normalise(torch.stack([dataset[i][0] for i in args.images]))
     rows = [(c, probe(c, images)) for c in args.checkpoints]
     keys = list(rows[0][1])
     print("| checkpoint | " + " | ".join(keys) + " |")

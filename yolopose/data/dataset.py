@@ -4,8 +4,10 @@ One :class:`PoseDataset` mixes the images of one or several BOP split folders (r
 :class:`yolopose.data.bop.BopDataset`, which drops objects below the visibility threshold, 0.1).
 An item is
 
-* ``image``: (3, H, W) float32, resized to ``config.image_size`` and ImageNet-normalised by
-  :func:`yolopose.models.inference.preprocess`, the same code inference runs;
+* ``image``: (h, w, 3) uint8 RGB, resized to ``config.image_size`` by
+  :func:`yolopose.models.inference.resize_batch`, the same code inference runs; batches are
+  ImageNet-normalised by :func:`yolopose.models.inference.normalise` where they are used (the
+  training process or its GPU), so workers send a quarter of the bytes and skip that work;
 * ``target``: the dict of :func:`yolopose.data.targets.build_target`, built with the ORIGINAL camera
   matrix and image size (targets are normalised image coordinates, which the resize does not
   change); the 2D box is BOP's ``bbox_visib``;
@@ -33,7 +35,7 @@ from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.data.targets import build_target
 from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
-from yolopose.models.inference import normalise, preprocess, resize_batch
+from yolopose.models.inference import resize_batch
 
 
 def xywh_to_xyxy(boxes: np.ndarray) -> np.ndarray:
@@ -77,14 +79,16 @@ class PoseDataset(Dataset):
         return self.image(index, seed), target, meta
 
     def image(self, index: int, seed: int | None = None) -> torch.Tensor:
-        """(3, H, W) network input of sample ``index``, photometrically augmented from ``seed`` (if any)."""
+        """(h, w, 3) uint8 RGB of sample ``index`` at the network's size, augmented from ``seed`` (if any)."""
         image = self.samples[index].load_image()
+        small = resize_batch([image], self.config.image_size)[0]
         if self.augment is None or seed is None:
-            return preprocess([image], self.config.image_size)[0]
-        small = resize_batch([image], self.config.image_size)[0]  # augmented at the network's size (yolopose.data.augment)
+            return torch.from_numpy(small)
+        # augmented at the network's size (yolopose.data.augment)
         scale = float(np.sqrt(small.shape[0] * small.shape[1] / (image.shape[0] * image.shape[1])))
         jittered = self.augment(small.astype(np.float32) / 255.0, np.random.default_rng(seed), pixel_scale=min(scale, 1.0))
-        return normalise(np.round(jittered * 255.0).astype(np.uint8)[None])[0]
+        jittered *= 255.0
+        return torch.from_numpy(np.round(jittered, out=jittered).astype(np.uint8))
 
     def target(self, index: int) -> tuple[dict, dict]:
         """Target dict and metadata of sample ``index`` (no image is read)."""
@@ -103,7 +107,7 @@ class PoseDataset(Dataset):
 
 
 def collate(batch: list[tuple[torch.Tensor, dict, dict]]) -> tuple[torch.Tensor, list[dict], list[dict]]:
-    """Stack images to (B, 3, H, W); targets and metadata stay lists (object counts vary)."""
+    """Stack images to (B, h, w, 3) uint8; targets and metadata stay lists (object counts vary)."""
     images, targets, metas = zip(*batch)
     return torch.stack(images), list(targets), list(metas)
 

@@ -22,6 +22,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from yolopose.data.dataset import PoseDataset
+from yolopose.models.inference import normalise
 from yolopose.paths import user_cache
 from yolopose.precision import autocast
 
@@ -79,7 +80,7 @@ def compute_features(dataset: PoseDataset, model, precision: str, indices: range
     loader = DataLoader(_Images(dataset, indices), batch_size=batch, num_workers=workers)
     levels: list[list[torch.Tensor]] = []
     for images in tqdm(loader, desc="backbone features", unit="batch", disable=not progress, dynamic_ncols=True):
-        images = images.to(device).contiguous(memory_format=torch.channels_last)
+        images = normalise(images.to(device), torch.channels_last)
         with autocast(precision, device):
             maps = model.backbone_features(images)
         if not levels:

@@ -45,6 +45,7 @@ from yolopose.engine.loss_plot import plot_losses
 from yolopose.engine.run_state import TrainState, latest_checkpoint, load_train_state, save_train_checkpoint
 from yolopose.losses.criterion import SetCriterion, pose_loss_scale
 from yolopose.models.backbone import load_backbone_weights
+from yolopose.models.inference import normalise
 from yolopose.models.model import YOLOPose
 from yolopose.precision import autocast, resolve_precision
 
@@ -338,8 +339,9 @@ class Trainer:
             group["lr"] = group["base_lr"] * lr_factor(o, iteration)
         if isinstance(images, list):  # cached backbone maps
             images = [m.to(dev, non_blocking=True) for m in images]
-        else:
-            images = images.to(dev, non_blocking=True)
+        else:  # uint8 (B, h, w, 3) from the workers, normalised here; channels-last is oneDNN's fast CPU layout
+            images = normalise(images.to(dev, non_blocking=True),
+                               torch.channels_last if dev.type == "cpu" else torch.contiguous_format)
         targets = [{k: v.to(dev, non_blocking=True) for k, v in t.items()} for t in targets]
         clock = _PhaseClock(dev)
         with autocast(self.precision, dev):

@@ -149,7 +149,9 @@ class ResNet(nn.Module):
 
     def forward_levels(self, x: torch.Tensor) -> list[torch.Tensor]:
         """(B, 3, H, W) -> [``layer3`` (B, C/2, H/16, W/16), ``layer4`` (B, C, H/32, W/32)]."""
-        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))  # (B, 64, H/4, W/4)
+        # ReLU after the max-pool: the same values and gradients as torchvision's conv-bn-relu-pool (max
+        # commutes with a monotone map), with the ReLU's two passes on 1/4 of the elements
+        x = self.relu(self.maxpool(self.bn1(self.conv1(x))))  # (B, 64, H/4, W/4)
         c4 = self.layer3(self.layer2(self.layer1(x)))
         return [c4, self.layer4(c4)]
 

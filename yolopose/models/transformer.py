@@ -34,17 +34,45 @@ class FeedForward(nn.Module):
 
 
 class Attention(nn.Module):
-    """Multi-head attention with residual + LayerNorm: (B, Lq, d) query -> (B, Lq, d)."""
+    """Multi-head attention with residual + LayerNorm: (B, Lq, d) query -> (B, Lq, d).
+
+    The parameters are ``nn.MultiheadAttention``'s (``attn.in_proj_*``, ``attn.out_proj.*``).
+    Training on CPU with dropout computes the attention here so that the attention weights'
+    dropout draws its masks from numpy (:class:`yolopose.models.dropout.Dropout`; torch's
+    ``bernoulli_`` on the encoder's (B, heads, HW, HW) weights was 2 % of a ``small`` step);
+    everywhere else ``nn.MultiheadAttention`` runs, with the same result (tested).
+    """
 
     def __init__(self, d_model: int, n_heads: int, dropout: float):
         super().__init__()
         self.attn = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
+        self.attn_dropout = Dropout(dropout)
         self.dropout = Dropout(dropout)
         self.norm = nn.LayerNorm(d_model)
 
     def forward(self, x: torch.Tensor, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
-        out = self.attn(q, k, v, key_padding_mask=key_padding_mask, need_weights=False)[0]
+        if self.training and self.attn_dropout.threshold and q.device.type == "cpu":
+            out = self.attend(q, k, v, key_padding_mask)
+        else:
+            out = self.attn(q, k, v, key_padding_mask=key_padding_mask, need_weights=False)[0]
         return self.norm(x + self.dropout(out))
+
+    def attend(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """``nn.MultiheadAttention``'s computation on its parameters, weights dropped by ``attn_dropout``.
+
+        (B, Lq, d) queries, (B, Lk, d) keys and values, optional (B, Lk) bool mask (True = ignore)
+        -> (B, Lq, d).
+        """
+        heads = self.attn.num_heads
+        (B, Lq, d), Lk = q.shape, k.shape[1]
+        w, b = self.attn.in_proj_weight.chunk(3), self.attn.in_proj_bias.chunk(3)
+        q, k, v = (nn.functional.linear(t, wi, bi).view(B, -1, heads, d // heads).transpose(1, 2)
+                   for t, wi, bi in zip((q, k, v), w, b))  # (B, heads, L, d / heads)
+        scores = (q * (d // heads) ** -0.5) @ k.transpose(-2, -1)  # (B, heads, Lq, Lk)
+        if key_padding_mask is not None:
+            scores = scores.masked_fill(key_padding_mask.view(B, 1, 1, Lk), float("-inf"))
+        out = self.attn_dropout(scores.softmax(-1)) @ v  # (B, heads, Lq, d / heads)
+        return self.attn.out_proj(out.transpose(1, 2).reshape(B, Lq, d))
 
 
 class EncoderLayer(nn.Module):
