@@ -80,6 +80,27 @@ def test_reads_poses_in_metres_with_per_image_cameras(dataset):
         assert sample.image_path.suffix == (".png" if sample.scene_id == 48 else ".jpg")
 
 
+
+def test_jpegs_decode_at_a_reduced_scale_only_when_asked_and_large_enough(tmp_path):
+    from yolopose.data.bop import BopSample
+
+    yy, xx = np.mgrid[0:96, 0:128]
+    smooth = np.stack([xx * 2, yy * 2, (xx + yy)], axis=-1).clip(0, 255).astype(np.uint8)  # gradients: no aliasing
+    sample = lambda path: BopSample("test", 1, 1, path, np.eye(3), None, ())
+    jpg, png = tmp_path / "a.jpg", tmp_path / "a.png"
+    cv2.imwrite(str(jpg), smooth[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    cv2.imwrite(str(png), smooth[..., ::-1])
+    full = sample(jpg).load_image()
+    assert full.shape == (96, 128, 3) and sample(jpg).image_hw == (96, 128)
+    assert sample(jpg).load_image(at_least=(48, 64)).shape == (48, 64, 3)  # 1/2
+    assert sample(jpg).load_image(at_least=(24, 30)).shape == (24, 32, 3)  # 1/4
+    assert sample(jpg).load_image(at_least=(12, 16)).shape == (12, 16, 3)  # 1/8
+    assert sample(jpg).load_image(at_least=(49, 64)).shape == (96, 128, 3)  # 1/2 would be too small
+    assert sample(png).load_image(at_least=(12, 16)).shape == (96, 128, 3)  # only JPEGs have scaled decodes
+    half = sample(jpg).load_image(at_least=(48, 64)).astype(float)
+    area = cv2.resize(full, (64, 48), interpolation=cv2.INTER_AREA).astype(float)
+    assert np.abs(half - area).mean() < 1.0  # grey levels
+
 def test_visibility_filter_default_is_paper_protocol(dataset):
     root, _ = dataset
     ds = BopDataset(root, "test")  # default threshold 0.1

@@ -80,12 +80,13 @@ class PoseDataset(Dataset):
 
     def image(self, index: int, seed: int | None = None) -> torch.Tensor:
         """(h, w, 3) uint8 RGB of sample ``index`` at the network's size, augmented from ``seed`` (if any)."""
-        image = self.samples[index].load_image()
-        small = resize_batch([image], self.config.image_size)[0]
+        sample = self.samples[index]
+        small = resize_batch([sample.load_image(at_least=self.config.image_size)], self.config.image_size)[0]
         if self.augment is None or seed is None:
             return torch.from_numpy(small)
         # augmented at the network's size (yolopose.data.augment)
-        scale = float(np.sqrt(small.shape[0] * small.shape[1] / (image.shape[0] * image.shape[1])))
+        (H, W), (h, w) = sample.image_hw, small.shape[:2]
+        scale = float(np.sqrt(h * w / (H * W)))
         jittered = self.augment(small.astype(np.float32) / 255.0, np.random.default_rng(seed), pixel_scale=min(scale, 1.0))
         jittered *= 255.0
         return torch.from_numpy(np.round(jittered, out=jittered).astype(np.uint8))

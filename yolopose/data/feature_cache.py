@@ -45,7 +45,11 @@ def split_ranges(dataset: PoseDataset) -> list[tuple[Path, int, int]]:
 
 
 def cache_key(samples, model, precision: str) -> str:
-    """Hex digest of the samples' image files, the backbone weights, the input size, the strides and ``precision``."""
+    """Hex digest of the samples' image files, the backbone weights, the input size, the strides and ``precision``.
+
+    Also of the image decode (``decode=at-least``: JPEGs decoded at a reduced scale, see
+    :meth:`yolopose.data.bop.BopSample.load_image`), so maps computed from full decodes are recomputed.
+    """
     h = hashlib.sha256()
     for s in samples:
         path = Path(s.image_path)
@@ -54,7 +58,7 @@ def cache_key(samples, model, precision: str) -> str:
         h.update(name.encode())
         h.update(tensor.detach().float().cpu().numpy().tobytes())
     cfg = model.config
-    h.update(f"{cfg.backbone}|{cfg.image_size}|{cfg.feature_strides}|{precision}".encode())
+    h.update(f"{cfg.backbone}|{cfg.image_size}|{cfg.feature_strides}|{precision}|decode=at-least".encode())
     return h.hexdigest()[:16]
 
 

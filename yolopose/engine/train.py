@@ -29,6 +29,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import cv2
 import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
@@ -191,6 +192,15 @@ def _float_outputs(outputs: dict) -> dict:
     return out
 
 
+def single_threaded_worker(_worker_id: int) -> None:
+    """DataLoader worker start: one OpenCV thread, as torch gives workers one thread.
+
+    OpenCV's pool defaults to one thread per core, so a worker's resize and colour conversions
+    would spread over the cores the training step is using.
+    """
+    cv2.setNumThreads(1)
+
+
 class _PhaseClock:
     """Wall seconds of the phases of one step (``Trainer.phase_s``; CUDA is synchronised at each lap)."""
 
@@ -306,7 +316,8 @@ class Trainer:
         # cached maps live in memory: workers would only copy them between processes
         return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0 if o.cache_features else o.workers,
                           collate_fn=collate_features if o.cache_features else collate,
-                          pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed))
+                          pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed),
+                          worker_init_fn=single_threaded_worker)
 
     def _save(self, iteration: int) -> Path | None:
         """Checkpoint after ``iteration`` completed iterations (all ranks take part, rank 0 writes)."""

@@ -95,7 +95,7 @@ def resize_batch(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> np.
     batch = np.empty((len(images), h, w, 3), dtype=np.uint8)
     for i, img in enumerate(images):
         shrink = img.shape[0] > h or img.shape[1] > w
-        batch[i] = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        batch[i] = img if img.shape[:2] == (h, w) else cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
     return batch
 
 
