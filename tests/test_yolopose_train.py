@@ -158,6 +158,36 @@ def test_dataset_items_match_the_annotations(tiny):
     assert images.shape == (2, 72, 96, 3) and images.dtype == torch.uint8 and len(targets) == 2 and len(metas) == 2
 
 
+
+def test_target_batches_pickle_as_one_tensor_per_key_and_load_back_equal(tiny):
+    import io
+    import pickle
+
+    from yolopose.data.dataset import TargetBatch
+
+    def pickled_tensors(obj) -> tuple[bytes, int]:
+        """Pickle ``obj``; also count the tensors pickled (each is a shared-memory segment from a worker)."""
+        count, buffer = [0], io.BytesIO()
+
+        class Counting(pickle.Pickler):
+            def persistent_id(self, o):
+                count[0] += isinstance(o, torch.Tensor)
+                return None  # pickle it as usual
+
+        Counting(buffer).dump(obj)
+        return buffer.getvalue(), count[0]
+
+    ds = open_datasets([tiny / "train"], load_config("small", OVERRIDES))
+    empty = {k: v[:0] for k, v in ds[0][1].items()}  # an image without objects
+    targets = [ds[0][1], empty, ds[1][1]]
+    data, tensors = pickled_tensors(TargetBatch(targets))
+    assert tensors == len(targets[0]) and pickled_tensors(list(targets))[1] == 3 * len(targets[0])
+    loaded = pickle.loads(data)
+    assert isinstance(loaded, TargetBatch) and len(loaded) == 3
+    for got, want in zip(loaded, targets):
+        assert got.keys() == want.keys() and all(torch.equal(got[k], want[k]) for k in want)
+    assert pickle.loads(pickle.dumps(TargetBatch())) == []
+
 def test_dataset_refuses_objects_without_models(tiny, tmp_path):
     root = tmp_path / "partial"
     shutil.copytree(tiny, root)

@@ -107,10 +107,31 @@ class PoseDataset(Dataset):
         return target, meta
 
 
-def collate(batch: list[tuple[torch.Tensor, dict, dict]]) -> tuple[torch.Tensor, list[dict], list[dict]]:
-    """Stack images to (B, h, w, 3) uint8; targets and metadata stay lists (object counts vary)."""
+class TargetBatch(list):
+    """The target dicts of a batch, a list; pickled as one tensor per key, split again when loaded.
+
+    A DataLoader worker sends every tensor through its own shared-memory segment: receiving the
+    5 x B per-object tensors of a batch of 32 took 30-65 ms in the training process (measured,
+    ~4 % of a step), the 5 concatenated ones a few. The loaded dicts hold views of those tensors.
+    """
+
+    def __reduce__(self):
+        if not self:
+            return TargetBatch, ()
+        keys = tuple(self[0])
+        counts = [len(t[keys[0]]) for t in self]
+        return _split_targets, (keys, counts, tuple(torch.cat([t[k] for t in self]) for k in keys))
+
+
+def _split_targets(keys: tuple[str, ...], counts: list[int], packed: tuple[torch.Tensor, ...]) -> TargetBatch:
+    parts = [p.split(counts) for p in packed]
+    return TargetBatch({k: part[i] for k, part in zip(keys, parts)} for i in range(len(counts)))
+
+
+def collate(batch: list[tuple[torch.Tensor, dict, dict]]) -> tuple[torch.Tensor, TargetBatch, list[dict]]:
+    """Stack images to (B, h, w, 3) uint8; targets (a :class:`TargetBatch`) and metadata stay lists (object counts vary)."""
     images, targets, metas = zip(*batch)
-    return torch.stack(images), list(targets), list(metas)
+    return torch.stack(images), TargetBatch(targets), list(metas)
 
 
 def open_objects(split_dirs: Sequence[str | os.PathLike], n_points: int = 1500) -> ObjectModels:
