@@ -188,6 +188,32 @@ def test_target_batches_pickle_as_one_tensor_per_key_and_load_back_equal(tiny):
         assert got.keys() == want.keys() and all(torch.equal(got[k], want[k]) for k in want)
     assert pickle.loads(pickle.dumps(TargetBatch())) == []
 
+
+class _WorkerSettings(torch.utils.data.Dataset):
+    """Reports the niceness and the OpenCV thread count of the process that loads it."""
+
+    def __len__(self) -> int:
+        return 2
+
+    def __getitem__(self, i):
+        import os
+
+        import cv2
+
+        return torch.tensor([os.nice(0), cv2.getNumThreads()])
+
+
+def test_cpu_training_workers_run_niced_with_one_opencv_thread(tiny, tmp_path):
+    import os
+
+    options = TrainOptions(data=[tiny / "train"], out=tmp_path / "run", config=load_config("small", OVERRIDES), workers=1, batch=2)
+    loader = Trainer(options, init_world("cpu")).loader()
+    assert loader.num_workers == 1
+    settings = torch.utils.data.DataLoader(_WorkerSettings(), batch_size=2, num_workers=1, worker_init_fn=loader.worker_init_fn)
+    nice, threads = next(iter(settings))[0].tolist()
+    assert nice == min(os.nice(0) + 19, 19) and threads == 1  # the training process itself is untouched
+    assert os.nice(0) < 19
+
 def test_dataset_refuses_objects_without_models(tiny, tmp_path):
     root = tmp_path / "partial"
     shutil.copytree(tiny, root)

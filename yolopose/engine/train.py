@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -55,6 +57,7 @@ ADAM_EPS = 1e-8  # torch.optim.AdamW's default
 PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
                 "loss_rotation", "loss_translation")
+WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest priority (init_worker)
 KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
 
 
@@ -192,13 +195,18 @@ def _float_outputs(outputs: dict) -> dict:
     return out
 
 
-def single_threaded_worker(_worker_id: int) -> None:
-    """DataLoader worker start: one OpenCV thread, as torch gives workers one thread.
+def init_worker(_worker_id: int, nice: int = 0) -> None:
+    """DataLoader worker start: one OpenCV thread (torch gives workers one thread), then ``os.nice(nice)``.
 
-    OpenCV's pool defaults to one thread per core, so a worker's resize and colour conversions
-    would spread over the cores the training step is using.
+    OpenCV's pool defaults to one thread per core, which would spread a worker's resizes and colour
+    conversions over the cores the training step is using. Training on the CPU passes
+    ``WORKER_NICE_CPU``: the worker then runs when the step leaves a core idle (its single-threaded
+    phases) instead of preempting one of the step's threads, which stalls the other at the next
+    barrier; ~9 % more images/s on 2 cores with data wait 1-4 % (docs/training.md).
     """
     cv2.setNumThreads(1)
+    if nice:
+        os.nice(nice)
 
 
 class _PhaseClock:
@@ -317,7 +325,7 @@ class Trainer:
         return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0 if o.cache_features else o.workers,
                           collate_fn=collate_features if o.cache_features else collate,
                           pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed),
-                          worker_init_fn=single_threaded_worker)
+                          worker_init_fn=partial(init_worker, nice=WORKER_NICE_CPU if self.world.device.type == "cpu" else 0))
 
     def _save(self, iteration: int) -> Path | None:
         """Checkpoint after ``iteration`` completed iterations (all ranks take part, rank 0 writes)."""
