@@ -33,7 +33,7 @@ from tqdm import tqdm
 from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.sampling import DrawSampler
 from yolopose.models.backbone import ResNet
-from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD
+from yolopose.models.inference import normalise
 
 CROP_SCALE = (1.1, 1.6)  # side of the square crop / longer side of the visible box
 CROP_SHIFT = 0.15  # centre shift, fraction of the crop side
@@ -77,8 +77,7 @@ class ObjectCrops(Dataset):
                                borderMode=cv2.BORDER_REPLICATE)
         if rng.random() < 0.5:
             patch = patch[:, ::-1]
-        image = (patch.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-        return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))), obj.obj_id - 1
+        return normalise(np.ascontiguousarray(patch)[None])[0], obj.obj_id - 1
 
 
 class CropClassifier(nn.Module):
