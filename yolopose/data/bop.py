@@ -62,6 +62,7 @@ class BopFormatError(ValueError):
 # (factor, imread flag) of the reduced JPEG decodes, largest reduction first
 REDUCED_DECODES = ((8, cv2.IMREAD_REDUCED_COLOR_8), (4, cv2.IMREAD_REDUCED_COLOR_4), (2, cv2.IMREAD_REDUCED_COLOR_2))
 
+
 @dataclass(frozen=True)
 class ModelInfo:
     """One ``models_info.json`` record, in metres.
@@ -151,7 +152,7 @@ class BopSample:
         then decoded at 1/2, 1/4 or 1/8 of its size (libjpeg's scaled inverse DCT, as PIL's
         ``draft`` mode; 1.1 vs 2.4 ms for 640 x 480 at 1/2, measured) when that is still at least
         (h, w); at 1/2 it differs from an area resize of the full decode by 0.23 grey levels
-        on average (measured on the rendered training set). The result is then smaller than
+        on average (measured on 40 rendered training images). The result is then smaller than
         ``image_hw``, which stays the file's size.
         """
         flag = cv2.IMREAD_COLOR
