@@ -180,7 +180,7 @@ def network_outputs(model, batch: np.ndarray, precision: str = "auto") -> dict[s
     model.eval()
     try:
         with autocast(precision, device):
-            out = model(normalise(batch).to(device))
+            out = model(normalise(torch.from_numpy(batch).to(device)))  # uint8 to the device, normalised there
     finally:
         model.train(was_training)
     return {k: v.float().cpu() for k, v in out.items() if k != "aux_outputs"}
