@@ -1,6 +1,7 @@
 """Render the YCBGrasp camera view to a PNG and time both render presets.
 
-    MUJOCO_GL=egl python examples/camera_view.py --out assets/camera_view.png
+    MUJOCO_GL=egl python examples/camera_view.py                                # -> ./camera_view.png
+    MUJOCO_GL=egl python examples/camera_view.py --out assets/camera_view.png   # the README's picture
 
 Saves the view of a seeded 5-object scene with the "realistic" preset and prints the mean
 ms/frame of ``env.render()`` (640x480, RGB) for the "fast" and "realistic" presets on the
@@ -32,7 +33,8 @@ def time_render(env: YCBGraspEnv, frames: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="assets/camera_view.png", help="PNG path for the realistic view")
+    ap.add_argument("--out", default="camera_view.png",
+                    help="PNG path for the realistic view (default: camera_view.png in the current folder)")
     ap.add_argument("--seed", type=int, default=6)
     ap.add_argument("--frames", type=int, default=20, help="frames timed per preset")
     args = ap.parse_args()

@@ -1,7 +1,7 @@
 """PPO (stable-baselines3) that learns to grasp from *estimated* poses: ``obs_mode="pose"``, ``grasp`` control.
 
 The agent sees what a pose estimator reports about the target, never the simulator's state:
-:class:`ycb_grasp.target_grasp.TargetGraspWrapper` turns the env's padded pose observation into a flat vector (whether
+:class:`ycb_grasp.policies.target_grasp.TargetGraspWrapper` turns the env's padded pose observation into a flat vector (whether
 the target was detected, its estimated position and rotation in the table frame via the camera
 calibration ``T_world_cam``, the bounding-box size and a one-hot obj_id of the target's known
 model) and makes the action relative to the estimate: (dx, dy) offsets of up to
@@ -38,7 +38,7 @@ import numpy as np
 import ycb_grasp
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
-from ycb_grasp.target_grasp import TargetGraspWrapper
+from ycb_grasp.policies.target_grasp import TargetGraspWrapper
 
 DEFAULT_OBJECTS = ("004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle", "008_pudding_box", "009_gelatin_box",
                    "010_potted_meat_can", "011_banana", "061_foam_brick")

@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def _complete(path: Path) -> bool:
     """True when the library finds all 21 objects' mesh files in ``path`` (either layout)."""
-    from ycb_grasp.objects import NAMES, find_model_files, spec
+    from ycb_grasp.sim.objects import NAMES, find_model_files, spec
 
     try:
         return all(find_model_files(path, spec(n)) for n in NAMES)
@@ -26,7 +26,7 @@ def _complete(path: Path) -> bool:
 
 def _find_models() -> tuple[Path | None, list[str]]:
     """The first candidate folder holding all 21 models, and every place looked at."""
-    from ycb_grasp.objects import default_cache_dir
+    from ycb_grasp.sim.objects import default_cache_dir
 
     candidates = [(os.environ.get("YCB_GRASP_TEST_MODELS"), "$YCB_GRASP_TEST_MODELS"),
                   (os.environ.get("YCB_GRASP_MODELS"), "$YCB_GRASP_MODELS"),

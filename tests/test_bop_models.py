@@ -1,4 +1,4 @@
-"""ycb_grasp.bop_models: measured symmetries and the models_info.json the BOP reader reads."""
+"""ycb_grasp.bop.models: measured symmetries and the models_info.json the BOP reader reads."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from ycb_grasp.bop_models import SYMMETRY_TOLERANCE, detect_symmetries, write_bop_models
-from ycb_grasp.objects import load_model
+from ycb_grasp.bop.models import SYMMETRY_TOLERANCE, detect_symmetries, write_bop_models
+from ycb_grasp.sim.objects import load_model
 from yolopose.data.bop import load_models_info
 
 

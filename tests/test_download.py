@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ycb_grasp.bop_models import write_bop_models
+from ycb_grasp.bop.models import write_bop_models
 from ycb_grasp.cli import main
 from ycb_grasp.tools import download
 from ycb_grasp.tools.download import (
@@ -33,7 +33,7 @@ from ycb_grasp.tools.download import (
     download_assets,
     safe_extract,
 )
-from ycb_grasp.objects import load_model
+from ycb_grasp.sim.objects import load_model
 
 OBJECTS = ("061_foam_brick", "036_wood_block")
 

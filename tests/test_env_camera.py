@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ycb_grasp import camera as cam
+from ycb_grasp.sim import camera as cam
 from ycb_grasp.env import YCBGraspEnv
 
 CONVEX = ["003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
@@ -90,7 +90,7 @@ def test_domain_randomization_changes_look_not_geometry(ycb_root):
 
 
 def test_bop_layout_models_render_like_the_official_layout(ycb_root, tmp_path, monkeypatch):
-    from ycb_grasp.bop_models import write_bop_models
+    from ycb_grasp.bop.models import write_bop_models
 
     monkeypatch.setenv("YCB_GRASP_CACHE", str(tmp_path / "cache"))
     names = ["004_sugar_box", "006_mustard_bottle"]

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from ycb_grasp import collision
-from ycb_grasp.collision import CONCAVE, DecompositionSettings, collision_geometry
-from ycb_grasp.objects import load_model
+from ycb_grasp.sim import collision
+from ycb_grasp.sim.collision import CONCAVE, DecompositionSettings, collision_geometry
+from ycb_grasp.sim.objects import load_model
 
 
 @pytest.fixture()

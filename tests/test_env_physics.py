@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from ycb_grasp.env import HOLD_TIME, LIFT_SUCCESS, YCBGraspEnv
-from ycb_grasp.objects import ModelsNotFoundError
-from ycb_grasp.spawn import deepest_penetration, max_speeds
+from ycb_grasp.sim.objects import ModelsNotFoundError
+from ycb_grasp.sim.spawn import deepest_penetration, max_speeds
 
 CONVEX = ["002_master_chef_can", "003_cracker_box", "004_sugar_box", "005_tomato_soup_can",
           "006_mustard_bottle", "007_tuna_fish_can", "008_pudding_box", "010_potted_meat_can",

@@ -5,7 +5,7 @@ import pytest
 
 from test_env_physics import top_down_grasp
 from ycb_grasp.env import LIFT_SUCCESS, YCBGraspEnv
-from ycb_grasp.grasp_primitive import GRASP_HEIGHT, GraspCommand
+from ycb_grasp.control.grasp import GRASP_HEIGHT, GraspCommand
 
 
 def test_actions_and_grasps_map_both_ways():

@@ -1,4 +1,4 @@
-"""ycb_grasp.objects: catalogue, where models are found, both layouts, model frame and units."""
+"""ycb_grasp.sim.objects: catalogue, where models are found, both layouts, model frame and units."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import shutil
 import numpy as np
 import pytest
 
-from ycb_grasp import objects
-from ycb_grasp.bop_models import write_bop_models
-from ycb_grasp.objects import CATALOG, ModelsNotFoundError, load_model, models_root, spec
+from ycb_grasp.sim import objects
+from ycb_grasp.bop.models import write_bop_models
+from ycb_grasp.sim.objects import CATALOG, ModelsNotFoundError, load_model, models_root, spec
 
 PAPER_SYMMETRIC = {"024_bowl", "036_wood_block", "051_large_clamp", "052_extra_large_clamp", "061_foam_brick"}
 

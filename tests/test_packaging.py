@@ -29,7 +29,7 @@ def test_a_built_wheel_carries_the_assets_and_runs_the_loop_from_another_folder(
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {**os.environ, "PYTHONPATH": str(target), "YCB_GRASP_MODELS": str(ycb_root)}
-    probe = ("import ycb_grasp, yolopose; from ycb_grasp.scene import SCENE_XML; "
+    probe = ("import ycb_grasp, yolopose; from ycb_grasp.sim.scene import SCENE_XML; "
              "from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT; "
              "print(ycb_grasp.__file__, yolopose.__file__, SCENE_XML.is_file(), DEFAULT_CHECKPOINT.is_file())")
     out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=elsewhere, check=True, capture_output=True,

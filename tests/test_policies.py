@@ -8,10 +8,10 @@ import pytest
 import trimesh
 
 from ycb_grasp.env import YCBGraspEnv
-from ycb_grasp.grasp_planner import GraspPlanner, GripperGeometry, NoGraspError, PlannerConfig, point_model
-from ycb_grasp.objects import ObjectModel, spec
-from ycb_grasp.policies import ControlSpec, ScriptedGraspPolicy, grasp_mode_action
-from ycb_grasp.robot import MAX_OPENING
+from ycb_grasp.policies.planner import GraspPlanner, GripperGeometry, NoGraspError, PlannerConfig, point_model
+from ycb_grasp.sim.objects import ObjectModel, spec
+from ycb_grasp.policies.scripted import ControlSpec, ScriptedGraspPolicy, grasp_mode_action
+from ycb_grasp.sim.robot import MAX_OPENING
 
 
 def box_model(extents, name="004_sugar_box") -> ObjectModel:

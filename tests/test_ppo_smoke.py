@@ -75,7 +75,7 @@ def test_the_sb3_policy_acts_as_the_training_wrapper_did(ycb_root, train_ppo, tm
     """Same features in, same grasp out: the in-loop policy is the wrapper the model was trained through."""
     from stable_baselines3 import PPO
 
-    from ycb_grasp.policy_api import SB3GraspPolicy, make_policy
+    from ycb_grasp.policies.api import SB3GraspPolicy, make_policy
 
     args = train_ppo.parse_args(["--estimator", "oracle", "--objects", "061_foam_brick", "--camera-size", "160", "120"])
     env = train_ppo.make_env("oracle", args)
@@ -89,7 +89,7 @@ def test_the_sb3_policy_acts_as_the_training_wrapper_did(ycb_root, train_ppo, tm
         obs = base._last_obs
         policy.reset(env, obs)
         wrapped_action, _ = model.predict(features, deterministic=True)
-        from ycb_grasp.target_grasp import env_action, target_features
+        from ycb_grasp.policies.target_grasp import env_action, target_features
 
         _, centre = target_features(env, obs)
         assert np.allclose(policy.act(obs), env_action(wrapped_action, centre))

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from ycb_grasp import cli
-from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
-from ycb_grasp.objects import load_model
+from ycb_grasp.bop.gt_info import gt_info_entry, off_image_silhouette, project_vertices
+from ycb_grasp.sim.objects import load_model
 from ycb_grasp.tools.render_dataset import RenderConfig, parse_shard, render_dataset, scene_seed
 from yolopose.data.bop import BopDataset, load_models_info
 
@@ -251,7 +251,7 @@ def test_off_image_part_of_a_truncated_silhouette():
 def test_shared_silhouette_renders_equal_one_render_per_object(ycb_root):
     """Objects with disjoint projected extents share a render; the masks equal one render each."""
     from ycb_grasp.env import YCBGraspEnv
-    from ycb_grasp.scene_views import silhouettes
+    from ycb_grasp.bop.views import silhouettes
 
     env = YCBGraspEnv(objects=list(OBJECTS), num_objects=3, camera_size=(160, 120))
     try:

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from ycb_grasp import stable_poses as sp
+from ycb_grasp.sim import stable_poses as sp
 from ycb_grasp.env import YCBGraspEnv
-from ycb_grasp.spawn import _footprint_mask
+from ycb_grasp.sim.spawn import _footprint_mask
 
 
 def test_the_windowed_footprint_marks_the_cells_a_full_grid_raster_marks():

@@ -186,7 +186,7 @@ def test_eval_reports_a_missing_split(tiny, checkpoint, capsys):
 
 
 def test_ycbv_facts_agree_with_the_environment_catalogue():
-    from ycb_grasp.objects import NAMES, SYMMETRIC_IDS
+    from ycb_grasp.sim.objects import NAMES, SYMMETRIC_IDS
 
     assert YCBV_CLASS_NAMES == NAMES
     assert YCBV_SYMMETRIC_IDS == frozenset(SYMMETRIC_IDS)

@@ -50,7 +50,7 @@ def test_symmetric_object_rotated_about_its_axis():
 
 
 def test_ycb_bowl_rotated_about_its_axis(ycb_root):
-    from ycb_grasp.objects import load_model
+    from ycb_grasp.sim.objects import load_model
 
     bowl = load_model("024_bowl", ycb_root)
     ev = PoseEvaluator.from_object_models({13: bowl}, n_points=1500)

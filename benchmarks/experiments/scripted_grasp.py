@@ -1,4 +1,4 @@
-"""Scripted grasp benchmark: :class:`ycb_grasp.policies.ScriptedGraspPolicy` with ground-truth poses.
+"""Scripted grasp benchmark: :class:`ycb_grasp.policies.scripted.ScriptedGraspPolicy` with ground-truth poses.
 
 Per scenario, 210 seeded ``ee_delta`` episodes (10 per object: episode ``i`` has seed ``S + i``
 and targets object ``i % 21``) run through ``ycb_grasp.tools.evaluate`` with the ``oracle`` estimator:
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ycb_grasp.objects import NAMES, find_model_files, models_root, spec
+from ycb_grasp.sim.objects import NAMES, find_model_files, models_root, spec
 from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate, group_stats
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
@@ -62,13 +62,13 @@ class Diagnoser:
 
     def __init__(self, num_objects: tuple[int, int] | None) -> None:
         from ycb_grasp.env import YCBGraspEnv
-        from ycb_grasp.policies import ScriptedGraspPolicy
+        from ycb_grasp.policies.scripted import ScriptedGraspPolicy
 
         self.env = YCBGraspEnv(num_objects=num_objects)
         self.policy = ScriptedGraspPolicy(self.env)
 
     def __call__(self, record: dict[str, Any]) -> str:
-        from ycb_grasp.grasp_planner import NoGraspError
+        from ycb_grasp.policies.planner import NoGraspError
 
         env, policy = self.env, self.policy
         obs, _ = env.reset(seed=record["seed"], options={"target": record["object"]})

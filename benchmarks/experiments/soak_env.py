@@ -5,7 +5,7 @@
    a rendered image) + one ``env.render()``. Every ``--every`` episodes it records the RSS
    (psutil), the live GL contexts (``mujoco.gl_context.GLContext`` instances alive after
    ``gc.collect()``: MuJoCo drops its reference when a renderer is closed), the open
-   :class:`ycb_grasp.render.OffscreenRenderer` objects and the open file descriptors.
+   :class:`ycb_grasp.sim.render.OffscreenRenderer` objects and the open file descriptors.
 2. **Create/close**: ``--cycles`` times ``gym.make`` + reset + render + ``close()`` + ``del``;
    after each close the same counters are recorded.
 
@@ -44,7 +44,7 @@ import psutil  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from ycb_grasp import ENV_ID  # noqa: E402
-from ycb_grasp.render import OffscreenRenderer  # noqa: E402
+from ycb_grasp.sim.render import OffscreenRenderer  # noqa: E402
 from ycb_grasp.tools.bench import parse_objects  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"

@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import gymnasium  # noqa: E402
 
-from ycb_grasp.objects import CATALOG, NAMES, ModelsNotFoundError, ObjectModel, load_model, load_models, spec
+from ycb_grasp.sim.objects import CATALOG, NAMES, ModelsNotFoundError, ObjectModel, load_model, load_models, spec
 
 ENV_ID = "YCBGrasp-v0"
 #: TimeLimit of ee_delta episodes (20 s of simulated time at 10 Hz); grasp-mode episodes end after 1 step.

@@ -7,7 +7,7 @@ Frames and units
 * Camera frame: OpenCV convention (x right, y down, z forward), metres. ``K`` (3x3) and
   ``T_world_cam`` (4x4, camera -> world) are in ``info`` and on the env
   (``env.unwrapped.K``, ``env.unwrapped.T_world_cam``).
-* Object frame = model frame of :class:`ycb_grasp.objects.ObjectModel` (bbox-centred,
+* Object frame = model frame of :class:`ycb_grasp.sim.objects.ObjectModel` (bbox-centred,
   the BOP YCB-V convention). Object poses are camera-frame ``R`` (row-major 9 floats) and ``t``.
 
 Observations (``obs_mode``; built by :mod:`ycb_grasp.observations`)
@@ -38,7 +38,7 @@ Actions (``control_mode``); out-of-range values are clipped to [-1, 1], NaN/inf 
   workspace; the force-limited servos track it for ``N_SUBSTEPS`` x 2 ms = 0.1 s (10 Hz control).
 ``"grasp"``: Box(-1, 1, (4,)) = (x, y, yaw, height): x = 0.22 a0, y = 0.22 a1 (m, table frame),
   yaw = (pi/2) a2, height = 0.022 + 0.114 (a3 + 1) m (TCP above the table: 0.022..0.25). One
-  step runs the primitive of :mod:`ycb_grasp.grasp_primitive` (open hand placed above the grasp
+  step runs the primitive of :mod:`ycb_grasp.control.grasp` (open hand placed above the grasp
   at the safe height -> descend -> close -> lift 0.2 m -> hold 1 s, stopping once the outcome is
   decided), and the episode terminates.
 
@@ -82,20 +82,20 @@ import numpy as np
 from gymnasium import spaces
 from scipy.spatial import ConvexHull
 
-from ycb_grasp import camera as cam
-from ycb_grasp.collision import DecompositionSettings, collision_geometries
-from ycb_grasp.grasp_primitive import GraspCommand, execute_grasp
-from ycb_grasp.health import HealthMonitor
-from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
+from ycb_grasp.sim import camera as cam
+from ycb_grasp.sim.collision import DecompositionSettings, collision_geometries
+from ycb_grasp.control.grasp import GraspCommand, execute_grasp
+from ycb_grasp.sim.health import HealthMonitor
+from ycb_grasp.sim.objects import ObjectModel, load_model, resolve_names, spec
 from ycb_grasp.observations import MAX_SLOTS, OBS_MODES, observation_space, observe, pose_errors, select_slots
-from ycb_grasp.randomization import SceneLook, randomization_parts
-from ycb_grasp.render import OffscreenRenderer
-from ycb_grasp.robot import MAX_OPENING, Gripper, GripperState
-from ycb_grasp.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
-from ycb_grasp.servo import next_targets, opening_of
-from ycb_grasp.servo import action_towards as servo_action_towards
-from ycb_grasp.spawn import deepest_penetration, max_speeds, sample_layout
-from ycb_grasp.stable_poses import stable_poses
+from ycb_grasp.sim.randomization import SceneLook, randomization_parts
+from ycb_grasp.sim.render import OffscreenRenderer
+from ycb_grasp.sim.robot import MAX_OPENING, Gripper, GripperState
+from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
+from ycb_grasp.control.ee_delta import next_targets, opening_of
+from ycb_grasp.control.ee_delta import action_towards as servo_action_towards
+from ycb_grasp.sim.spawn import deepest_penetration, max_speeds, sample_layout
+from ycb_grasp.sim.stable_poses import stable_poses
 
 if TYPE_CHECKING:
     from ycb_grasp.estimators import Estimate, PoseEstimator
@@ -139,7 +139,7 @@ class YCBGraspEnv(gym.Env):
         render_mode: None or ``"rgb_array"`` (the camera image).
         render_settings: ``"fast"`` (default), ``"realistic"`` or a :class:`RenderSettings`.
         domain_randomization: vary the scene's look per episode: True = all of lighting, table look
-            and camera pose (1 cm, 1 deg); a subset of :data:`ycb_grasp.randomization.RANDOMIZABLE` (names or a comma list)
+            and camera pose (1 cm, 1 deg); a subset of :data:`ycb_grasp.sim.randomization.RANDOMIZABLE` (names or a comma list)
             = only those parts; False = none.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
         collision_settings: CoACD settings for the concave objects.
@@ -149,7 +149,7 @@ class YCBGraspEnv(gym.Env):
         estimate_every_step: ``obs_mode="pose"``: run the estimator after every step too (by default
             it runs once per episode, at reset, before the gripper enters the view).
         spawn_orientation: ``"resting"`` (default): objects start in one of their resting poses
-            (:mod:`ycb_grasp.stable_poses`, drawn by how often a random drop ends there) with a
+            (:mod:`ycb_grasp.sim.stable_poses`, drawn by how often a random drop ends there) with a
             uniform yaw, and settle in ~0.2 s of simulated time; ``"random"``: uniformly random
             orientations that tumble to rest (~1 s; the only layouts before this option).
         flat_slots: ``obj_rot`` (45,) and ``obj_pos`` (15,), the slots concatenated, instead of

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from gymnasium import spaces
 
-from ycb_grasp.robot import MAX_OPENING
-from ycb_grasp.scene import Workspace
+from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.sim.scene import Workspace
 
 if TYPE_CHECKING:
     from ycb_grasp.env import YCBGraspEnv

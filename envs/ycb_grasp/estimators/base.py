@@ -2,7 +2,7 @@
 
 A :class:`PoseEstimator` turns one camera image and its intrinsics into a list of
 :class:`Estimate` (obj_id, score, R, t). Frames and units: ``R`` (3, 3) rotates the object's
-model frame (bbox-centred, :class:`ycb_grasp.objects.ObjectModel`) into the OpenCV camera frame
+model frame (bbox-centred, :class:`ycb_grasp.sim.objects.ObjectModel`) into the OpenCV camera frame
 (x right, y down, z forward); ``t`` (3,) is the model origin in the camera frame, metres.
 
 Estimators that read the simulator's ground truth (``uses_ground_truth = True``: ``oracle``,

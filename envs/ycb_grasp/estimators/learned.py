@@ -13,7 +13,7 @@ Support-plane refinement (``support_plane=True``, the default): the robot's cali
 camera pose ``T_world_cam`` and the table height, read from the bound env at every estimate
 (never the objects' state), moves each estimate that stands on the table along its viewing ray
 until the model's lowest point touches the table (:mod:`ycb_grasp.estimators.support_plane`). The IBB needs each object's bounding-box size, read from the YCB models
-(:func:`ycb_grasp.objects.load_model`), the same models the checkpoint is trained on.
+(:func:`ycb_grasp.sim.objects.load_model`), the same models the checkpoint is trained on.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 
 from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
-from ycb_grasp.objects import ObjectModel, find_model_files, load_model, models_root
+from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, models_root
 
 #: The shipped checkpoint (``.safetensors`` + ``.json``), package data of ``ycb_grasp.assets``.
 DEFAULT_CHECKPOINT = Path(str(files("ycb_grasp.assets"))) / "checkpoints" / "yolopose_cpu.safetensors"

@@ -2,7 +2,7 @@
 
 Each episode resets a seeded scene, hands the target's ground-truth pose in the camera frame
 (and the other objects', for a clutter-aware choice) to
-:class:`ycb_grasp.policies.ScriptedGraspPolicy`, and runs it:
+:class:`ycb_grasp.policies.scripted.ScriptedGraspPolicy`, and runs it:
 
 * ``control_mode="ee_delta"`` (default): the policy drives the gripper step by step (approach,
   descend, close, lift, hold) until the episode ends; every ``frame_every``-th camera frame
@@ -29,9 +29,9 @@ from tqdm import tqdm
 
 from ycb_grasp import ENV_ID
 from ycb_grasp.env import YCBGraspEnv
-from ycb_grasp.grasp_planner import NoGraspError
-from ycb_grasp.policies import ScriptedGraspPolicy
-from ycb_grasp.robot import MAX_OPENING
+from ycb_grasp.policies.planner import NoGraspError
+from ycb_grasp.policies.scripted import ScriptedGraspPolicy
+from ycb_grasp.sim.robot import MAX_OPENING
 
 CONTROL_MODES = ("ee_delta", "grasp")
 #: How long the before/after frames of a grasp-mode episode are shown in the GIF.

@@ -15,7 +15,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     """Register ``ycb-grasp demo``."""
     p = subparsers.add_parser(
         "demo", help="grasp a few objects from ground-truth poses and save the camera frames",
-        description="Runs seeded episodes of the scripted grasp policy (ycb_grasp.policies) on the targets' "
+        description="Runs seeded episodes of the scripted grasp policy (ycb_grasp.policies.scripted) on the targets' "
                     "ground-truth poses: step by step with ee_delta control (default), or as one grasp-mode "
                     "step. Saves the first and last camera frame of each episode (PNG) and demo.gif, and "
                     "prints the success of each episode.",

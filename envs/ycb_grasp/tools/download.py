@@ -13,7 +13,7 @@ Sources
   are fetched from ``base_url``.
 
 Everything goes to ``dest`` (default ``$YCB_GRASP_MODELS`` if set, else
-:func:`ycb_grasp.objects.default_cache_dir`); objects
+:func:`ycb_grasp.sim.objects.default_cache_dir`); objects
 already present there in either layout are skipped, so running twice downloads nothing.
 
 Integrity
@@ -61,7 +61,7 @@ import requests
 import urllib3
 from tqdm.auto import tqdm
 
-from ycb_grasp import objects as catalog
+from ycb_grasp.sim import objects as catalog
 
 OFFICIAL_BASE_URL = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/google"
 BOP_MODELS_URL = "https://huggingface.co/datasets/bop-benchmark/ycbv/resolve/main/ycbv_models.zip"
@@ -393,7 +393,7 @@ def download_assets(objects: list[int | str] | None = None, dest: str | os.PathL
     Args:
         objects: obj_ids or names (None = all 21).
         dest: models folder to fill; default ``$YCB_GRASP_MODELS`` if set, else
-            :func:`ycb_grasp.objects.default_cache_dir` (where the object library reads).
+            :func:`ycb_grasp.sim.objects.default_cache_dir` (where the object library reads).
         base_url: folder URL of the ``<name>_google_16k.tgz`` archives (see module docstring).
         bop_archive: a BOP ``ycbv_models.zip`` path or URL, installed first as ``dest/models``.
         hashes: optional sha256 registry keyed by archive file name (mapping or JSON file).

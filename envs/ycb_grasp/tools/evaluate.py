@@ -2,7 +2,7 @@
 
 Every episode resets a seeded scene with ``obs_mode="pose"``; the estimator runs once on the first
 camera image, and the target's estimate (the best-scoring one of its obj_id) is all the
-:class:`~ycb_grasp.policies.ScriptedGraspPolicy` gets of the target (the other estimates are
+:class:`~ycb_grasp.policies.scripted.ScriptedGraspPolicy` gets of the target (the other estimates are
 passed as obstacles). A missed target fails the episode. Episode ``i`` uses seed
 ``seed + i`` and target ``objects[i % len(objects)]``, so runs of different estimators with
 the same :class:`EpisodeConfig` see the same scenes and success rates compare pairwise.
@@ -42,8 +42,8 @@ from tqdm import tqdm
 
 from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
 from ycb_grasp.estimators.registry import run_label
-from ycb_grasp.objects import find_model_files, models_root, resolve_names
-from ycb_grasp.objects import spec as object_spec
+from ycb_grasp.sim.objects import find_model_files, models_root, resolve_names
+from ycb_grasp.sim.objects import spec as object_spec
 
 RECORDS, RUN_FILE = "episodes.jsonl", "run.json"
 CONTROL_MODES = ("ee_delta", "grasp")
@@ -118,13 +118,13 @@ class EstimatorSpec:
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A policy by registry name (:mod:`ycb_grasp.policy_api`) and keyword arguments (picklable)."""
+    """A policy by registry name (:mod:`ycb_grasp.policies.api`) and keyword arguments (picklable)."""
 
     name: str = "scripted"
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from ycb_grasp.policy_api import REGISTRY
+        from ycb_grasp.policies.api import REGISTRY
 
         REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
 
@@ -134,7 +134,7 @@ class PolicySpec:
 
     @property
     def label(self) -> str:
-        from ycb_grasp.policy_api import REGISTRY
+        from ycb_grasp.policies.api import REGISTRY
 
         return REGISTRY.run_label(self.name, self.kwargs)
 
@@ -159,7 +159,7 @@ class EpisodeRunner:
         import gymnasium as gym
 
         from ycb_grasp import ENV_ID
-        from ycb_grasp.policy_api import make_policy
+        from ycb_grasp.policies.api import make_policy
 
         self.config, self.spec, self.policy_spec = config, spec, policy
         self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
@@ -170,7 +170,7 @@ class EpisodeRunner:
 
     def run(self, episode: Episode) -> dict[str, Any]:
         """Play one episode; returns its record (see the module docstring)."""
-        from ycb_grasp.policy_api import PolicyFailure
+        from ycb_grasp.policies.api import PolicyFailure
 
         obs, info = self.env.reset(seed=episode.seed, options={"target": episode.target})
         u = self.env.unwrapped

@@ -3,7 +3,7 @@
 Layout written (BOP; lengths in millimetres, pixels (column, row) with row 0 at the top)::
 
     out/dataset_info.json                      {"splits": {split: settings, object set, camera, code}}
-    out/models/obj_0000NN.ply, .png, models_info.json   (ycb_grasp.bop_models.write_bop_models)
+    out/models/obj_0000NN.ply, .png, models_info.json   (ycb_grasp.bop.models.write_bop_models)
     out/<split>/<scene_id:06d>/scene_camera.json   per image: cam_K, cam_R_w2c, cam_t_w2c (mm), depth_scale
                               /scene_gt.json       per image: [{cam_R_m2c, cam_t_m2c (mm), obj_id}]
                               /scene_gt_info.json  per image: [{bbox_obj, bbox_visib, px_count_*, visib_fract}]
@@ -11,11 +11,11 @@ Layout written (BOP; lengths in millimetres, pixels (column, row) with row 0 at 
                               /mask/<im_id:06d>_<k:06d>.png, /mask_visib/...   (--masks; 0/255)
                               /depth/<im_id:06d>.png   (--depth; uint16, depth_mm = value * depth_scale)
 
-``split`` defaults to ``train_synt``. Model frame = :mod:`ycb_grasp.objects`' bbox-centred
+``split`` defaults to ``train_synt``. Model frame = :mod:`ycb_grasp.sim.objects`' bbox-centred
 frame (the frame of the written PLYs); world = table frame. ``scene_gt_info.json`` follows the
-BOP toolkit (see :mod:`ycb_grasp.bop_gt_info`): masks come from MuJoCo's segmentation render
+BOP toolkit (see :mod:`ycb_grasp.bop.gt_info`): masks come from MuJoCo's segmentation render
 (visible: the scene; full: the object alone, ``env.segmentation(only=...)`` via
-:func:`ycb_grasp.scene_views.silhouettes`).
+:func:`ycb_grasp.bop.views.silhouettes`).
 
 Scenes and views
 ----------------
@@ -23,7 +23,7 @@ A scene folder is one settled layout: ``env.reset`` picks the object set and cou
 ``objects``/``num_objects``, drops them and lets them settle, and randomises the parts named in
 ``randomize`` (the env's domain randomisation: lighting, table look, camera 1 cm / 1 deg).
 Image 0 of a scene is taken from the scene camera; images 1..M-1 (``images_per_scene`` = M)
-from the camera orbited about its look-at point (:func:`ycb_grasp.scene_views.orbit_view`),
+from the camera orbited about its look-at point (:func:`ycb_grasp.bop.views.orbit_view`),
 which is cheaper than settling a new layout. The default M = 1 gives every image its own
 layout. ``images`` = N gives ceil(N / M) scenes; the last one holds the remainder.
 
@@ -66,15 +66,15 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ycb_grasp import __version__
-from ycb_grasp import (bop_gt_info, bop_models, camera, collision, objects, observations, render, scene, scene_views,
-                       spawn)
-from ycb_grasp import env as env_module
-from ycb_grasp.bop_gt_info import gt_info_entry, off_image_silhouette, project_vertices
+from ycb_grasp.bop import models as bop_models
+from ycb_grasp.bop import views as scene_views
+from ycb_grasp.sim import camera, scene
+from ycb_grasp.bop.gt_info import gt_info_entry, off_image_silhouette, project_vertices
 from ycb_grasp.env import YCBGraspEnv
-from ycb_grasp.objects import resolve_names, spec
+from ycb_grasp.sim.objects import resolve_names, spec
 from ycb_grasp.observations import MAX_SLOTS
-from ycb_grasp.randomization import randomization_parts
-from ycb_grasp.scene_views import orbit_view, silhouettes
+from ycb_grasp.sim.randomization import randomization_parts
+from ycb_grasp.bop.views import orbit_view, silhouettes
 
 DEFAULT_SPLIT = "train_synt"
 DEPTH_SCALE = 0.1  # mm per depth PNG unit (as YCB-V); 16 bits cover 0..6.55 m
@@ -83,8 +83,10 @@ PNG_COMPRESSION = 3  # zlib level of the RGB PNGs (masks use the same)
 IMAGE_FORMATS = ("png", "jpg")
 RENDER_QUALITIES = ("fast", "realistic")
 #: Modules whose source decides what is rendered (hashed into dataset_info.json).
-_CODE_MODULES = (env_module, observations, scene, spawn, collision, objects, render, camera, scene_views, bop_gt_info,
-                 bop_models, sys.modules[__name__])
+#: The sources that decide a rendered dataset's content (hashed into its ``code_version``): the env, its
+#: simulation, tasks and controllers, the BOP helpers and this module, as paths inside the package.
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+_CODE_FILES = ("env.py", "observations.py", "sim", "control", "tasks", "bop", "tools/render_dataset.py")
 
 
 @dataclass(frozen=True)
@@ -197,8 +199,11 @@ def view_rng(seed: int, scene_id: int, im_id: int) -> np.random.Generator:
 def code_version() -> dict:
     """Versions and a hash of the sources and scene files that decide the rendered content."""
     digest = hashlib.sha256()
-    files = sorted(Path(m.__file__) for m in _CODE_MODULES) + sorted(scene.ASSETS.glob("*.xml"))
-    for path in files:
+    sources = sorted(f for name in _CODE_FILES for f in ((_PACKAGE_ROOT / name).rglob("*.py")
+                                                         if (_PACKAGE_ROOT / name).is_dir() else [_PACKAGE_ROOT / name]))
+    for path in sources:
+        digest.update(path.relative_to(_PACKAGE_ROOT).as_posix().encode() + b"\0" + path.read_bytes())
+    for path in sorted(scene.ASSETS.glob("*.xml")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     return {"ycb_grasp": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
             "opencv": cv2.__version__, "sources_sha256": digest.hexdigest()}

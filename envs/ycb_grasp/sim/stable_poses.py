@@ -10,7 +10,7 @@ Frames and units: rotations are table <- model frame (3, 3) with the resting fac
 centre of mass in the model frame, metres.
 
 Cache: ``<collision cache root>/stable_poses/<object>-<key>.npz``, ``key`` a hash of the hull
-vertices and the centre of mass, written atomically (see :mod:`ycb_grasp.collision`).
+vertices and the centre of mass, written atomically (see :mod:`ycb_grasp.sim.collision`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ycb_grasp.collision import cache_dir
+from ycb_grasp.sim.collision import cache_dir
 
 FORMAT_VERSION = 1
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ycb_grasp.scene import SceneIndex, Workspace
+from ycb_grasp.sim.scene import SceneIndex, Workspace
 
 MAX_OPENING = 0.18
 

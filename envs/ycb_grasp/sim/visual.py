@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ycb_grasp.collision import cache_dir
-from ycb_grasp.objects import ObjectModel
+from ycb_grasp.sim.collision import cache_dir
+from ycb_grasp.sim.objects import ObjectModel
 
 
 def visual_mesh(model: ObjectModel, root: str | os.PathLike | None = None) -> tuple[Path, np.ndarray]:

@@ -31,7 +31,7 @@ import platformdirs
 import trimesh
 from tqdm.auto import tqdm
 
-from ycb_grasp.objects import ObjectModel
+from ycb_grasp.sim.objects import ObjectModel
 
 CACHE_ENV_VAR = "YCB_GRASP_CACHE"
 FORMAT_VERSION = 1

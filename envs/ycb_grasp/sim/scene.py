@@ -12,8 +12,8 @@ Every object named in the env's ``objects`` list gets a free-joint body named
 * one visual geom (group 1, no collisions) from the original textured mesh, placed at
   ``pos = -ObjectModel.source_offset`` so that the file's vertices land in the model frame,
   textured with ``texture_map.png`` (BOP PLY models go through a cached OBJ copy, see
-  :mod:`ycb_grasp.visual`);
-* one collision geom per convex part from :mod:`ycb_grasp.collision` (group 3, invisible),
+  :mod:`ycb_grasp.sim.visual`);
+* one collision geom per convex part from :mod:`ycb_grasp.sim.collision` (group 3, invisible),
   with density = mass / summed part volume, so the body mass equals ``ObjectSpec.mass``
   exactly and the inertia follows the parts' geometry.
 
@@ -30,10 +30,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ycb_grasp import camera as cam
-from ycb_grasp.collision import CollisionGeometry
-from ycb_grasp.objects import ObjectModel
-from ycb_grasp.visual import visual_mesh
+from ycb_grasp.sim import camera as cam
+from ycb_grasp.sim.collision import CollisionGeometry
+from ycb_grasp.sim.objects import ObjectModel
+from ycb_grasp.sim.visual import visual_mesh
 
 ASSETS = Path(str(files("ycb_grasp.assets")))  # package data (the repository's assets/ in an editable install)
 SCENE_XML = ASSETS / "scene.xml"

@@ -8,7 +8,7 @@ all zeros but the one-hot when the estimator missed the target. Action (4,) in [
 missed), yaw (x pi/2 rad), TCP height (-1..1 -> 0.022..0.25 m above the table).
 
 :class:`TargetGraspWrapper` applies it to a ``grasp``-mode pose env (for training, e.g. with
-SB3); :class:`ycb_grasp.policy_api.SB3GraspPolicy` uses the same two functions to act in
+SB3); :class:`ycb_grasp.policies.api.SB3GraspPolicy` uses the same two functions to act in
 ``ycb-grasp evaluate``.
 """
 
@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ycb_grasp.grasp_primitive import GraspCommand
+from ycb_grasp.control.grasp import GraspCommand
 
 OFFSET = 0.03  # metres: reach of the (dx, dy) action around the estimated target centre
 N_CLASSES = 21

@@ -4,7 +4,7 @@ Frames and units: table frame, metres, radians. An action (5,) in [-1, 1] moves 
 servo *targets* by ``a[:3] * MAX_DELTA_POS`` and ``a[3] * MAX_DELTA_YAW``; anti-windup keeps the
 targets within two steps' travel of the *measured* TCP pose; ``a[4]`` commands the jaw opening
 absolutely (-1 fully open .. +1 closed). The caller clips the result to the workspace
-(:meth:`ycb_grasp.robot.Gripper.clip_pose`).
+(:meth:`ycb_grasp.sim.robot.Gripper.clip_pose`).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Write a BOP ``models/`` folder (PLY in mm + ``models_info.json``) from the object library.
 
 Each ``obj_0000NN.ply`` is the object's mesh in its model frame (bbox-centred, as
-:mod:`ycb_grasp.objects` defines it) scaled to millimetres, binary PLY with per-vertex
+:mod:`ycb_grasp.sim.objects` defines it) scaled to millimetres, binary PLY with per-vertex
 texture coordinates ``texture_u``/``texture_v`` and a ``comment TextureFile obj_0000NN.png``
 header line when the source has a texture (the texture is copied next to it), which is what
-the BOP toolkit and :func:`ycb_grasp.objects.load_model` read.
+the BOP toolkit and :func:`ycb_grasp.sim.objects.load_model` read.
 
 ``models_info.json`` holds per obj_id: ``diameter``, ``min_x/y/z``, ``max_x/y/z``,
 ``size_x/y/z`` (mm) and, for the five objects the YOLOPose paper treats as symmetric,
@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from tqdm.auto import tqdm
 
-from ycb_grasp.objects import ObjectModel, load_model, resolve_names, spec
+from ycb_grasp.sim.objects import ObjectModel, load_model, resolve_names, spec
 
 SYMMETRY_TOLERANCE = 0.018  # mean surface deviation / diameter below which a transform is a symmetry
 MAX_ICP_ROTATION_DEG = 10.0
@@ -227,7 +227,7 @@ def write_bop_models(out_dir: str | os.PathLike, obj_ids: list[int | str] | None
     Args:
         out_dir: dataset root; ``models/`` is created inside it.
         obj_ids: objects to write (ids or names; None = all 21).
-        root: where the source models are (see :func:`ycb_grasp.objects.models_root`).
+        root: where the source models are (see :func:`ycb_grasp.sim.objects.models_root`).
         symmetries: measure and record the symmetric objects' symmetries (a few seconds each).
         progressbar: show a tqdm bar over the objects.
     """

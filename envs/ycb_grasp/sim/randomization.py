@@ -15,7 +15,7 @@ from collections.abc import Iterable
 import mujoco
 import numpy as np
 
-from ycb_grasp.scene import SceneIndex
+from ycb_grasp.sim.scene import SceneIndex
 
 #: the parts domain randomisation can vary
 RANDOMIZABLE = ("lighting", "table", "camera")

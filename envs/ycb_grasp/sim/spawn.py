@@ -1,7 +1,7 @@
 """Random object layouts: non-overlapping drops onto the table, then settling to rest.
 
 Placement works in the table frame (metres). Each object gets an orientation: one of its
-resting poses on a plane (:mod:`ycb_grasp.stable_poses`, drawn with the probability that a
+resting poses on a plane (:mod:`ycb_grasp.sim.stable_poses`, drawn with the probability that a
 random drop ends in it) turned by a uniform yaw, or, with ``orientations=None``, a uniformly
 random orientation from which it tumbles to rest (slower to settle). Its footprint (the convex
 hull of its rotated collision vertices projected on the table) is rasterised on a 2 mm

@@ -39,7 +39,7 @@ objects, and a contact patch that covers much of the pad height and sits in its 
 
 Frames and units: world = table frame (z up, metres, table top at ``table_height``);
 camera = OpenCV frame; object = bbox-centred model frame of
-:class:`ycb_grasp.objects.ObjectModel`. Yaw in radians, wrapped to [-pi/2, pi/2) because a
+:class:`ycb_grasp.sim.objects.ObjectModel`. Yaw in radians, wrapped to [-pi/2, pi/2) because a
 parallel jaw is symmetric under a half turn. ``tcp_z`` is the world z of the tool centre
 point (midway between the pads, at the pads' vertical centre).
 """
@@ -51,8 +51,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from ycb_grasp.objects import ObjectModel
-from ycb_grasp.scene import MIN_TCP_HEIGHT as DEFAULT_MIN_TCP_Z  # the workspace's lowest TCP height, m
+from ycb_grasp.sim.objects import ObjectModel
+from ycb_grasp.sim.scene import MIN_TCP_HEIGHT as DEFAULT_MIN_TCP_Z  # the workspace's lowest TCP height, m
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ Frames and units
 ----------------
 Every mesh is used in its *model frame*: the source mesh's axes, re-centred on the
 centre of its axis-aligned bounding box (the BOP YCB-V convention). All lengths here are
-metres; :func:`ycb_grasp.bop_models.models_info_entry` converts to the BOP millimetres.
+metres; :func:`ycb_grasp.bop.models.models_info_entry` converts to the BOP millimetres.
 
 Where models are found (first hit wins)
 ---------------------------------------

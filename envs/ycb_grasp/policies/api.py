@@ -11,9 +11,9 @@ Registered in the entry-point group :data:`ENTRY_POINT_GROUP` (``ycb_grasp.polic
 the estimators (:mod:`ycb_grasp.plugins`); built in:
 
 * ``scripted``: :class:`ScriptedPolicy`, the grasp planner + state machine of
-  :mod:`ycb_grasp.policies` on the target's estimate (the default; both control modes);
+  :mod:`ycb_grasp.policies.scripted` on the target's estimate (the default; both control modes);
 * ``sb3``: :class:`SB3GraspPolicy`, a stable-baselines3 model file trained on the target-centric
-  grasp interface (:mod:`ycb_grasp.target_grasp`, e.g. by ``examples/train_ppo.py``); grasp mode.
+  grasp interface (:mod:`ycb_grasp.policies.target_grasp`, e.g. by ``examples/train_ppo.py``); grasp mode.
 
 ``ycb-grasp evaluate --policy sb3 --policy-arg path=runs/ppo/oracle/model.zip --control-mode grasp``
 scores it on the same seeded episodes as the scripted policy.
@@ -61,16 +61,16 @@ class ScriptedPolicy:
 
     def _model(self, obj_id: int):
         """ObjectModel of an estimated obj_id (false positives may name objects outside the scene's pool)."""
-        from ycb_grasp.objects import load_model
+        from ycb_grasp.sim.objects import load_model
 
         if obj_id not in self._models:
             self._models[obj_id] = load_model(obj_id)
         return self._models[obj_id]
 
     def reset(self, env: gym.Env, obs: dict[str, Any]) -> None:
-        from ycb_grasp.grasp_planner import NoGraspError
-        from ycb_grasp.policies import ScriptedGraspPolicy
-        from ycb_grasp.robot import MAX_OPENING
+        from ycb_grasp.policies.planner import NoGraspError
+        from ycb_grasp.policies.scripted import ScriptedGraspPolicy
+        from ycb_grasp.sim.robot import MAX_OPENING
 
         u = env.unwrapped
         if self._env is not u:  # the planner and the models are set up once per env
@@ -117,13 +117,13 @@ class SB3GraspPolicy:
         return f"sb3-{Path(kwargs.get('path', 'model')).stem}"
 
     def reset(self, env: gym.Env, obs: dict[str, Any]) -> None:
-        from ycb_grasp.target_grasp import check_pose_grasp_env
+        from ycb_grasp.policies.target_grasp import check_pose_grasp_env
 
         check_pose_grasp_env(env)
         self._env = env
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
-        from ycb_grasp.target_grasp import env_action, target_features
+        from ycb_grasp.policies.target_grasp import env_action, target_features
 
         features, centre = target_features(self._env, obs)
         action, _ = self.model.predict(features, deterministic=True)

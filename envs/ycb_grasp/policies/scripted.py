@@ -2,8 +2,8 @@
 
 :class:`ScriptedGraspPolicy` receives, once per episode, the target's pose in the camera frame
 (``R`` (3, 3), ``t`` (3,) metres: what a 6D pose estimator returns), its
-:class:`~ycb_grasp.objects.ObjectModel` and optionally the other objects' poses. It plans an
-antipodal grasp with :class:`~ycb_grasp.grasp_planner.GraspPlanner` and then drives the
+:class:`~ycb_grasp.sim.objects.ObjectModel` and optionally the other objects' poses. It plans an
+antipodal grasp with :class:`~ycb_grasp.policies.planner.GraspPlanner` and then drives the
 ``ee_delta`` controls with a small state machine:
 
 ``approach`` (rise to the travel height, move above the grasp, turn the hand, open the jaw to
@@ -28,12 +28,12 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from ycb_grasp.grasp_planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
-from ycb_grasp.grasp_primitive import GraspCommand
-from ycb_grasp.objects import ObjectModel
-from ycb_grasp.robot import MAX_OPENING
-from ycb_grasp.scene import Workspace
-from ycb_grasp.servo import MAX_DELTA_POS, MAX_DELTA_YAW, action_towards, next_targets
+from ycb_grasp.policies.planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
+from ycb_grasp.control.grasp import GraspCommand
+from ycb_grasp.sim.objects import ObjectModel
+from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.sim.scene import Workspace
+from ycb_grasp.control.ee_delta import MAX_DELTA_POS, MAX_DELTA_YAW, action_towards, next_targets
 
 
 @dataclass(frozen=True)

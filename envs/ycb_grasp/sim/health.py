@@ -14,7 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ycb_grasp.spawn import max_speeds
+from ycb_grasp.sim.spawn import max_speeds
 
 WATCHED_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,

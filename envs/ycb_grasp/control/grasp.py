@@ -33,9 +33,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ycb_grasp.grasp_planner import wrap_half_turn
-from ycb_grasp.robot import MAX_OPENING
-from ycb_grasp.scene import MIN_TCP_HEIGHT
+from ycb_grasp.policies.planner import wrap_half_turn
+from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.sim.scene import MIN_TCP_HEIGHT
 
 if TYPE_CHECKING:
     from ycb_grasp.env import YCBGraspEnv
