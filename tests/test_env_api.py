@@ -97,11 +97,11 @@ def test_async_vector_env_and_pickle(ycb_root):
     env.reset(seed=0)
     env.render_camera()
     clone = pickle.loads(pickle.dumps(env))  # the GL context is not part of the pickle
-    assert not clone._renderer.is_open
+    assert not clone.world.renderer.is_open
     assert np.array_equal(clone.render_camera(), env.render_camera())
     clone.close()
     env.close()
-    assert not env._renderer.is_open
+    assert not env.world.renderer.is_open
 
     def make():
         return YCBGraspEnv(objects=EASY, num_objects=1, obs_mode="rgb", camera_size=(64, 48))
@@ -158,7 +158,7 @@ def test_default_env_passes_checkers(ycb_root):
             sb3_check_env(base, warn=True)
         obs, _ = env.reset(seed=11)
         # the gripper waits outside the camera view: the first image shows the objects unoccluded
-        geoms = base._renderer.segmentation(base.model, base.data, base.index.camera)
+        geoms = base.world.renderer.segmentation(base.model, base.data, base.index.camera)
         assert not np.isin(geoms, base.index.gripper_geoms).any()
         seg = base.segmentation()
         for obj_id in obs["obj_ids"][obs["obj_mask"] == 1]:

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from ycb_grasp.env import HOLD_TIME, LIFT_SUCCESS, YCBGraspEnv
+from ycb_grasp.env import YCBGraspEnv
+from ycb_grasp.tasks.pick import HOLD_TIME, LIFT_SUCCESS
 from ycb_grasp.sim.objects import ModelsNotFoundError
 from ycb_grasp.sim.spawn import deepest_penetration, max_speeds
 

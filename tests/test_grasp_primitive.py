@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from test_env_physics import top_down_grasp
-from ycb_grasp.env import LIFT_SUCCESS, YCBGraspEnv
+from ycb_grasp.env import YCBGraspEnv
+from ycb_grasp.tasks.pick import LIFT_SUCCESS
 from ycb_grasp.control.grasp import GRASP_HEIGHT, GraspCommand
 
 

@@ -1,4 +1,5 @@
-"""The ``ee_delta`` control rule, in one place for the env and for policies that mirror it.
+"""The ``ee_delta`` control mode: the servo rule and its controller, in one place for the env and
+for policies that mirror it.
 
 Frames and units: table frame, metres, radians. An action (5,) in [-1, 1] moves the gripper's
 servo *targets* by ``a[:3] * MAX_DELTA_POS`` and ``a[3] * MAX_DELTA_YAW``; anti-windup keeps the
@@ -9,8 +10,17 @@ absolutely (-1 fully open .. +1 closed). The caller clips the result to the work
 
 from __future__ import annotations
 
-import numpy as np
+from typing import ClassVar
 
+import numpy as np
+from gymnasium import spaces
+
+from ycb_grasp.control.base import Controller, Task
+from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.sim.world import World
+
+#: Physics steps per control step (x 2 ms = 0.1 s: 10 Hz control).
+N_SUBSTEPS = 50
 MAX_DELTA_POS = 0.02  # m per step
 MAX_DELTA_YAW = 0.2  # rad per step
 
@@ -42,3 +52,28 @@ def action_towards(target_pos: np.ndarray, target_yaw: float, pos: np.ndarray, y
     dyaw = float(np.clip((yaw - target_yaw) / max_delta_yaw, -speed, speed))
     grip = float(np.clip(1.0 - 2.0 * opening / max_opening, -1.0, 1.0))
     return np.array([*dpos, dyaw, grip], dtype=np.float32)
+
+
+class EEDeltaController(Controller):
+    """``ee_delta``: action (5,) = dx, dy, dz (x :data:`MAX_DELTA_POS` m), dyaw (x :data:`MAX_DELTA_YAW`
+    rad), gripper (absolute: -1 fully open .. +1 closed); :data:`N_SUBSTEPS` physics steps per action."""
+
+    mode: ClassVar[str] = "ee_delta"
+
+    def __init__(self) -> None:
+        self.action_space = spaces.Box(-1.0, 1.0, (5,), np.float32)
+
+    @staticmethod
+    def control_dt(world: World) -> float:
+        """Simulated seconds per step."""
+        return N_SUBSTEPS * world.model.opt.timestep
+
+    def step(self, world: World, task: Task, action: np.ndarray) -> str | None:
+        tpos, tyaw, _ = world.gripper.target(world.data)
+        st = world.gripper_state()
+        pos, yaw = next_targets(tpos, tyaw, st.pos, st.yaw, action)  # anti-windup: at most 2 steps ahead of the TCP
+        world.gripper.command(world.data, pos, yaw, opening_of(action[4], MAX_OPENING))
+        error = world.simulate(N_SUBSTEPS)
+        if error is None:
+            task.track(self.control_dt(world))
+        return error

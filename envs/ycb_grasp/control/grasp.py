@@ -29,16 +29,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import ClassVar
 
 import numpy as np
+from gymnasium import spaces
 
-from ycb_grasp.policies.planner import wrap_half_turn
-from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.control.base import Controller, Task
+from ycb_grasp.sim.robot import MAX_OPENING, wrap_half_turn
 from ycb_grasp.sim.scene import MIN_TCP_HEIGHT
-
-if TYPE_CHECKING:
-    from ycb_grasp.env import YCBGraspEnv
+from ycb_grasp.sim.world import World
 
 GRASP_X_HALF, GRASP_Y_HALF = 0.22, 0.22  # m: reach of the grasp mode around the table centre
 GRASP_HEIGHT = (MIN_TCP_HEIGHT, 0.25)  # m: TCP height above the table, lowest .. highest
@@ -94,76 +93,90 @@ class PrimitiveTiming:
     jaw_rest_speed: float = 0.005  # m/s: the jaw has stopped closing below this opening rate
 
 
-def execute_grasp(env: "YCBGraspEnv", command: GraspCommand, timing: PrimitiveTiming = PrimitiveTiming()) -> str | None:
-    """Run the primitive on ``env`` (its ``success`` and ``hold_time`` are updated); a physics error or None."""
-    z = env.table_height + command.height
-    safe = env.table_height + env.workspace.safe_z
-    env.gripper.teleport(env.data, np.array([command.x, command.y, safe]), command.yaw, MAX_OPENING)
-    yaw = env.gripper.target(env.data)[1]  # the clipped yaw
+def execute_grasp(world: World, task: Task, command: GraspCommand,
+                  timing: PrimitiveTiming = PrimitiveTiming()) -> str | None:
+    """Run the primitive in ``world``, counting hold time on ``task``; a physics error or None."""
+    z = world.table_height + command.height
+    safe = world.table_height + world.workspace.safe_z
+    world.gripper.teleport(world.data, np.array([command.x, command.y, safe]), command.yaw, MAX_OPENING)
+    yaw = world.gripper.target(world.data)[1]  # the clipped yaw
     above = np.array([command.x, command.y, z + timing.approach_clearance])
     for goal, speed in ((above, timing.descend_speed), (np.array([command.x, command.y, z]), timing.approach_speed)):
-        err = _drive(env, goal, yaw, MAX_OPENING, speed)
+        err = _drive(world, task, goal, yaw, MAX_OPENING, speed)
         if err:
             return err
-    err = _wait(env, timing.settle_s) or _close(env, yaw, timing)
-    if err or _target_released(env):
+    err = _wait(world, task, timing.settle_s) or _close(world, task, yaw, timing)
+    if err or _target_released(world, task):
         return err  # the jaw closed on nothing or on something else: no lift can succeed
     lift = np.array([command.x, command.y, z + GRASP_LIFT])
-    err = _drive(env, lift, yaw, 0.0, timing.lift_speed, until=lambda: _hold_decided(env))
-    if err or env.success or _target_released(env):
+    err = _drive(world, task, lift, yaw, 0.0, timing.lift_speed, until=lambda: _hold_decided(world, task))
+    if err or task.success or _target_released(world, task):
         return err
-    from ycb_grasp.env import HOLD_TIME  # the env's success rule (imported late: the env imports this module)
-
-    for _ in range(int(round((timing.settle_s + HOLD_TIME) / (CHUNK * env.model.opt.timestep)))):
-        err = env._simulate(CHUNK)
-        if err or _hold_decided(env):
+    for _ in range(int(round((timing.settle_s + task.hold_time_required) / (CHUNK * world.model.opt.timestep)))):
+        err = world.simulate(CHUNK)
+        if err or _hold_decided(world, task):
             return err
     return None
 
 
-def _drive(env: "YCBGraspEnv", pos: np.ndarray, yaw: float, opening: float, speed: float,
+def _drive(world: World, task: Task, pos: np.ndarray, yaw: float, opening: float, speed: float,
            until: Callable[[], bool] | None = None) -> str | None:
     """Move the servo targets in a straight line to ``pos`` at ``speed`` m/s (20 ms target updates),
     stopping early once ``until()`` (called after every update) is True."""
-    tpos, _, _ = env.gripper.target(env.data)
-    pos, yaw, opening = env.gripper.clip_pose(np.asarray(pos, float), yaw, opening)
-    n = max(1, int(np.ceil(np.linalg.norm(pos - tpos) / (speed * CHUNK * env.model.opt.timestep))))
+    tpos, _, _ = world.gripper.target(world.data)
+    pos, yaw, opening = world.gripper.clip_pose(np.asarray(pos, float), yaw, opening)
+    n = max(1, int(np.ceil(np.linalg.norm(pos - tpos) / (speed * CHUNK * world.model.opt.timestep))))
     for k in range(1, n + 1):
-        env.gripper.command(env.data, tpos + k / n * (pos - tpos), yaw, opening)
-        err = env._simulate(CHUNK)
+        world.gripper.command(world.data, tpos + k / n * (pos - tpos), yaw, opening)
+        err = world.simulate(CHUNK)
         if err or (until is not None and until()):
             return err
     return None
 
 
-def _wait(env: "YCBGraspEnv", seconds: float) -> str | None:
-    return env._simulate(max(1, int(round(seconds / env.model.opt.timestep)))) if seconds > 0 else None
+def _wait(world: World, task: Task, seconds: float) -> str | None:
+    return world.simulate(max(1, int(round(seconds / world.model.opt.timestep)))) if seconds > 0 else None
 
 
-def _close(env: "YCBGraspEnv", yaw: float, timing: PrimitiveTiming) -> str | None:
+def _close(world: World, task: Task, yaw: float, timing: PrimitiveTiming) -> str | None:
     """Command the jaw shut and simulate until it stops (between ``close_min_s`` and ``close_max_s``)."""
-    dt = CHUNK * env.model.opt.timestep
-    env.gripper.command(env.data, env.gripper.target(env.data)[0], yaw, 0.0)
-    previous, elapsed = env.gripper_state().opening, 0.0
+    dt = CHUNK * world.model.opt.timestep
+    world.gripper.command(world.data, world.gripper.target(world.data)[0], yaw, 0.0)
+    previous, elapsed = world.gripper_state().opening, 0.0
     while elapsed < timing.close_max_s - 1e-9:
-        err = env._simulate(CHUNK)
+        err = world.simulate(CHUNK)
         if err:
             return err
         elapsed += dt
-        opening = env.gripper_state().opening
+        opening = world.gripper_state().opening
         if elapsed >= timing.close_min_s - 1e-9 and abs(opening - previous) / dt < timing.jaw_rest_speed:
             return None
         previous = opening
     return None
 
 
-def _target_released(env: "YCBGraspEnv") -> bool:
+def _target_released(world: World, task: Task) -> bool:
     """The closed jaw touches the target with neither pad (it holds nothing, or another object)."""
-    contacts = env.gripper.contacts(env.data)
-    return env.target_index not in contacts.left_pad | contacts.right_pad
+    contacts = world.gripper.contacts(world.data)
+    return task.target_index not in contacts.left_pad | contacts.right_pad
 
 
-def _hold_decided(env: "YCBGraspEnv") -> bool:
+def _hold_decided(world: World, task: Task) -> bool:
     """Count hold time for the last 20 ms; True once success is reached or the target released."""
-    env._update_hold(CHUNK * env.model.opt.timestep)
-    return env.success or _target_released(env)
+    task.track(CHUNK * world.model.opt.timestep)
+    return task.success or _target_released(world, task)
+
+
+class GraspController(Controller):
+    """``grasp``: one action (4,) in [-1, 1] = one top-down grasp (:class:`GraspCommand`), run by
+    :func:`execute_grasp`; the episode ends after it."""
+
+    mode: ClassVar[str] = "grasp"
+    ends_episode: ClassVar[bool] = True
+
+    def __init__(self, timing: PrimitiveTiming = PrimitiveTiming()) -> None:
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.timing = timing
+
+    def step(self, world: World, task: Task, action: np.ndarray) -> str | None:
+        return execute_grasp(world, task, GraspCommand.from_action(action), self.timing)

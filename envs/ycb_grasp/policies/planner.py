@@ -52,6 +52,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from ycb_grasp.sim.objects import ObjectModel
+from ycb_grasp.sim.robot import wrap_half_turn
 from ycb_grasp.sim.scene import MIN_TCP_HEIGHT as DEFAULT_MIN_TCP_Z  # the workspace's lowest TCP height, m
 
 
@@ -244,11 +245,6 @@ def check_pose(R: np.ndarray, t: np.ndarray, what: str = "pose") -> tuple[np.nda
     if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0:
         raise ValueError(f"{what}: R is not a rotation matrix (R R^T != I or det < 0): {R.tolist()}")
     return R, t
-
-
-def wrap_half_turn(yaw: np.ndarray | float) -> np.ndarray | float:
-    """Parallel-jaw yaw (rad) wrapped to [-pi/2, pi/2): yaw and yaw + pi are the same grasp."""
-    return (np.asarray(yaw) + np.pi / 2) % np.pi - np.pi / 2
 
 
 class GraspPlanner:

@@ -22,6 +22,11 @@ from ycb_grasp.sim.scene import SceneIndex, Workspace
 MAX_OPENING = 0.18
 
 
+def wrap_half_turn(yaw: np.ndarray | float) -> np.ndarray | float:
+    """Parallel-jaw yaw (rad) wrapped to [-pi/2, pi/2): yaw and yaw + pi are the same grasp."""
+    return (np.asarray(yaw) + np.pi / 2) % np.pi - np.pi / 2
+
+
 @dataclass(frozen=True)
 class GripperState:
     """Measured gripper state (table frame, metres / radians)."""

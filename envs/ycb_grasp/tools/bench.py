@@ -36,7 +36,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ycb_grasp import ENV_ID
-from ycb_grasp.env import N_SUBSTEPS, YCBGraspEnv
+from ycb_grasp.control.ee_delta import N_SUBSTEPS
+from ycb_grasp.env import YCBGraspEnv
 
 #: A 5-object scene: 3 convex hulls, 2 CoACD decompositions (mug, drill).
 DEFAULT_OBJECTS = ("003_cracker_box", "006_mustard_bottle", "025_mug", "035_power_drill", "061_foam_brick")

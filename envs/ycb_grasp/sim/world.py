@@ -1,0 +1,296 @@
+"""The simulated tabletop of one env: the compiled scene, its state, and the operations on it.
+
+Frames and units: the table frame is the world frame (origin at the table-top centre, z up,
+metres). Camera poses are OpenCV (x right, y down, z forward); ``T_world_cam`` maps camera ->
+world. Object poses are those of their model frames (bbox-centred, :mod:`ycb_grasp.sim.objects`).
+
+A :class:`World` knows no task, controller or estimator. It owns the MuJoCo model and data,
+the gripper, the physics health monitor, the camera and its renderer, and which objects are
+spawned (``active``, object indices sorted by obj_id); every other object is parked below the
+floor, without collisions. Tasks choose what to spawn (:meth:`World.spawn`), controllers move
+the gripper and advance the physics (:meth:`World.simulate`), estimators see the rendered
+camera image.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from ycb_grasp.sim import camera as cam
+from ycb_grasp.sim.collision import DecompositionSettings, collision_geometries
+from ycb_grasp.sim.health import HealthMonitor
+from ycb_grasp.sim.objects import ObjectModel, load_model
+from ycb_grasp.sim.randomization import SceneLook
+from ycb_grasp.sim.render import OffscreenRenderer
+from ycb_grasp.sim.robot import MAX_OPENING, Gripper, GripperState
+from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
+from ycb_grasp.sim.spawn import deepest_penetration, max_speeds, sample_layout
+from ycb_grasp.sim.stable_poses import stable_poses
+
+#: How objects start an episode: ``resting`` (one of their resting poses, uniform yaw) or
+#: ``random`` (uniformly random orientations that tumble to rest).
+SPAWN_ORIENTATIONS = ("resting", "random")
+#: Settling after a drop: at most this long (s), until every object is slower than these (m/s, rad/s).
+SETTLE_MAX_TIME = 3.0
+SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05
+#: Deepest interpenetration (m) accepted in a settled layout.
+MAX_PENETRATION = 0.003
+
+
+class World:
+    """The scene of a set of YCB objects, the gripper and the camera, and its simulation state.
+
+    Args:
+        names: full names of the objects the scene holds (each gets a body; episodes spawn subsets).
+        camera_size: (W, H) of the camera image, pixels.
+        render_settings: a :class:`RenderSettings` (see :data:`ycb_grasp.sim.scene.RENDER_PRESETS`).
+        models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
+        collision_settings: CoACD settings for the concave objects.
+        spawn_orientation: one of :data:`SPAWN_ORIENTATIONS`.
+        sleep: MuJoCo's island sleeping (bodies at rest are not simulated until a contact wakes them).
+    """
+
+    def __init__(self, names: Sequence[str], camera_size: tuple[int, int], render_settings: RenderSettings,
+                 models_root: str | os.PathLike | None = None,
+                 collision_settings: DecompositionSettings | None = None,
+                 spawn_orientation: str = "resting", sleep: bool = True) -> None:
+        if spawn_orientation not in SPAWN_ORIENTATIONS:
+            raise ValueError(f"spawn_orientation={spawn_orientation!r} is not supported; "
+                             f"use one of {list(SPAWN_ORIENTATIONS)}")
+        self.camera_size = camera_size
+        self.render_settings = render_settings
+        self.workspace = Workspace()
+        self.object_models: list[ObjectModel] = [load_model(n, models_root) for n in names]
+        geometry = collision_geometries(self.object_models, collision_settings)
+        self.model, self.index = build_model(
+            [(m, geometry[m.name]) for m in self.object_models], camera_size, render_settings,
+            workspace=self.workspace)
+        if sleep:
+            self.model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+        self.data = mujoco.MjData(self.model)
+        self.gripper = Gripper(self.model, self.index, self.workspace)
+        self.health = HealthMonitor()
+        self.hulls = [m.vertices[ConvexHull(m.vertices).vertices] for m in self.object_models]
+        self.footprints = [float(np.prod(np.sort(m.extents)[1:])) for m in self.object_models]  # m^2
+        self.spawn_orientation = spawn_orientation
+        self._resting = ([stable_poses(m.name, h, self.model.body_ipos[self.index.obj_body[i]])
+                          for i, (m, h) in enumerate(zip(self.object_models, self.hulls))]
+                         if spawn_orientation == "resting" else None)
+        self.look = SceneLook(self.model, self.index)
+        self.K = cam.intrinsics(camera_size)
+        self.renderer = OffscreenRenderer(camera_size)
+        self.active: np.ndarray = np.zeros(0, dtype=int)  # object indices spawned, sorted by obj_id
+        self.T_world_cam = np.eye(4)
+
+    # ------------------------------------------------------------------ spawning
+    def spawn(self, rng: np.random.Generator, chosen: Sequence[int], randomized_parts: frozenset[str]) -> bool:
+        """Drop the objects ``chosen`` (object indices) onto the table and let them settle.
+
+        The look is restored (and ``randomized_parts`` randomised), the physics reset, every other
+        object parked and the gripper placed at its home pose. False when no layout was found or
+        the objects did not come to rest inside the spawn area without interpenetrating (the
+        caller draws again).
+        """
+        m, d = self.model, self.data
+        self.look.restore()
+        if randomized_parts:
+            self.look.randomize(rng, randomized_parts)
+        mujoco.mj_resetData(m, d)
+        self._park_all()
+        chosen = sorted(chosen, key=lambda i: -self.footprints[i])  # big objects first: they are hardest to fit
+        layout = sample_layout(rng, [self.hulls[i] for i in chosen], self.workspace.spawn_x, self.workspace.spawn_y,
+                               self.table_height,
+                               orientations=None if self._resting is None else [self._resting[i] for i in chosen])
+        if layout is None:
+            return False
+        for i, p in zip(chosen, layout):
+            self._activate(i, p.pos, p.quat)
+        self.gripper.teleport(d, np.array(self.workspace.home), 0.0, MAX_OPENING)
+        self.active = np.array(sorted(chosen, key=lambda i: self.object_models[i].obj_id), dtype=int)
+        if not self._settle():
+            return False
+        self.health.reset(d)
+        self.update_camera_pose()
+        return True
+
+    def _park_all(self) -> None:
+        """Hide every object below the floor: no collisions, gravity-compensated, at rest."""
+        m, d, idx = self.model, self.data, self.index
+        for i in range(len(self.object_models)):
+            col = idx.obj_collision_geoms[i]
+            m.geom_contype[col] = 0
+            m.geom_conaffinity[col] = 0
+            m.geom_group[idx.obj_visual_geoms[i]] = GROUP_HIDDEN
+            m.body_gravcomp[idx.obj_body[i]] = 1.0
+            a = idx.obj_qpos[i]
+            d.qpos[a:a + 7] = [0.0, 0.0, -2.0 - 0.5 * i, 1.0, 0.0, 0.0, 0.0]
+            d.qvel[idx.obj_qvel[i]:idx.obj_qvel[i] + 6] = 0.0
+
+    def _activate(self, i: int, pos: np.ndarray, quat: np.ndarray) -> None:
+        m, d, idx = self.model, self.data, self.index
+        for g in idx.obj_collision_geoms[i]:
+            m.geom_contype[g], m.geom_conaffinity[g] = idx.contype[int(g)]
+        m.geom_group[idx.obj_visual_geoms[i]] = GROUP_VISUAL
+        m.body_gravcomp[idx.obj_body[i]] = 0.0
+        a = idx.obj_qpos[i]
+        d.qpos[a:a + 3] = pos
+        d.qpos[a + 3:a + 7] = quat
+
+    def _settle(self) -> bool:
+        """Simulate until the active objects rest; False if they do not, leave the table or interpenetrate."""
+        m, d, idx = self.model, self.data, self.index
+        qvel = idx.obj_qvel[self.active]
+        qpos = idx.obj_qpos[self.active]
+        self.health.reset(d)
+        mujoco.mj_forward(m, d)
+        steps = 0
+        at_rest = False
+        while steps * m.opt.timestep < SETTLE_MAX_TIME:
+            mujoco.mj_step(m, d, nstep=25)
+            steps += 25
+            speed, spin = max_speeds(d, qvel)
+            if speed < SETTLE_SPEED and spin < SETTLE_SPIN and steps * m.opt.timestep >= 0.2:
+                at_rest = True
+                break
+        if not at_rest or self.health.check(d, qpos, qvel) is not None:
+            return False
+        xyz = d.qpos[qpos[:, None] + np.arange(3)]
+        ws = self.workspace
+        e = ws.settled_margin
+        inside = ((xyz[:, 0] > ws.spawn_x[0] - e) & (xyz[:, 0] < ws.spawn_x[1] + e)
+                  & (xyz[:, 1] > ws.spawn_y[0] - e) & (xyz[:, 1] < ws.spawn_y[1] + e)
+                  & (xyz[:, 2] > self.table_height))
+        if not inside.all():
+            return False
+        return deepest_penetration(d, idx.geom_object, self.active) <= MAX_PENETRATION
+
+    # ------------------------------------------------------------------ physics
+    def simulate(self, nstep: int) -> str | None:
+        """Advance the physics ``nstep`` timesteps; the physics error found afterwards, or None."""
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+        return self.health.check(self.data, self.index.obj_qpos[self.active], self.index.obj_qvel[self.active])
+
+    # ------------------------------------------------------------------ state
+    @property
+    def table_height(self) -> float:
+        """z of the table surface in the world (= table) frame, metres."""
+        return self.workspace.table_height
+
+    @property
+    def T_cam_world(self) -> np.ndarray:
+        """(4, 4) world -> OpenCV camera transform."""
+        return cam.invert(self.T_world_cam)
+
+    def object_pose_world(self, i: int) -> np.ndarray:
+        """(4, 4) model frame -> world of object index ``i`` (index into ``object_models``)."""
+        T = np.eye(4)
+        T[:3, :3] = self.data.xmat[self.index.obj_body[i]].reshape(3, 3)
+        T[:3, 3] = self.data.xpos[self.index.obj_body[i]]
+        return T
+
+    def object_pose_cam(self, i: int) -> np.ndarray:
+        """(4, 4) model frame -> OpenCV camera frame of object index ``i``."""
+        return self.T_cam_world @ self.object_pose_world(i)
+
+    def gripper_state(self) -> GripperState:
+        """Measured TCP position (table frame, m), yaw (rad) and jaw opening (m)."""
+        return self.gripper.state(self.data)
+
+    # ------------------------------------------------------------------ camera
+    def render_camera(self) -> np.ndarray:
+        """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention)."""
+        return self.renderer.rgb(self.model, self.data, self.index.camera)
+
+    def render_depth(self) -> np.ndarray:
+        """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
+        return self.renderer.depth(self.model, self.data, self.index.camera)
+
+    def segmentation(self, only: Iterable[int] | None = None) -> np.ndarray:
+        """(H, W) int32 obj_id of the object seen at each pixel (0 = no object).
+
+        Args:
+            only: obj_ids of spawned objects to render alone: every other geom (other objects,
+                table, gripper) is hidden for this render, so their masks are un-occluded
+                silhouettes. None = the scene as the camera sees it.
+
+        Raises:
+            ValueError: ``only`` names an obj_id that is not spawned in this episode.
+        """
+        if only is None:
+            return self._segment()
+        only = [int(o) for o in only]
+        spawned = {self.object_models[i].obj_id: int(i) for i in self.active}
+        missing = sorted(set(only) - set(spawned))
+        if missing:
+            raise ValueError(f"segmentation(only=...) names obj_ids {missing} that are not spawned; "
+                             f"spawned: {sorted(spawned)}")
+        m = self.model
+        saved = m.geom_group.copy()
+        try:
+            m.geom_group[:] = GROUP_HIDDEN
+            for o in only:
+                m.geom_group[self.index.obj_visual_geoms[spawned[o]]] = GROUP_VISUAL
+            return self._segment()
+        finally:
+            m.geom_group[:] = saved
+
+    def _segment(self) -> np.ndarray:
+        geom = self.renderer.segmentation(self.model, self.data, self.index.camera)  # geom ids, -1 = none
+        owner = np.where(geom >= 0, self.index.geom_object[np.maximum(geom, 0)], -1)
+        ids = np.array([m.obj_id for m in self.object_models] + [0], dtype=np.int32)
+        return ids[owner]  # owner -1 picks the trailing 0
+
+    @property
+    def nominal_T_world_cam(self) -> np.ndarray:
+        """(4, 4) OpenCV camera -> world of the camera as built, before randomisation or moves."""
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, self.look.cam_quat)
+        return cam.T_world_cam_cv(self.look.cam_pos, R)
+
+    def set_camera_pose(self, T_world_cam: np.ndarray) -> None:
+        """Move the camera to ``T_world_cam`` ((4, 4) OpenCV camera -> world, metres) until the next
+        spawn; the physics is untouched, ``T_world_cam``/``T_cam_world`` follow.
+
+        Raises:
+            ValueError: not a finite (4, 4) rigid transform.
+        """
+        T = np.asarray(T_world_cam, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"T_world_cam must be a finite (4, 4) matrix; got shape {T.shape}")
+        R = T[:3, :3]
+        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1.0, atol=1e-6)
+                and np.allclose(T[3], [0, 0, 0, 1])):
+            raise ValueError("T_world_cam must be a rigid transform: an orthonormal rotation with det +1 "
+                             "and last row [0, 0, 0, 1]")
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, (R @ cam.MJ_TO_CV).reshape(-1))  # OpenCV -> MuJoCo camera axes
+        c = self.index.camera
+        self.model.cam_pos[c], self.model.cam_quat[c] = T[:3, 3], quat
+        flags = self.model.opt.enableflags  # island sleeping skips the resting world's cameras: not this once
+        self.model.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        try:
+            mujoco.mj_camlight(self.model, self.data)
+        finally:
+            self.model.opt.enableflags = flags
+        self.update_camera_pose()
+
+    def update_camera_pose(self) -> None:
+        """Read ``T_world_cam`` from the simulation (after a reset or a camera move)."""
+        c = self.index.camera
+        self.T_world_cam = cam.T_world_cam_cv(self.data.cam_xpos[c], self.data.cam_xmat[c])
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        """Free the GL context (idempotent)."""
+        self.renderer.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["renderer"] = OffscreenRenderer(self.camera_size)  # GL contexts do not pickle
+        return state
