@@ -6,15 +6,16 @@ points (``--point LABEL=CHECKPOINT@IMAGES``, e.g. an earlier recipe's shipped ch
 the plot. Results accumulate in ``<out>/curve.json`` (a rerun evaluates only what is missing)
 and are drawn into ``<out>/learning_curve.png``.
 
-    python benchmarks/experiments/learning_curve.py --run cpu=~/.cache/yolopose/runs/cpu_v1 \\
-        --data ~/.cache/yolopose/data/ycbsim_test --splits test test_randomized \\
-        --point "#5 recipe=assets/checkpoints/yolopose_small@30000" --out benchmarks/results/learning_curve
+    python benchmarks/experiments/learning_curve.py --run cpu=RUNS/cpu_v1 \\
+        --data DATA/ycbsim_test --splits test test_randomized \\
+        --point "small recipe=RUNS/small_pt/checkpoints/iter_0003750@30000" --out benchmarks/results/learning_curve
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import matplotlib
@@ -24,6 +25,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from yolopose.engine.evaluate import EvalOptions, evaluate  # noqa: E402
 from yolopose.engine.run_state import checkpoints_dir  # noqa: E402
+
+
+def folder_name(label: str, images: int, split: str) -> str:
+    """A plain folder name for one evaluation: lower case, runs of other characters as one ``_``."""
+    return re.sub(r"[^a-z0-9.-]+", "_", f"{label}_{images}_{split}".lower()).strip("_")
 
 
 def run_points(label: str, run: Path, every: int) -> list[tuple[str, Path, int]]:
@@ -89,7 +95,7 @@ def main() -> None:
             if split in entry:
                 continue
             report = evaluate(EvalOptions(data=args.data, checkpoint=checkpoint, split=split, progress=False,
-                                          out=args.out / "evals" / f"{label}_{images}_{split}".replace(" ", "_"),
+                                          out=args.out / "evals" / folder_name(label, images, split),
                                           max_images=args.max_images))
             entry[split] = report.table.to_dict()["mean"]
             print(f"{label} @ {images} images, {split}: AUC ADD-S {entry[split]['auc_add_s']:.1f}, "

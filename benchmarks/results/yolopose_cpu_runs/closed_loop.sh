@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 set -euo pipefail
-export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS=/work/shared/ycb
-cd /work/main
+export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS="${YCB_GRASP_MODELS:?the YCB models}"
+cd "$(dirname "$0")/../../.."   # the repository root
 C="--episodes 63 --workers 2 --out benchmarks/results/closed_loop --no-progress"
 date
 ycb-grasp evaluate --estimator oracle --resume $C

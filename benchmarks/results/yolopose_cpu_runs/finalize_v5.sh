@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # After cpu_v5: calibrate, convert to the shipped file, held-out evals, learning-curve points, closed loop.
 set -euo pipefail
-R=~/.cache/yolopose/runs; D=~/.cache/yolopose/data/ycbsim_test; M=/work/main
+: "${DATA:?}" "${RUNS:?}"   # the folders named in README.md
+R=$RUNS; D=$DATA/ycbsim_test; M="$(cd "$(dirname "$0")/../../.." && pwd)"
 CK=${CK:-$R/cpu_v5/checkpoints/iter_0004500}
-export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS=/work/shared/ycb
+export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS="${YCB_GRASP_MODELS:?the YCB models}"
 cd "$M"
 E=benchmarks/results/yolopose_cpu_eval
 echo "== calibrate $CK"; date
@@ -13,10 +14,10 @@ echo "== convert (threshold $T)"
 yolopose convert --checkpoint "$CK" --out assets/checkpoints/yolopose_cpu --score-threshold "$T"
 echo "== held-out evals of the shipped file"; date
 rm -rf $E/test $E/test_randomized $E/test_fp32
-OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test --checkpoint assets/checkpoints/yolopose_cpu --out $E/test --visualize 4 --no-progress > /tmp/f_test.log 2>&1 &
-OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test_randomized --checkpoint assets/checkpoints/yolopose_cpu --out $E/test_randomized --visualize 4 --no-progress > /tmp/f_rand.log 2>&1 &
+OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test --checkpoint assets/checkpoints/yolopose_cpu --out $E/test --visualize 4 --no-progress > "$E/test.log" 2>&1 &
+OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test_randomized --checkpoint assets/checkpoints/yolopose_cpu --out $E/test_randomized --visualize 4 --no-progress > "$E/test_randomized.log" 2>&1 &
 wait
-grep -A4 "| Method" /tmp/f_test.log /tmp/f_rand.log
+grep -A4 "| Method" "$E/test.log" "$E/test_randomized.log"
 echo "== closed loop (fresh: the env's layouts changed)"; date
 rm -rf benchmarks/results/closed_loop
 C="--episodes 63 --workers 2 --out benchmarks/results/closed_loop --no-progress"

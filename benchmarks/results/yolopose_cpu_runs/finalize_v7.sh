@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# After phase 6c (cpu_v7): calibrate, convert to the shipped file, held-out evals, closed loop (as launched, session 5).
+# After phase 6c (cpu_v7): calibrate, convert to the shipped file, held-out evals, closed loop (as launched).
 set -euo pipefail
-R=~/.cache/yolopose/runs; D=~/.cache/yolopose/data/ycbsim_test; M=/work/main
+: "${DATA:?}" "${RUNS:?}"   # the folders named in README.md
+R=$RUNS; D=$DATA/ycbsim_test; M="$(cd "$(dirname "$0")/../../.." && pwd)"
 CK=${CK:-$R/cpu_v7/checkpoints/iter_0002400}
-export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS=/work/shared/ycb
+export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl YCB_GRASP_MODELS="${YCB_GRASP_MODELS:?the YCB models}"
 cd "$M"
 E=benchmarks/results/yolopose_cpu_eval
 echo "== calibrate $CK"; date
@@ -13,8 +14,8 @@ echo "== convert (threshold $T)"
 yolopose convert --checkpoint "$CK" --out assets/checkpoints/yolopose_cpu --score-threshold "$T"
 echo "== held-out evals of the shipped file"; date
 rm -rf $E/test $E/test_randomized
-OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test --checkpoint assets/checkpoints/yolopose_cpu --out $E/test --visualize 4 --no-progress > /tmp/f_test.log 2>&1 &
-OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test_randomized --checkpoint assets/checkpoints/yolopose_cpu --out $E/test_randomized --visualize 4 --no-progress > /tmp/f_rand.log 2>&1 &
+OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test --checkpoint assets/checkpoints/yolopose_cpu --out $E/test --visualize 4 --no-progress > "$E/test.log" 2>&1 &
+OMP_NUM_THREADS=1 yolopose eval --data "$D" --split test_randomized --checkpoint assets/checkpoints/yolopose_cpu --out $E/test_randomized --visualize 4 --no-progress > "$E/test_randomized.log" 2>&1 &
 wait
 grep -A5 "| Method" $E/test/results.md $E/test_randomized/results.md
 echo "== closed loop"; date
