@@ -10,9 +10,10 @@ import time
 import pytest
 
 from ycb_grasp.cli import main
-from ycb_grasp.tools.evaluate import (RECORDS, EpisodeConfig, EpisodeRunner, EstimatorSpec, evaluate, load_records,
-                                 object_table)
-from ycb_grasp.tools.evaluate_report import write_report
+from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec
+from ycb_grasp.tools.evaluate import evaluate
+from ycb_grasp.tools.records import RECORDS, load_records
+from ycb_grasp.tools.report import object_table, write_report
 
 OBJECTS = ("004_sugar_box", "061_foam_brick")
 CONFIG = EpisodeConfig(objects=OBJECTS, num_objects=(1, 2), seed=100, camera_size=(160, 120))
@@ -123,7 +124,8 @@ def test_a_record_cut_off_just_before_its_newline_is_kept_on_resume(ycb_root, tm
 
 _FAILING_WORKERS = """
 import sys
-from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate
+from ycb_grasp.tools.episodes import EpisodeConfig, EstimatorSpec
+from ycb_grasp.tools.evaluate import evaluate
 config = EpisodeConfig(objects={objects!r}, num_objects=(1, 1), control_mode="grasp", camera_size=(160, 120))
 try:
     evaluate(config, EstimatorSpec("noisy", {{"miss_rate": 1.5}}), 2, {out!r}, workers=2, progress=False)

@@ -30,9 +30,15 @@ def test_spec_by_id_name_and_short_name():
     assert objects.resolve_names(None) == list(objects.NAMES)
 
 
-@pytest.mark.parametrize("key", ["teapot", 0, 22, "25_mug"])
+@pytest.mark.parametrize("key", ["teapot", "25_mug"])
 def test_unknown_object_error_lists_valid_names(key):
-    with pytest.raises(ValueError, match=r"unknown YCB-Video object .*obj_id in 1\.\.21.*025_mug"):
+    with pytest.raises(ValueError, match=r"unknown YCB-Video object .*025_mug.*obj_id 1\.\.21"):
+        spec(key)
+
+
+@pytest.mark.parametrize("key", [0, 22])
+def test_out_of_range_obj_id_names_the_range(key):
+    with pytest.raises(ValueError, match=rf"obj_id {key} is out of range: YCB-V obj_ids are 1\.\.21"):
         spec(key)
 
 

@@ -15,8 +15,9 @@ import ray
 
 from test_render_dataset import small_config, tree
 from ycb_grasp.cli import main
-from ycb_grasp.tools import ray_backend
-from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate, run_episodes
+from ycb_grasp.tools import backends
+from ycb_grasp.tools.episodes import EpisodeConfig, EstimatorSpec
+from ycb_grasp.tools.evaluate import evaluate, run_episodes
 from ycb_grasp.tools.render_dataset import render_dataset
 
 CONFIG = EpisodeConfig(objects=("004_sugar_box", "061_foam_brick"), num_objects=(1, 2), seed=300,
@@ -27,7 +28,7 @@ CONFIG = EpisodeConfig(objects=("004_sugar_box", "061_foam_brick"), num_objects=
 def ray_instance():
     os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="warning",
-             object_store_memory=ray_backend.OBJECT_STORE_BYTES)
+             object_store_memory=backends.OBJECT_STORE_BYTES)
     yield ray
     ray.shutdown()
 
@@ -59,7 +60,7 @@ def test_a_run_resumes_across_backends(ycb_root, ray_instance, tmp_path):
 def _actor_processes() -> list[psutil.Process]:
     found = []
     for p in psutil.process_iter(["cmdline"]):
-        if any("EpisodeActor" in part for part in (p.info["cmdline"] or [])):
+        if any("_Actor" in part for part in (p.info["cmdline"] or [])):
             found.append(p)
     return found
 
@@ -98,4 +99,4 @@ def test_backend_errors_name_the_fix(ycb_root, tmp_path, capsys, monkeypatch):
         render_dataset(tmp_path / "x", small_config(), workers=2)
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     with pytest.raises(RuntimeError, match=r'pip install -e "\.\[ray\]"'):
-        ray_backend.import_ray()
+        backends.import_ray()

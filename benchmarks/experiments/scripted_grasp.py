@@ -36,7 +36,9 @@ import numpy as np
 from tqdm import tqdm
 
 from ycb_grasp.sim.objects import NAMES, find_model_files, models_root, spec
-from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate, group_stats
+from ycb_grasp.tools.episodes import EpisodeConfig, EstimatorSpec
+from ycb_grasp.tools.evaluate import evaluate
+from ycb_grasp.tools.report import group_stats
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 SCENARIOS = {"clutter": None, "alone": (1, 1)}  # num_objects of EpisodeConfig (None: the env's 1..5)

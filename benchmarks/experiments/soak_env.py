@@ -46,6 +46,7 @@ from tqdm import tqdm  # noqa: E402
 from ycb_grasp import ENV_ID  # noqa: E402
 from ycb_grasp.sim.render import OffscreenRenderer  # noqa: E402
 from ycb_grasp.tools.bench import parse_objects  # noqa: E402
+from ycb_grasp.choices import CAMERA_WH, RENDER_PRESETS
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 MB = 2**20
@@ -154,8 +155,8 @@ def main() -> int:
     ap.add_argument("--every", type=int, default=25, help="episodes between samples")
     ap.add_argument("--cycles", type=int, default=20, help="env create/close cycles")
     ap.add_argument("--objects", nargs="+", default=None, help="objects of the env (default: all 21)")
-    ap.add_argument("--camera-size", type=int, nargs=2, default=(640, 480))
-    ap.add_argument("--render-quality", choices=("fast", "realistic"), default="fast")
+    ap.add_argument("--camera-size", type=int, nargs=2, default=CAMERA_WH)
+    ap.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast")
     ap.add_argument("--threshold-mb", type=float, default=50.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out-dir", type=Path, default=RESULTS)

@@ -19,7 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from ycb_grasp.tools.evaluate import EpisodeConfig, EstimatorSpec, evaluate
+from ycb_grasp.tools.episodes import EpisodeConfig, EstimatorSpec
+from ycb_grasp.tools.evaluate import evaluate
+from ycb_grasp.choices import CONTROL_MODES
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 RUNS = (("local", 1), ("local", 2), ("ray", 2))
@@ -29,7 +31,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--estimator", default="oracle")
-    parser.add_argument("--control-mode", default="ee_delta", choices=("ee_delta", "grasp"))
+    parser.add_argument("--control-mode", default="ee_delta", choices=CONTROL_MODES)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     config = EpisodeConfig(control_mode=args.control_mode)

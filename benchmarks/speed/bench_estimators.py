@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ycb_grasp.choices import CAMERA_WH
 from ycb_grasp.estimators import make_estimator
 
 from machine import cpu_name, write_report  # benchmarks/speed/machine.py
@@ -44,7 +45,7 @@ def untrained_checkpoint(preset: str, folder: Path) -> Path:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=20)
-    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"))
+    p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"))
     p.add_argument("--checkpoint", type=Path, default=None)
     p.add_argument("--untrained", default=None, metavar="PRESET", help="time a random-weight network of this preset")
     p.add_argument("--device", default="cpu")

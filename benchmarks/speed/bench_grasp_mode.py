@@ -88,7 +88,7 @@ def scripted(tree: Path, episodes: int, out: Path) -> dict:
 
 def wilson(k: int, n: int) -> tuple[float, float]:
     """95 % Wilson score interval of a success rate k / n (the evaluation's own, scipy's binomtest)."""
-    from ycb_grasp.tools.evaluate import success_interval
+    from ycb_grasp.tools.report import success_interval
 
     return success_interval(k, n)
 

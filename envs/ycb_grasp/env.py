@@ -82,7 +82,8 @@ from ycb_grasp.control import make_controller
 from ycb_grasp.control.ee_delta import EEDeltaController
 from ycb_grasp.control.ee_delta import action_towards as servo_action_towards
 from ycb_grasp.control.grasp import GraspCommand
-from ycb_grasp.observations import MAX_SLOTS, OBS_MODES, observation_space, observe
+from ycb_grasp.choices import OBS_MODES
+from ycb_grasp.observations import MAX_SLOTS, observation_space, observe
 from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import DecompositionSettings
 from ycb_grasp.sim.objects import ObjectModel, resolve_names, spec

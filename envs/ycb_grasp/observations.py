@@ -1,6 +1,6 @@
 """Observations of ``YCBGrasp-v0``: the space of each ``obs_mode`` and the observation dicts.
 
-:class:`ycb_grasp.env.YCBGraspEnv` builds its ``observation_space`` in ``__init__`` with
+The env builds its ``observation_space`` in ``__init__`` with
 :func:`observation_space` and every observation with :func:`observe`; the keys of each mode are
 listed in :mod:`ycb_grasp.env`. In short, every mode has ``proprio`` and ``target_obj_id``;
 ``"state"`` adds :data:`MAX_SLOTS` object slots of ground truth, ``"rgb"`` the camera image and
@@ -22,16 +22,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from gymnasium import spaces
 
+from ycb_grasp.choices import OBS_MODES
 from ycb_grasp.sim.robot import MAX_OPENING
 from ycb_grasp.sim.scene import Workspace
 
 if TYPE_CHECKING:
-    from ycb_grasp.env import YCBGraspEnv
     from ycb_grasp.estimators.base import Estimate
 
 #: Object slots of the ``state`` and ``pose`` observations, also the most objects an episode spawns.
 MAX_SLOTS = 5
-OBS_MODES = ("state", "rgb", "pose")
 PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 
 
@@ -76,8 +75,9 @@ def observation_space(obs_mode: str, workspace: Workspace, camera_wh: tuple[int,
 # ---------------------------------------------------------------- observations
 
 
-def observe(env: YCBGraspEnv) -> dict[str, Any]:
-    """The observation of ``env`` now: common keys plus its ``obs_mode``'s own; every value lies in its space."""
+def observe(env: Any) -> dict[str, Any]:
+    """The observation of a :class:`~ycb_grasp.env.YCBGraspEnv` in its current state: the common keys
+    plus its ``obs_mode``'s own; every value lies in its space."""
     st = env.gripper_state()
     proprio = np.array([*st.pos, st.yaw, st.opening, float(env.is_grasped())], dtype=np.float64)
     box = env.observation_space["proprio"]

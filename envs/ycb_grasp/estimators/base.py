@@ -6,8 +6,10 @@ model frame (bbox-centred, :class:`ycb_grasp.sim.objects.ObjectModel`) into the 
 (x right, y down, z forward); ``t`` (3,) is the model origin in the camera frame, metres.
 
 Estimators that read the simulator's ground truth (``uses_ground_truth = True``: ``oracle``,
-``noisy``) get the env through :meth:`PoseEstimator.bind`; learned ones must use only the
-image and ``K``, and their ``bind`` stores nothing. :meth:`PoseEstimator.reset` reseeds
+``noisy``) get the env through :meth:`PoseEstimator.bind` and read the spawned objects' poses
+from it (:class:`GroundTruthSource`). Learned ones estimate from the image and ``K``; at bind
+time they may take what a robot knows before it looks (the object meshes, the camera pose and
+the table plane, e.g. for support-plane refinement), never the objects' state. :meth:`PoseEstimator.reset` reseeds
 per-episode randomness, so the same episode seed gives the same estimates in any process.
 """
 
@@ -15,14 +17,13 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:
     import gymnasium as gym
-
-    from ycb_grasp.env import YCBGraspEnv
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,13 +104,24 @@ class PoseEstimator(ABC):
         """Free resources (models, sessions); the default holds none."""
 
 
+class GroundTruthSource(Protocol):
+    """What a ground-truth estimator reads of a bound env (``env.unwrapped``)."""
+
+    active: np.ndarray  # object indices spawned this episode
+    object_models: Sequence[Any]  # ObjectModel per object index (``.obj_id``)
+
+    def object_pose_cam(self, i: int) -> np.ndarray:
+        """(4, 4) model frame -> OpenCV camera frame of object index ``i``."""
+        ...
+
+
 class GroundTruthEstimator(PoseEstimator):
     """Base of the estimators that read the spawned objects' poses from a bound YCBGrasp env."""
 
     uses_ground_truth = True
 
     def __init__(self) -> None:
-        self._env: YCBGraspEnv | None = None
+        self._env: GroundTruthSource | None = None
 
     def bind(self, env: "gym.Env") -> None:
         self._env = env.unwrapped

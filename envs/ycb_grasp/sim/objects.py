@@ -30,7 +30,7 @@ import numpy as np
 import platformdirs
 import trimesh
 
-from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+import ycbv
 
 ENV_VAR = "YCB_GRASP_MODELS"
 DOWNLOAD_HINT = "run `ycb-grasp download-assets` (or set YCB_GRASP_MODELS to a folder holding the models)"
@@ -56,7 +56,7 @@ class ObjectSpec:
 
 
 # Masses: Calli et al., "The YCB Object and Model Set" (2015), Table 1, in kg. Names, obj_ids
-# (the order) and the paper's symmetric set come from yolopose.data.ycbv, the one catalogue of YCB-V.
+# (the order) and the paper's symmetric set come from :mod:`ycbv`, the one catalogue of YCB-V.
 MASS_KG: dict[str, float] = {
     "002_master_chef_can": 0.414, "003_cracker_box": 0.411, "004_sugar_box": 0.514, "005_tomato_soup_can": 0.349,
     "006_mustard_bottle": 0.603, "007_tuna_fish_can": 0.171, "008_pudding_box": 0.187, "009_gelatin_box": 0.097,
@@ -64,9 +64,9 @@ MASS_KG: dict[str, float] = {
     "024_bowl": 0.147, "025_mug": 0.118, "035_power_drill": 0.895, "036_wood_block": 0.729, "037_scissors": 0.082,
     "040_large_marker": 0.0158, "051_large_clamp": 0.125, "052_extra_large_clamp": 0.102, "061_foam_brick": 0.028,
 }
-assert set(MASS_KG) == set(YCBV_CLASS_NAMES), "every YCB-V object needs its mass"
+assert set(MASS_KG) == set(ycbv.CLASS_NAMES), "every YCB-V object needs its mass"
 CATALOG: tuple[ObjectSpec, ...] = tuple(
-    ObjectSpec(i, name, MASS_KG[name], symmetric=i in YCBV_SYMMETRIC_IDS) for i, name in enumerate(YCBV_CLASS_NAMES, 1))
+    ObjectSpec(i, name, MASS_KG[name], symmetric=i in ycbv.SYMMETRIC_IDS) for i, name in enumerate(ycbv.CLASS_NAMES, 1))
 NAMES: tuple[str, ...] = tuple(s.name for s in CATALOG)
 SYMMETRIC_IDS: tuple[int, ...] = tuple(s.obj_id for s in CATALOG if s.symmetric)
 
@@ -76,13 +76,12 @@ class ModelsNotFoundError(FileNotFoundError):
 
 
 def spec(key: int | str) -> ObjectSpec:
-    """Look an object up by BOP obj_id (1..21), full name (``"025_mug"``) or short name (``"mug"``)."""
-    for s in CATALOG:
-        if key == s.obj_id or key == s.name or (isinstance(key, str) and key == s.name[4:]):
-            return s
-    raise ValueError(
-        f"unknown YCB-Video object {key!r}; use an obj_id in 1..21 or one of: {', '.join(NAMES)}"
-    )
+    """Look an object up by obj_id, YCB code, full or short name (:func:`ycbv.obj_id_of`).
+
+    Raises:
+        ValueError: an unknown or ambiguous key (the message lists the accepted forms).
+    """
+    return CATALOG[ycbv.obj_id_of(key) - 1]
 
 
 def resolve_names(keys: list[int | str] | tuple[int | str, ...] | None) -> list[str]:

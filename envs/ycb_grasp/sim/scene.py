@@ -30,6 +30,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ycb_grasp.choices import RENDER_PRESETS
 from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import CollisionGeometry
 from ycb_grasp.sim.objects import ObjectModel
@@ -84,10 +85,9 @@ class RenderSettings:
     def from_name(cls, name: "str | RenderSettings") -> "RenderSettings":
         if isinstance(name, RenderSettings):
             return name
-        presets = {"fast": cls.fast, "realistic": cls.realistic}
-        if name not in presets:
-            raise ValueError(f"unknown render preset {name!r}; use 'fast', 'realistic' or a RenderSettings")
-        return presets[name]()
+        if name not in RENDER_PRESETS:
+            raise ValueError(f"unknown render preset {name!r}; use one of {list(RENDER_PRESETS)} or a RenderSettings")
+        return getattr(cls, name)()
 
 
 #: Lowest TCP height above the table (m): the fingertips stay 2 mm above it (the gripper's z range).

@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from ycb_grasp.choices import SPAWN_ORIENTATIONS
 from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import DecompositionSettings, collision_geometries
 from ycb_grasp.sim.health import HealthMonitor
@@ -33,9 +34,6 @@ from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Work
 from ycb_grasp.sim.spawn import deepest_penetration, max_speeds, sample_layout
 from ycb_grasp.sim.stable_poses import stable_poses
 
-#: How objects start an episode: ``resting`` (one of their resting poses, uniform yaw) or
-#: ``random`` (uniformly random orientations that tumble to rest).
-SPAWN_ORIENTATIONS = ("resting", "random")
 #: Settling after a drop: at most this long (s), until every object is slower than these (m/s, rad/s).
 SETTLE_MAX_TIME = 3.0
 SETTLE_SPEED, SETTLE_SPIN = 0.005, 0.05

@@ -16,11 +16,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ycb_grasp.choices import REWARD_MODES
 from ycb_grasp.sim.world import World
 
 LIFT_SUCCESS = 0.10  # m
 HOLD_TIME = 1.0  # s
-REWARD_MODES = ("sparse", "dense")
 #: Layout draws per reset before giving up.
 MAX_LAYOUT_ATTEMPTS = 50
 

@@ -38,10 +38,11 @@ from tqdm import tqdm
 from ycb_grasp import ENV_ID
 from ycb_grasp.control.ee_delta import N_SUBSTEPS
 from ycb_grasp.env import YCBGraspEnv
+from ycb_grasp.choices import CAMERA_WH, RENDER_PRESETS
 
 #: A 5-object scene: 3 convex hulls, 2 CoACD decompositions (mug, drill).
 DEFAULT_OBJECTS = ("003_cracker_box", "006_mustard_bottle", "025_mug", "035_power_drill", "061_foam_brick")
-PRESETS = ("fast", "realistic")
+PRESETS = RENDER_PRESETS
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ class BenchConfig:
 
     objects: tuple[str | int, ...] = DEFAULT_OBJECTS
     num_objects: int = 5
-    camera_size: tuple[int, int] = (640, 480)
+    camera_size: tuple[int, int] = CAMERA_WH
     episodes: int = 10
     steps: int = 20
     frames: int = 30
@@ -306,7 +307,7 @@ def run_benchmark(config: BenchConfig = BenchConfig(), progressbar: bool = True,
 
 
 def parse_objects(values: Sequence[str] | None) -> tuple[str | int, ...]:
-    """CLI object arguments (names, short names or obj_ids) -> the config's tuple (default: DEFAULT_OBJECTS)."""
+    """CLI object arguments (any form :func:`ycbv.obj_id_of` reads) -> the config's tuple (default: DEFAULT_OBJECTS)."""
     if not values:
         return DEFAULT_OBJECTS
-    return tuple(int(v) if v.isdigit() else v for v in values)
+    return tuple(values)

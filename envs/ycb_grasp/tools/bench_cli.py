@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from ycb_grasp.tools.arguments import object_name
+from ycb_grasp.choices import CAMERA_WH
 
 
 def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
@@ -22,13 +24,13 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                    help="seeded episodes (resets) per env (default: 10)")
     p.add_argument("--steps", type=int, default=20, metavar="N", help="ee_delta steps per episode (default: 20)")
     p.add_argument("--frames", type=int, default=30, metavar="N", help="frames per render preset (default: 30)")
-    p.add_argument("--objects", nargs="+", metavar="OBJ",
-                   help="object names, short names or obj_ids the env is built with (default: cracker box, "
+    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+                   help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) the env is built with (default: cracker box, "
                         "mustard bottle, mug, power drill, foam brick)")
     p.add_argument("--num-objects", type=int, default=None, metavar="K",
                    help="objects spawned per episode, 1..5 (default: min(5, number of --objects))")
-    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
-                   help="image size in pixels (default: 640 480)")
+    p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
+                   help="image size in pixels (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode (default: 0)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write the Markdown table to FILE")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")

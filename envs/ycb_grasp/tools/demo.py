@@ -28,12 +28,12 @@ from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 from ycb_grasp import ENV_ID
+from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES
 from ycb_grasp.env import YCBGraspEnv
 from ycb_grasp.policies.planner import NoGraspError
 from ycb_grasp.policies.scripted import ScriptedGraspPolicy
 from ycb_grasp.sim.robot import MAX_OPENING
 
-CONTROL_MODES = ("ee_delta", "grasp")
 #: How long the before/after frames of a grasp-mode episode are shown in the GIF.
 GRASP_MODE_FRAME_MS = 1000
 #: GIF frames are the camera frames scaled by this (keeps demo.gif around 1-2 MB); PNGs are full size.
@@ -92,7 +92,7 @@ def _run_episode(env: gym.Env, obs: dict, policy: ScriptedGraspPolicy, control_m
 
 def run_demo(out: str | os.PathLike, episodes: int = 3, objects: Sequence[str | int] | None = None,
              num_objects: int | tuple[int, int] | None = None, seed: int = 0,
-             camera_size: tuple[int, int] = (640, 480), render_settings: str = "realistic",
+             camera_size: tuple[int, int] = CAMERA_WH, render_settings: str = "realistic",
              control_mode: str = "ee_delta", frame_every: int = 2, progressbar: bool = True) -> list[DemoEpisode]:
     """Run ``episodes`` episodes (seeds ``seed``, ``seed + 1``, ...) and save their frames in ``out``.
 

@@ -9,6 +9,8 @@ import argparse
 from pathlib import Path
 
 from yolopose.paths import check_output_folder
+from ycb_grasp.tools.arguments import object_name
+from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
 
 
 def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
@@ -23,18 +25,18 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=3, metavar="N", help="number of episodes (default: 3)")
     p.add_argument("--out", type=Path, default=Path("ycb_grasp_demo"), metavar="DIR",
                    help="folder for the PNGs and demo.gif (default: ./ycb_grasp_demo)")
-    p.add_argument("--objects", nargs="+", metavar="OBJ",
-                   help="object names, short names or obj_ids the scenes draw from (default: all 21)")
+    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+                   help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) the scenes draw from (default: all 21)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first episode (default: 0)")
-    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
-                   help="image size in pixels (default: 640 480)")
-    p.add_argument("--control", choices=("ee_delta", "grasp"), default="ee_delta",
+    p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
+                   help="image size in pixels (default: %(default)s)")
+    p.add_argument("--control", choices=CONTROL_MODES, default="ee_delta",
                    help="ee_delta: the policy drives every step; grasp: one grasp-mode step (default: ee_delta)")
     p.add_argument("--frame-every", type=int, default=2, metavar="K",
                    help="keep every K-th ee_delta frame in demo.gif (default: 2)")
-    p.add_argument("--render-quality", choices=("fast", "realistic"), default="realistic",
+    p.add_argument("--render-quality", choices=RENDER_PRESETS, default="realistic",
                    help="render preset of the saved frames (default: realistic)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(handler=_run_cli)
@@ -44,7 +46,7 @@ def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
     from ycb_grasp.tools.demo import run_demo
 
-    objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None
+    objects = list(args.objects) if args.objects else None
     results = run_demo(args.out, episodes=args.episodes, objects=objects,
                        num_objects=tuple(args.num_objects) if args.num_objects else None, seed=args.seed,
                        camera_size=tuple(args.camera_size), render_settings=args.render_quality,

@@ -1,4 +1,4 @@
-"""``ycb-grasp evaluate``: the command line of :mod:`ycb_grasp.tools.evaluate` and :mod:`ycb_grasp.tools.evaluate_report`.
+"""``ycb-grasp evaluate``: the command line of :mod:`ycb_grasp.tools.evaluate` and :mod:`ycb_grasp.tools.report`.
 
 Kept apart from those modules so that ``ycb-grasp --help`` does not import MuJoCo or torch
 (:mod:`ycb_grasp.estimators` imports neither until a YOLOPose estimator is built).
@@ -10,8 +10,10 @@ import argparse
 from pathlib import Path
 
 from ycb_grasp.estimators import estimator_names
-from ycb_grasp.tools.ray_backend import add_backend_arguments, backend_session
+from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
+from ycb_grasp.tools.arguments import object_name
+from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
 
 DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
 DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
@@ -52,13 +54,13 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sweep-levels", type=float, nargs="+", default=list(DEFAULT_SWEEP_LEVELS), metavar="M",
                    help=f"noisy --sweep: translation sigmas in metres (default: {' '.join(map(str, DEFAULT_SWEEP_LEVELS))})")
     p.add_argument("--episodes", type=int, default=42, metavar="N", help="episodes per run (default: 42)")
-    p.add_argument("--objects", nargs="+", metavar="OBJ",
-                   help="object names, short names or obj_ids; scenes draw from them and episodes cycle through "
+    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+                   help="objects by names, short names (mug), YCB codes (025) or obj_ids (14); scenes draw from them and episodes cycle through "
                         "them as targets (default: all 21)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of episode 0 (default: 0)")
-    p.add_argument("--control-mode", choices=("ee_delta", "grasp"), default="ee_delta",
+    p.add_argument("--control-mode", choices=CONTROL_MODES, default="ee_delta",
                    help="ee_delta: closed-loop scripted state machine (default); grasp: one grasp primitive")
     p.add_argument("--policy", default="scripted", metavar="NAME",
                    help="what acts on the estimates, any registered policy (built in: scripted, the default; sb3, a "
@@ -67,9 +69,9 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-arg", dest="policy_args", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument of the policy, e.g. path=runs/ppo/oracle/model.zip (JSON, else a string); "
                         "repeatable")
-    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
-                   help="camera image the estimator sees (default: 640 480)")
-    p.add_argument("--render-quality", choices=("fast", "realistic"), default="fast",
+    p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
+                   help=f"camera image the estimator sees (default: {CAMERA_WH[0]} {CAMERA_WH[1]})")
+    p.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast",
                    help="render preset of that image (default: fast)")
     p.add_argument("--workers", type=int, default=1, metavar="W",
                    help="worker processes, or Ray actors with --backend ray (default: 1)")
@@ -100,7 +102,7 @@ def parse_estimator_args(items: list[str], flag: str = "--estimator-arg") -> dic
 
 def estimator_specs(args: argparse.Namespace) -> list:
     """The runs the arguments ask for (one, or one per sweep level); raises ValueError on inconsistent flags."""
-    from ycb_grasp.tools.evaluate import EstimatorSpec
+    from ycb_grasp.tools.episodes import EstimatorSpec
 
     noise = {k: getattr(args, k) for k in DEFAULT_NOISE}
     extra = parse_estimator_args(args.estimator_args)
@@ -134,10 +136,11 @@ def estimator_specs(args: argparse.Namespace) -> list:
 
 def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
-    from ycb_grasp.tools.evaluate import EpisodeConfig, PolicySpec, evaluate, object_table, run_name
-    from ycb_grasp.tools.evaluate_report import write_report
+    from ycb_grasp.tools.episodes import EpisodeConfig, PolicySpec, run_name
+    from ycb_grasp.tools.evaluate import evaluate
+    from ycb_grasp.tools.report import object_table, write_report
 
-    objects = tuple(int(k) if k.isdigit() else k for k in args.objects) if args.objects else ()
+    objects = tuple(args.objects) if args.objects else ()
     config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
                            render_settings=args.render_quality)

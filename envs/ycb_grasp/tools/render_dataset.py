@@ -75,13 +75,15 @@ from ycb_grasp.sim.objects import resolve_names, spec
 from ycb_grasp.observations import MAX_SLOTS
 from ycb_grasp.sim.randomization import randomization_parts
 from ycb_grasp.bop.views import orbit_view, silhouettes
+from ycb_grasp.tools.backends import check_backend, map_workers
+from ycb_grasp.choices import RENDER_PRESETS
 
 DEFAULT_SPLIT = "train_synt"
 DEPTH_SCALE = 0.1  # mm per depth PNG unit (as YCB-V); 16 bits cover 0..6.55 m
 JPEG_QUALITY = 95
 PNG_COMPRESSION = 3  # zlib level of the RGB PNGs (masks use the same)
 IMAGE_FORMATS = ("png", "jpg")
-RENDER_QUALITIES = ("fast", "realistic")
+RENDER_QUALITIES = RENDER_PRESETS
 #: Modules whose source decides what is rendered (hashed into dataset_info.json).
 #: The sources that decide a rendered dataset's content (hashed into its ``code_version``): the env, its
 #: simulation, tasks and controllers, the BOP helpers and this module, as paths inside the package.
@@ -370,6 +372,11 @@ class SceneRenderer:
     def close(self) -> None:
         self.env.close()
 
+    def render_folder(self, folder: str, scene_id: int, n_images: int) -> int:
+        """Render one scene into ``folder``; the number of images (the scene's files are written
+        atomically, the last one last)."""
+        return sum(1 for _ in self.render_scene(Path(folder), scene_id, n_images))
+
     def dataset_entry(self) -> dict:
         """The split's record for ``dataset_info.json``."""
         c = self.config
@@ -431,6 +438,11 @@ class SceneRenderer:
         return cam_entry, gt_list, info_list
 
 
+def scene_worker(config: RenderConfig, models_root: str | None, threads: int | None = None) -> SceneRenderer:
+    """A backend worker (:func:`ycb_grasp.tools.backends.map_workers`): one renderer, built once."""
+    return SceneRenderer(config, models_root)
+
+
 def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[int, int] = (0, 1),
                    models_root: str | os.PathLike | None = None, progressbar: bool = True,
                    backend: str = "local", workers: int = 1, ray_address: str | None = None) -> RenderReport:
@@ -443,7 +455,7 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the cache).
         progressbar: show a tqdm bar over this shard's images.
         backend: ``"local"`` (this process) or ``"ray"``: the scenes as Ray tasks on ``workers``
-            actors (:mod:`ycb_grasp.tools.ray_backend`; ``ray_address`` = a cluster, whose nodes must all
+            actors (:func:`ycb_grasp.tools.backends.map_workers`; ``ray_address`` = a cluster, whose nodes must all
             see ``out``). The files are the same either way.
 
     Raises:
@@ -451,16 +463,11 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
             ``out/dataset_info.json`` for this split, or other code that renders the split's
             scenes differently.
     """
-    from ycb_grasp.tools.ray_backend import BACKENDS, ray_render_scenes
-
     index, count = parse_shard(f"{shard[0]}/{shard[1]}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
     if backend == "local" and (workers != 1 or ray_address):
         raise ValueError("the local backend renders in this process: run shards (--shard I/N) as separate "
                          "processes, or use --backend ray for --workers / --ray-address")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+    check_backend(backend, workers, ray_address)
     out = Path(out)
     start = time.perf_counter()
     renderer = SceneRenderer(config, models_root)
@@ -483,7 +490,10 @@ def render_dataset(out: str | os.PathLike, config: RenderConfig, shard: tuple[in
                   disable=not progressbar) as bar:
             if backend == "ray":
                 renderer.close()  # the actors render; this process only prepared the root
-                for n_images in ray_render_scenes(config, split_dir, todo, workers, models_root, ray_address):
+                root = None if models_root is None else str(models_root)
+                scenes = [(str(split_dir / f"{scene_id:06d}"), scene_id, n) for scene_id, n in todo]
+                for n_images in map_workers(scene_worker, (config, root), "render_folder", scenes, backend="ray",
+                                            workers=workers, address=ray_address):
                     bar.update(n_images)
             else:
                 for scene_id, n_images in todo:

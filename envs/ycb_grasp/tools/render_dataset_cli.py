@@ -8,8 +8,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ycb_grasp.tools.ray_backend import add_backend_arguments, backend_session
+from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
+from ycb_grasp.tools.arguments import object_name
+from ycb_grasp.choices import CAMERA_WH, RENDER_PRESETS
 
 RANDOMIZE_HELP = "comma list of lighting, table, camera (default: none)"
 
@@ -29,19 +31,19 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="train_synt", help="split folder name (default: train_synt)")
     p.add_argument("--shard", default="0/1", metavar="I/N",
                    help="render only the scenes with scene_id %% N == I (default: 0/1 = all)")
-    p.add_argument("--objects", nargs="+", metavar="OBJ",
-                   help="object names, short names or obj_ids the scenes draw from (default: all 21)")
+    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+                   help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) the scenes draw from (default: all 21)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
     p.add_argument("--randomize", default="", metavar="PARTS", help=RANDOMIZE_HELP)
-    p.add_argument("--camera-size", nargs=2, type=int, default=(640, 480), metavar=("W", "H"),
-                   help="image size in pixels (default: 640 480, the YCB-V camera)")
+    p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
+                   help="image size in pixels (default: %(default)s, the YCB-V camera)")
     p.add_argument("--format", choices=("png", "jpg"), default="png", help="rgb image format (default: png)")
     p.add_argument("--masks", action="store_true", help="also write mask/ and mask_visib/")
     p.add_argument("--depth", action="store_true", help="also write depth/ (uint16 PNG, 0.1 mm units)")
     p.add_argument("--images-per-scene", type=int, default=1, metavar="M",
                    help="views per settled layout; views after the first orbit the camera (default: 1)")
-    p.add_argument("--render-quality", choices=("fast", "realistic"), default="fast",
+    p.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast",
                    help="fast: no shadows or anti-aliasing; realistic: shadows and 4x MSAA (default: fast)")
     p.add_argument("--models-root", type=Path, default=None,
                    help="folder of the YCB models (default: $YCB_GRASP_MODELS or the download cache)")
@@ -56,7 +58,7 @@ def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
     from ycb_grasp.tools.render_dataset import RenderConfig, parse_shard, render_dataset
 
-    objects = [int(k) if k.isdigit() else k for k in args.objects] if args.objects else None
+    objects = list(args.objects) if args.objects else None
     config = RenderConfig(
         images=args.images, seed=args.seed, split=args.split, objects=objects,
         num_objects=tuple(args.num_objects) if args.num_objects else None, randomize=args.randomize,

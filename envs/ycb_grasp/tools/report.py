@@ -1,4 +1,7 @@
-"""Report over every evaluation run in one ``--out`` folder: summary table and plots.
+"""Statistics, tables and plots of closed-loop evaluations, in one place.
+
+Per run (``<out>/<label>/``): ``table.md`` / ``table.json``, success per target object
+(:func:`write_object_table`). Over every run in one ``--out`` folder (:func:`write_report`):
 
 Runs are the ``<out>/<label>/`` folders written by :func:`ycb_grasp.tools.evaluate.evaluate`. They
 must share one episode configuration (objects, scene sizes, seed, control mode, camera), and
@@ -26,13 +29,79 @@ from typing import Any
 
 import numpy as np
 
-from ycb_grasp.tools.evaluate import RECORDS, RUN_FILE, group_stats, load_records, success_interval
+from scipy.stats import binomtest
+
+from ycb_grasp.tools.records import FAILURES, RECORDS, RUN_FILE, load_records
 
 #: ADD bin edges of ``success_vs_add.png``, millimetres
 ADD_BINS_MM = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)
 ESTIMATOR_ORDER = ("oracle", "noisy", "yolopose", "yolopose-epnp")
 
 
+# ---------------------------------------------------------------------- statistics and per-run tables
+def success_interval(successes: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate (fractions)."""
+    ci = binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _median_mm(values: Iterable[float | None]) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.median(v) * 1000.0) if v else None
+
+
+def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Episodes, successes, rates (%), 95 % interval (%), detection rate, median ADD / ADD-S (mm), latency (ms)."""
+    n = len(records)
+    k = sum(bool(r["success"]) for r in records)
+    lo, hi = success_interval(k, n)
+    return {"episodes": n, "successes": k, "success_rate": 100.0 * k / n, "ci95": [100.0 * lo, 100.0 * hi],
+            "detection_rate": 100.0 * sum(bool(r["detected"]) for r in records) / n,
+            "median_add_mm": _median_mm(r["add"] for r in records),
+            "median_add_s_mm": _median_mm(r["add_s"] for r in records),
+            "mean_latency_ms": 1000.0 * float(np.mean([r["latency_s"] for r in records])),
+            "failures": {f: sum(r["failure"] == f for r in records) for f in FAILURES}}
+
+
+def object_table(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-object success (rows in obj_id order) and the total, as a JSON-able dict."""
+    if not records:
+        raise ValueError("no episode records to tabulate")
+    by_obj: dict[tuple[int, str], list[dict[str, Any]]] = {}
+    for r in records:
+        by_obj.setdefault((r["obj_id"], r["object"]), []).append(r)
+    rows = [{"obj_id": oid, "object": name, **group_stats(rs)} for (oid, name), rs in sorted(by_obj.items())]
+    return {"estimator": records[0]["estimator"], "objects": rows, "total": group_stats(records)}
+
+
+def _fmt(v: float | None, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def object_table_markdown(table: dict[str, Any]) -> str:
+    lines = [f"Closed-loop grasp success with estimator `{table['estimator']}`", "",
+             "| Object | Episodes | Success % | Detected % | Median ADD (mm) | Median ADD-S (mm) |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for r in [*table["objects"], {"object": "**ALL**", **table["total"]}]:
+        lines.append(f"| {r['object']} | {r['episodes']} | {r['success_rate']:.1f} | {r['detection_rate']:.1f} | "
+                     f"{_fmt(r['median_add_mm'])} | {_fmt(r['median_add_s_mm'])} |")
+    t = table["total"]
+    lines += ["", f"Success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
+              f"(95 % CI {t['ci95'][0]:.1f}-{t['ci95'][1]:.1f}); mean estimator latency {t['mean_latency_ms']:.1f} ms; "
+              "failures: " + ", ".join(f"{k} {v}" for k, v in t["failures"].items())]
+    return "\n".join(lines) + "\n"
+
+
+def write_object_table(records: list[dict[str, Any]], run_dir: str | os.PathLike) -> dict[str, Any]:
+    """Write ``table.json`` and ``table.md`` into ``run_dir``; returns the table."""
+    table = object_table(records)
+    run_dir = Path(run_dir)
+    (run_dir / "table.json").write_text(json.dumps(table, indent=2))
+    (run_dir / "table.md").write_text(object_table_markdown(table))
+    return table
+
+
+# ---------------------------------------------------------------------- the report over runs
 def load_runs(out: str | os.PathLike) -> dict[str, dict[str, Any]]:
     """label -> {"info": run.json, "records": [...]} for every finished-episode run folder in ``out``."""
     runs = {}

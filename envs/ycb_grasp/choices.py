@@ -1,0 +1,24 @@
+"""The names of the env's choices, in one place: the env validates against them, the CLIs offer
+them and the docs list them. Cheap to import (no MuJoCo, no torch), so ``--help`` stays fast.
+
+The implementations are keyed by these names: controllers in :mod:`ycb_grasp.control`, render
+presets in :class:`ycb_grasp.sim.scene.RenderSettings`, observation builders in
+:mod:`ycb_grasp.observations`, rewards in :mod:`ycb_grasp.tasks.pick`.
+"""
+
+from __future__ import annotations
+
+from ycb_grasp.sim.camera import YCBV_WH
+
+#: ``control_mode``: end-effector deltas at 10 Hz, or one top-down grasp primitive per episode.
+CONTROL_MODES: tuple[str, ...] = ("ee_delta", "grasp")
+#: ``obs_mode``: ground-truth object slots, the camera image, or a pose estimator's slots.
+OBS_MODES: tuple[str, ...] = ("state", "rgb", "pose")
+#: ``reward_mode``.
+REWARD_MODES: tuple[str, ...] = ("sparse", "dense")
+#: ``render_settings`` presets: no shadows or MSAA (fast software rendering), or both.
+RENDER_PRESETS: tuple[str, ...] = ("fast", "realistic")
+#: ``spawn_orientation``: resting poses with a uniform yaw, or random orientations that tumble to rest.
+SPAWN_ORIENTATIONS: tuple[str, ...] = ("resting", "random")
+#: Default camera image (W, H), pixels: the YCB-Video camera's.
+CAMERA_WH: tuple[int, int] = YCBV_WH

@@ -1,0 +1,198 @@
+"""The episodes of a closed-loop evaluation and the runner that plays them.
+
+Every episode resets a seeded scene with ``obs_mode="pose"``; the estimator runs once on the first
+camera image, and the target's estimate (the best-scoring one of its obj_id) is all the policy
+gets of the target (the scripted one, :class:`~ycb_grasp.policies.scripted.ScriptedGraspPolicy`,
+gets the other estimates as obstacles). A missed target fails the episode. Episode ``i`` uses
+seed ``seed + i`` and target ``objects[i % len(objects)]``, so runs of different estimators with
+the same :class:`EpisodeConfig` see the same scenes and success rates compare pairwise.
+
+A record (:meth:`EpisodeRunner.run`) holds ``object``, ``obj_id``, ``seed``, ``episode``,
+``estimator``, ``num_objects``, ``detected``, ``add`` / ``add_s`` (m, null when missed),
+``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one of :data:`FAILURES` or null)
+and ``detail``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+
+from ycb_grasp import ENV_ID
+from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
+from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
+from ycb_grasp.estimators.registry import run_label
+from ycb_grasp.policies.api import REGISTRY as POLICY_REGISTRY
+from ycb_grasp.policies.api import PolicyFailure, make_policy
+from ycb_grasp.sim.objects import resolve_names
+from ycb_grasp.tools.records import FAILURES
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One evaluation episode: its index in the plan, env seed and target object name."""
+
+    index: int
+    seed: int
+    target: str
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Everything that fixes the episodes (identical configs give identical scenes and targets).
+
+    Attributes:
+        objects: object names the scenes draw from; episode ``i`` targets ``objects[i % n]``.
+        num_objects: objects per scene, inclusive (lo, hi) in 1..5 (None: the env's default).
+        seed: seed of episode 0.
+        control_mode: ``"ee_delta"`` (closed-loop state machine) or ``"grasp"`` (one grasp primitive).
+        camera_size: (W, H) of the image the estimator sees.
+        render_settings: render preset of that image (one of :data:`ycb_grasp.choices.RENDER_PRESETS`).
+    """
+
+    objects: tuple[str, ...] = ()
+    num_objects: tuple[int, int] | None = None
+    seed: int = 0
+    control_mode: str = "ee_delta"
+    camera_size: tuple[int, int] = CAMERA_WH
+    render_settings: str = "fast"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "objects", tuple(resolve_names(list(self.objects) or None)))
+        if self.num_objects is not None:
+            object.__setattr__(self, "num_objects", tuple(int(v) for v in self.num_objects))
+        object.__setattr__(self, "camera_size", tuple(int(v) for v in self.camera_size))
+        if self.control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode={self.control_mode!r} is not supported; use one of {list(CONTROL_MODES)}")
+        if self.render_settings not in RENDER_PRESETS:
+            raise ValueError(f"render_settings={self.render_settings!r} is not a preset; use one of {list(RENDER_PRESETS)}")
+
+    def episode(self, index: int) -> Episode:
+        return Episode(index, self.seed + index, self.objects[index % len(self.objects)])
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self)))  # tuples -> lists, as read back from run.json
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """An estimator by registry name and keyword arguments (picklable, for the worker processes)."""
+
+    name: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        params = ESTIMATOR_REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
+        if self.name == "noisy":  # fill the defaults: the label and run.json name every noise setting
+            defaults = {k: p.default for k, p in params.items()}
+            object.__setattr__(self, "kwargs", {**defaults, **self.kwargs})
+
+    @property
+    def label(self) -> str:
+        """Run name: the estimator's ``run_label(kwargs)`` (e.g. noisy's noise levels), else its name."""
+        return run_label(self.name, self.kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "kwargs": json.loads(json.dumps(self.kwargs))}
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A policy by registry name (:mod:`ycb_grasp.policies.api`) and keyword arguments (picklable)."""
+
+    name: str = "scripted"
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        POLICY_REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
+
+    @property
+    def is_default(self) -> bool:
+        return self.name == "scripted" and not self.kwargs
+
+    @property
+    def label(self) -> str:
+        return POLICY_REGISTRY.run_label(self.name, self.kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "kwargs": json.loads(json.dumps(self.kwargs))}
+
+
+def run_name(spec: EstimatorSpec, policy: PolicySpec) -> str:
+    """``<estimator label>``, or ``<estimator label>+<policy label>`` for a policy other than the scripted one."""
+    return spec.label if policy.is_default else f"{spec.label}+{policy.label}"
+
+
+def finite_or_none(value: float) -> float | None:
+    """JSON has no inf: a missed estimate's error is stored as null."""
+    return float(value) if math.isfinite(value) else None
+
+
+class EpisodeRunner:
+    """An env (``obs_mode="pose"``), its estimator and a policy (default: scripted); runs episodes one by one."""
+
+    def __init__(self, config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec = PolicySpec()) -> None:
+        self.config, self.spec, self.policy_spec = config, spec, policy
+        self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
+                            obs_mode="pose", control_mode=config.control_mode, camera_size=config.camera_size,
+                            render_settings=config.render_settings, estimator=spec.name,
+                            estimator_kwargs=spec.kwargs)
+        self.policy = make_policy(policy.name, **policy.kwargs)
+
+    def run(self, episode: Episode) -> dict[str, Any]:
+        """Play one episode; returns its record (see the module docstring)."""
+        obs, info = self.env.reset(seed=episode.seed, options={"target": episode.target})
+        u = self.env.unwrapped
+        rec: dict[str, Any] = {
+            "object": episode.target, "obj_id": u.target_obj_id, "seed": episode.seed, "episode": episode.index,
+            "estimator": run_name(self.spec, self.policy_spec), "num_objects": len(u.active), "detected": info["target_detected"],
+            "add": finite_or_none(info["target_add"]), "add_s": finite_or_none(info["target_add_s"]),
+            "latency_s": info["estimator_latency"], "success": False, "steps": 0, "lift": 0.0,
+            "failure": None, "detail": None,
+        }
+        if u.target_estimate is None:
+            rec["failure"] = "missed"
+            return rec
+        try:
+            self.policy.reset(self.env, obs)
+        except PolicyFailure as err:
+            rec.update(failure=err.kind, detail=err.detail)
+            return rec
+        done, steps = False, 0
+        while not done:
+            obs, _, terminated, truncated, info = self.env.step(self.policy.act(obs))
+            steps += 1
+            done = terminated or truncated
+        rec.update(success=bool(info["success"]), steps=steps, lift=float(info["lift"]))
+        if "physics_error" in info:
+            rec.update(failure="physics_error", detail=info["physics_error"])
+        elif not info["success"]:
+            rec["failure"] = "not_lifted"
+        return rec
+
+    def close(self) -> None:
+        self.env.close()
+
+
+
+def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec,
+                  threads: int | None = None) -> EpisodeRunner:
+    """The runner of one worker (:func:`ycb_grasp.tools.backends.map_workers`), torch limited to its
+    share of the cores (``threads``; None: leave this process's settings as they are).
+
+    ``OMP_NUM_THREADS`` is set before the estimator is built: a worker imports torch only then, and
+    a runtime that fixes its threads when it compiles (OpenVINO) reads torch's count.
+    """
+    if threads is None:
+        return EpisodeRunner(config, spec, policy)
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    runner = EpisodeRunner(config, spec, policy)
+    if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin)
+        sys.modules["torch"].set_num_threads(threads)
+    return runner
