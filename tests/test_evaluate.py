@@ -175,10 +175,30 @@ def test_a_killed_cli_run_keeps_finished_episodes_and_resume_completes_it(ycb_ro
 
 def test_cli_reports_inconsistent_flags_and_a_missing_checkpoint(tmp_path, capsys):
     assert main(["evaluate", "--estimator", "oracle", "--noise-t", "0.01", "--out", str(tmp_path)]) == 2
-    assert "--noise-t only apply to --estimator noisy" in capsys.readouterr().err
+    assert "--noise-t (of noisy) does not apply to --estimator oracle" in capsys.readouterr().err
     assert main(["evaluate", "--estimator", "noisy", "--checkpoint", "x", "--out", str(tmp_path)]) == 2
-    assert "--checkpoint only apply to --estimator yolopose" in capsys.readouterr().err
+    assert "--checkpoint (of yolopose, yolopose-epnp) does not apply to --estimator noisy" in capsys.readouterr().err
+    assert main(["evaluate", "--estimator", "oracle", "--sweep", "--out", str(tmp_path)]) == 2
+    assert "--sweep needs an estimator that declares a swept argument (noisy); oracle declares none" in capsys.readouterr().err
     assert main(["evaluate", "--estimator", "yolopose", "--checkpoint", str(tmp_path / "none"), "--out",
                  str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "YOLOPose checkpoint not found" in err and "yolopose train" in err
+
+
+def test_estimator_flags_come_from_the_estimators_own_declarations():
+    """No estimator is named by the CLI: each flag maps to the declaring estimator's keyword argument."""
+    import argparse
+
+    from ycb_grasp.tools.evaluate_cli import add_subcommand, estimator_specs
+
+    parser = argparse.ArgumentParser()
+    add_subcommand(parser.add_subparsers())
+    args = parser.parse_args(["evaluate", "--estimator", "noisy", "--noise-t", "0.02", "--miss", "0.1", "--sweep",
+                              "--sweep-levels", "0.01", "0.005"])
+    specs = estimator_specs(args)
+    assert [s.kwargs for s in specs] == [{"sigma_t": t, "sigma_r": 5.0, "miss_rate": 0.1, "seed": 0} for t in (0.005, 0.01)]
+    args = parser.parse_args(["evaluate", "--estimator", "yolopose-epnp", "--no-support-plane", "--score-threshold", "0.3"])
+    (spec,) = estimator_specs(args)
+    assert spec.kwargs["support_plane"] is False and spec.kwargs["score_threshold"] == 0.3
+    assert spec.kwargs["checkpoint"].endswith("yolopose_cpu.safetensors") and spec.label == "yolopose-epnp-noplane"

@@ -6,14 +6,52 @@ A plugin package registers a class or factory under a name in an entry-point gro
     my-estimator = "my_package.estimator:MyEstimator"
 
 Entry points load lazily, so listing names imports no plugin (and no torch).
+
+A plugin declares its own command-line options, so no tool names a plugin:
+
+* ``cli_options``: a tuple of :class:`Option`, flags of ``ycb-grasp evaluate`` mapped to its
+  keyword arguments (flags may be shared by plugins that map them to the same argument);
+* ``sweep_argument``: the keyword argument ``--sweep`` varies (``--sweep-levels``), if any;
+* ``run_kwargs(kwargs)`` (classmethod): the arguments a run records, completed (defaults that
+  name the run filled in, paths resolved), so that equal runs get equal ``run.json`` files;
+* ``run_label(kwargs)`` (classmethod): the run's folder name.
 """
 
 from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
+
+
+@dataclass(frozen=True)
+class Option:
+    """A command-line flag of a plugin: ``--flag VALUE`` (``type`` parses it) sets the keyword argument
+    ``kwarg``; with ``const`` set, the flag is a switch that sets ``kwarg = const``."""
+
+    flag: str
+    kwarg: str
+    help: str
+    type: Callable[[str], Any] | None = None
+    metavar: str | None = None
+    const: Any = None
+
+    def add_to(self, parser: Any, owners: list[str], default: Any = None) -> None:
+        """Add the flag to an argparse parser (its value is None when not given; ``default`` is the
+        plugin's own default, shown in the help)."""
+        text = f"{', '.join(owners)}: {self.help}" + ("" if default is None else f" (default: {default})")
+        if self.const is not None:
+            parser.add_argument(self.flag, dest=self.dest, action="store_const", const=self.const, default=None,
+                                help=text)
+        else:
+            parser.add_argument(self.flag, dest=self.dest, type=self.type, default=None, metavar=self.metavar,
+                                help=text)
+
+    @property
+    def dest(self) -> str:
+        return "plugin_" + self.flag.lstrip("-").replace("-", "_")
 
 
 class PluginRegistry:
@@ -82,3 +120,32 @@ class PluginRegistry:
         built = factory(**kwargs)
         self._check(name, built)
         return built
+
+    def options(self, name: str) -> tuple[Option, ...]:
+        """The command-line options the plugin ``name`` declares (``cli_options``)."""
+        return tuple(getattr(self.factory(name), "cli_options", ()))
+
+    def all_options(self) -> dict[str, tuple[Option, list[str]]]:
+        """flag -> (option, names of the plugins that declare it), over every installed plugin.
+
+        Raises:
+            ValueError: two plugins map one flag to different keyword arguments.
+        """
+        found: dict[str, tuple[Option, list[str]]] = {}
+        for name in self.names():
+            for option in self.options(name):
+                known, owners = found.setdefault(option.flag, (option, []))
+                if known.kwarg != option.kwarg:
+                    raise ValueError(f"{self.kind}s {owners[0]!r} and {name!r} both declare {option.flag}, for different "
+                                     f"arguments ({known.kwarg} vs {option.kwarg}); rename one of the flags")
+                owners.append(name)
+        return found
+
+    def sweep_argument(self, name: str) -> str | None:
+        """The keyword argument ``--sweep`` varies for the plugin ``name``, or None."""
+        return getattr(self.factory(name), "sweep_argument", None)
+
+    def run_kwargs(self, name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """The arguments a run of ``name`` records: its ``run_kwargs`` classmethod, else ``kwargs``."""
+        complete = getattr(self.factory(name), "run_kwargs", None)
+        return dict(complete(dict(kwargs))) if callable(complete) else dict(kwargs)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
+from ycb_grasp.plugins import Option
 from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, models_root
 
 #: The shipped checkpoint (``.safetensors`` + ``.json``), package data of ``ycb_grasp.assets``.
@@ -102,6 +103,21 @@ class YOLOPoseEstimator(PoseEstimator):
         self._plane: tuple[np.ndarray, float] | None = None
 
     name = "yolopose"
+
+    cli_options = (
+        Option("--checkpoint", "checkpoint", "checkpoint file, prefix or training run folder (default: the shipped "
+               "checkpoint)", str, "PATH"),
+        Option("--score-threshold", "score_threshold", "keep detections with class probability above P (default: the "
+               "checkpoint's calibrated threshold)", float, "P"),
+        Option("--device", "device", "torch device of the network, cpu or cuda", str, "DEV"),
+        Option("--no-support-plane", "support_plane", "do not refine estimates onto the table plane (the run is "
+               "labelled <name>-noplane)", const=False),
+    )
+
+    @classmethod
+    def run_kwargs(cls, kwargs: dict) -> dict:
+        """The arguments with the checkpoint resolved to an absolute path (the default one included)."""
+        return {**kwargs, "checkpoint": str(resolve_checkpoint(kwargs.get("checkpoint")).resolve())}
 
     @classmethod
     def run_label(cls, kwargs: dict) -> str:

@@ -88,10 +88,8 @@ class EstimatorSpec:
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        params = ESTIMATOR_REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
-        if self.name == "noisy":  # fill the defaults: the label and run.json name every noise setting
-            defaults = {k: p.default for k, p in params.items()}
-            object.__setattr__(self, "kwargs", {**defaults, **self.kwargs})
+        ESTIMATOR_REGISTRY.check_kwargs(self.name, self.kwargs)  # unknown names and arguments raise
+        object.__setattr__(self, "kwargs", ESTIMATOR_REGISTRY.run_kwargs(self.name, self.kwargs))
 
     @property
     def label(self) -> str:

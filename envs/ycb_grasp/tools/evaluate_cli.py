@@ -7,16 +7,21 @@ Kept apart from those modules so that ``ycb-grasp --help`` does not import MuJoC
 from __future__ import annotations
 
 import argparse
+import inspect
 from pathlib import Path
 
+from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
 from ycb_grasp.estimators import estimator_names
+from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
+from ycb_grasp.tools.arguments import object_name
 from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
-from ycb_grasp.tools.arguments import object_name
-from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
 
-DEFAULT_NOISE = {"noise_t": 0.01, "noise_r": 5.0, "miss": 0.0}
 DEFAULT_SWEEP_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04)
+
+
+def _sweepable() -> list[str]:
+    return [n for n in ESTIMATOR_REGISTRY.names() if ESTIMATOR_REGISTRY.sweep_argument(n)]
 
 
 def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
@@ -34,25 +39,14 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                         "shipped checkpoint); plugins register in the entry-point group ycb_grasp.estimators")
     p.add_argument("--estimator-arg", dest="estimator_args", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument of the estimator (VALUE parsed as JSON, else kept as a string); repeatable")
-    p.add_argument("--checkpoint", type=Path, default=None, metavar="PATH",
-                   help="yolopose*: checkpoint folder/prefix/file (default: assets/checkpoints/yolopose_cpu)")
-    p.add_argument("--score-threshold", type=float, default=None, metavar="P",
-                   help="yolopose*: keep detections with class probability above P (default: the checkpoint's "
-                        "calibrated threshold, else 0.5)")
-    p.add_argument("--device", default=None, help="yolopose*: torch device, cpu or cuda (default: cpu)")
-    p.add_argument("--no-support-plane", dest="support_plane", action="store_const", const=False, default=None,
-                   help="yolopose*: do not refine estimates onto the table plane (the run is labelled <name>-noplane)")
-    p.add_argument("--noise-t", type=float, default=None, metavar="M",
-                   help=f"noisy: translation noise sigma per axis, metres (default: {DEFAULT_NOISE['noise_t']})")
-    p.add_argument("--noise-r", type=float, default=None, metavar="DEG",
-                   help=f"noisy: rotation noise sigma, degrees (default: {DEFAULT_NOISE['noise_r']})")
-    p.add_argument("--miss", type=float, default=None, metavar="P",
-                   help=f"noisy: probability that an object is missed (default: {DEFAULT_NOISE['miss']})")
-    p.add_argument("--noise-seed", type=int, default=0, help="noisy: seed of the noise (default: 0)")
+    for option, owners in ESTIMATOR_REGISTRY.all_options().values():
+        default = ESTIMATOR_REGISTRY.parameters(owners[0])[option.kwarg].default
+        option.add_to(p, owners, None if option.const is not None or default is inspect.Parameter.empty else default)
     p.add_argument("--sweep", action="store_true",
-                   help="noisy: one run per translation-noise level of --sweep-levels (same episodes)")
-    p.add_argument("--sweep-levels", type=float, nargs="+", default=list(DEFAULT_SWEEP_LEVELS), metavar="M",
-                   help=f"noisy --sweep: translation sigmas in metres (default: {' '.join(map(str, DEFAULT_SWEEP_LEVELS))})")
+                   help="one run per level of --sweep-levels of the estimator's swept argument (same episodes; "
+                        "estimators that declare one: " + ", ".join(_sweepable()) + ")")
+    p.add_argument("--sweep-levels", type=float, nargs="+", default=list(DEFAULT_SWEEP_LEVELS), metavar="V",
+                   help=f"--sweep: the levels (default: {' '.join(map(str, DEFAULT_SWEEP_LEVELS))})")
     p.add_argument("--episodes", type=int, default=42, metavar="N", help="episodes per run (default: 42)")
     p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14); scenes draw from them and episodes cycle through "
@@ -101,37 +95,36 @@ def parse_estimator_args(items: list[str], flag: str = "--estimator-arg") -> dic
 
 
 def estimator_specs(args: argparse.Namespace) -> list:
-    """The runs the arguments ask for (one, or one per sweep level); raises ValueError on inconsistent flags."""
+    """The runs the arguments ask for (one, or one per sweep level); raises ValueError on inconsistent flags.
+
+    The estimator's declared options (``cli_options``) and ``--estimator-arg`` items become its keyword
+    arguments; a declared flag of another estimator is refused.
+    """
     from ycb_grasp.tools.episodes import EstimatorSpec
 
-    noise = {k: getattr(args, k) for k in DEFAULT_NOISE}
-    extra = parse_estimator_args(args.estimator_args)
-    learned = {"checkpoint": args.checkpoint, "score_threshold": args.score_threshold, "device": args.device,
-               "support_plane": args.support_plane}
-    if args.estimator != "noisy":
-        given = [f"--{k.replace('_', '-')}" for k, v in noise.items() if v is not None] + (["--sweep"] if args.sweep else [])
-        if given:
-            raise ValueError(f"{', '.join(given)} only apply to --estimator noisy (got --estimator {args.estimator})")
-    if not args.estimator.startswith("yolopose"):
-        given = [f"--{k.replace('_', '-')}" for k, v in learned.items() if v is not None]
-        if given:
-            raise ValueError(f"{', '.join(given)} only apply to --estimator yolopose or yolopose-epnp")
-    if args.estimator.startswith("yolopose"):
-        from ycb_grasp.estimators.learned import resolve_checkpoint
-
-        kwargs = {**{k: v for k, v in learned.items() if v is not None}, **extra}
-        kwargs["checkpoint"] = str(resolve_checkpoint(kwargs.get("checkpoint")).resolve())
-        return [EstimatorSpec(args.estimator, kwargs)]
-    if args.estimator != "noisy":
-        return [EstimatorSpec(args.estimator, extra)]
-    noise = {k: DEFAULT_NOISE[k] if v is None else v for k, v in noise.items()}
-    kw = {"sigma_t": noise["noise_t"], "sigma_r": noise["noise_r"], "miss_rate": noise["miss"], "seed": args.noise_seed,
-          **extra}
+    name = args.estimator
+    own = {o.flag for o in ESTIMATOR_REGISTRY.options(name)}
+    kwargs, stray = {}, []
+    for flag, (option, owners) in ESTIMATOR_REGISTRY.all_options().items():
+        value = getattr(args, option.dest)
+        if value is None:
+            continue
+        if flag in own:
+            kwargs[option.kwarg] = value
+        else:
+            stray.append(f"{flag} (of {', '.join(owners)})")
+    if stray:
+        raise ValueError(f"{'; '.join(stray)} {'does' if len(stray) == 1 else 'do'} not apply to --estimator {name}")
+    kwargs.update(parse_estimator_args(args.estimator_args))
     if not args.sweep:
-        return [EstimatorSpec("noisy", kw)]
+        return [EstimatorSpec(name, kwargs)]
+    swept = ESTIMATOR_REGISTRY.sweep_argument(name)
+    if swept is None:
+        raise ValueError(f"--sweep needs an estimator that declares a swept argument ({', '.join(_sweepable())}); "
+                         f"{name} declares none")
     if len(set(args.sweep_levels)) != len(args.sweep_levels):
         raise ValueError(f"--sweep-levels repeats a level: {args.sweep_levels}")
-    return [EstimatorSpec("noisy", {**kw, "sigma_t": level}) for level in sorted(args.sweep_levels)]
+    return [EstimatorSpec(name, {**kwargs, swept: level}) for level in sorted(args.sweep_levels)]
 
 
 def _run_cli(args: argparse.Namespace) -> int:
