@@ -44,7 +44,7 @@ def test_wrapper_features_are_the_estimate_in_the_table_frame(ycb_root, train_pp
         env.close()
 
 
-def test_ppo_learns_for_a_few_steps_and_writes_curve_model_and_results(ycb_root, train_ppo, tmp_path):
+def test_ppo_runs_16_timesteps_and_writes_its_curve_model_results_and_a_closed_loop_run(ycb_root, train_ppo, tmp_path):
     results = train_ppo.main(["--estimator", "noisy", "--objects", "061_foam_brick", "004_sugar_box",
                               "--camera-size", "160", "120", "--timesteps", "16", "--n-steps", "8",
                               "--batch-size", "8", "--epochs", "2", "--eval-episodes", "2", "--window", "4",
