@@ -13,7 +13,9 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from yolopose import OUTPUT_KEYS, CheckpointError, YOLOPose, get_config, load_checkpoint, save_checkpoint
-from yolopose.engine.checkpoint import checkpoint_paths
+from yolopose.checkpoint_format import LATEST, CheckpointNotFoundError, checkpoints_dir, resolve_checkpoint
+from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, checkpoint_paths
+from yolopose.models.inference import DEFAULT_SCORE_THRESHOLD
 
 NAMES = [f"{i:03d}_object" for i in range(1, 22)]
 
@@ -196,9 +198,99 @@ def test_convert_for_release_halves_the_size_and_keeps_the_outputs(model, saved,
     assert weights.stat().st_size < 0.55 * checkpoint_paths(saved)[0].stat().st_size
     ckpt = load_checkpoint(tmp_path / "release")
     assert json.loads(header.read_text())["dtype"] == "float16"
-    assert ckpt.metadata == {"epoch": 3, "auc": 0.5, "converted_from": str(saved)}
+    # the file read, whichever form --checkpoint took
+    assert ckpt.metadata == {"epoch": 3, "auc": 0.5, "converted_from": str(checkpoint_paths(saved)[0])}
     assert ckpt.class_names == tuple(NAMES) and ckpt.models_hash == "sha256:abc"
     ref, got = outputs(model), outputs(ckpt.model)
     assert torch.allclose(ref["pred_boxes"], got["pred_boxes"], atol=5e-3)
     assert main(["convert", "--checkpoint", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
-    assert "error" in capsys.readouterr().err
+    assert "no YOLOPose checkpoint at" in capsys.readouterr().err
+
+
+# --- one resolver for every path that names a checkpoint -----------------------------------
+
+@pytest.fixture(scope="module")
+def run_folder(model, tmp_path_factory) -> Path:
+    """A training run folder as ``yolopose train`` leaves it: two checkpoints, latest.txt naming the newer."""
+    run = tmp_path_factory.mktemp("run")
+    for iteration in (2, 4):
+        folder = checkpoints_dir(run) / f"iter_{iteration:07d}"
+        folder.mkdir(parents=True)
+        save_checkpoint(folder, model, model.config, NAMES, "h", metadata={"iteration": iteration})
+    (checkpoints_dir(run) / LATEST).write_text("iter_0000004\n")
+    return run
+
+
+def test_resolve_checkpoint_takes_every_form(saved, run_folder, model, tmp_path):
+    weights, meta = checkpoint_paths(saved)
+    for form in (weights, meta, saved, str(saved)):  # either file, the prefix, as str or Path
+        assert resolve_checkpoint(form) == weights
+    folder = checkpoints_dir(run_folder) / "iter_0000002"
+    assert resolve_checkpoint(folder) == folder / "yolopose.safetensors"  # a checkpoint folder
+    newest = checkpoints_dir(run_folder) / "iter_0000004" / "yolopose.safetensors"
+    assert resolve_checkpoint(run_folder) == newest  # a run folder: the checkpoint latest.txt names
+    assert resolve_checkpoint(None, default=saved) == weights  # the caller's default (e.g. a shipped file)
+    assert resolve_checkpoint(folder, default=saved) == folder / "yolopose.safetensors"
+
+
+def test_every_loader_takes_a_run_folder(run_folder, model):
+    assert load_checkpoint(run_folder).metadata == {"iteration": 4}
+    from_run = YOLOPose.from_pretrained(run_folder)
+    ref, got = outputs(model), outputs(from_run)
+    assert all(torch.equal(ref[k], got[k]) for k in OUTPUT_KEYS)
+
+
+def test_a_missing_checkpoint_names_what_was_looked_for(saved, run_folder, tmp_path):
+    prefix = tmp_path / "nothing"
+    with pytest.raises(CheckpointNotFoundError) as err:
+        resolve_checkpoint(prefix)
+    text = str(err.value)
+    assert f"{prefix}.safetensors does not exist; {prefix}.json does not exist" in text
+    assert "read as a checkpoint file or prefix" in text
+    assert "`yolopose train --out RUN`" in text and "benchmarks/" not in text  # an installed command
+    assert isinstance(err.value, FileNotFoundError) and isinstance(err.value, CheckpointError)
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(CheckpointNotFoundError, match=re.escape(
+            f"read as a checkpoint folder (yolopose.safetensors + yolopose.json); it is no training run folder either "
+            f"({empty / 'checkpoints' / 'latest.txt'} does not exist)")):
+        resolve_checkpoint(empty)
+    with pytest.raises(CheckpointNotFoundError, match=re.escape(f"the default checkpoint {prefix}")):
+        resolve_checkpoint(None, default=prefix)
+    with pytest.raises(CheckpointNotFoundError, match="no checkpoint given"):
+        resolve_checkpoint(None)
+
+    edited = tmp_path / "edited"
+    shutil.copytree(run_folder, edited)
+    (checkpoints_dir(edited) / LATEST).write_text("iter_0000009\n")
+    with pytest.raises(CheckpointNotFoundError, match="names iter_0000009, which does not exist"):
+        resolve_checkpoint(edited)
+    shutil.rmtree(checkpoints_dir(edited) / "iter_0000004")
+    (checkpoints_dir(edited) / LATEST).write_text("iter_0000004\n")
+    (checkpoints_dir(edited) / "iter_0000004").mkdir()
+    with pytest.raises(CheckpointNotFoundError, match=re.escape("read as the newest checkpoint of a training run")):
+        resolve_checkpoint(edited)
+
+
+def test_a_git_lfs_pointer_says_so(copy):
+    weights, _ = checkpoint_paths(copy)
+    weights.write_text("version https://git-lfs.github.com/spec/v1\noid sha256:0\nsize 1\n")
+    with pytest.raises(CheckpointError, match="Git LFS pointer.*git lfs pull"):
+        load_checkpoint(copy)
+
+
+def test_the_calibrated_score_threshold_or_the_default(model, copy, tmp_path):
+    assert load_checkpoint(copy).score_threshold == DEFAULT_SCORE_THRESHOLD == 0.5
+    calibrated = tmp_path / "calibrated"
+    save_checkpoint(calibrated, model, model.config, NAMES, "h", metadata={SCORE_THRESHOLD_KEY: 0.4})
+    assert load_checkpoint(calibrated).score_threshold == 0.4
+    save_checkpoint(calibrated, model, model.config, NAMES, "h", metadata={SCORE_THRESHOLD_KEY: "high"})
+    with pytest.raises(CheckpointError, match="metadata 'score_threshold' must be a number in \\[0, 1\\), got 'high'"):
+        load_checkpoint(calibrated).score_threshold
+
+
+def test_the_shipped_checkpoint_stores_its_calibrated_threshold():
+    shipped = Path(__file__).resolve().parents[1] / "assets" / "checkpoints" / "yolopose_cpu"
+    header = json.loads(checkpoint_paths(shipped)[1].read_text())
+    assert 0.0 <= header["metadata"][SCORE_THRESHOLD_KEY] < 1.0 != DEFAULT_SCORE_THRESHOLD

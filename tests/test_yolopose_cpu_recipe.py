@@ -12,10 +12,10 @@ import torch
 from safetensors.torch import load_file
 
 from yolopose_data import tiny_dataset
-from yolopose import YOLOPose, get_config
+from yolopose import YOLOPose, get_config, imaging
 from yolopose.cli import main
 from yolopose.config import LossConfig
-from yolopose.engine.run_state import latest_checkpoint
+from yolopose.checkpoint_format import latest_checkpoint
 from yolopose.losses.criterion import SetCriterion, sigmoid_focal_loss
 from yolopose.losses.matcher import HungarianMatcher
 from yolopose.models.backbone import FrozenBatchNorm2d, build_backbone, load_backbone_weights
@@ -24,8 +24,8 @@ from yolopose.models.efficientnet_lite import EfficientNetLite, SameConv2d, stag
 from yolopose.models.inference import select
 from yolopose.precision import autocast, cpu_has_bf16, resolve_precision
 
-IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
-IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
+IMAGENET_MEAN = torch.from_numpy(imaging.IMAGENET_MEAN)[:, None, None]
+IMAGENET_STD = torch.from_numpy(imaging.IMAGENET_STD)[:, None, None]
 
 
 # ------------------------------------------------------------------ EfficientNet-Lite

@@ -14,8 +14,8 @@ from yolopose.geometry.keypoints import CROSS_RATIO, EDGE_QUADS, ibb_keypoints_3
 from yolopose.losses.criterion import (SetCriterion, cross_ratio_loss, cross_ratio_sq, num_boxes_across_ranks,
                                       rotation_loss)
 from yolopose.losses.matcher import HungarianMatcher
-from yolopose.models.box_ops import box_cxcywh_to_xyxy, box_xyxy_to_cxcywh, generalized_box_iou
-from yolopose.models.pose_coding import decode_translation
+from yolopose.box_ops import box_cxcywh_to_xyxy, box_xyxy_to_cxcywh, generalized_box_iou
+from yolopose.pose_coding import decode_translation
 
 C, N, P = 21, 6, 64  # classes, queries, model points per class (small for speed)
 HW = (120, 160)

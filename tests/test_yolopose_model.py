@@ -11,7 +11,8 @@ import torch
 from yolopose import OUTPUT_KEYS, Detection, YOLOPose, get_config
 from yolopose.models.backbone import FrozenBatchNorm2d, ResNet, load_backbone_weights
 from yolopose.models.heads import PredictionHeads
-from yolopose.models.inference import preprocess, select
+from yolopose.imaging import preprocess
+from yolopose.models.inference import select
 from yolopose.models.position_encoding import PositionEmbeddingSine
 from yolopose.models.rotest import matrix_to_rotation_6d, rotation_6d_to_matrix
 from yolopose.models.transformer import Transformer
@@ -397,7 +398,7 @@ K_640 = np.array([[1066.8, 0.0, 312.99], [0.0, 1067.5, 241.31], [0.0, 0.0, 1.0]]
 
 
 def test_normalise_takes_arrays_and_tensors_and_keeps_the_layout_asked_for():
-    from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD, normalise
+    from yolopose.imaging import IMAGENET_MEAN, IMAGENET_STD, normalise
 
     batch = np.random.default_rng(0).integers(0, 256, (2, 6, 8, 3), dtype=np.uint8)
     expected = torch.from_numpy((batch.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).permute(0, 3, 1, 2)

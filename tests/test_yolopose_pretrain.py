@@ -14,7 +14,7 @@ from yolopose.cli import main
 from yolopose.data.bop import BopDataset
 from yolopose.engine.backbone_pretrain import CropClassifier, ObjectCrops, PretrainOptions, evaluate_crops, pretrain
 from yolopose.models.backbone import ResNet, load_backbone_weights
-from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD
+from yolopose.imaging import IMAGENET_MEAN, IMAGENET_STD
 
 
 @pytest.fixture(scope="module")

@@ -28,10 +28,10 @@ from yolopose.engine.checkpoint import load
 from yolopose.engine.distributed import init_world
 from yolopose.geometry.keypoints import ibb_keypoints_3d, project
 from yolopose.models.backbone import ResNet
-from yolopose.engine.run_state import (LATEST, checkpoint_name, checkpoints_dir, latest_checkpoint, load_train_state,
-                                save_train_checkpoint)
+from yolopose.checkpoint_format import LATEST, checkpoints_dir, latest_checkpoint
+from yolopose.engine.run_state import checkpoint_name, load_train_state, save_train_checkpoint
 from yolopose.data.sampling import DrawSampler
-from yolopose.engine.train import Trainer, TrainOptions, lr_factor, param_groups
+from yolopose.engine.train import Trainer, TrainOptions, lr_factor, param_groups, setting_changes
 from yolopose.models.model import YOLOPose
 
 REPO = Path(__file__).resolve().parents[1]
@@ -345,9 +345,25 @@ def test_resume_accepts_run_folders_older_than_a_config_field(tiny, trained, tmp
 
 def test_resume_refuses_other_settings_and_fresh_runs_refuse_old_folders(tiny, trained, capsys):
     assert main(_train_args(tiny, trained, 8, "--batch", "3", "--resume")) == 2
-    assert "batch: checkpoint 2 vs now 3" in capsys.readouterr().err
+    assert "1 setting(s) differ from the run's: batch (--batch): 2 in the run, 3 now" in capsys.readouterr().err
+    args = _train_args(tiny, trained, 8, "--resume")
+    args.insert(args.index("--set") + 1, "dim_feedforward=256")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    # only the differing config key, not the whole config, and how to go on
+    assert "1 setting(s) differ from the run's: config.dim_feedforward (--set dim_feedforward): 512 in the run, 256 now" in err
+    assert "d_model" not in err and "rotest_hidden" not in err
+    assert f"train into a new --out; --init-from {trained} starts that new run from these weights" in err
     assert main(_train_args(tiny, trained, 8)) == 2
     assert "--resume" in capsys.readouterr().err
+
+
+def test_setting_changes_name_the_differing_leaves():
+    stored = {"lr": 2e-4, "config": {"d_model": 256, "loss": {"ce": 1.0, "pose": 0.02}}, "data": ["train"]}
+    now = {"lr": 2e-4, "config": {"d_model": 128, "loss": {"ce": 2.0, "pose": 0.02}}, "data": ["train"], "images": 8}
+    changes = setting_changes(stored, now)
+    assert [(k, a, b) for k, a, b in changes if k != "images"] == [("config.d_model", 256, 128), ("config.loss.ce", 1.0, 2.0)]
+    assert changes[-1][0] == "images" and repr(changes[-1][1]) == "(not recorded)"
 
 
 def test_interrupted_checkpoint_write_leaves_the_previous_one(trained, tmp_path):

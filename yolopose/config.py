@@ -2,14 +2,23 @@
 
 Every number of the paper (Amini, Periyasamy, Behnke 2022, Method and Hyperparameters) is a
 field here, and ``paper`` is exactly the paper. ``small`` shrinks sizes (and averages the SLoss
-over 300 of its 1500 points per step); ``cpu`` adds the options that make training converge on a 2-core CPU (frozen pretrained EfficientNet-Lite,
-stride-16 tokens, focal classification). No preset drops a part of the paper's design.
+over 300 of its 1500 points per step); ``cpu`` adds the options that make training converge on
+a 2-core CPU (frozen pretrained EfficientNet-Lite, stride-16 tokens, focal classification). No
+preset drops a part of the paper's design. The class count and input size default to the YCB-V
+catalogue's (:data:`DEFAULT_NUM_CLASSES`, :data:`DEFAULT_IMAGE_SIZE`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+
+from yolopose.data.ycbv import YCBV_CLASS_NAMES
+
+#: The YCB-V objects: the class count of every default (index ``num_classes`` is no-object).
+DEFAULT_NUM_CLASSES = len(YCBV_CLASS_NAMES)
+#: (H, W) of the network input by default: the 640 x 480 images of the YCB-V camera, the paper's input.
+DEFAULT_IMAGE_SIZE: tuple[int, int] = (480, 640)
 
 
 @dataclass
@@ -57,7 +66,7 @@ class LossConfig:
 class YOLOPoseConfig:
     """Model sizes. Defaults are the paper's (ResNet50, d=256, 6+6 layers, 8 heads, N=20)."""
 
-    backbone: str = "resnet50"  # resnet18/34/50 or efficientnet_lite0/1/2 (yolopose.models.backbone.BACKBONES)
+    backbone: str = "resnet50"  # resnet18/34/50 or efficientnet_lite0/1/2 (yolopose.models.backbone_specs.BACKBONES)
     # "frozen": FrozenBatchNorm2d + frozen stem/layer1 (DETR; for ImageNet-pretrained weights).
     # "batch": trainable BatchNorm2d, everything trains (for training from scratch).
     backbone_norm: str = "frozen"
@@ -78,7 +87,7 @@ class YOLOPoseConfig:
     dim_feedforward: int = 2048
     dropout: float = 0.1
     num_queries: int = 20
-    num_classes: int = 21  # YCB-V objects; index num_classes is the no-object class
+    num_classes: int = DEFAULT_NUM_CLASSES  # YCB-V objects; index num_classes is the no-object class
     num_keypoints: int = 32  # interpolated bounding box: 8 corners + 24 edge points
     # Where the keypoint head's output is placed: "image" = the paper, (x/W, y/H) = 0.5 + a;
     # "box" = (cx, cy) + (w, h) * a around the query's predicted box (yolopose.models.heads).
@@ -88,7 +97,7 @@ class YOLOPoseConfig:
     keypoint_box_features: bool = False
     # (H, W) of the network input (the env's camera_size is (W, H)); stored under this name in checkpoints
     # and training states, and set with --set image_size=[H,W]
-    image_size: tuple[int, int] = (480, 640)
+    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE
     head_hidden: int = 256
     head_layers: int = 3
     rotest_layers: int = 6
@@ -161,7 +170,7 @@ PRESETS = {
         head_hidden=128,
         rotest_hidden=256,
         # an unbiased SLoss from 300 of the 1500 points per step: 1/5 of its nearest-neighbour searches,
-        # which were ~60 % of the criterion's time (measured; yolopose.losses.criterion.rotation_loss)
+        # which take ~60 % of the criterion's time with all points (yolopose.losses.criterion.rotation_loss)
         loss=LossConfig(sloss_points=300),
     ),
     # This CPU (2 cores, bf16 AMX): a frozen ImageNet EfficientNet-Lite0 whose features are
@@ -169,10 +178,10 @@ PRESETS = {
     # transformer without dropout (the dropout masks cost ~45 % of a CPU forward; RotEst keeps
     # its 0.5), focal classification (Deformable DETR's weights 2 / 2), a detection warm-up
     # (pose terms off for 700 iterations, then ramped in over 700) and pose terms that train the
-    # pose heads and RotEst but not the decoder: with them on the decoder from the start the class
-    # term stayed at chance, and ramping them in undid the class term's progress (measured;
-    # docs/yolopose.md); and a keypoint head that places the keypoints around the query's box and
-    # reads the memory under it (with the paper's head the keypoints stayed at the box centre).
+    # pose heads and RotEst but not the decoder: reaching the decoder, they hold the class term at
+    # chance from the start, and ramped in they undo its progress (docs/yolopose.md); and a
+    # keypoint head that places the keypoints around the query's box and reads the memory under it
+    # (the paper's head, trained this way, leaves the keypoints at the box centre).
     # The IBB keypoints, RotEst, the translation head and the Hungarian terms and weights are the paper's.
     "cpu": lambda: YOLOPoseConfig(
         backbone="efficientnet_lite0",

@@ -5,19 +5,26 @@ CPUs with a bf16 matrix engine (Intel AMX) or AVX-512 BF16, where oneDNN's bf16 
 and matmuls run several times faster than float32. Elsewhere ``auto`` is float32. Autocast
 covers the backbone and the transformer; the heads, RotEst and the losses run in float32
 (:class:`yolopose.models.model.YOLOPose` leaves autocast around them).
+
+torch is imported by the functions that need it: the command line lists :data:`PRECISIONS`
+(``--help``) without loading it.
 """
 
 from __future__ import annotations
 
 import contextlib
+from typing import TYPE_CHECKING
 
-import torch
+if TYPE_CHECKING:
+    import torch
 
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
 def cpu_has_bf16() -> bool:
     """True when this CPU has native bfloat16 arithmetic (AMX tiles or AVX-512 BF16)."""
+    import torch
+
     return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
 
 
@@ -27,6 +34,8 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if precision != "auto":
         return precision
+    import torch
+
     kind = torch.device(device).type
     if kind == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
@@ -35,5 +44,7 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
 
 def autocast(precision: str, device: str | torch.device) -> contextlib.AbstractContextManager:
     """Autocast context for a resolved ``precision`` (``"fp32"`` -> no autocast) on ``device``."""
+    import torch
+
     kind = torch.device(device).type
     return torch.autocast(kind, dtype=torch.bfloat16, enabled=resolve_precision(precision, device) == "bf16")

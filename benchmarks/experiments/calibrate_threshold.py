@@ -19,15 +19,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from yolopose.box_ops import box_iou
 from yolopose.data.bop import BopDataset
 from yolopose.engine.checkpoint import load
-from yolopose.engine.run_state import resolve_model_checkpoint
-from yolopose.models.box_ops import box_iou
 from yolopose.models.inference import predict
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xyxy pixel boxes (:func:`yolopose.models.box_ops.box_iou`)."""
+    """IoU of two xyxy pixel boxes (:func:`yolopose.box_ops.box_iou`)."""
     return float(box_iou(torch.as_tensor(a[None], dtype=torch.float64), torch.as_tensor(b[None], dtype=torch.float64))[0][0, 0])
 
 
@@ -56,7 +55,7 @@ def main() -> None:
     parser.add_argument("--split", default="val")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
-    model = load(resolve_model_checkpoint(args.checkpoint)).model
+    model = load(args.checkpoint).model
     scored, objects = scored_detections(model, list(BopDataset(args.data, args.split)))
     scores, tp = np.array([s for s, _ in scored]), np.array([t for _, t in scored])
     rows = []

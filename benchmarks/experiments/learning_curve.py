@@ -23,8 +23,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from yolopose.engine.evaluate import EvalOptions, evaluate  # noqa: E402
-from yolopose.engine.run_state import checkpoints_dir  # noqa: E402
+from yolopose.checkpoint_format import checkpoints_dir  # noqa: E402
+from yolopose.engine.evaluate import evaluate  # noqa: E402
+from yolopose.engine.options import EvalOptions  # noqa: E402
 
 
 def folder_name(label: str, images: int, split: str) -> str:

@@ -24,7 +24,7 @@ import torch
 
 from yolopose.data.dataset import open_datasets
 from yolopose.engine.checkpoint import load
-from yolopose.models.inference import normalise
+from yolopose.imaging import normalise
 
 
 def probe(checkpoint: Path, images: torch.Tensor) -> dict[str, float]:

@@ -5,8 +5,8 @@ One :class:`PoseDataset` mixes the images of one or several BOP split folders (r
 An item is
 
 * ``image``: (h, w, 3) uint8 RGB, resized to ``config.image_size`` by
-  :func:`yolopose.models.inference.resize_batch`, the same code inference runs; batches are
-  ImageNet-normalised by :func:`yolopose.models.inference.normalise` where they are used (the
+  :func:`yolopose.imaging.resize_batch`, the same code inference runs; batches are
+  ImageNet-normalised by :func:`yolopose.imaging.normalise` where they are used (the
   training process or its GPU), so workers send a quarter of the bytes and skip that work;
 * ``target``: the dict of :func:`yolopose.data.targets.build_target`, built with the ORIGINAL camera
   matrix and image size (targets are normalised image coordinates, which the resize does not
@@ -35,7 +35,7 @@ from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.data.targets import build_target
 from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
-from yolopose.models.inference import resize_batch
+from yolopose.imaging import resize_batch
 
 
 def xywh_to_xyxy(boxes: np.ndarray) -> np.ndarray:
@@ -111,8 +111,8 @@ class TargetBatch(list):
     """The target dicts of a batch, a list; pickled as one tensor per key, split again when loaded.
 
     A DataLoader worker sends every tensor through its own shared-memory segment: receiving the
-    5 x B per-object tensors of a batch of 32 took 30-65 ms in the training process (measured,
-    ~4 % of a step), the 5 concatenated ones a few. The loaded dicts hold views of those tensors.
+    5 x B per-object tensors of a batch of 32 takes 30-65 ms in the training process (~4 % of a
+    step), the 5 concatenated ones a few. The loaded dicts hold views of those tensors.
     """
 
     def __reduce__(self):

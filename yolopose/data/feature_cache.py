@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from yolopose.data.dataset import PoseDataset
-from yolopose.models.inference import normalise
+from yolopose.imaging import normalise
 from yolopose.paths import user_cache
 from yolopose.precision import autocast
 

@@ -6,7 +6,7 @@ image size) becomes the dict the matcher and criterion consume::
     labels       (n,)       int64   obj_id - 1 (0..num_classes-1)
     boxes        (n, 4)     float32 cxcywh, normalised by (W, H)
     keypoints    (n, 32, 2) float32 IBB keypoints projected, normalised (x / W, y / H)
-    translation  (n, 3)     float32 (u / W, v / H, z [m]) (yolopose.models.pose_coding)
+    translation  (n, 3)     float32 (u / W, v / H, z [m]) (yolopose.pose_coding)
     rotation     (n, 3, 3)  float32 model frame -> camera frame
 
 The 2D box is the caller's (e.g. from the visible mask, :func:`boxes_from_masks`), or else
@@ -20,9 +20,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import torch
 
+from yolopose.box_ops import box_xyxy_to_cxcywh
+from yolopose.config import DEFAULT_NUM_CLASSES
 from yolopose.geometry.keypoints import ibb_keypoints_3d, project
-from yolopose.models.box_ops import box_xyxy_to_cxcywh
-from yolopose.models.pose_coding import encode_translation
+from yolopose.pose_coding import encode_translation
 
 
 def boxes_from_masks(masks: np.ndarray) -> np.ndarray:
@@ -66,7 +67,7 @@ def _validate(obj_ids: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, 
 
 def build_target(obj_ids: Sequence[int], R: np.ndarray, t: np.ndarray, K: np.ndarray, image_hw: tuple[int, int],
                  extents: Mapping[int, np.ndarray], boxes_xyxy: np.ndarray | None = None,
-                 model_points: Mapping[int, np.ndarray] | None = None, num_classes: int = 21) -> dict[str, torch.Tensor]:
+                 model_points: Mapping[int, np.ndarray] | None = None, num_classes: int = DEFAULT_NUM_CLASSES) -> dict[str, torch.Tensor]:
     """Target dict of one image (keys and shapes in the module docstring).
 
     Args:

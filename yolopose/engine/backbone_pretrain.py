@@ -30,10 +30,12 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
+from yolopose.config import DEFAULT_NUM_CLASSES
 from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.sampling import DrawSampler
+from yolopose.engine.options import PretrainOptions
+from yolopose.imaging import normalise
 from yolopose.models.backbone import ResNet
-from yolopose.models.inference import normalise
 
 CROP_SCALE = (1.1, 1.6)  # side of the square crop / longer side of the visible box
 CROP_SHIFT = 0.15  # centre shift, fraction of the crop side
@@ -49,7 +51,7 @@ class ObjectCrops(Dataset):
         num_classes: obj_ids must be 1..num_classes.
     """
 
-    def __init__(self, samples: list[BopSample], crop: int = 64, num_classes: int = 21) -> None:
+    def __init__(self, samples: list[BopSample], crop: int = 64, num_classes: int = DEFAULT_NUM_CLASSES) -> None:
         self.samples, self.crop = samples, int(crop)
         self.items = [(i, k) for i, s in enumerate(samples) for k in range(len(s.objects))]
         if not self.items:
@@ -96,27 +98,6 @@ class CropClassifier(nn.Module):
         state = dict(self.backbone.state_dict())
         state.update({f"fc.{k}": v for k, v in self.fc.state_dict().items()})
         return {k: v.detach().cpu().contiguous() for k, v in state.items()}
-
-
-@dataclass
-class PretrainOptions:
-    """Settings of :func:`pretrain` (``yolopose pretrain-backbone``)."""
-
-    data: list[Path]
-    out: Path  # the .safetensors file written
-    arch: str = "resnet18"
-    norm: str = "batch"
-    num_classes: int = 21
-    iters: int = 3000
-    batch: int = 64
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    crop: int = 64
-    val: list[Path] | None = None
-    workers: int = 1
-    seed: int = 0
-    device: str = "cpu"
-    progress: bool = True
 
 
 @dataclass

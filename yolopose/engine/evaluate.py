@@ -29,12 +29,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from yolopose.checkpoint_format import resolve_checkpoint
 from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.bop_results import PoseEstimate, write_bop_csv
 from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.data.ycbv import YCBV_SYMMETRIC_IDS
 from yolopose.engine.checkpoint import load
-from yolopose.engine.run_state import resolve_model_checkpoint
+from yolopose.engine.options import EvalOptions
 from yolopose.engine.runtime import build_runtime, resolve_runtime
 from yolopose.geometry.metrics import COLUMNS, PoseEvaluator, ResultsTable
 from yolopose.geometry.pnp import VARIANTS, PnPError, solve_ibb_epnp
@@ -48,29 +49,6 @@ VARIANT_LABELS = {
     "ibb_epnp_r_head_t": "IBB + EPnP for R; head for t",
     "ibb_rotest_r_head_t": "IBB + RotEst for R and head for t",
 }
-
-
-@dataclass
-class EvalOptions:
-    """Settings of ``yolopose eval`` (see the CLI help).
-
-    ``out`` None = ``<checkpoint folder>/eval_<split>``; ``targets`` restricts the images to a
-    target list (``"bop19"`` or a path to a BOP target JSON / YCB-Video ``keyframe.txt``).
-    """
-
-    data: Path
-    checkpoint: Path
-    split: str = "test"
-    out: Path | None = None
-    visualize: int = 0
-    device: str = "cpu"
-    batch: int = 1
-    score_threshold: float = 0.0
-    max_images: int | None = None
-    targets: str | None = None
-    progress: bool = True
-    precision: str = "auto"
-    runtime: str = "auto"
 
 
 @dataclass
@@ -172,7 +150,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
         raise ValueError("--device cuda was asked for but CUDA is not available; use --device cpu")
     samples = list(BopDataset(options.data, options.split, targets=options.targets))
     objects = load_object_models(models_dir_of_split(Path(options.data) / options.split), YCBV_SYMMETRIC_IDS)
-    ckpt_path = resolve_model_checkpoint(options.checkpoint)
+    ckpt_path = resolve_checkpoint(options.checkpoint)
     runtime = resolve_runtime(options.runtime, options.device)
     ckpt = load(ckpt_path, device=options.device)
     model = build_runtime(ckpt.model, runtime, options.precision)
@@ -180,8 +158,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
         samples = samples[: options.max_images]
     if not samples:
         raise ValueError(f"{Path(options.data) / options.split} holds no images to evaluate")
-    ckpt_dir = Path(ckpt_path) if Path(ckpt_path).is_dir() else Path(ckpt_path).parent
-    out = Path(options.out) if options.out is not None else ckpt_dir / f"eval_{options.split}"
+    out = Path(options.out) if options.out is not None else ckpt_path.parent / f"eval_{options.split}"
     out.mkdir(parents=True, exist_ok=True)
     evaluators = _evaluators(objects, ckpt.class_names)
     estimates: list[PoseEstimate] = []

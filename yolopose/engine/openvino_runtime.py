@@ -7,8 +7,8 @@ for the CPU with the latency hint. ``precision`` ``auto`` is bf16 where the CPU 
 (:func:`yolopose.precision.cpu_has_bf16`), else fp32.
 
 Unlike torch's autocast, OpenVINO's bf16 covers every layer, the heads and RotEst included (its
-Python API offers no per-layer precision). What that changes was measured on held-out images
-(docs/yolopose.md#speed); ``precision="fp32"`` runs the graph in float32 (outputs equal torch's
+Python API offers no per-layer precision); its effect on the outputs of held-out images is in
+docs/yolopose.md#speed. ``precision="fp32"`` runs the graph in float32 (outputs equal torch's
 to ~1e-5).
 
 Threads: ``num_threads`` None = ``torch.get_num_threads()`` when the runtime is built, so the
@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from yolopose.models.inference import IMAGENET_MEAN, IMAGENET_STD
+from yolopose.imaging import IMAGENET_MEAN, IMAGENET_STD
+from yolopose.models.inference import DEFAULT_SCORE_THRESHOLD, predict
 from yolopose.models.model import OUTPUT_KEYS, YOLOPose
 from yolopose.paths import user_cache
 from yolopose.precision import cpu_has_bf16, resolve_precision
@@ -94,7 +95,7 @@ class OpenVINOYOLOPose:
         cache_dir: IR cache folder (default ``<user cache>/yolopose/openvino``).
 
     Calling it maps a (B, H, W, 3) uint8 RGB batch at the network's input size
-    (``config.image_size``, :func:`yolopose.models.inference.resize_batch`) to the dict of the
+    (``config.image_size``, :func:`yolopose.imaging.resize_batch`) to the dict of the
     five final outputs (float32 tensors), as the torch model gives in eval mode for the
     normalised batch: the ImageNet normalisation and the layout change run inside the graph
     (OpenVINO's PrePostProcessor). Each batch size gets its own static-shape compile (static
@@ -145,13 +146,11 @@ class OpenVINOYOLOPose:
                 or tuple(batch.shape[1:]) != (*self.image_hw, 3)):
             got = f"{batch.dtype} {batch.shape}" if isinstance(batch, np.ndarray) else type(batch).__name__
             raise ValueError(f"batch must be a uint8 (B, {self.image_hw[0]}, {self.image_hw[1]}, 3) RGB array "
-                             f"(yolopose.models.inference.resize_batch), got {got}")
+                             f"(yolopose.imaging.resize_batch), got {got}")
         request, outputs = self._request(batch.shape[0])
         result = request.infer({0: np.ascontiguousarray(batch)})
         return {k: torch.from_numpy(np.array(result[o])) for k, o in zip(OUTPUT_KEYS, outputs)}
 
-    def predict(self, images, K, score_threshold: float = 0.5):
+    def predict(self, images, K, score_threshold: float = DEFAULT_SCORE_THRESHOLD):
         """Detections with 6D poses, as :meth:`yolopose.models.model.YOLOPose.predict`."""
-        from yolopose.models.inference import predict
-
         return predict(self, images, K, score_threshold=score_threshold)

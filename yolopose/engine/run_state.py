@@ -9,7 +9,9 @@ A run folder looks like::
 
 Writes are atomic: a checkpoint is assembled in a temporary folder that is renamed into place,
 and ``latest.txt`` is replaced only afterwards, so a crash at any moment leaves the previous
-checkpoint usable. ``train_state.pt`` holds only tensors, numbers, strings, lists and dicts
+checkpoint usable. Reading ``latest.txt`` is
+:func:`yolopose.checkpoint_format.latest_checkpoint`, which every command that takes a checkpoint
+uses, so each takes a run folder too. ``train_state.pt`` holds only tensors, numbers, strings, lists and dicts
 and is read with ``torch.load(weights_only=True)``: nothing is unpickled.
 """
 
@@ -22,10 +24,10 @@ from pathlib import Path
 
 import torch
 
+from yolopose.checkpoint_format import LATEST, checkpoints_dir
 from yolopose.engine import checkpoint as model_checkpoint
 
 STATE_FILE = "train_state.pt"
-LATEST = "latest.txt"
 PREFIX = "iter_"
 
 
@@ -50,10 +52,6 @@ class TrainState:
     def to_dict(self) -> dict:
         return {"iteration": self.iteration, "optimizer": self.optimizer, "rng_cpu": self.rng_cpu,
                 "rng_cuda": self.rng_cuda, "run": self.run}
-
-
-def checkpoints_dir(run_dir: Path) -> Path:
-    return Path(run_dir) / "checkpoints"
 
 
 def checkpoint_name(iteration: int) -> str:
@@ -91,25 +89,6 @@ def save_train_checkpoint(run_dir: Path, model, config, class_names, models_hash
     for old in sorted(p for p in root.glob(f"{PREFIX}*") if p.is_dir())[:-keep]:
         shutil.rmtree(old)
     return final
-
-
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint folder of a run, or None if the run has none yet."""
-    pointer = checkpoints_dir(run_dir) / LATEST
-    if not pointer.is_file():
-        return None
-    folder = checkpoints_dir(run_dir) / pointer.read_text().strip()
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{pointer} names {folder.name}, which does not exist; the run folder was edited by hand")
-    return folder
-
-
-def resolve_model_checkpoint(path: str | os.PathLike) -> Path:
-    """Accept a run folder (-> its latest checkpoint) or any path :func:`yolopose.engine.checkpoint.load` takes."""
-    path = Path(path)
-    if (checkpoints_dir(path) / LATEST).is_file():
-        return latest_checkpoint(path)
-    return path
 
 
 def load_train_state(folder: Path) -> TrainState:

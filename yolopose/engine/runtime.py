@@ -2,15 +2,16 @@
 
 ``auto`` is OpenVINO on the CPU (on a 2-core AMX CPU it runs the shipped ``cpu``-preset network in
 about a third of torch's time, docs/yolopose.md#speed) and torch on a GPU. Training always runs torch.
+torch is imported by the functions: the command line lists :data:`RUNTIMES` without loading it.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import torch
-
 if TYPE_CHECKING:
+    import torch
+
     from yolopose.models.model import YOLOPose
 
 RUNTIMES = ("auto", "torch", "openvino")
@@ -20,6 +21,8 @@ def resolve_runtime(runtime: str, device: str | torch.device) -> str:
     """``auto``/``torch``/``openvino`` on ``device`` -> ``"torch"`` or ``"openvino"``; ``ValueError`` otherwise."""
     if runtime not in RUNTIMES:
         raise ValueError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
+    import torch
+
     kind = torch.device(device).type
     if runtime == "auto":
         return "openvino" if kind == "cpu" else "torch"

@@ -27,7 +27,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 
@@ -38,6 +38,7 @@ from torch.utils.data import DataLoader, Dataset
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from yolopose.checkpoint_format import latest_checkpoint
 from yolopose.config import YOLOPoseConfig
 from yolopose.data.dataset import PoseDataset, collate, open_datasets
 from yolopose.data.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
@@ -45,118 +46,56 @@ from yolopose.data.sampling import DrawSampler
 from yolopose.engine.checkpoint import load as load_model_checkpoint
 from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
 from yolopose.engine.loss_plot import plot_losses
-from yolopose.engine.run_state import TrainState, latest_checkpoint, load_train_state, save_train_checkpoint
+from yolopose.engine.options import ADAM_EPS, TrainOptions
+from yolopose.engine.run_state import TrainState, load_train_state, save_train_checkpoint
+from yolopose.imaging import normalise
 from yolopose.losses.criterion import SetCriterion, pose_loss_scale
 from yolopose.models.backbone import load_backbone_weights
-from yolopose.models.inference import normalise
 from yolopose.models.model import YOLOPose
 from yolopose.precision import autocast, resolve_precision
 
-PAPER_LR_DROP = 271_000 / 335_000
-ADAM_EPS = 1e-8  # torch.optim.AdamW's default
-PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
                 "loss_rotation", "loss_translation")
 WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest priority (init_worker)
 KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
 
 
-@dataclass
-class TrainOptions:
-    """Settings of one training run (the ``yolopose train`` flags).
+class _NotRecorded:
+    def __repr__(self) -> str:
+        return "(not recorded)"
 
-    Attributes:
-        data: BOP split folders (e.g. ``ycbv/train_real``) whose images are mixed.
-        out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``, ``loss.png``).
-        iters: total iterations of the schedule.
-        batch: images per process and iteration (default 32, the paper's batch in one process).
-        lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
-        stop_at: end this session after this iteration (checkpointed); the schedule stays
-            that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
-        keep_checkpoints: newest checkpoints kept on disk.
-        adam_eps: AdamW's epsilon. PyTorch's 1e-8 is large against gradients that clipping to
-            ``clip_max_norm`` 0.1 has scaled down: the pose term (weight 0.02, metres) reaches
-            RotEst's weights with gradients ~5e-10 after clipping, so at 1e-8 RotEst moves at ~1/20
-            of the learning rate (measured on the ``cpu`` preset; docs/yolopose.md). 1e-12 lets
-            Adam normalise them as intended.
-        log_every: iterations between tensorboard / ``log.jsonl`` entries.
-        precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
-        cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.data.feature_cache`).
-        feature_cache_dir: where those maps are stored (None: ``<user cache>/yolopose/features``).
-        init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
-            e.g. from the committed release file on a machine that lost the run folder). With
-            ``backbone_weights`` too, the backbone comes from that file (e.g. the exact fp32
-            ImageNet weights of a frozen backbone instead of a release file's fp16-rounded copy,
-            so the feature cache computed for them is reused).
-    """
 
-    data: list[Path]
-    out: Path
-    config: YOLOPoseConfig
-    iters: int = 10_000
-    batch: int = 32
-    lr: float = 2e-4
-    lr_backbone: float | None = None
-    weight_decay: float = 1e-4
-    adam_eps: float = ADAM_EPS
-    lr_drop_fraction: float = PAPER_LR_DROP
-    clip_max_norm: float = 0.1
-    workers: int = 2
-    ckpt_every: int = 1000
-    keep_checkpoints: int = 2
-    resume: bool = False
-    stop_at: int | None = None
-    backbone_weights: Path | None = None
-    device: str = "cpu"
-    seed: int = 0
-    augment: bool = True
-    log_every: int = 10
-    progress: bool = True
-    precision: str = "auto"
-    cache_features: bool = False
-    feature_cache_dir: Path | None = None
-    init_from: Path | None = None
+_MISSING = _NotRecorded()  # a resume_key() entry that an older run folder lacks
+# resume_key() entries -> the command-line flag that sets them (config.* entries are --set KEY=VALUE)
+RESUME_FLAGS = {"iters": "--iters", "batch": "--batch", "lr": "--lr", "lr_backbone": "--lr-backbone",
+                "weight_decay": "--weight-decay", "adam_eps": "--adam-eps", "lr_drop_fraction": "--lr-drop",
+                "clip_max_norm": "--clip", "seed": "--seed", "augment": "--no-augment", "precision": "--precision",
+                "cache_features": "--cache-features", "data": "--data", "world_size": "the number of processes",
+                "images": "the images in --data"}
 
-    def validate(self) -> None:
-        for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.workers < 0:
-            raise ValueError(f"--workers must be >= 0, got {self.workers}")
-        if not self.adam_eps > 0:
-            raise ValueError(f"--adam-eps must be > 0, got {self.adam_eps}")
-        if not 0.0 < self.lr_drop_fraction <= 1.0:
-            raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
-        if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
-            raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
-        resolve_precision(self.precision, self.device)
-        if self.cache_features and self.augment:
-            raise ValueError("--cache-features stores each image's features once, so it needs --no-augment")
-        if self.cache_features and not self.config.freeze_backbone:
-            raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
-        if self.init_from is not None and self.resume:
-            raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
 
-    @property
-    def backbone_lr(self) -> float:
-        """The backbone's learning rate after resolving the ``lr_backbone=None`` default."""
-        if self.lr_backbone is not None:
-            return self.lr_backbone
-        return PRETRAINED_BACKBONE_LR if self.backbone_weights is not None else self.lr
+def setting_changes(stored: dict, now: dict, prefix: str = "") -> list[tuple[str, object, object]]:
+    """(dotted key, stored value, current value) of every entry of ``now`` that ``stored`` lacks or holds
+    otherwise; nested dicts are compared entry by entry."""
+    changes = []
+    for key in now:
+        a, b = stored.get(key, _MISSING), now.get(key, _MISSING)
+        if isinstance(a, dict) and isinstance(b, dict):
+            changes += setting_changes(a, b, f"{prefix}{key}.")
+        elif a != b:
+            changes.append((prefix + key, a, b))
+    return changes
 
-    @property
-    def lr_drop_iteration(self) -> int:
-        """First iteration (0-based) trained with the dropped learning rate."""
-        return round(self.lr_drop_fraction * self.iters)
 
-    def resume_key(self) -> dict:
-        """The settings a resumed run must share with the original one."""
-        return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
-                "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
-                **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
-                "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
-                "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
-                "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
+def resume_refusal(folder: Path, out: Path, changes: list[tuple[str, object, object]]) -> str:
+    """The error of a ``--resume`` whose settings differ from the run's: each difference, then how to go on."""
+    def flag(key: str) -> str:
+        return f"--set {key.removeprefix('config.')}" if key.startswith("config.") else RESUME_FLAGS.get(key, key)
+
+    details = "; ".join(f"{key} ({flag(key)}): {a!r} in the run, {b!r} now" for key, a, b in changes)
+    return (f"--resume from {folder}: {len(changes)} setting(s) differ from the run's: {details}. "
+            "Resume with the run's values (its schedule and data order depend on them), or train into a new --out; "
+            f"--init-from {out} starts that new run from these weights")
 
 
 def lr_factor(options: TrainOptions, iteration: int) -> float:
@@ -277,11 +216,11 @@ class Trainer:
         stored = dict(state.run)
         if isinstance(stored.get("config"), dict):  # config fields added since the run began take their defaults
             stored["config"] = YOLOPoseConfig.from_dict(stored["config"]).to_dict()
-        changed = {k: (stored.get(k), v) for k, v in expected.items() if stored.get(k) != v}
+        for run in (stored, expected):  # run folders of the default epsilon do not record it (resume_key)
+            run.setdefault("adam_eps", ADAM_EPS)
+        changed = setting_changes(stored, expected)
         if changed:
-            details = "; ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in changed.items())
-            raise ValueError(f"--resume from {folder}: the run settings differ ({details}); "
-                             "resume with the original settings so the schedule and data order stay the same")
+            raise ValueError(resume_refusal(folder, self.out, changed))
         self.model.load_state_dict(load_model_checkpoint(folder).model.state_dict())
         self.optimizer.load_state_dict(state.optimizer)
         match_state_layout(self.optimizer)
@@ -304,8 +243,8 @@ class Trainer:
         theirs["loss"], ours["loss"] = theirs["loss"]["class_loss"], ours["loss"]["class_loss"]  # it sizes the class head
         changed = {k for k in KEYPOINT_HEAD_OPTIONS if theirs.pop(k) != ours.pop(k)}
         if theirs != ours:
-            diff = {k: (theirs.get(k), v) for k, v in ours.items() if theirs.get(k) != v}
-            raise ValueError(f"--init-from {path}: its network config differs from this run's: {diff}")
+            diff = "; ".join(f"{k}: {a!r} there, {b!r} here" for k, a, b in setting_changes(theirs, ours))
+            raise ValueError(f"--init-from {path}: its network config differs from this run's ({diff})")
         weights = self.model.state_dict()
         keep = f"heads.keypoint_head.layers.{len(self.model.heads.keypoint_head.layers) - 1}."
         weights.update({k: v.float() for k, v in ckpt.model.state_dict().items()

@@ -37,10 +37,10 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from scipy.spatial import cKDTree
 
-from yolopose.config import LossConfig, YOLOPoseConfig
+from yolopose.box_ops import box_cxcywh_to_xyxy, paired_generalized_box_iou
+from yolopose.config import DEFAULT_IMAGE_SIZE, DEFAULT_NUM_CLASSES, LossConfig, YOLOPoseConfig
 from yolopose.geometry.keypoints import CROSS_RATIO_SQ, EDGE_QUADS
 from yolopose.losses.matcher import HungarianMatcher, Indices
-from yolopose.models.box_ops import box_cxcywh_to_xyxy, paired_generalized_box_iou
 
 OUTPUT_KEYS = ("pred_logits", "pred_boxes", "pred_keypoints", "pred_translation", "pred_rotation")
 TARGET_KEYS = ("labels", "boxes", "keypoints", "translation", "rotation")
@@ -48,7 +48,7 @@ POSE_TERMS = ("loss_keypoints", "loss_cross_ratio", "loss_rotation", "loss_trans
 SLOSS_CHUNK = 512  # rows of the (P, P) SLoss distance matrix computed at once
 
 
-def stack_model_points(points_by_id: Mapping[int, np.ndarray], num_classes: int = 21) -> torch.Tensor:
+def stack_model_points(points_by_id: Mapping[int, np.ndarray], num_classes: int = DEFAULT_NUM_CLASSES) -> torch.Tensor:
     """obj_id (1..C) -> (P, 3) model points (model frame, m) into the (C, P, 3) tensor the criterion takes."""
     missing = [i for i in range(1, num_classes + 1) if i not in points_by_id]
     if missing:
@@ -166,7 +166,7 @@ class SetCriterion(torch.nn.Module):
     """All YOLOPose loss terms, weighted by :class:`LossConfig` (see the module docstring)."""
 
     def __init__(self, model_points: torch.Tensor, symmetric: torch.Tensor, loss_config: LossConfig | None = None,
-                 num_classes: int = 21, image_hw: tuple[int, int] = (480, 640),
+                 num_classes: int = DEFAULT_NUM_CLASSES, image_hw: tuple[int, int] = DEFAULT_IMAGE_SIZE,
                  matcher: HungarianMatcher | None = None) -> None:
         """
         Args:

@@ -17,8 +17,8 @@ from __future__ import annotations
 import torch
 from scipy.optimize import linear_sum_assignment
 
+from yolopose.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 from yolopose.config import LossConfig
-from yolopose.models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 
 Indices = list[tuple[torch.Tensor, torch.Tensor]]
 

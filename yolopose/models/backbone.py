@@ -23,14 +23,9 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import nn
 
-from yolopose.models.efficientnet_lite import VARIANTS, EfficientNetLite
+from yolopose.models.backbone_specs import ARCHS, BACKBONES
+from yolopose.models.efficientnet_lite import EfficientNetLite
 
-# name -> (block type, blocks per stage)
-ARCHS: dict[str, tuple[str, tuple[int, int, int, int]]] = {
-    "resnet18": ("basic", (2, 2, 2, 2)),
-    "resnet34": ("basic", (3, 4, 6, 3)),
-    "resnet50": ("bottleneck", (3, 4, 6, 3)),
-}
 NORMS = ("frozen", "batch")
 
 
@@ -178,9 +173,6 @@ class ResNet(nn.Module):
                 f"unexpected {unexpected[:5]} ({len(unexpected)}), shape mismatches {wrong[:5]} ({len(wrong)})"
             )
         self.load_state_dict(state)
-
-
-BACKBONES = (*ARCHS, *VARIANTS)
 
 
 def build_backbone(name: str, norm: str = "frozen", freeze: bool = False) -> nn.Module:

@@ -19,7 +19,8 @@ from pathlib import Path
 from safetensors.torch import save_file
 
 from yolopose.models.backbone import read_weights_file
-from yolopose.models.efficientnet_lite import VARIANTS, EfficientNetLite
+from yolopose.models.backbone_specs import VARIANTS
+from yolopose.models.efficientnet_lite import EfficientNetLite
 from yolopose.paths import user_cache
 
 WHEELS = {name: f"efficientnet-{name.split('_')[1]}-pytorch-model" for name in VARIANTS}

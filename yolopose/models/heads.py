@@ -8,7 +8,7 @@ decoder embedding to:
   at the prior probability ``class_prior`` (0.01, RetinaNet / Deformable DETR);
 * box ``(cx, cy, w, h)`` normalised by the image size, through a sigmoid (boxes are clipped to
   the image, so [0, 1] is their true range);
-* translation code ``(u/W, v/H, z)`` of :mod:`yolopose.models.pose_coding`: ``u/W, v/H = 0.5 + a``
+* translation code ``(u/W, v/H, z)`` of :mod:`yolopose.pose_coding`: ``u/W, v/H = 0.5 + a``
   (linear, because the projected centre of a truncated object can leave the image) and
   ``z = softplus(a)`` metres (positive, about linear for z above ~1 m; 0.69 m at a = 0);
 * keypoints ``(..., K, 2)`` as ``(x/W, y/H) = 0.5 + a``, linear and unbounded, because IBB

@@ -13,17 +13,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import torch
 
-from yolopose.models.box_ops import box_cxcywh_to_xyxy
+from yolopose.box_ops import box_cxcywh_to_xyxy
+from yolopose.imaging import normalise, resize_batch
 from yolopose.models.heads import class_probabilities
-from yolopose.models.pose_coding import decode_translation
+from yolopose.pose_coding import decode_translation
 from yolopose.precision import autocast
 
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+#: Detection threshold of :func:`predict` (a class probability in [0, 1)) for a network without a
+#: calibrated one; a checkpoint's calibrated value (``yolopose convert --score-threshold``) is
+#: :attr:`yolopose.engine.checkpoint.Checkpoint.score_threshold`.
+DEFAULT_SCORE_THRESHOLD = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,40 +88,6 @@ def as_camera_list(K: np.ndarray | Sequence[np.ndarray], n: int) -> list[np.ndar
     return list(Ks)
 
 
-def resize_batch(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> np.ndarray:
-    """uint8 (H, W, 3) RGB images -> (B, h, w, 3) uint8, each resized to ``image_hw`` = (h, w).
-
-    Shrinking uses area interpolation, enlarging bilinear.
-    """
-    h, w = image_hw
-    batch = np.empty((len(images), h, w, 3), dtype=np.uint8)
-    for i, img in enumerate(images):
-        shrink = img.shape[0] > h or img.shape[1] > w
-        batch[i] = img if img.shape[:2] == (h, w) else cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    return batch
-
-
-def normalise(batch: np.ndarray | torch.Tensor, memory_format: torch.memory_format = torch.contiguous_format) -> torch.Tensor:
-    """(B, h, w, 3) uint8 RGB (an array, or a tensor on any device) -> (B, 3, h, w) float32, ImageNet-normalised.
-
-    The network's input, computed where ``batch`` lives (training sends uint8 batches, 1/4 of the
-    bytes, and normalises them there). ``torch.channels_last`` keeps the (h, w, 3) memory order
-    without a copy (oneDNN's fast layout on CPU).
-    """
-    x = torch.as_tensor(batch)
-    if x.dtype != torch.uint8 or x.ndim != 4 or x.shape[-1] != 3:
-        raise ValueError(f"expected (B, h, w, 3) uint8 RGB images, got {tuple(x.shape)} {x.dtype}")
-    scale = torch.as_tensor(1.0 / (255.0 * IMAGENET_STD), device=x.device).view(1, 3, 1, 1)
-    offset = torch.as_tensor(-IMAGENET_MEAN / IMAGENET_STD, device=x.device).view(1, 3, 1, 1)
-    # (x / 255 - mean) / std as one fused pass (within 5e-7 of the three-step form; 2x faster)
-    return torch.addcmul(offset, x.permute(0, 3, 1, 2), scale).contiguous(memory_format=memory_format)
-
-
-def preprocess(images: Sequence[np.ndarray], image_hw: tuple[int, int]) -> torch.Tensor:
-    """uint8 (H, W, 3) RGB images -> (B, 3, h, w) float32, resized to ``image_hw`` = (h, w), ImageNet-normalised."""
-    return normalise(resize_batch(images, image_hw))
-
-
 def select(logits: torch.Tensor, score_threshold: float,
            class_loss: str = "softmax") -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     """(B, N, num_logits) logits -> per image (query indices, class indices 0..C-1, scores) above the threshold.
@@ -134,7 +102,7 @@ def select(logits: torch.Tensor, score_threshold: float,
 
 @torch.inference_mode()
 def predict(model, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
-            score_threshold: float = 0.5, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
+            score_threshold: float = DEFAULT_SCORE_THRESHOLD, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
     """Run ``model`` on uint8 RGB images with original-image intrinsics ``K`` (pixels).
 
     Args:

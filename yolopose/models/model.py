@@ -6,7 +6,7 @@ criterion)::
     pred_logits       (B, N, C + 1)  class logits; index C is no-object (softmax classification)
                       (B, N, C)      per-class sigmoid logits (``loss.class_loss = "focal"``)
     pred_boxes        (B, N, 4)      cx, cy, w, h normalised by the input (W, H)
-    pred_translation  (B, N, 3)      (u/W, v/H, z [m]) of yolopose.models.pose_coding
+    pred_translation  (B, N, 3)      (u/W, v/H, z [m]) of yolopose.pose_coding
     pred_keypoints    (B, N, K, 2)   IBB keypoints (x/W, y/H), normalised
     pred_rotation     (B, N, 3, 3)   model frame -> camera frame, from RotEst
     aux_outputs       list of dec_layers - 1 dicts with the five keys above, one per earlier
@@ -24,10 +24,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from yolopose.checkpoint_format import read_checkpoint
 from yolopose.config import YOLOPoseConfig
 from yolopose.models.backbone import build_backbone
 from yolopose.models.heads import PredictionHeads
-from yolopose.models.inference import Detection, predict
+from yolopose.models.inference import DEFAULT_SCORE_THRESHOLD, Detection, predict
 from yolopose.models.position_encoding import PositionEmbeddingSine
 from yolopose.models.roi_features import BoxPooledFeatures
 from yolopose.models.rotest import RotEst
@@ -153,13 +154,15 @@ class YOLOPose(nn.Module):
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> "YOLOPose":
-        """Load a checkpoint written by :func:`yolopose.engine.checkpoint.save` (``path``: see there), in eval mode."""
-        from yolopose.engine.checkpoint import load  # checkpoint builds YOLOPose, so it imports this module
+        """The network of a checkpoint (:func:`yolopose.engine.checkpoint.save`), on ``device`` in eval mode.
 
-        return load(path, device=device).model
+        ``path``: either file of the checkpoint, their prefix, a checkpoint folder or a training
+        run folder (its newest checkpoint); see :func:`yolopose.checkpoint_format.resolve_checkpoint`.
+        """
+        return read_checkpoint(path).build(cls, device)
 
     def predict(self, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
-                score_threshold: float = 0.5, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
+                score_threshold: float = DEFAULT_SCORE_THRESHOLD, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
         """Detect objects and their 6D poses in uint8 RGB images; see :func:`yolopose.models.inference.predict`."""
         return predict(self, images, K, score_threshold=score_threshold, precision=precision)
 

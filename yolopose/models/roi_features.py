@@ -7,7 +7,8 @@ query's own predicted box as well: an ``S x S`` grid (bilinear, the box enlarged
 ``context``) is sampled from the decoder's memory map reduced to ``reduced`` channels
 (RoIAlign with one sample per bin, as in Mask R-CNN's heads), flattened and mapped to ``d``;
 the result is added to the embedding the keypoint head reads. The last layer starts at zero,
-so a model initialised from a checkpoint without it predicts as before.
+so a network initialised from a checkpoint without it (``--init-from``) starts from that
+checkpoint's predictions.
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ class Attention(nn.Module):
     The parameters are ``nn.MultiheadAttention``'s (``attn.in_proj_*``, ``attn.out_proj.*``).
     Training on CPU with dropout computes the attention here so that the attention weights'
     dropout draws its masks from numpy (:class:`yolopose.models.dropout.Dropout`; torch's
-    ``bernoulli_`` on the encoder's (B, heads, HW, HW) weights was 2 % of a ``small`` step);
+    ``bernoulli_`` on the encoder's (B, heads, HW, HW) weights costs 2 % of a ``small`` step);
     everywhere else ``nn.MultiheadAttention`` runs, with the same result (tested).
     """
 

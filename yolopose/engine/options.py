@@ -1,0 +1,164 @@
+"""Settings of ``yolopose train``, ``eval`` and ``pretrain-backbone``, and their defaults.
+
+The command line (:mod:`yolopose.cli`) takes its flags' defaults from these dataclasses, so each
+default is written once; the module does not import torch, so ``yolopose <command> --help`` runs
+without loading it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from yolopose.config import DEFAULT_NUM_CLASSES, YOLOPoseConfig
+from yolopose.precision import resolve_precision
+
+PAPER_LR_DROP = 271_000 / 335_000  # the paper drops the lr after 271K of 335K iterations
+ADAM_EPS = 1e-8  # torch.optim.AdamW's default
+PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
+#: ``yolopose eval`` keeps every detection: the protocol scores the best detection of each
+#: annotated object's class whatever its score, and the AUCs integrate over all of them; a
+#: threshold would turn low-scoring correct detections into misses.
+EVAL_SCORE_THRESHOLD = 0.0
+
+
+@dataclass
+class TrainOptions:
+    """Settings of one training run (the ``yolopose train`` flags).
+
+    Attributes:
+        data: BOP split folders (e.g. ``ycbv/train_real``) whose images are mixed.
+        out: run folder (checkpoints, tensorboard, ``run.json``, ``log.jsonl``, ``loss.png``).
+        iters: total iterations of the schedule.
+        batch: images per process and iteration (default 32, the paper's batch in one process).
+        lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
+        stop_at: end this session after this iteration (checkpointed); the schedule stays
+            that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
+        keep_checkpoints: newest checkpoints kept on disk.
+        adam_eps: AdamW's epsilon. PyTorch's 1e-8 is large against gradients that clipping to
+            ``clip_max_norm`` 0.1 has scaled down: the pose term (weight 0.02, metres) reaches
+            RotEst's weights with gradients ~5e-10 after clipping, so at 1e-8 RotEst moves at ~1/20
+            of the learning rate (measured on the ``cpu`` preset; docs/yolopose.md). 1e-12 lets
+            Adam normalise them as intended.
+        log_every: iterations between tensorboard / ``log.jsonl`` entries.
+        precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
+        cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.data.feature_cache`).
+        feature_cache_dir: where those maps are stored (None: ``<user cache>/yolopose/features``).
+        init_from: a model checkpoint whose weights start the run (weights only: a new schedule,
+            e.g. from the committed release file on a machine that lost the run folder). With
+            ``backbone_weights`` too, the backbone comes from that file (e.g. the exact fp32
+            ImageNet weights of a frozen backbone instead of a release file's fp16-rounded copy,
+            so the feature cache computed for them is reused).
+    """
+
+    data: list[Path]
+    out: Path
+    config: YOLOPoseConfig
+    iters: int = 10_000
+    batch: int = 32
+    lr: float = 2e-4
+    lr_backbone: float | None = None
+    weight_decay: float = 1e-4
+    adam_eps: float = ADAM_EPS
+    lr_drop_fraction: float = PAPER_LR_DROP
+    clip_max_norm: float = 0.1
+    workers: int = 2
+    ckpt_every: int = 1000
+    keep_checkpoints: int = 2
+    resume: bool = False
+    stop_at: int | None = None
+    backbone_weights: Path | None = None
+    device: str = "cpu"
+    seed: int = 0
+    augment: bool = True
+    log_every: int = 10
+    progress: bool = True
+    precision: str = "auto"
+    cache_features: bool = False
+    feature_cache_dir: Path | None = None
+    init_from: Path | None = None
+
+    def validate(self) -> None:
+        for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.workers < 0:
+            raise ValueError(f"--workers must be >= 0, got {self.workers}")
+        if not self.adam_eps > 0:
+            raise ValueError(f"--adam-eps must be > 0, got {self.adam_eps}")
+        if not 0.0 < self.lr_drop_fraction <= 1.0:
+            raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
+        if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
+            raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
+        resolve_precision(self.precision, self.device)
+        if self.cache_features and self.augment:
+            raise ValueError("--cache-features stores each image's features once, so it needs --no-augment")
+        if self.cache_features and not self.config.freeze_backbone:
+            raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
+        if self.init_from is not None and self.resume:
+            raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
+
+    @property
+    def backbone_lr(self) -> float:
+        """The backbone's learning rate after resolving the ``lr_backbone=None`` default."""
+        if self.lr_backbone is not None:
+            return self.lr_backbone
+        return PRETRAINED_BACKBONE_LR if self.backbone_weights is not None else self.lr
+
+    @property
+    def lr_drop_iteration(self) -> int:
+        """First iteration (0-based) trained with the dropped learning rate."""
+        return round(self.lr_drop_fraction * self.iters)
+
+    def resume_key(self) -> dict:
+        """The settings a resumed run must share with the original one."""
+        return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
+                "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
+                **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
+                "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
+                "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
+                "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}
+
+
+@dataclass
+class EvalOptions:
+    """Settings of ``yolopose eval`` (see the CLI help).
+
+    ``out`` None = ``<checkpoint folder>/eval_<split>``; ``targets`` restricts the images to a
+    target list (``"bop19"`` or a path to a BOP target JSON / YCB-Video ``keyframe.txt``).
+    """
+
+    data: Path
+    checkpoint: Path  # any form of yolopose.checkpoint_format.resolve_checkpoint
+    split: str = "test"
+    out: Path | None = None
+    visualize: int = 0
+    device: str = "cpu"
+    batch: int = 1
+    score_threshold: float = EVAL_SCORE_THRESHOLD
+    max_images: int | None = None
+    targets: str | None = None
+    progress: bool = True
+    precision: str = "auto"
+    runtime: str = "auto"
+
+
+@dataclass
+class PretrainOptions:
+    """Settings of :func:`pretrain` (``yolopose pretrain-backbone``)."""
+
+    data: list[Path]
+    out: Path  # the .safetensors file written
+    arch: str = "resnet18"
+    norm: str = "batch"
+    num_classes: int = DEFAULT_NUM_CLASSES
+    iters: int = 3000
+    batch: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    crop: int = 64
+    val: list[Path] | None = None
+    workers: int = 1
+    seed: int = 0
+    device: str = "cpu"
+    progress: bool = True
