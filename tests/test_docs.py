@@ -1,20 +1,33 @@
-"""README.md and docs/*.md stay in step with the code.
+"""README.md, docs/*.md, CHANGELOG.md, the model cards and the recorded results stay in step with the code.
 
-* every relative link (and image) points to an existing file, and a ``#anchor`` to a heading;
+* every relative link (and image) in README.md, docs/, CHANGELOG.md, the model cards
+  (``assets/checkpoints/*.md``) and the Markdown under ``benchmarks/results/`` points to an
+  existing file, and a ``#anchor`` to a heading;
+* none of those pages, nor any text file under ``benchmarks/results/``, keeps a lab diary
+  ("session 3", "this session") or an absolute path of the machine that wrote it
+  (``/work/...``, ``/root/...``, ``/home/...``, ``/tmp/...``);
 * every ``ycb-grasp <sub>`` / ``yolopose <sub>`` command in a shell code block names a real
   subcommand, and every ``--flag`` on it is an option of that subcommand (checked against the
   argparse parsers the console scripts build);
-* every ```` ```python ```` block compiles;
-* README.md stays short enough to read in five minutes, and links every docs page.
+* every ```` ```python ```` block compiles, and runs: each page's blocks are executed in one
+  subprocess, each block in a fresh namespace (so it must import what it uses), in a scratch
+  folder where ``assets/`` is the repository's. A block whose cost does not fit a test (training,
+  a dataset on disk) carries ``<!-- docs-test: skip (reason) -->`` on the line before it;
+* README.md stays short enough to read in five minutes, and links every docs page and CHANGELOG.md.
 
-Fast: parses Markdown and builds the two argparse parsers; no training, no rendering.
+The checks that parse Markdown are fast; executing the Python blocks takes about half a minute
+(they build envs and load the shipped checkpoint).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import re
 import shlex
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,10 +35,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+CHANGELOG = ROOT / "CHANGELOG.md"
 DOC_FILES = [README, *sorted((ROOT / "docs").glob("*.md"))]
+MODEL_CARDS = sorted((ROOT / "assets" / "checkpoints").glob("*.md"))
+RESULTS = ROOT / "benchmarks" / "results"
+RESULT_PAGES = sorted(RESULTS.rglob("*.md"))
+LINKED_PAGES = [*DOC_FILES, CHANGELOG, *MODEL_CARDS, *RESULT_PAGES]
 README_MAX_BYTES = 12_500
 SHELL_LANGS = {"", "bash", "sh", "shell", "console"}
 PYTHON_LANGS = {"python", "py"}
+# ``<!-- docs-test: skip (why) -->`` on the line before a python block: compiled, not executed.
+SKIP_MARKER = re.compile(r"<!--\s*docs-test:\s*skip\s*\((?P<reason>[^)]+)\)\s*-->")
 
 
 @dataclass
@@ -33,6 +53,7 @@ class Block:
     lang: str
     start: int  # 1-based line number of the block's first content line
     lines: list[str] = field(default_factory=list)
+    skip: str | None = None  # the reason of a docs-test skip marker right before the block
 
 
 def rel(path: Path) -> str:
@@ -44,15 +65,20 @@ def split_markdown(path: Path) -> tuple[list[Block], list[tuple[int, str]]]:
     blocks: list[Block] = []
     prose: list[tuple[int, str]] = []
     fence: str | None = None
+    previous = ""  # the last non-blank line outside a block
     for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
         stripped = line.lstrip()
         if fence is None:
             m = re.match(r"(`{3,}|~{3,})\s*([\w+-]*)", stripped)
             if m:
                 fence = m.group(1)
-                blocks.append(Block(m.group(2).lower(), number + 1))
+                skip = SKIP_MARKER.fullmatch(previous.strip())
+                blocks.append(Block(m.group(2).lower(), number + 1, skip=skip and skip.group("reason")))
+                previous = ""
             else:
                 prose.append((number, line))
+                if stripped:
+                    previous = line
         elif stripped.startswith(fence) and not stripped[len(fence):].strip():
             fence = None
         else:
@@ -114,7 +140,7 @@ def link_errors(path: Path) -> list[str]:
     return errors
 
 
-@pytest.mark.parametrize("path", DOC_FILES, ids=rel)
+@pytest.mark.parametrize("path", LINKED_PAGES, ids=rel)
 def test_relative_links_resolve(path):
     errors = link_errors(path)
     assert not errors, "broken links:\n" + "\n".join(errors)
@@ -127,8 +153,68 @@ def test_readme_links_every_docs_page():
         for target in LINK_TARGET.findall(line):
             if not EXTERNAL.match(target) and target.partition("#")[0]:
                 linked.add((ROOT / target.partition("#")[0]).resolve())
-    missing = [rel(p) for p in DOC_FILES[1:] if p.resolve() not in linked]
+    missing = [rel(p) for p in [*DOC_FILES[1:], CHANGELOG] if p.resolve() not in linked]
     assert not missing, f"README.md does not link these docs pages: {missing}"
+
+
+# ---------------------------------------------------------------- (a2) what is, not what happened
+
+# "session 3", "session-7", "sessions 4-5", "this session": the docs describe the code as it is;
+# what changed when belongs in CHANGELOG.md (by commit, not by session).
+DIARY = re.compile(r"\bsessions?[\s_-]*\d+|\b(?:this|that|last|previous|next|earlier|a later) session\b", re.I)
+# An absolute path of the machine a record was made on; records use DATA/, RUNS/, $YCB_GRASP_MODELS.
+MACHINE_PATH = re.compile(r"(?<![\w.~$/-])/(?:work|root|home|tmp|Users)/")
+BINARY_SUFFIXES = {".png", ".jpg", ".jpeg", ".gif", ".zip", ".safetensors", ".pt", ".onnx", ".npz", ".npy"}
+
+
+def history_errors(path: Path, text: str) -> list[str]:
+    errors = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        for pattern, what in ((DIARY, "diary wording (say what is; history goes to CHANGELOG.md)"),
+                              (MACHINE_PATH, "an absolute machine path (use a relative path or DATA/, RUNS/, ...)")):
+            m = pattern.search(line)
+            if m:
+                errors.append(f"{rel(path)}:{number}: {what}: {m.group(0)!r} in {line.strip()[:100]!r}")
+    return errors
+
+
+def result_text_files() -> list[Path]:
+    """Every text file under benchmarks/results/ (records, logs, scripts), binaries skipped."""
+    out = []
+    for path in sorted(RESULTS.rglob("*")):
+        if path.is_file() and path.suffix.lower() not in BINARY_SUFFIXES:
+            head = path.read_bytes()[:8192]
+            if b"\0" not in head:
+                out.append(path)
+    return out
+
+
+@pytest.mark.parametrize("path", [*DOC_FILES, CHANGELOG, *MODEL_CARDS], ids=rel)
+def test_pages_say_what_is(path):
+    errors = history_errors(path, path.read_text(encoding="utf-8"))
+    assert not errors, "\n".join(errors)
+
+
+def test_results_have_no_diary_or_machine_paths():
+    errors, checked = [], 0
+    for path in result_text_files():
+        checked += 1
+        errors += history_errors(path, path.read_text(encoding="utf-8", errors="replace"))
+    assert checked >= 50, f"only {checked} text files found under {rel(RESULTS)}"
+    assert not errors, f"{len(errors)} lines:\n" + "\n".join(errors[:40])
+
+
+def test_result_file_names_are_plain():
+    odd = [rel(p) for p in RESULTS.rglob("*") if re.search(r"[^A-Za-z0-9._-]", p.name)]
+    assert not odd, f"file or folder names with characters other than letters, digits, '.', '_', '-': {odd}"
+
+
+def test_history_checker_catches_diary_and_paths():
+    text = ("Measured in session 7 on this tree.\nRerun (this session) beside ok text.\n"
+            "`--data /root/.cache/yolopose/data` and /tmp/x.log\nhttps://example.org/home/x and DATA/x are fine\n"
+            "a training session ends at --stop-at\n")
+    errors = history_errors(ROOT / "x.md", text)
+    assert [e.split(":")[1] for e in errors] == ["1", "2", "3"], errors
 
 
 # ---------------------------------------------------------------- (b) commands
@@ -258,7 +344,7 @@ def test_command_checker_catches_bad_flags_and_subcommands(tmp_path, monkeypatch
 # ---------------------------------------------------------------- (c) python blocks
 
 
-@pytest.mark.parametrize("path", DOC_FILES, ids=rel)
+@pytest.mark.parametrize("path", [*DOC_FILES, CHANGELOG, *MODEL_CARDS], ids=rel)
 def test_python_blocks_compile(path):
     errors = []
     blocks, _ = split_markdown(path)
@@ -270,6 +356,81 @@ def test_python_blocks_compile(path):
         except SyntaxError as err:
             errors.append(f"{rel(path)}:{block.start + (err.lineno or 1) - 1}: {err.msg}: {(err.text or '').strip()!r}")
     assert not errors, "python blocks that do not compile:\n" + "\n".join(errors)
+
+
+# Runs in the subprocess: reads [[where, code], ...] from stdin, executes each block in a fresh
+# namespace (envs it leaves open are closed), prints one JSON line per block.
+RUNNER = r"""
+import gc, json, sys, time, traceback
+for where, code in json.load(sys.stdin):
+    ns = {"__name__": "__main__"}
+    t0 = time.perf_counter()
+    try:
+        exec(compile(code, where, "exec"), ns)
+        result = {"where": where, "ok": True}
+    except BaseException as err:
+        tb = traceback.extract_tb(err.__traceback__)
+        line = next((f.lineno for f in reversed(tb) if f.filename == where), None)
+        result = {"where": where, "ok": False, "line": line, "error": f"{type(err).__name__}: {err}",
+                  "traceback": "".join(traceback.format_exception(err))[-1500:]}
+    result["seconds"] = round(time.perf_counter() - t0, 2)
+    for value in list(ns.values()):
+        if type(value).__module__.split(".")[0] in ("gymnasium", "ycb_grasp") and hasattr(value, "close"):
+            try:
+                value.close()
+            except Exception:
+                pass
+    del ns
+    gc.collect()
+    print("DOCS-BLOCK " + json.dumps(result), flush=True)
+"""
+BLOCKS_TIMEOUT_S = 240  # per page; all pages together take about half a minute on 2 cores
+
+
+def runnable_blocks(path: Path) -> list[tuple[str, str]]:
+    return [(f"{rel(path)}:{b.start}", "\n".join(b.lines) + "\n")
+            for b in split_markdown(path)[0] if b.lang in PYTHON_LANGS and not b.skip]
+
+
+def run_blocks(blocks: list[tuple[str, str]], cwd: Path) -> list[dict]:
+    """Execute the blocks in one fresh interpreter in ``cwd``; one result dict per block."""
+    (cwd / "assets").symlink_to(ROOT / "assets", target_is_directory=True)
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONDONTWRITEBYTECODE": "1"}
+    proc = subprocess.run([sys.executable, "-c", RUNNER], input=json.dumps(blocks), capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=BLOCKS_TIMEOUT_S)
+    results = [json.loads(line[len("DOCS-BLOCK "):]) for line in proc.stdout.splitlines()
+               if line.startswith("DOCS-BLOCK ")]
+    if len(results) != len(blocks):
+        raise AssertionError(f"the block runner stopped after {len(results)} of {len(blocks)} blocks "
+                             f"(exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+    return results
+
+
+PAGES_WITH_PYTHON = [p for p in [*DOC_FILES, CHANGELOG, *MODEL_CARDS] if runnable_blocks(p)]
+
+
+@pytest.mark.parametrize("path", PAGES_WITH_PYTHON, ids=rel)
+def test_python_blocks_run(path, tmp_path, ycb_root):
+    results = run_blocks(runnable_blocks(path), tmp_path)
+    failed = [r for r in results if not r["ok"]]
+    report = "\n\n".join(f"{r['where']} (block line {r['line']}, {r['seconds']} s): {r['error']}\n{r['traceback']}"
+                         for r in failed)
+    assert not failed, f"python blocks that fail when run (mark an expensive one with " \
+                       f"<!-- docs-test: skip (reason) -->):\n{report}"
+
+
+def test_skip_marker_and_block_runner(tmp_path):
+    """The marker is read from the line before a block; the runner reports each block on its own."""
+    page = tmp_path / "page.md"
+    page.write_text("text\n\n<!-- docs-test: skip (trains for an hour) -->\n```python\ntrain()\n```\n\n"
+                    "```python\nimport math\nx = math.sqrt(4)\n```\n\n```python\nprint(x)\n```\n")
+    blocks = [b for b in split_markdown(page)[0]]
+    assert [b.skip for b in blocks] == ["trains for an hour", None, None]
+    run = [(f"page.md:{b.start}", "\n".join(b.lines) + "\n") for b in blocks if not b.skip]
+    (tmp_path / "cwd").mkdir()
+    results = run_blocks(run, tmp_path / "cwd")
+    assert [r["ok"] for r in results] == [True, False]
+    assert results[1]["error"].startswith("NameError") and results[1]["line"] == 1  # fresh namespace per block
 
 
 # ---------------------------------------------------------------- (d) README size
