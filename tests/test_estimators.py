@@ -272,7 +272,7 @@ def test_estimate_every_step_reruns_the_estimator_after_each_step(ycb_root):
 def tiny_checkpoint(tmp_path_factory):
     """A randomly initialised small network at 72x96 input, saved as a checkpoint (plumbing, not accuracy)."""
     from yolopose import YOLOPose, get_config, save_checkpoint
-    from yolopose.data.ycbv import YCBV_CLASS_NAMES
+    from ycbv import CLASS_NAMES as YCBV_CLASS_NAMES
 
     config = get_config("small")
     config.image_size = (72, 96)
@@ -283,7 +283,7 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 def test_yolopose_needs_an_existing_checkpoint_and_says_how_to_get_one(tmp_path):
-    with pytest.raises(FileNotFoundError, match="yolopose_cpu.*train_cpu_checkpoint.sh"):
+    with pytest.raises(FileNotFoundError, match="yolopose_cpu.*yolopose train --out RUN"):
         make_estimator("yolopose", checkpoint=tmp_path / "missing")
 
 
@@ -349,7 +349,7 @@ def test_yolopose_runtimes_agree_and_take_their_thread_count(tiny_checkpoint):
 
 def test_evaluation_workers_fix_the_thread_count_before_the_estimator_is_built(monkeypatch):
     """A worker's share of the cores reaches torch (OMP_NUM_THREADS) before its estimator compiles."""
-    from ycb_grasp.tools import evaluate as evaluate_tool
+    from ycb_grasp.tools import episodes as episodes_tool
 
     seen = {}
 
@@ -357,11 +357,11 @@ def test_evaluation_workers_fix_the_thread_count_before_the_estimator_is_built(m
         def __init__(self, config, spec, policy):
             seen["threads"] = os.environ.get("OMP_NUM_THREADS")
 
-    monkeypatch.setattr(evaluate_tool, "EpisodeRunner", Runner)
+    monkeypatch.setattr(episodes_tool, "EpisodeRunner", Runner)
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     threads = torch.get_num_threads()
     try:
-        evaluate_tool.worker_runner(None, None, None, torch_threads=1)
+        episodes_tool.worker_runner(None, None, None, threads=1)
         assert seen["threads"] == "1" and torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(threads)

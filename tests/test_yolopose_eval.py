@@ -16,7 +16,8 @@ from yolopose.cli import load_config, main
 from yolopose.data.bop import BopDataset
 from yolopose.data.bop_results import HEADER, PoseEstimate, read_bop_csv, write_bop_csv
 from yolopose.data.object_models import load_object_models
-from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from ycbv import CLASS_NAMES as YCBV_CLASS_NAMES
+from ycbv import SYMMETRIC_IDS as YCBV_SYMMETRIC_IDS
 from yolopose.engine import evaluate as evaluate_module
 from yolopose.engine.checkpoint import save
 from yolopose.engine.evaluate import VARIANT_LABELS, best_per_class, variant_poses

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from yolopose.data.ycbv import YCBV_CLASS_NAMES
+from ycbv import CLASS_NAMES as YCBV_CLASS_NAMES
 
 #: The YCB-V objects: the class count of every default (index ``num_classes`` is no-object).
 DEFAULT_NUM_CLASSES = len(YCBV_CLASS_NAMES)

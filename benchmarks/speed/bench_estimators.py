@@ -33,7 +33,7 @@ RESULTS = Path(__file__).resolve().parents[1] / "results" / "estimator_latency.m
 
 def untrained_checkpoint(preset: str, folder: Path) -> Path:
     from yolopose import YOLOPose, get_config, save_checkpoint
-    from yolopose.data.ycbv import YCBV_CLASS_NAMES
+    from ycbv import CLASS_NAMES as YCBV_CLASS_NAMES
 
     config = get_config(preset)
     torch.manual_seed(0)

@@ -1,6 +1,6 @@
-"""Data: the BOP reader and results writer, the YCB-Video catalogue, the training dataset with its
-augmentation, sampling and targets, object models (points, meshes) and the backbone feature cache.
+"""Data: the BOP reader and results writer, the training dataset with its augmentation, sampling
+and targets, object models (points, meshes) and the backbone feature cache. The YCB-V catalogue
+is the shared package :mod:`ycbv`.
 
-Modules are imported on use (nothing here): :mod:`yolopose.data.bop` and :mod:`yolopose.data.ycbv`
-do not import torch.
+Modules are imported on use (nothing here); :mod:`yolopose.data.bop` does not import torch.
 """

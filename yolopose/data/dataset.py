@@ -34,7 +34,8 @@ from yolopose.data.augment import PhotometricAugment
 from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
 from yolopose.data.targets import build_target
-from yolopose.data.ycbv import YCBV_CLASS_NAMES, YCBV_SYMMETRIC_IDS
+from ycbv import CLASS_NAMES as YCBV_CLASS_NAMES
+from ycbv import SYMMETRIC_IDS as YCBV_SYMMETRIC_IDS
 from yolopose.imaging import resize_batch
 
 

@@ -33,7 +33,7 @@ from yolopose.checkpoint_format import resolve_checkpoint
 from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.bop_results import PoseEstimate, write_bop_csv
 from yolopose.data.object_models import ObjectModels, load_object_models, models_dir_of_split
-from yolopose.data.ycbv import YCBV_SYMMETRIC_IDS
+from ycbv import SYMMETRIC_IDS as YCBV_SYMMETRIC_IDS
 from yolopose.engine.checkpoint import load
 from yolopose.engine.options import EvalOptions
 from yolopose.engine.runtime import build_runtime, resolve_runtime

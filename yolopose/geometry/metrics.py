@@ -170,7 +170,7 @@ class PoseEvaluator:
 
     @classmethod
     def from_object_models(cls, objects: Mapping[int, object], n_points: int = 1500, seed: int = 0) -> "PoseEvaluator":
-        """Build from ``ycb_grasp.objects.ObjectModel``-like objects (``sample_points``, ``diameter``,
+        """Build from ``ycb_grasp.sim.objects.ObjectModel``-like objects (``sample_points``, ``diameter``,
         ``symmetric``, ``name``), sampling ``n_points`` surface points per model."""
         return cls({k: o.sample_points(n_points, seed=seed) for k, o in objects.items()},
                    {k: o.diameter for k, o in objects.items()},

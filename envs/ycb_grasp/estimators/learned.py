@@ -33,23 +33,12 @@ from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, mod
 DEFAULT_CHECKPOINT = Path(str(files("ycb_grasp.assets"))) / "checkpoints" / "yolopose_cpu.safetensors"
 
 
-DEFAULT_SCORE_THRESHOLD = 0.5  # for checkpoints without a calibrated metadata["score_threshold"]
-
-
 def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
-    """The checkpoint's ``.safetensors`` path (default :data:`DEFAULT_CHECKPOINT`); raises if either file is missing."""
-    from yolopose.engine.checkpoint import checkpoint_paths
+    """The ``.safetensors`` file of a checkpoint file, prefix, folder or training run folder
+    (:func:`yolopose.checkpoint_format.resolve_checkpoint`); None: :data:`DEFAULT_CHECKPOINT`."""
+    from yolopose.checkpoint_format import resolve_checkpoint as resolve
 
-    weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT if path is None else path)
-    missing = [str(p) for p in (weights, meta) if not p.is_file()]
-    if missing:
-        raise FileNotFoundError(
-            f"YOLOPose checkpoint not found: {', '.join(missing)} missing. The package ships "
-            f"assets/checkpoints/{DEFAULT_CHECKPOINT.name} (+ .json; fetch it with `git lfs pull` if it is a "
-            "pointer, or pull the latest main); or train one with `benchmarks/recipes/train_cpu_checkpoint.sh OUT` "
-            "(renders the data, then `yolopose train --config cpu ...`; see docs/training.md) and pass "
-            "its checkpoint with --checkpoint / checkpoint=PATH")
-    return weights
+    return resolve(path, default=DEFAULT_CHECKPOINT)
 
 
 class YOLOPoseEstimator(PoseEstimator):
@@ -61,7 +50,7 @@ class YOLOPoseEstimator(PoseEstimator):
         checkpoint: checkpoint directory, prefix or file (default: the shipped checkpoint).
         score_threshold: keep detections whose class probability exceeds this, in [0, 1); None
             (default) = the checkpoint's calibrated ``metadata["score_threshold"]`` (``yolopose convert
-            --score-threshold``), else 0.5.
+            --score-threshold``), else :data:`yolopose.models.inference.DEFAULT_SCORE_THRESHOLD`.
         device: torch device of the network (``"cpu"``, ``"cuda"``).
         models_root: folder of the YCB models (bounding boxes for ``"epnp"``, vertices for the plane).
         support_plane: refine estimates onto the table plane (needs :meth:`bind` to an env, or
@@ -93,7 +82,7 @@ class YOLOPoseEstimator(PoseEstimator):
         ckpt = load(self.checkpoint, device=device)
         self.model = build_runtime(ckpt.model, self.runtime, self.precision, num_threads)
         if score_threshold is None:
-            score_threshold = float(ckpt.metadata.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
+            score_threshold = ckpt.score_threshold  # the calibrated one, else yolopose's default
         self.score_threshold, self.models_root = float(score_threshold), models_root
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self._models: dict[int, ObjectModel] = {}
