@@ -283,7 +283,7 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 def test_yolopose_needs_an_existing_checkpoint_and_says_how_to_get_one(tmp_path):
-    with pytest.raises(FileNotFoundError, match="yolopose_cpu.*yolopose train --out RUN"):
+    with pytest.raises(FileNotFoundError, match="no YOLOPose checkpoint at .*missing.*yolopose train --out RUN.*shipped yolopose_cpu.safetensors"):
         make_estimator("yolopose", checkpoint=tmp_path / "missing")
 
 

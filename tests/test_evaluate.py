@@ -183,7 +183,7 @@ def test_cli_reports_inconsistent_flags_and_a_missing_checkpoint(tmp_path, capsy
     assert main(["evaluate", "--estimator", "yolopose", "--checkpoint", str(tmp_path / "none"), "--out",
                  str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "YOLOPose checkpoint not found" in err and "yolopose train" in err
+    assert "no YOLOPose checkpoint at" in err and "yolopose train" in err
 
 
 def test_estimator_flags_come_from_the_estimators_own_declarations():

@@ -184,7 +184,7 @@ def test_resume_renders_only_missing_scenes_and_refuses_other_settings(tmp_path,
 def test_cli_two_concurrent_shard_processes(tmp_path, ycb_root):
     """Two `ycb-grasp render-dataset --shard` processes into one folder make one readable dataset."""
     out = tmp_path / "cli"
-    args = ["--out", str(out), "--images", "4", "--seed", "3", "--objects", "3", "7", "--num-objects", "1", "2",
+    args = ["--out", str(out), "--images", "4", "--seed", "3", "--objects", "004", "008", "--num-objects", "1", "2",
             "--camera-size", "160", "120", "--masks", "--no-progress"]
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     procs = [subprocess.Popen([sys.executable, "-m", "ycb_grasp.cli", "render-dataset", *args, "--shard", f"{i}/2"],

@@ -46,11 +46,9 @@ def test_catalogue_facts():
 
 def test_the_env_and_its_cli_resolve_objects_the_same_way(tmp_path):
     from ycb_grasp.sim.objects import resolve_names
-    from ycb_grasp.tools.arguments import object_name
 
     keys = ["002", "mug", "14", 21]
     assert resolve_names(keys) == [ycbv.name_of(k) for k in keys]
-    assert [object_name(k) for k in ("002", "mug", "14")] == resolve_names(keys[:3])
     run = subprocess.run([sys.executable, "-m", "ycb_grasp.cli", "evaluate", "--objects", "2", "--out", str(tmp_path)],
                          capture_output=True, text=True)
-    assert run.returncode == 2 and "'2' is ambiguous" in run.stderr
+    assert run.returncode == 2 and run.stderr.strip().splitlines()[-1].startswith("ycb-grasp: error: '2' is ambiguous")

@@ -38,7 +38,10 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
     (:func:`yolopose.checkpoint_format.resolve_checkpoint`); None: :data:`DEFAULT_CHECKPOINT`."""
     from yolopose.checkpoint_format import resolve_checkpoint as resolve
 
-    return resolve(path, default=DEFAULT_CHECKPOINT)
+    try:
+        return resolve(path, default=DEFAULT_CHECKPOINT)
+    except FileNotFoundError as err:
+        raise type(err)(f"{err}; without a checkpoint argument the shipped {DEFAULT_CHECKPOINT.name} is used") from err
 
 
 class YOLOPoseEstimator(PoseEstimator):

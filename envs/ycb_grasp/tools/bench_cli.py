@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from ycb_grasp.tools.arguments import object_name
 from ycb_grasp.choices import CAMERA_WH
 
 
@@ -24,7 +23,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                    help="seeded episodes (resets) per env (default: 10)")
     p.add_argument("--steps", type=int, default=20, metavar="N", help="ee_delta steps per episode (default: 20)")
     p.add_argument("--frames", type=int, default=30, metavar="N", help="frames per render preset (default: 30)")
-    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) the env is built with (default: cracker box, "
                         "mustard bottle, mug, power drill, foam brick)")
     p.add_argument("--num-objects", type=int, default=None, metavar="K",

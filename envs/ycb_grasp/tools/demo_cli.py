@@ -9,7 +9,6 @@ import argparse
 from pathlib import Path
 
 from yolopose.paths import check_output_folder
-from ycb_grasp.tools.arguments import object_name
 from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
 
 
@@ -25,7 +24,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=3, metavar="N", help="number of episodes (default: 3)")
     p.add_argument("--out", type=Path, default=Path("ycb_grasp_demo"), metavar="DIR",
                    help="folder for the PNGs and demo.gif (default: ./ycb_grasp_demo)")
-    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) the scenes draw from (default: all 21)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")

@@ -62,7 +62,6 @@ import urllib3
 from tqdm.auto import tqdm
 
 from ycb_grasp.sim import objects as catalog
-from ycb_grasp.tools.arguments import object_name
 
 OFFICIAL_BASE_URL = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/google"
 BOP_MODELS_URL = "https://huggingface.co/datasets/bop-benchmark/ycbv/resolve/main/ycbv_models.zip"
@@ -442,7 +441,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
         description="Download the official YCB google_16k archives (and optionally a BOP ycbv_models.zip) "
                     "and unpack them where ycb_grasp looks for models.",
     )
-    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) (default: all 21)")
     p.add_argument("--dir", type=Path, default=None,
                    help=f"models folder to fill (default: ${catalog.ENV_VAR} if set, else {catalog.default_cache_dir()})")

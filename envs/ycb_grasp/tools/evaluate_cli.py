@@ -13,7 +13,6 @@ from pathlib import Path
 from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
-from ycb_grasp.tools.arguments import object_name
 from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
 
@@ -48,7 +47,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sweep-levels", type=float, nargs="+", default=list(DEFAULT_SWEEP_LEVELS), metavar="V",
                    help=f"--sweep: the levels (default: {' '.join(map(str, DEFAULT_SWEEP_LEVELS))})")
     p.add_argument("--episodes", type=int, default=42, metavar="N", help="episodes per run (default: 42)")
-    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14); scenes draw from them and episodes cycle through "
                         "them as targets (default: all 21)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),

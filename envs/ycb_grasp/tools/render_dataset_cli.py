@@ -10,7 +10,6 @@ from pathlib import Path
 
 from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
-from ycb_grasp.tools.arguments import object_name
 from ycb_grasp.choices import CAMERA_WH, RENDER_PRESETS
 
 RANDOMIZE_HELP = "comma list of lighting, table, camera (default: none)"
@@ -31,7 +30,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="train_synt", help="split folder name (default: train_synt)")
     p.add_argument("--shard", default="0/1", metavar="I/N",
                    help="render only the scenes with scene_id %% N == I (default: 0/1 = all)")
-    p.add_argument("--objects", nargs="+", type=object_name, metavar="OBJ",
+    p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14) the scenes draw from (default: all 21)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
