@@ -159,8 +159,8 @@ def test_readme_links_every_docs_page():
 
 # ---------------------------------------------------------------- (a2) what is, not what happened
 
-# "session 3", "session-7", "sessions 4-5", "this session": the docs describe the code as it is;
-# what changed when belongs in CHANGELOG.md (by commit, not by session).
+# A work session named by its number, or referred to as the current or a past one: the docs
+# describe the code as it is; what changed when belongs in CHANGELOG.md, by commit.
 DIARY = re.compile(r"\bsessions?[\s_-]*\d+|\b(?:this|that|last|previous|next|earlier|a later) session\b", re.I)
 # An absolute path of the machine a record was made on; records use DATA/, RUNS/, $YCB_GRASP_MODELS.
 MACHINE_DIRS = ("work", "root", "home", "tmp", "Users")
@@ -212,9 +212,10 @@ def test_result_file_names_are_plain():
 
 def test_history_checker_catches_diary_and_paths():
     root, tmp, home = (f"/{d}/" for d in ("root", "tmp", "home"))  # built, so a git grep for machine paths skips this file
-    text = ("Measured in session 7 on this tree.\nRerun (this session) beside ok text.\n"
+    word = "session"  # built too: the samples below are the wording the checker refuses
+    text = (f"Measured in {word} 7 on this tree.\nRerun (this {word}) beside ok text.\n"
             f"`--data {root}.cache/yolopose/data` and {tmp}x.log\nhttps://example.org{home}x and DATA/x are fine\n"
-            "a training session ends at --stop-at\n")
+            f"a training {word} ends at --stop-at\n")
     errors = history_errors(ROOT / "x.md", text)
     assert [e.split(":")[1] for e in errors] == ["1", "2", "3"], errors
 

@@ -14,7 +14,7 @@ P = "ycb_grasp."
 
 
 def test_the_graph_sees_deferred_and_type_only_imports():
-    assert "ycb_grasp.perception" in GRAPH["ycb_grasp.env"]  # imported inside __init__
+    assert "yolopose.engine.checkpoint" in GRAPH["ycb_grasp.estimators.learned"]  # imported inside __init__
     assert "ycb_grasp.estimators.base" in GRAPH["ycb_grasp.observations"]  # TYPE_CHECKING and deferred
 
 

@@ -101,7 +101,7 @@ def _add_train(sub) -> None:
     p.add_argument("--keep-checkpoints", type=int, default=d("keep_checkpoints"), help="newest checkpoints kept")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--stop-at", type=int, default=d("stop_at"),
-                   help="end this session after this iteration (schedule unchanged)")
+                   help="stop the run after this iteration (checkpointed; the schedule is unchanged, --resume continues it)")
     p.add_argument("--backbone-weights", type=Path, default=d("backbone_weights"),
                    help="torchvision ResNet state dict (.pth or .safetensors) to start the backbone from")
     p.add_argument("--no-augment", action="store_true", help="disable photometric augmentation")

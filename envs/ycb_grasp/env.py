@@ -84,6 +84,7 @@ from ycb_grasp.control.ee_delta import action_towards as servo_action_towards
 from ycb_grasp.control.grasp import GraspCommand
 from ycb_grasp.choices import OBS_MODES
 from ycb_grasp.observations import MAX_SLOTS, observation_space, observe
+from ycb_grasp.perception import Perception
 from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import DecompositionSettings
 from ycb_grasp.sim.objects import ObjectModel, resolve_names, spec
@@ -95,7 +96,6 @@ from ycb_grasp.tasks.pick import PickTask, parse_count
 
 if TYPE_CHECKING:
     from ycb_grasp.estimators import Estimate, PoseEstimator
-    from ycb_grasp.perception import Perception
 
 
 class YCBGraspEnv(gym.Env):
@@ -197,8 +197,6 @@ class YCBGraspEnv(gym.Env):
 
         self.perception: Perception | None = None
         if obs_mode == "pose":
-            from ycb_grasp.perception import Perception
-
             self.perception = Perception(estimator, estimator_kwargs, estimate_every_step, self)
         elif estimator is not None or estimator_kwargs or estimate_every_step:
             raise ValueError(f"estimator, estimator_kwargs and estimate_every_step need obs_mode='pose'; "

@@ -32,7 +32,7 @@ class TrainOptions:
         iters: total iterations of the schedule.
         batch: images per process and iteration (default 32, the paper's batch in one process).
         lr_backbone: backbone lr; None = 1e-5 with ``backbone_weights`` (DETR), else ``lr``.
-        stop_at: end this session after this iteration (checkpointed); the schedule stays
+        stop_at: stop the run after this iteration (checkpointed); the schedule stays
             that of ``iters``, so ``--resume`` later continues it. None = run to ``iters``.
         keep_checkpoints: newest checkpoints kept on disk.
         adam_eps: AdamW's epsilon. PyTorch's 1e-8 is large against gradients that clipping to

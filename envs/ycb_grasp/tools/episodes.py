@@ -9,7 +9,7 @@ the same :class:`EpisodeConfig` see the same scenes and success rates compare pa
 
 A record (:meth:`EpisodeRunner.run`) holds ``object``, ``obj_id``, ``seed``, ``episode``,
 ``estimator``, ``num_objects``, ``detected``, ``add`` / ``add_s`` (m, null when missed),
-``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one of :data:`FAILURES` or null)
+``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one of :data:`ycb_grasp.tools.records.FAILURES` or null)
 and ``detail``.
 """
 
@@ -31,7 +31,6 @@ from ycb_grasp.estimators.registry import run_label
 from ycb_grasp.policies.api import REGISTRY as POLICY_REGISTRY
 from ycb_grasp.policies.api import PolicyFailure, make_policy
 from ycb_grasp.sim.objects import resolve_names
-from ycb_grasp.tools.records import FAILURES
 
 
 @dataclass(frozen=True)
