@@ -15,7 +15,7 @@ camera image.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import mujoco
@@ -85,6 +85,9 @@ class World:
         self.renderer = OffscreenRenderer(camera_size)
         self.active: np.ndarray = np.zeros(0, dtype=int)  # object indices spawned, sorted by obj_id
         self.T_world_cam = np.eye(4)
+        #: Called as ``hook(world)`` after every :meth:`simulate` call (observers such as replay
+        #: recorders; they must not change the physics).
+        self.step_hooks: list[Callable[[World], None]] = []
 
     # ------------------------------------------------------------------ spawning
     def spawn(self, rng: np.random.Generator, chosen: Sequence[int], randomized_parts: frozenset[str]) -> bool:
@@ -172,6 +175,8 @@ class World:
     def simulate(self, nstep: int) -> str | None:
         """Advance the physics ``nstep`` timesteps; the physics error found afterwards, or None."""
         mujoco.mj_step(self.model, self.data, nstep=nstep)
+        for hook in self.step_hooks:
+            hook(self)
         return self.health.check(self.data, self.index.obj_qpos[self.active], self.index.obj_qvel[self.active])
 
     # ------------------------------------------------------------------ state
@@ -291,4 +296,5 @@ class World:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["renderer"] = OffscreenRenderer(self.camera_size)  # GL contexts do not pickle
+        state["step_hooks"] = []  # observers belong to the original
         return state
