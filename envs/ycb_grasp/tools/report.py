@@ -46,7 +46,8 @@ def success_interval(successes: int, n: int) -> tuple[float, float]:
     return float(ci.low), float(ci.high)
 
 
-def _median_mm(values: Iterable[float | None]) -> float | None:
+def median_mm(values: Iterable[float | None]) -> float | None:
+    """Median of errors in metres, in millimetres; None values (missed targets) are left out, None if all are."""
     v = [x for x in values if x is not None]
     return float(np.median(v) * 1000.0) if v else None
 
@@ -58,8 +59,8 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     lo, hi = success_interval(k, n)
     return {"episodes": n, "successes": k, "success_rate": 100.0 * k / n, "ci95": [100.0 * lo, 100.0 * hi],
             "detection_rate": 100.0 * sum(bool(r["detected"]) for r in records) / n,
-            "median_add_mm": _median_mm(r["add"] for r in records),
-            "median_add_s_mm": _median_mm(r["add_s"] for r in records),
+            "median_add_mm": median_mm(r["add"] for r in records),
+            "median_add_s_mm": median_mm(r["add_s"] for r in records),
             "mean_latency_ms": 1000.0 * float(np.mean([r["latency_s"] for r in records])),
             "failures": {f: sum(r["failure"] == f for r in records) for f in FAILURES}}
 
@@ -121,7 +122,9 @@ def load_runs(out: str | os.PathLike) -> dict[str, dict[str, Any]]:
     return runs
 
 
-def _sort_key(label_run: tuple[str, dict[str, Any]]) -> tuple:
+def run_sort_key(label_run: tuple[str, dict[str, Any]]) -> tuple:
+    """Order of runs in tables: oracle, noisy by (sigma_t, sigma_r, miss_rate), yolopose, yolopose-epnp, then
+    other estimators; ties by label. ``label_run`` is (label, {"info": run.json, ...})."""
     label, run = label_run
     est = run["info"]["estimator"]
     kw = est["kwargs"]
@@ -139,7 +142,7 @@ def common_episodes(runs: dict[str, dict[str, Any]]) -> set[tuple[str, int]]:
 
 def summarize(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per-run statistics (runs of :func:`load_runs`) on the episodes common to all of them."""
-    runs = dict(sorted(runs.items(), key=_sort_key))
+    runs = dict(sorted(runs.items(), key=run_sort_key))
     common = common_episodes(runs)
     rows = []
     for label, run in runs.items():
@@ -166,7 +169,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -176,7 +180,7 @@ def _plt():
 
 
 def plot_success_by_estimator(summary: dict[str, Any], path: Path) -> None:
-    plt = _plt()
+    plt = pyplot()
     rows = summary["runs"]
     rates = np.array([r["success_rate"] for r in rows])
     err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]] for r in rows]).T
@@ -195,7 +199,7 @@ def plot_success_by_estimator(summary: dict[str, Any], path: Path) -> None:
 
 
 def plot_success_vs_add(runs: dict[str, dict[str, Any]], common: set, path: Path) -> None:
-    plt = _plt()
+    plt = pyplot()
     recs = [r for run in runs.values() for r in run["records"] if (r["object"], r["seed"]) in common]
     edges = np.array(ADD_BINS_MM)
     labels = [f"{a:g}-{b:g}" if np.isfinite(b) else f">{a:g}" for a, b in zip(edges[:-1], edges[1:])] + ["missed"]
@@ -234,7 +238,7 @@ def plot_noise_sweep(summary: dict[str, Any], path: Path) -> bool:
     groups = {k: v for k, v in groups.items() if len({r["estimator"]["kwargs"]["sigma_t"] for r in v}) >= 2}
     if not groups:
         return False
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     for (sigma_r, miss), rows in sorted(groups.items()):
         rows = sorted(rows, key=lambda r: r["estimator"]["kwargs"]["sigma_t"])
