@@ -3,7 +3,8 @@ them and the docs list them. Cheap to import (no MuJoCo, no torch), so ``--help`
 
 The implementations are keyed by these names: controllers in :mod:`ycb_grasp.control`, render
 presets in :class:`ycb_grasp.sim.scene.RenderSettings`, observation builders in
-:mod:`ycb_grasp.observations`, rewards in :mod:`ycb_grasp.tasks.pick`.
+:mod:`ycb_grasp.observations`, rewards in :mod:`ycb_grasp.tasks.pick`, scenarios in
+:mod:`ycb_grasp.tasks.scenarios`.
 """
 
 from __future__ import annotations
@@ -20,5 +21,7 @@ REWARD_MODES: tuple[str, ...] = ("sparse", "dense")
 RENDER_PRESETS: tuple[str, ...] = ("fast", "realistic")
 #: ``spawn_orientation``: resting poses with a uniform yaw, or random orientations that tumble to rest.
 SPAWN_ORIENTATIONS: tuple[str, ...] = ("resting", "random")
+#: Built-in ``scenario`` presets (:mod:`ycb_grasp.tasks.scenarios`; plugins add more).
+SCENARIOS: tuple[str, ...] = ("pick", "clutter", "shift")
 #: Default camera image (W, H), pixels: the YCB-Video camera's.
 CAMERA_WH: tuple[int, int] = YCBV_WH

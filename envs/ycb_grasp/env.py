@@ -12,17 +12,18 @@ Frames and units
 
 Observations (``obs_mode``; built by :mod:`ycb_grasp.observations`)
 -------------------------------------------------------------------
-``"state"`` (Dict), 5 slots sorted by obj_id, padded with zeros:
-  ``obj_ids`` (5,) int64 (0 = empty slot), ``obj_mask`` (5,) int8, ``obj_rot`` (5, 9) float32
-  (R_cam_obj row-major), ``obj_pos`` (5, 3) float32 (t_cam_obj, m), ``target_slot`` int,
+``"state"`` (Dict), S slots sorted by obj_id, padded with zeros (S = ``num_slots``: 5, or the
+  most objects a scene holds when that is more, e.g. 10 in ``clutter``):
+  ``obj_ids`` (S,) int64 (0 = empty slot), ``obj_mask`` (S,) int8, ``obj_rot`` (S, 9) float32
+  (R_cam_obj row-major), ``obj_pos`` (S, 3) float32 (t_cam_obj, m), ``target_slot`` int,
   ``target_obj_id`` int, ``proprio`` (6,) float32.
 ``"rgb"`` (Dict): ``image`` (H, W, 3) uint8 (row 0 at the top), ``proprio``, ``target_obj_id``.
 ``"pose"`` (Dict): the output of a pose estimator (``estimator=``, see :mod:`ycb_grasp.estimators`)
   run on the rendered camera image at reset (and after every step with ``estimate_every_step``),
-  5 slots sorted by obj_id, padded with zeros: ``obj_ids``, ``obj_mask``, ``obj_score`` (5,) float32,
+  S slots sorted by obj_id, padded with zeros: ``obj_ids``, ``obj_mask``, ``obj_score`` (S,) float32,
   ``obj_rot``, ``obj_pos`` (estimated, clipped to the space), ``target_slot`` (slot of the target's
-  estimate, 5 = the target was not detected), ``target_obj_id``, ``proprio``. The best-scoring
-  estimate per obj_id is kept (top 5 by score). ``info`` adds ``target_detected`` and
+  estimate, S = the target was not detected), ``target_obj_id``, ``proprio``. The best-scoring
+  estimate per obj_id is kept (top S by score). ``info`` adds ``target_detected`` and
   ``target_add`` / ``target_add_s`` (m) of the target's estimate against the ground truth at the
   time of the estimate (inf when missed), and, in the info of a call that ran the estimator,
   ``estimator_latency`` (s, the ``estimate`` call alone; wall-clock, so kept out of other infos
@@ -54,7 +55,15 @@ Success (:mod:`ycb_grasp.tasks.pick`)
 -------------------------------------
 The target is lifted >= 0.10 m above its resting height (body origin z after settling) while
 grasped (both pads touch it, no other object touches the gripper), continuously for 1.0 s of
-simulated time (checked at every control step). The episode then terminates.
+simulated time (checked at every control step). The episode then terminates. A failed
+episode's cause, read from the simulation's contacts, is ``failure_cause()``
+(:mod:`ycb_grasp.tasks.outcome`).
+
+Scenarios (:mod:`ycb_grasp.tasks.scenarios`)
+--------------------------------------------
+``scenario="pick"`` (default), ``"clutter"``, ``"shift"`` or a plugin's: a preset of
+``num_objects``, ``spawn_area``, ``view_shift`` and ``image_corruption``; those keyword arguments,
+when given, override the preset's.
 
 Helpers for scripted policies and data generation (on ``env.unwrapped``)
 ------------------------------------------------------------------------
@@ -64,8 +73,9 @@ Helpers for scripted policies and data generation (on ``env.unwrapped``)
 ``gripper_state()``, ``is_grasped()``, ``target_lift()``; ``action_towards(pos, yaw, opening)``
 (the ee_delta action that drives the servo targets towards a TCP pose at full speed) and
 ``grasp_action(x, y, yaw, height)`` (metric grasp -> normalised grasp-mode action);
-``render_camera()``, ``render_depth()``, ``segmentation(only=None)`` (per-pixel obj_id; ``only``
-renders just the listed obj_ids, un-occluded); ``set_camera_pose(T_world_cam)`` (move the camera
+``render_camera()`` (with the scenario's image corruption), ``render_depth()``,
+``segmentation(only=None)`` (per-pixel obj_id; ``only`` renders just the listed obj_ids,
+un-occluded), ``target_visible_fraction()``; ``set_camera_pose(T_world_cam)`` (move the camera
 until the next reset; ``nominal_T_world_cam`` is its placement before randomisation).
 """
 
@@ -83,16 +93,19 @@ from ycb_grasp.control.ee_delta import EEDeltaController
 from ycb_grasp.control.ee_delta import action_towards as servo_action_towards
 from ycb_grasp.control.grasp import GraspCommand
 from ycb_grasp.choices import OBS_MODES
-from ycb_grasp.observations import MAX_SLOTS, observation_space, observe
+from ycb_grasp.observations import DEFAULT_SLOTS, observation_space, observe
 from ycb_grasp.perception import Perception
 from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import DecompositionSettings
 from ycb_grasp.sim.objects import ObjectModel, resolve_names, spec
-from ycb_grasp.sim.randomization import randomization_parts
+from ycb_grasp.sim.randomization import ViewShift, randomization_parts
 from ycb_grasp.sim.robot import MAX_OPENING, GripperState
 from ycb_grasp.sim.scene import RenderSettings
+from ycb_grasp.sim.sensor import CorruptedCamera, ImageCorruption
+from ycb_grasp.sim.spawn import SpawnArea
 from ycb_grasp.sim.world import World
-from ycb_grasp.tasks.pick import PickTask, parse_count
+from ycb_grasp.tasks.pick import MAX_OBJECTS, PickTask, parse_count
+from ycb_grasp.tasks.scenarios import Scenario, make_scenario
 
 if TYPE_CHECKING:
     from ycb_grasp.estimators import Estimate, PoseEstimator
@@ -108,8 +121,8 @@ class YCBGraspEnv(gym.Env):
 
     Args:
         objects: names, short names, YCB codes or obj_ids the episodes draw from (default: all 21).
-        num_objects: objects per episode, an int or an inclusive range (lo, hi), 1..5
-            (default: (1, min(5, len(objects)))).
+        num_objects: objects per episode, an int or an inclusive range (lo, hi), 1..10
+            (default: the scenario's, else (1, min(5, len(objects)))).
         target: an object of ``objects`` to grasp (it is always spawned), or None for a random
             spawned object.
         obs_mode: ``"state"``, ``"rgb"`` or ``"pose"``.
@@ -137,6 +150,14 @@ class YCBGraspEnv(gym.Env):
         sleep: MuJoCo's island sleeping (``mjENBL_SLEEP``): bodies at rest (parked objects, objects
             nothing touches) are not simulated until a contact wakes them. Off = every body
             every step (slower, e.g. for a physics study).
+        scenario: a registered scenario name (:func:`ycb_grasp.tasks.scenarios.scenario_names`;
+            default ``"pick"``) or a :class:`~ycb_grasp.tasks.scenarios.Scenario`.
+        spawn_area: where and how objects are dropped (default: the scenario's, else the
+            workspace's spawn box).
+        view_shift: camera and lights beyond domain randomisation's ranges, drawn per episode
+            (default: the scenario's, else none).
+        image_corruption: camera-sensor corruptions of every camera image, drawn per episode
+            (default: the scenario's, else none).
 
     ``reset(options={"target": object})`` picks the episode's target (it must be in ``objects``),
     overriding ``target`` for that episode.
@@ -164,11 +185,21 @@ class YCBGraspEnv(gym.Env):
         spawn_orientation: str = "resting",
         flat_slots: bool = False,
         sleep: bool = True,
+        scenario: str | Scenario | None = None,
+        spawn_area: SpawnArea | None = None,
+        view_shift: ViewShift | None = None,
+        image_corruption: ImageCorruption | None = None,
     ) -> None:
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode={obs_mode!r} is not supported; use one of {list(OBS_MODES)}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r} is not supported; use None or 'rgb_array' (headless)")
+        preset = make_scenario(scenario)
+        self.scenario = preset.name
+        self.spawn_area = spawn_area if spawn_area is not None else preset.spawn_area
+        self.view_shift = view_shift if view_shift is not None else preset.view_shift
+        corruption = image_corruption if image_corruption is not None else preset.image_corruption
+        self.sensor = None if corruption is None else CorruptedCamera(corruption)
         self.controller = make_controller(control_mode)
         self.obs_mode, self.control_mode, self.reward_mode = obs_mode, control_mode, reward_mode
         self.render_mode = render_mode
@@ -180,7 +211,9 @@ class YCBGraspEnv(gym.Env):
         names = resolve_names(objects)
         if len(set(names)) != len(names):
             raise ValueError(f"the objects list names an object twice: {names}")
-        self.num_objects = parse_count(num_objects, len(names), MAX_SLOTS)
+        self.num_objects = parse_count(num_objects if num_objects is not None else preset.num_objects, len(names),
+                                       MAX_OBJECTS)
+        self.num_slots = max(DEFAULT_SLOTS, self.num_objects[1])
         self.target_name = None if target is None else spec(target).name
         if self.target_name is not None and self.target_name not in names:
             raise ValueError(f"target {self.target_name} is not in the objects list {names}")
@@ -197,11 +230,12 @@ class YCBGraspEnv(gym.Env):
 
         self.perception: Perception | None = None
         if obs_mode == "pose":
-            self.perception = Perception(estimator, estimator_kwargs, estimate_every_step, self)
+            self.perception = Perception(estimator, estimator_kwargs, estimate_every_step, self, self.num_slots)
         elif estimator is not None or estimator_kwargs or estimate_every_step:
             raise ValueError(f"estimator, estimator_kwargs and estimate_every_step need obs_mode='pose'; "
                              f"got obs_mode={obs_mode!r}")
-        self.observation_space = observation_space(obs_mode, self.workspace, self.camera_size, self.flat_slots)
+        self.observation_space = observation_space(obs_mode, self.workspace, self.camera_size, self.flat_slots,
+                                                   self.num_slots)
         self.action_space = self.controller.action_space
 
         self.physics_error: str | None = None
@@ -224,7 +258,11 @@ class YCBGraspEnv(gym.Env):
         if target_name is not None and target_name not in self.index.object_names:
             raise ValueError(f"reset target {target_name} is not in the objects list {list(self.index.object_names)}")
         target = None if target_name is None else self.index.object_names.index(target_name)
-        self.task.reset(self.np_random, self.num_objects, target, self.randomized_parts)
+        self.task.reset(self.np_random, self.num_objects, target, self.randomized_parts, self.spawn_area)
+        if self.view_shift is not None:
+            self.world.shift_view(self.np_random, self.view_shift)
+        if self.sensor is not None:
+            self.sensor.reset(self.np_random)
         self.physics_error = None
         if self.perception is not None:
             self.perception.reset(seed)
@@ -384,6 +422,15 @@ class YCBGraspEnv(gym.Env):
         """Both pads touch the target and no other object touches the gripper."""
         return self.task.is_grasped()
 
+    def failure_cause(self) -> str | None:
+        """Why the episode has not (yet) succeeded, from the simulation (:mod:`ycb_grasp.tasks.outcome`:
+        ``collision``, ``pose_off``, ``slip`` or ``physics_error``); None once it has succeeded."""
+        return self.task.failure_cause(self.physics_error)
+
+    def target_visible_fraction(self) -> float:
+        """Fraction of the target's silhouette the camera sees now (0..1; BOP's ``visib_fract``)."""
+        return self.world.visible_fraction(self.task.target_index)
+
     def target_lift(self) -> float:
         """Height of the target's body origin above its resting height after settling, metres."""
         return self.task.target_lift()
@@ -403,8 +450,10 @@ class YCBGraspEnv(gym.Env):
         return GraspCommand(x, y, yaw, height).to_action()
 
     def render_camera(self) -> np.ndarray:
-        """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention)."""
-        return self.world.render_camera()
+        """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention), with the
+        ``image_corruption`` of the episode applied (fresh sensor noise per call)."""
+        rgb = self.world.render_camera()
+        return rgb if self.sensor is None else self.sensor(rgb)
 
     def render_depth(self) -> np.ndarray:
         """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""

@@ -3,7 +3,8 @@
 The env builds its ``observation_space`` in ``__init__`` with
 :func:`observation_space` and every observation with :func:`observe`; the keys of each mode are
 listed in :mod:`ycb_grasp.env`. In short, every mode has ``proprio`` and ``target_obj_id``;
-``"state"`` adds :data:`MAX_SLOTS` object slots of ground truth, ``"rgb"`` the camera image and
+``"state"`` adds ``num_slots`` object slots of ground truth (:data:`DEFAULT_SLOTS`, more
+for scenes of more objects), ``"rgb"`` the camera image and
 ``"pose"`` slots of a pose estimator's output (:func:`select_slots`), with ``obj_score``.
 
 Frames and units: ``obj_rot`` is R_cam_obj (model -> OpenCV camera frame) row-major and
@@ -29,8 +30,8 @@ from ycb_grasp.sim.scene import Workspace
 if TYPE_CHECKING:
     from ycb_grasp.estimators.base import Estimate
 
-#: Object slots of the ``state`` and ``pose`` observations, also the most objects an episode spawns.
-MAX_SLOTS = 5
+#: Object slots of the ``state`` and ``pose`` observations unless a scene holds more objects.
+DEFAULT_SLOTS = 5
 PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 
 
@@ -38,13 +39,15 @@ PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 
 
 def observation_space(obs_mode: str, workspace: Workspace, camera_wh: tuple[int, int],
-                      flat_slots: bool = False) -> spaces.Dict:
+                      flat_slots: bool = False, num_slots: int = DEFAULT_SLOTS) -> spaces.Dict:
     """The space of ``obs_mode``: the common keys plus the mode's own.
 
     Args:
         camera_wh: (W, H) of the camera image, pixels.
-        flat_slots: ``obj_rot`` (45,) and ``obj_pos`` (15,) instead of (5, 9) and (5, 3).
+        flat_slots: ``obj_rot`` (S * 9,) and ``obj_pos`` (S * 3,) instead of (S, 9) and (S, 3).
+        num_slots: S, the object slots.
     """
+    S = num_slots
     if obs_mode not in OBS_MODES:
         raise ValueError(f"obs_mode={obs_mode!r} is not supported; use one of {list(OBS_MODES)}")
     ws = workspace
@@ -57,18 +60,18 @@ def observation_space(obs_mode: str, workspace: Workspace, camera_wh: tuple[int,
         own = {"image": spaces.Box(0, 255, (h, w, 3), np.uint8)}
     else:
         def slot_shape(width: int) -> tuple[int, ...]:
-            return (MAX_SLOTS * width,) if flat_slots else (MAX_SLOTS, width)
+            return (S * width,) if flat_slots else (S, width)
 
         own = {
-            "obj_ids": spaces.Box(0, 21, (MAX_SLOTS,), np.int64),
-            "obj_mask": spaces.MultiBinary(MAX_SLOTS),
+            "obj_ids": spaces.Box(0, 21, (S,), np.int64),
+            "obj_mask": spaces.MultiBinary(S),
             "obj_rot": spaces.Box(-1.0, 1.0, slot_shape(9), np.float32),
             "obj_pos": spaces.Box(-3.0, 3.0, slot_shape(3), np.float32),
-            "target_slot": spaces.Discrete(MAX_SLOTS),
+            "target_slot": spaces.Discrete(S),
         }
         if obs_mode == "pose":
-            own["obj_score"] = spaces.Box(0.0, 1.0, (MAX_SLOTS,), np.float32)
-            own["target_slot"] = spaces.Discrete(MAX_SLOTS + 1)  # MAX_SLOTS = target not detected
+            own["obj_score"] = spaces.Box(0.0, 1.0, (S,), np.float32)
+            own["target_slot"] = spaces.Discrete(S + 1)  # S = target not detected
     return spaces.Dict({**common, **own})
 
 
@@ -85,13 +88,14 @@ def observe(env: Any) -> dict[str, Any]:
            "target_obj_id": int(env.object_models[env.target_index].obj_id)}
     if env.obs_mode == "state":
         entries = [(env.object_models[i].obj_id, *_rt(env.object_pose_cam(i))) for i in env.active]
-        obs.update(_slots(entries), target_slot=int(np.nonzero(env.active == env.target_index)[0][0]))
+        obs.update(_slots(entries, env.num_slots), target_slot=int(np.nonzero(env.active == env.target_index)[0][0]))
     elif env.obs_mode == "rgb":
         obs["image"] = env.render_camera()
     else:
         estimates = env.pose_estimates
-        obs.update(_slots([(e.obj_id, e.R, e.t) for e in estimates], [e.score for e in estimates]),
-                   target_slot=next((slot for slot, e in enumerate(estimates) if e is env.target_estimate), MAX_SLOTS))
+        obs.update(_slots([(e.obj_id, e.R, e.t) for e in estimates], env.num_slots, [e.score for e in estimates]),
+                   target_slot=next((slot for slot, e in enumerate(estimates) if e is env.target_estimate),
+                                    env.num_slots))
     if env.flat_slots and "obj_rot" in obs:
         obs["obj_rot"], obs["obj_pos"] = obs["obj_rot"].reshape(-1), obs["obj_pos"].reshape(-1)
     return obs
@@ -101,21 +105,21 @@ def _rt(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, :3], T[:3, 3]
 
 
-def _slots(entries: Sequence[tuple[int, np.ndarray, np.ndarray]],
+def _slots(entries: Sequence[tuple[int, np.ndarray, np.ndarray]], num_slots: int,
            scores: Sequence[float] | None = None) -> dict[str, np.ndarray]:
-    """``obj_ids``, ``obj_mask`` (, ``obj_score``), ``obj_rot``, ``obj_pos`` of up to :data:`MAX_SLOTS`
+    """``obj_ids``, ``obj_mask`` (, ``obj_score``), ``obj_rot``, ``obj_pos`` of up to ``num_slots``
     (obj_id, R (3, 3), t (3,) m) entries, with their ``scores`` when given."""
-    ids = np.zeros(MAX_SLOTS, np.int64)
-    mask = np.zeros(MAX_SLOTS, np.int8)
-    rot = np.zeros((MAX_SLOTS, 9), np.float32)
-    pos = np.zeros((MAX_SLOTS, 3), np.float32)
+    ids = np.zeros(num_slots, np.int64)
+    mask = np.zeros(num_slots, np.int8)
+    rot = np.zeros((num_slots, 9), np.float32)
+    pos = np.zeros((num_slots, 3), np.float32)
     for slot, (obj_id, R, t) in enumerate(entries):
         ids[slot], mask[slot] = obj_id, 1
         rot[slot] = np.clip(np.asarray(R).reshape(9), -1.0, 1.0)
         pos[slot] = np.clip(t, -3.0, 3.0)
     out = {"obj_ids": ids, "obj_mask": mask}
     if scores is not None:
-        out["obj_score"] = np.zeros(MAX_SLOTS, np.float32)
+        out["obj_score"] = np.zeros(num_slots, np.float32)
         out["obj_score"][:len(scores)] = scores
     return {**out, "obj_rot": rot, "obj_pos": pos}
 
@@ -123,7 +127,7 @@ def _slots(entries: Sequence[tuple[int, np.ndarray, np.ndarray]],
 # ---------------------------------------------------------------- obs_mode="pose": an estimator's output
 
 
-def select_slots(estimates: Iterable[Any], max_slots: int = MAX_SLOTS) -> list[Estimate]:
+def select_slots(estimates: Iterable[Any], max_slots: int = DEFAULT_SLOTS) -> list[Estimate]:
     """The best-scoring estimate per obj_id, the ``max_slots`` best of those, sorted by obj_id.
 
     ``estimates`` are what an estimator returned: :class:`~ycb_grasp.estimators.base.Estimate` or

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ycb_grasp.estimators import Estimate, PoseEstimator, make_estimator
-from ycb_grasp.observations import MAX_SLOTS, pose_errors, select_slots
+from ycb_grasp.observations import pose_errors, select_slots
 
 if TYPE_CHECKING:
     import gymnasium as gym
@@ -32,10 +32,11 @@ class Perception:
         kwargs: keyword arguments of ``make_estimator`` when ``estimator`` is a name.
         every_step: run after every env step too, not only at reset.
         env: the env whose images it sees (bound to the estimator).
+        num_slots: the observation's object slots (the best estimates kept).
     """
 
     def __init__(self, estimator: str | PoseEstimator | None, kwargs: dict[str, Any] | None, every_step: bool,
-                 env: "gym.Env") -> None:
+                 env: "gym.Env", num_slots: int) -> None:
         self.owns_estimator = not isinstance(estimator, PoseEstimator)
         if isinstance(estimator, PoseEstimator):
             if kwargs:
@@ -46,7 +47,7 @@ class Perception:
         else:
             raise ValueError(f"estimator must be a name or a PoseEstimator instance, got {type(estimator).__name__}")
         self.estimator.bind(env)
-        self.every_step = bool(every_step)
+        self.every_step, self.num_slots = bool(every_step), int(num_slots)
         self.estimates: list[Estimate] = []
         self.target_estimate: Estimate | None = None
         self.latency = float("nan")  # seconds of the last estimate() call
@@ -64,7 +65,7 @@ class Perception:
         start = time.perf_counter()
         raw = self.estimator.estimate(rgb, K)
         self.latency = time.perf_counter() - start
-        self.estimates = select_slots(raw, MAX_SLOTS)
+        self.estimates = select_slots(raw, self.num_slots)
         self.target_estimate = next((e for e in self.estimates if e.obj_id == target_obj_id), None)
         if target_obj_id not in self._points:
             self._points[target_obj_id] = target_model.sample_points(SCORING_POINTS, seed=0)

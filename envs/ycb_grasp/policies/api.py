@@ -5,7 +5,7 @@ estimator's poses, proprioception) and the env's calibration (``T_world_cam``), 
 simulator's object state. ``reset(env, obs)`` is called once per episode, after the estimator
 ran and found the target; ``act(obs)`` then returns each step's action. A policy that cannot
 act on the episode raises :class:`PolicyFailure`, whose ``kind`` goes into the record
-(``no_grasp``, ``out_of_range``).
+(``no_grasp``, ``unreachable``).
 
 Registered in the entry-point group :data:`ENTRY_POINT_GROUP` (``ycb_grasp.policies``), like
 the estimators (:mod:`ycb_grasp.plugins`); built in:
@@ -89,7 +89,7 @@ class ScriptedPolicy:
             try:
                 self._grasp_action = self._policy.grasp_mode_action()
             except ValueError as err:
-                raise PolicyFailure("out_of_range", str(err)) from err
+                raise PolicyFailure("unreachable", str(err)) from err
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         return self._grasp_action if self._grasp_action is not None else self._policy.act(obs)

@@ -27,11 +27,11 @@ from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import DecompositionSettings, collision_geometries
 from ycb_grasp.sim.health import HealthMonitor
 from ycb_grasp.sim.objects import ObjectModel, load_model
-from ycb_grasp.sim.randomization import SceneLook
+from ycb_grasp.sim.randomization import SceneLook, ViewShift
 from ycb_grasp.sim.render import OffscreenRenderer
 from ycb_grasp.sim.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
-from ycb_grasp.sim.spawn import deepest_penetration, max_speeds, sample_layout
+from ycb_grasp.sim.spawn import SpawnArea, deepest_penetration, max_speeds, sample_layout, sample_pile
 from ycb_grasp.sim.stable_poses import stable_poses
 
 #: Settling after a drop: at most this long (s), until every object is slower than these (m/s, rad/s).
@@ -90,31 +90,42 @@ class World:
         self.step_hooks: list[Callable[[World], None]] = []
 
     # ------------------------------------------------------------------ spawning
-    def spawn(self, rng: np.random.Generator, chosen: Sequence[int], randomized_parts: frozenset[str]) -> bool:
+    def spawn(self, rng: np.random.Generator, chosen: Sequence[int], randomized_parts: frozenset[str],
+              area: SpawnArea | None = None, min_count: int = 1) -> bool:
         """Drop the objects ``chosen`` (object indices) onto the table and let them settle.
 
         The look is restored (and ``randomized_parts`` randomised), the physics reset, every other
-        object parked and the gripper placed at its home pose. False when no layout was found or
-        the objects did not come to rest inside the spawn area without interpenetrating (the
-        caller draws again).
+        object parked and the gripper placed at its home pose. ``area``: where the object centres
+        are dropped and how they are packed (default: the workspace's spawn box, footprints
+        :data:`~ycb_grasp.sim.spawn.MARGIN` apart); for a pile, ``chosen[0]`` is the target, and
+        objects that roll out of the region while the pile settles are taken off the scene as
+        long as ``min_count`` objects and the target stay (``active`` lists those that stay). False when no layout was found or the objects did not
+        come to rest inside the area and the workspace's spawn box (grown by its ``settled_margin``)
+        without interpenetrating (the caller draws again).
         """
+        area = area or SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y)
         m, d = self.model, self.data
         self.look.restore()
         if randomized_parts:
             self.look.randomize(rng, randomized_parts)
         mujoco.mj_resetData(m, d)
         self._park_all()
-        chosen = sorted(chosen, key=lambda i: -self.footprints[i])  # big objects first: they are hardest to fit
-        layout = sample_layout(rng, [self.hulls[i] for i in chosen], self.workspace.spawn_x, self.workspace.spawn_y,
-                               self.table_height,
-                               orientations=None if self._resting is None else [self._resting[i] for i in chosen])
+        if area.pile:  # the target (chosen[0]) first, then big objects first: they are hardest to fit
+            chosen = [chosen[0]] + sorted(chosen[1:], key=lambda i: -self.footprints[i])
+        else:
+            chosen = sorted(chosen, key=lambda i: -self.footprints[i])
+        hulls = [self.hulls[i] for i in chosen]
+        orientations = None if self._resting is None else [self._resting[i] for i in chosen]
+        layout = (sample_pile(rng, hulls, area, self.table_height, orientations=orientations) if area.pile else
+                  sample_layout(rng, hulls, area.x, area.y, self.table_height, orientations=orientations,
+                                margin=area.margin))
         if layout is None:
             return False
         for i, p in zip(chosen, layout):
             self._activate(i, p.pos, p.quat)
         self.gripper.teleport(d, np.array(self.workspace.home), 0.0, MAX_OPENING)
         self.active = np.array(sorted(chosen, key=lambda i: self.object_models[i].obj_id), dtype=int)
-        if not self._settle():
+        if not self._settle(area, chosen[0] if area.pile else None, min_count):
             return False
         self.health.reset(d)
         self.update_camera_pose()
@@ -122,16 +133,19 @@ class World:
 
     def _park_all(self) -> None:
         """Hide every object below the floor: no collisions, gravity-compensated, at rest."""
-        m, d, idx = self.model, self.data, self.index
         for i in range(len(self.object_models)):
-            col = idx.obj_collision_geoms[i]
-            m.geom_contype[col] = 0
-            m.geom_conaffinity[col] = 0
-            m.geom_group[idx.obj_visual_geoms[i]] = GROUP_HIDDEN
-            m.body_gravcomp[idx.obj_body[i]] = 1.0
-            a = idx.obj_qpos[i]
-            d.qpos[a:a + 7] = [0.0, 0.0, -2.0 - 0.5 * i, 1.0, 0.0, 0.0, 0.0]
-            d.qvel[idx.obj_qvel[i]:idx.obj_qvel[i] + 6] = 0.0
+            self._park(i)
+
+    def _park(self, i: int) -> None:
+        m, d, idx = self.model, self.data, self.index
+        col = idx.obj_collision_geoms[i]
+        m.geom_contype[col] = 0
+        m.geom_conaffinity[col] = 0
+        m.geom_group[idx.obj_visual_geoms[i]] = GROUP_HIDDEN
+        m.body_gravcomp[idx.obj_body[i]] = 1.0
+        a = idx.obj_qpos[i]
+        d.qpos[a:a + 7] = [0.0, 0.0, -2.0 - 0.5 * i, 1.0, 0.0, 0.0, 0.0]
+        d.qvel[idx.obj_qvel[i]:idx.obj_qvel[i] + 6] = 0.0
 
     def _activate(self, i: int, pos: np.ndarray, quat: np.ndarray) -> None:
         m, d, idx = self.model, self.data, self.index
@@ -143,11 +157,14 @@ class World:
         d.qpos[a:a + 3] = pos
         d.qpos[a + 3:a + 7] = quat
 
-    def _settle(self) -> bool:
-        """Simulate until the active objects rest; False if they do not, leave the table or interpenetrate."""
+    def _settle(self, area: SpawnArea, keep: int | None = None, min_count: int = 1) -> bool:
+        """Simulate until the active objects rest; False if they do not, leave the table or interpenetrate.
+
+        With ``keep`` (a pile's target): objects other than ``keep`` that leave the table's allowed
+        region while settling (a pile sheds rolling cans) are taken off the scene instead, and the
+        layout fails only if ``keep`` leaves or fewer than ``min_count`` objects stay.
+        """
         m, d, idx = self.model, self.data, self.index
-        qvel = idx.obj_qvel[self.active]
-        qpos = idx.obj_qpos[self.active]
         self.health.reset(d)
         mujoco.mj_forward(m, d)
         steps = 0
@@ -155,21 +172,42 @@ class World:
         while steps * m.opt.timestep < SETTLE_MAX_TIME:
             mujoco.mj_step(m, d, nstep=25)
             steps += 25
-            speed, spin = max_speeds(d, qvel)
+            if keep is not None and not self._shed_escaped(area, keep, min_count):
+                return False
+            speed, spin = max_speeds(d, idx.obj_qvel[self.active])
             if speed < SETTLE_SPEED and spin < SETTLE_SPIN and steps * m.opt.timestep >= 0.2:
                 at_rest = True
                 break
-        if not at_rest or self.health.check(d, qpos, qvel) is not None:
+        if not at_rest or self.health.check(d, idx.obj_qpos[self.active], idx.obj_qvel[self.active]) is not None:
             return False
-        xyz = d.qpos[qpos[:, None] + np.arange(3)]
-        ws = self.workspace
-        e = ws.settled_margin
-        inside = ((xyz[:, 0] > ws.spawn_x[0] - e) & (xyz[:, 0] < ws.spawn_x[1] + e)
-                  & (xyz[:, 1] > ws.spawn_y[0] - e) & (xyz[:, 1] < ws.spawn_y[1] + e)
-                  & (xyz[:, 2] > self.table_height))
-        if not inside.all():
+        if not self._inside(area).all():
             return False
         return deepest_penetration(d, idx.geom_object, self.active) <= MAX_PENETRATION
+
+    def _inside(self, area: SpawnArea) -> np.ndarray:
+        """(len(active),) bool: the object centre lies over the area and the spawn box, grown by the
+        workspace's ``settled_margin`` (in the camera's view and the gripper's reach), above the table."""
+        xyz = self.data.qpos[self.index.obj_qpos[self.active][:, None] + np.arange(3)]
+        ws = self.workspace
+        e = ws.settled_margin
+        x = (min(area.x[0], ws.spawn_x[0]) - e, max(area.x[1], ws.spawn_x[1]) + e)
+        y = (min(area.y[0], ws.spawn_y[0]) - e, max(area.y[1], ws.spawn_y[1]) + e)
+        return ((xyz[:, 0] > x[0]) & (xyz[:, 0] < x[1]) & (xyz[:, 1] > y[0]) & (xyz[:, 1] < y[1])
+                & (xyz[:, 2] > self.table_height))
+
+    def _shed_escaped(self, area: SpawnArea, keep: int, min_count: int) -> bool:
+        """Take the escaped objects other than ``keep`` off the scene; False if ``keep`` escaped or
+        fewer than ``min_count`` objects are left."""
+        inside = self._inside(area)
+        if inside.all():
+            return True
+        escaped = self.active[~inside]
+        if keep in escaped or int(inside.sum()) < min_count:
+            return False
+        for i in escaped:
+            self._park(int(i))
+        self.active = self.active[inside]
+        return True
 
     # ------------------------------------------------------------------ physics
     def simulate(self, nstep: int) -> str | None:
@@ -243,6 +281,13 @@ class World:
         finally:
             m.geom_group[:] = saved
 
+    def visible_fraction(self, i: int) -> float:
+        """Fraction of object index ``i``'s silhouette that the camera sees (BOP's ``visib_fract``):
+        its pixels in the scene's segmentation over those of its un-occluded mask; 0 if out of view."""
+        obj_id = self.object_models[i].obj_id
+        full = int(np.count_nonzero(self.segmentation([obj_id]) == obj_id))
+        return float(np.count_nonzero(self._segment() == obj_id) / full) if full else 0.0
+
     def _segment(self) -> np.ndarray:
         geom = self.renderer.segmentation(self.model, self.data, self.index.camera)  # geom ids, -1 = none
         owner = np.where(geom >= 0, self.index.geom_object[np.maximum(geom, 0)], -1)
@@ -275,6 +320,16 @@ class World:
         mujoco.mju_mat2Quat(quat, (R @ cam.MJ_TO_CV).reshape(-1))  # OpenCV -> MuJoCo camera axes
         c = self.index.camera
         self.model.cam_pos[c], self.model.cam_quat[c] = T[:3, 3], quat
+        self._refresh_camera()
+
+    def shift_view(self, rng: np.random.Generator, shift: ViewShift) -> None:
+        """Move the camera and change the lights beyond domain randomisation's ranges
+        (:meth:`SceneLook.shift <ycb_grasp.sim.randomization.SceneLook.shift>`) until the next spawn."""
+        self.look.shift(rng, shift)
+        self._refresh_camera()
+
+    def _refresh_camera(self) -> None:
+        """Recompute the camera's world pose after its model placement changed."""
         flags = self.model.opt.enableflags  # island sleeping skips the resting world's cameras: not this once
         self.model.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         try:

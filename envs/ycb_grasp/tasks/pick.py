@@ -17,12 +17,17 @@ from collections.abc import Sequence
 import numpy as np
 
 from ycb_grasp.choices import REWARD_MODES
+from ycb_grasp.sim.spawn import SpawnArea
 from ycb_grasp.sim.world import World
+from ycb_grasp.tasks.outcome import ContactLog
 
 LIFT_SUCCESS = 0.10  # m
 HOLD_TIME = 1.0  # s
 #: Layout draws per reset before giving up.
 MAX_LAYOUT_ATTEMPTS = 50
+#: Most objects a scene spawns (the ``clutter`` scenario's 10), and the default upper bound.
+MAX_OBJECTS = 10
+DEFAULT_MAX_OBJECTS = 5
 
 
 class PickTask:
@@ -30,7 +35,8 @@ class PickTask:
 
     Attributes (episode state, set by :meth:`reset`): ``target_index`` (object index of the
     target, -1 before the first reset), ``rest_height`` (m), ``hold_time`` (s held so far),
-    ``success``.
+    ``success``, ``contacts`` (the :class:`~ycb_grasp.tasks.outcome.ContactLog` that explains a
+    failure; it observes the world's ``simulate`` calls).
     """
 
     lift_success = LIFT_SUCCESS
@@ -44,12 +50,16 @@ class PickTask:
         self.rest_height = 0.0
         self.hold_time = 0.0
         self.success = False
+        self.contacts = ContactLog()
+        world.step_hooks.append(self.contacts)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator, count: tuple[int, int], target: int | None,
-              randomized_parts: frozenset[str]) -> None:
+              randomized_parts: frozenset[str], area: SpawnArea | None = None) -> None:
         """Spawn a settled layout of ``count`` (lo, hi) objects including ``target`` (an object index,
-        or None for a random spawned one) and start the episode.
+        or None for a random spawned one) in ``area`` (default: the workspace's spawn box) and
+        start the episode. In a pile (``area.pile``) the target is chosen first and placed first;
+        objects that roll away while it settles are dropped as long as ``lo`` stay.
 
         Raises:
             RuntimeError: no layout settled in :data:`MAX_LAYOUT_ATTEMPTS` draws.
@@ -57,18 +67,24 @@ class PickTask:
         w = self.world
         lo, hi = count
         n = int(rng.integers(lo, hi + 1))
+        pile = area is not None and area.pile
         for _ in range(MAX_LAYOUT_ATTEMPTS):
-            if w.spawn(rng, self.choose_objects(rng, n, target), randomized_parts):
+            chosen = self.choose_objects(rng, n, target)
+            if w.spawn(rng, chosen, randomized_parts, area, min_count=lo):
                 break
         else:
             raise RuntimeError(f"could not settle a layout of {n} objects in {MAX_LAYOUT_ATTEMPTS} attempts; "
                                "use fewer or smaller objects")
-        self.target_index = int(rng.choice(w.active)) if target is None else target
+        if pile:
+            self.target_index = chosen[0]
+        else:
+            self.target_index = int(rng.choice(w.active)) if target is None else target
         self.rest_height = float(w.data.xpos[w.index.obj_body[self.target_index], 2])
         self.hold_time, self.success = 0.0, False
+        self.contacts.reset(self.target_index)
 
     def choose_objects(self, rng: np.random.Generator, n: int, target: int | None) -> list[int]:
-        """``n`` distinct object indices to spawn, the target first when it is given."""
+        """``n`` distinct object indices to spawn, the target first when it is given (else in random order)."""
         pool = list(range(len(self.world.object_models)))
         if target is None:
             return [int(i) for i in rng.choice(pool, n, replace=False)]
@@ -93,6 +109,10 @@ class PickTask:
             self.success = True
         return self.success
 
+    def failure_cause(self, physics_error: str | None) -> str | None:
+        """Why the episode has not succeeded (:data:`ycb_grasp.tasks.outcome.FAILURES`), None on success."""
+        return self.contacts.cause(self.success, physics_error)
+
     def reward(self) -> float:
         """The reward of the state reached (see the module docstring)."""
         if self.success:
@@ -108,14 +128,15 @@ class PickTask:
         return float((reach + grasped + lift) / 3.0 - 1.0)
 
 
-def parse_count(num_objects: int | Sequence[int] | None, n_available: int, max_objects: int) -> tuple[int, int]:
-    """``num_objects`` (an int, an inclusive (lo, hi) or None = 1..min(max_objects, n_available)) -> (lo, hi).
+def parse_count(num_objects: int | Sequence[int] | None, n_available: int,
+                max_objects: int = MAX_OBJECTS, default_max: int = DEFAULT_MAX_OBJECTS) -> tuple[int, int]:
+    """``num_objects`` (an int, an inclusive (lo, hi) or None = 1..min(default_max, n_available)) -> (lo, hi).
 
     Raises:
         ValueError: out of 1..max_objects, lo > hi, or more than ``n_available``.
     """
     if num_objects is None:
-        return 1, min(max_objects, n_available)
+        return 1, min(default_max, n_available)
     lo, hi = (num_objects, num_objects) if np.isscalar(num_objects) else tuple(num_objects)
     if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer)) and 1 <= lo <= hi <= max_objects):
         raise ValueError(f"num_objects must be an int or (lo, hi) with 1 <= lo <= hi <= {max_objects}; "

@@ -8,9 +8,12 @@ seed ``seed + i`` and target ``objects[i % len(objects)]``, so runs of different
 the same :class:`EpisodeConfig` see the same scenes and success rates compare pairwise.
 
 A record (:meth:`EpisodeRunner.run`) holds ``object``, ``obj_id``, ``seed``, ``episode``,
-``estimator``, ``num_objects``, ``detected``, ``add`` / ``add_s`` (m, null when missed),
-``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one of :data:`ycb_grasp.tools.records.FAILURES` or null)
-and ``detail``.
+``estimator``, ``scenario``, ``num_objects`` (spawned), ``target_visib_fract`` (the target's visible
+fraction in the estimator's image, from the segmentation), ``detected``, ``add`` / ``add_s`` (m, null
+when missed), ``err_t_table`` ([dx, dy, dz] m: estimate minus truth of the target's model origin,
+table frame) and ``err_r_obj`` ([rx, ry, rz] rad: rotation vector of R_truth^T R_estimate, object
+frame; both null when missed), ``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one
+of :data:`ycb_grasp.tasks.outcome.FAILURES` or null) and ``detail``.
 """
 
 from __future__ import annotations
@@ -20,12 +23,16 @@ import math
 import os
 import sys
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ycb_grasp import ENV_ID
 from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
+from ycb_grasp.tasks.scenarios import make_scenario
 from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
 from ycb_grasp.estimators.registry import run_label
 from ycb_grasp.policies.api import REGISTRY as POLICY_REGISTRY
@@ -48,11 +55,12 @@ class EpisodeConfig:
 
     Attributes:
         objects: object names the scenes draw from; episode ``i`` targets ``objects[i % n]``.
-        num_objects: objects per scene, inclusive (lo, hi) in 1..5 (None: the env's default).
+        num_objects: objects per scene, inclusive (lo, hi) in 1..10 (None: the scenario's default).
         seed: seed of episode 0.
         control_mode: ``"ee_delta"`` (closed-loop state machine) or ``"grasp"`` (one grasp primitive).
         camera_size: (W, H) of the image the estimator sees.
         render_settings: render preset of that image (one of :data:`ycb_grasp.choices.RENDER_PRESETS`).
+        scenario: a registered scenario (:mod:`ycb_grasp.tasks.scenarios`).
     """
 
     objects: tuple[str, ...] = ()
@@ -61,8 +69,10 @@ class EpisodeConfig:
     control_mode: str = "ee_delta"
     camera_size: tuple[int, int] = CAMERA_WH
     render_settings: str = "fast"
+    scenario: str = "pick"
 
     def __post_init__(self) -> None:
+        make_scenario(self.scenario)  # unknown names raise, listing the installed ones
         object.__setattr__(self, "objects", tuple(resolve_names(list(self.objects) or None)))
         if self.num_objects is not None:
             object.__setattr__(self, "num_objects", tuple(int(v) for v in self.num_objects))
@@ -76,7 +86,16 @@ class EpisodeConfig:
         return Episode(index, self.seed + index, self.objects[index % len(self.objects)])
 
     def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(asdict(self)))  # tuples -> lists, as read back from run.json
+        """As ``run.json`` holds it (tuples as lists); ``scenario`` only when it is not ``pick``, so
+        runs of the default task keep the configuration of runs recorded before scenarios."""
+        d = json.loads(json.dumps(asdict(self)))
+        if d["scenario"] == "pick":
+            del d["scenario"]
+        return d
+
+    def run_folder(self, out: str | os.PathLike, label: str) -> Path:
+        """``<out>/<label>`` for ``pick``, ``<out>/<scenario>/<label>`` for other scenarios."""
+        return Path(out) / label if self.scenario == "pick" else Path(out) / self.scenario / label
 
 
 @dataclass(frozen=True)
@@ -134,25 +153,48 @@ def finite_or_none(value: float) -> float | None:
 class EpisodeRunner:
     """An env (``obs_mode="pose"``), its estimator and a policy (default: scripted); runs episodes one by one."""
 
-    def __init__(self, config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec = PolicySpec()) -> None:
+    def __init__(self, config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec = PolicySpec(),
+                 videos: int = 0, run_dir: str | os.PathLike | None = None) -> None:
+        """``videos``: replay the first ``videos`` episodes to ``<run_dir>/videos/`` (:mod:`ycb_grasp.tools.replay`)."""
+        if videos < 0 or (videos and run_dir is None):
+            raise ValueError(f"videos must be >= 0 and needs run_dir; got videos={videos}, run_dir={run_dir}")
         self.config, self.spec, self.policy_spec = config, spec, policy
+        self.videos, self.run_dir = int(videos), run_dir
         self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
                             obs_mode="pose", control_mode=config.control_mode, camera_size=config.camera_size,
                             render_settings=config.render_settings, estimator=spec.name,
-                            estimator_kwargs=spec.kwargs)
+                            estimator_kwargs=spec.kwargs, scenario=config.scenario)
         self.policy = make_policy(policy.name, **policy.kwargs)
 
     def run(self, episode: Episode) -> dict[str, Any]:
-        """Play one episode; returns its record (see the module docstring)."""
+        """Play one episode (recording its replay when it is one of the first ``videos``); returns its
+        record (see the module docstring)."""
+        if episode.index >= self.videos:
+            return self._play(episode, None)
+        from ycb_grasp.tools.replay import ReplayRecorder, video_path
+
+        recorder = ReplayRecorder(video_path(self.run_dir, episode.index))
+        try:
+            rec = self._play(episode, recorder)
+        except BaseException:
+            recorder.abort()
+            raise
+        recorder.finish(rec)
+        return rec
+
+    def _play(self, episode: Episode, recorder: Any) -> dict[str, Any]:
         obs, info = self.env.reset(seed=episode.seed, options={"target": episode.target})
         u = self.env.unwrapped
         rec: dict[str, Any] = {
             "object": episode.target, "obj_id": u.target_obj_id, "seed": episode.seed, "episode": episode.index,
-            "estimator": run_name(self.spec, self.policy_spec), "num_objects": len(u.active), "detected": info["target_detected"],
+            "estimator": run_name(self.spec, self.policy_spec), "scenario": u.scenario, "num_objects": len(u.active),
+            "target_visib_fract": round(u.target_visible_fraction(), 4), "detected": info["target_detected"],
             "add": finite_or_none(info["target_add"]), "add_s": finite_or_none(info["target_add_s"]),
-            "latency_s": info["estimator_latency"], "success": False, "steps": 0, "lift": 0.0,
-            "failure": None, "detail": None,
+            **pose_error_components(u), "latency_s": info["estimator_latency"], "success": False, "steps": 0,
+            "lift": 0.0, "failure": None, "detail": None,
         }
+        if recorder is not None:
+            recorder.start(self.env)
         if u.target_estimate is None:
             rec["failure"] = "missed"
             return rec
@@ -166,11 +208,9 @@ class EpisodeRunner:
             obs, _, terminated, truncated, info = self.env.step(self.policy.act(obs))
             steps += 1
             done = terminated or truncated
-        rec.update(success=bool(info["success"]), steps=steps, lift=float(info["lift"]))
+        rec.update(success=bool(info["success"]), steps=steps, lift=float(info["lift"]), failure=u.failure_cause())
         if "physics_error" in info:
-            rec.update(failure="physics_error", detail=info["physics_error"])
-        elif not info["success"]:
-            rec["failure"] = "not_lifted"
+            rec["detail"] = info["physics_error"]
         return rec
 
     def close(self) -> None:
@@ -178,8 +218,21 @@ class EpisodeRunner:
 
 
 
-def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec,
-                  threads: int | None = None) -> EpisodeRunner:
+def pose_error_components(env: Any) -> dict[str, list[float] | None]:
+    """``err_t_table`` and ``err_r_obj`` of the target's estimate (module docstring), from the
+    unwrapped env right after the estimate; None for both when the target was missed."""
+    e = env.target_estimate
+    if e is None:
+        return {"err_t_table": None, "err_r_obj": None}
+    T = env.target_pose_cam()
+    R_world_cam = env.T_world_cam[:3, :3]
+    dt = R_world_cam @ (np.asarray(e.t) - T[:3, 3])
+    dr = Rotation.from_matrix(T[:3, :3].T @ np.asarray(e.R)).as_rotvec()
+    return {"err_t_table": [round(float(v), 6) for v in dt], "err_r_obj": [round(float(v), 6) for v in dr]}
+
+
+def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec, videos: int = 0,
+                  run_dir: str | None = None, threads: int | None = None) -> EpisodeRunner:
     """The runner of one worker (:func:`ycb_grasp.tools.backends.map_workers`), torch limited to its
     share of the cores (``threads``; None: leave this process's settings as they are).
 
@@ -187,9 +240,9 @@ def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec
     a runtime that fixes its threads when it compiles (OpenVINO) reads torch's count.
     """
     if threads is None:
-        return EpisodeRunner(config, spec, policy)
+        return EpisodeRunner(config, spec, policy, videos, run_dir)
     os.environ["OMP_NUM_THREADS"] = str(threads)
-    runner = EpisodeRunner(config, spec, policy)
+    runner = EpisodeRunner(config, spec, policy, videos, run_dir)
     if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin)
         sys.modules["torch"].set_num_threads(threads)
     return runner

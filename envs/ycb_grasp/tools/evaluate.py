@@ -7,9 +7,11 @@ plans the episodes, skips those a run folder already holds (resume), runs the re
 building its :class:`~ycb_grasp.tools.episodes.EpisodeRunner` once), appends each record as it
 arrives (:mod:`ycb_grasp.tools.records`) and writes the run's table (:mod:`ycb_grasp.tools.report`).
 
-Output, per run (``<out>/<label>/``, label e.g. ``oracle``, ``noisy_t10mm_r5deg_m0``, ``yolopose``):
+Output, per run (``<out>/<label>/`` for the ``pick`` scenario, ``<out>/<scenario>/<label>/`` for the
+others; label e.g. ``oracle``, ``noisy_t10mm_r5deg_m0``, ``yolopose``):
 ``run.json``, ``episodes.jsonl`` (one record per finished episode: fields in
-:mod:`ycb_grasp.tools.episodes`), ``table.md`` / ``table.json`` (success per target object).
+:mod:`ycb_grasp.tools.episodes`), ``table.md`` / ``table.json`` (success per target object) and, with
+``videos``, ``videos/episode_NNNN.mp4`` replays (:mod:`ycb_grasp.tools.replay`).
 Seeds depend only on the episode, so the records of every backend and worker count are equal.
 """
 
@@ -18,7 +20,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
@@ -42,24 +43,28 @@ def _check_models(config: EpisodeConfig) -> None:
 
 def run_episodes(config: EpisodeConfig, spec: EstimatorSpec, episodes: list[Episode], workers: int = 1,
                  backend: str = "local", ray_address: str | None = None,
-                 policy: PolicySpec = PolicySpec()) -> Iterator[dict[str, Any]]:
+                 policy: PolicySpec = PolicySpec(), videos: int = 0,
+                 run_dir: str | os.PathLike | None = None) -> Iterator[dict[str, Any]]:
     """Records of ``episodes`` in completion order, on ``backend`` with ``workers`` workers
-    (:func:`ycb_grasp.tools.backends.map_workers`; ``ray_address`` = a Ray cluster)."""
+    (:func:`ycb_grasp.tools.backends.map_workers`; ``ray_address`` = a Ray cluster); episodes with
+    an index below ``videos`` are replayed to ``<run_dir>/videos/`` (written where they run)."""
     check_backend(backend, workers, ray_address)
     if not episodes:
         return
     if backend == "ray" or min(workers, len(episodes)) > 1:
         _check_models(config)
-    yield from map_workers(worker_runner, (config, spec, policy), "run", [(e,) for e in episodes],
+    init = (config, spec, policy, videos, None if run_dir is None else str(run_dir))
+    yield from map_workers(worker_runner, init, "run", [(e,) for e in episodes],
                            backend=backend, workers=workers, address=ray_address)
 
 
 def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str | os.PathLike,
              workers: int = 1, resume: bool = False, progress: bool = True, backend: str = "local",
-             ray_address: str | None = None, policy: PolicySpec = PolicySpec()) -> list[dict[str, Any]]:
+             ray_address: str | None = None, policy: PolicySpec = PolicySpec(), videos: int = 0) -> list[dict[str, Any]]:
     """Run (or, with ``resume``, continue) episodes ``0..episodes-1`` of one estimator; returns all its records.
 
-    Writes ``<out>/<run name>/`` (``run.json``, ``episodes.jsonl``, ``table.md``, ``table.json``); the run
+    Writes the run folder (:meth:`EpisodeConfig.run_folder`: ``run.json``, ``episodes.jsonl``,
+    ``table.md``, ``table.json``, and MP4 replays of the first ``videos`` episodes run); the run
     name is the estimator's label, plus ``+<policy label>`` for a policy other than the scripted one.
     ``backend``/``ray_address``: where the episodes run (:func:`run_episodes`); the records and the
     resume logic are the same for both backends.
@@ -67,7 +72,7 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     label = run_name(spec, policy)
-    run_dir = Path(out) / label
+    run_dir = config.run_folder(out, label)
     run_info = {"label": label, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
     if not policy.is_default:  # runs of the scripted policy keep the run.json of earlier versions
         run_info["policy"] = policy.to_dict()
@@ -77,7 +82,7 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
     with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=label,
                                                    unit="episode", disable=not progress) as bar:
         wins, runs = 0, 0
-        for rec in run_episodes(config, spec, todo, workers, backend, ray_address, policy):
+        for rec in run_episodes(config, spec, todo, workers, backend, ray_address, policy, videos, run_dir):
             f.write(json.dumps(rec) + "\n")
             f.flush()
             wins, runs = wins + bool(rec["success"]), runs + 1

@@ -10,7 +10,7 @@ import argparse
 import inspect
 from pathlib import Path
 
-from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
+from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS, SCENARIOS
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
 from ycb_grasp.tools.backends import add_backend_arguments, backend_session
@@ -50,8 +50,12 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="objects by names, short names (mug), YCB codes (025) or obj_ids (14); scenes draw from them and episodes cycle through "
                         "them as targets (default: all 21)")
+    p.add_argument("--scenario", default="pick", metavar="NAME",
+                   help="task preset (built in: " + ", ".join(SCENARIOS) + "; plugins register in the entry-point group "
+                        "ycb_grasp.scenarios; default: pick); runs of a scenario other than pick go to --out/NAME/")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
-                   help="objects per scene, inclusive range within 1..5 (default: 1..min(5, #objects))")
+                   help="objects per scene, inclusive range within 1..10 (default: the scenario's; pick: "
+                        "1..min(5, #objects))")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of episode 0 (default: 0)")
     p.add_argument("--control-mode", choices=CONTROL_MODES, default="ee_delta",
                    help="ee_delta: closed-loop scripted state machine (default); grasp: one grasp primitive")
@@ -66,6 +70,9 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                    help=f"camera image the estimator sees (default: {CAMERA_WH[0]} {CAMERA_WH[1]})")
     p.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast",
                    help="render preset of that image (default: fast)")
+    p.add_argument("--video", type=int, default=0, metavar="N",
+                   help="write MP4 replays of the first N episodes (estimate and truth drawn over the camera image) to "
+                        "<run>/videos/ (default: 0)")
     p.add_argument("--workers", type=int, default=1, metavar="W",
                    help="worker processes, or Ray actors with --backend ray (default: 1)")
     add_backend_arguments(p)
@@ -128,26 +135,34 @@ def estimator_specs(args: argparse.Namespace) -> list:
 
 def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
+    if args.video < 0:
+        raise ValueError(f"--video must be >= 0 (episodes to replay), got {args.video}")
     from ycb_grasp.tools.episodes import EpisodeConfig, PolicySpec, run_name
     from ycb_grasp.tools.evaluate import evaluate
+    from ycb_grasp.tools.leaderboard import write_leaderboard
     from ycb_grasp.tools.report import object_table, write_report
 
     objects = tuple(args.objects) if args.objects else ()
     config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
-                           render_settings=args.render_quality)
+                           render_settings=args.render_quality, scenario=args.scenario)
     specs = estimator_specs(args)
     policy = PolicySpec(args.policy, parse_estimator_args(args.policy_args, "--policy-arg"))
     with backend_session(args):  # one Ray instance for every run of a sweep
         for spec in specs:
             records = evaluate(config, spec, args.episodes, args.out, workers=args.workers, resume=args.resume,
                                progress=not args.no_progress, backend=args.backend, ray_address=args.ray_address,
-                               policy=policy)
+                               policy=policy, videos=args.video)
             t = object_table(records)["total"]
             print(f"{run_name(spec, policy)}: success {t['successes']}/{t['episodes']} = {t['success_rate']:.1f} % "
                   f"(95 % CI {t['ci95'][0]:.1f}-{t['ci95'][1]:.1f}), detected {t['detection_rate']:.1f} %, "
-                  f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {args.out / run_name(spec, policy)}/table.md")
-    summary = write_report(args.out)
+                  f"estimator {t['mean_latency_ms']:.1f} ms/frame -> {config.run_folder(args.out, run_name(spec, policy))}"
+                  "/table.md")
+    folder = config.run_folder(args.out, "x").parent  # the scenario's folder of runs
+    summary = write_report(folder)
     print(f"summary of {len(summary['runs'])} run(s) on {summary['common_episodes']} common episodes: "
-          f"{args.out / 'summary.md'}; plots: " + ", ".join(f for f in summary["files"] if f.endswith(".png")))
+          f"{folder / 'summary.md'}; plots: " + ", ".join(f for f in summary["files"] if f.endswith(".png")))
+    board = write_leaderboard(args.out)
+    print(f"leaderboard of {len(board['scenarios'])} scenario(s): {args.out / 'leaderboard.md'}, "
+          f"{args.out / 'leaderboard.html'}")
     return 0

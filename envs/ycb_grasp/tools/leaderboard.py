@@ -33,13 +33,13 @@ from urllib.parse import quote
 
 import numpy as np
 
-from ycb_grasp.tools.records import FAILURES, RECORDS, RUN_FILE, load_records
+from ycb_grasp.tasks.outcome import FAILURES
+from ycb_grasp.tools.records import RECORDS, RUN_FILE, load_records
 from ycb_grasp.tools.report import group_stats, pyplot, run_sort_key, success_interval
 
 DEFAULT_SCENARIO = "pick"
 #: Failure causes in the order their columns appear; causes not listed here follow alphabetically.
-FAILURE_ORDER = tuple(dict.fromkeys(("missed", "no_grasp", "unreachable", "collision", "pose_off", "slip",
-                                     "physics_error", "out_of_range", "not_lifted", *FAILURES)))
+FAILURE_ORDER = (*FAILURES, "out_of_range", "not_lifted")  # the last two: runs recorded before the causes
 #: Inner edges of the ``target_visib_fract`` bins (fraction of the target visible, 0..1): < 0.5, 0.5-0.9, >= 0.9.
 VISIBILITY_EDGES = (0.5, 0.9)
 #: Replay videos shown as players per run; the rest are linked.

@@ -12,8 +12,6 @@ from pathlib import Path
 from typing import Any
 
 RECORDS, RUN_FILE = "episodes.jsonl", "run.json"
-#: Why an episode failed (a record's ``failure``; null on success).
-FAILURES = ("missed", "no_grasp", "out_of_range", "not_lifted", "physics_error")
 
 
 def load_records(path: str | os.PathLike, repair: bool = False) -> list[dict[str, Any]]:

@@ -71,7 +71,7 @@ from ycb_grasp.sim import camera, scene
 from ycb_grasp.bop.gt_info import gt_info_entry, off_image_silhouette, project_vertices
 from ycb_grasp.env import YCBGraspEnv
 from ycb_grasp.sim.objects import resolve_names, spec
-from ycb_grasp.observations import MAX_SLOTS
+from ycb_grasp.tasks.pick import MAX_OBJECTS
 from ycb_grasp.sim.randomization import randomization_parts
 from ycb_grasp.bop.views import orbit_view, silhouettes
 from ycb_grasp.tools.backends import check_backend, map_workers
@@ -100,7 +100,7 @@ class RenderConfig:
         split: split folder name.
         objects: object names the scenes draw from (names, short names or obj_ids are
             accepted and normalised to names; None = all 21).
-        num_objects: objects per scene, inclusive (lo, hi) within 1..5 (None = env default,
+        num_objects: objects per scene, inclusive (lo, hi) within 1..10 (None = env default,
             1..min(5, len(objects))).
         randomize: parts randomised per scene, subset of ``lighting``, ``table``, ``camera``.
         camera_size: (W, H) in pixels; K is the YCB-V K scaled to it.
@@ -143,9 +143,9 @@ class RenderConfig:
         object.__setattr__(self, "objects", tuple(sorted(names, key=lambda n: spec(n).obj_id)))
         if self.num_objects is not None:
             lo, hi = self.num_objects
-            check(_is_int(lo) and _is_int(hi) and 1 <= lo <= hi <= min(MAX_SLOTS, len(names)),
-                  f"num_objects must be (lo, hi) with 1 <= lo <= hi <= {min(MAX_SLOTS, len(names))} "
-                  f"(at most {MAX_SLOTS} and the number of objects), got {self.num_objects!r}")
+            check(_is_int(lo) and _is_int(hi) and 1 <= lo <= hi <= min(MAX_OBJECTS, len(names)),
+                  f"num_objects must be (lo, hi) with 1 <= lo <= hi <= {min(MAX_OBJECTS, len(names))} "
+                  f"(at most {MAX_OBJECTS} and the number of objects), got {self.num_objects!r}")
             object.__setattr__(self, "num_objects", (int(lo), int(hi)))
         object.__setattr__(self, "randomize", randomization_parts(self.randomize))
         object.__setattr__(self, "camera_size", camera.validate_wh(self.camera_size))

@@ -32,7 +32,8 @@ import numpy as np
 
 from scipy.stats import binomtest
 
-from ycb_grasp.tools.records import FAILURES, RECORDS, RUN_FILE, load_records
+from ycb_grasp.tasks.outcome import FAILURES
+from ycb_grasp.tools.records import RECORDS, RUN_FILE, load_records
 
 #: ADD bin edges of ``success_vs_add.png``, millimetres
 ADD_BINS_MM = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)
