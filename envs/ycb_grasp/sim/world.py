@@ -162,7 +162,8 @@ class World:
 
         With ``keep`` (a pile's target): objects other than ``keep`` that leave the table's allowed
         region while settling (a pile sheds rolling cans) are taken off the scene instead, and the
-        layout fails only if ``keep`` leaves or fewer than ``min_count`` objects stay.
+        layout fails if ``keep`` leaves, fewer than ``min_count`` objects stay, or another object
+        comes to lie on or lean over ``keep`` (it must stay uncovered).
         """
         m, d, idx = self.model, self.data, self.index
         self.health.reset(d)
@@ -180,9 +181,22 @@ class World:
                 break
         if not at_rest or self.health.check(d, idx.obj_qpos[self.active], idx.obj_qvel[self.active]) is not None:
             return False
-        if not self._inside(area).all():
+        if not self._inside(area).all() or (keep is not None and self._covered(keep)):
             return False
         return deepest_penetration(d, idx.geom_object, self.active) <= MAX_PENETRATION
+
+    def _covered(self, i: int, inset: float = 0.005) -> bool:
+        """True if another active object reaches over object ``i``'s top-view footprint (its convex
+        hull in the table plane shrunk by ``inset`` m): it lies on ``i`` or leans over it."""
+        def hull_world(k: int) -> np.ndarray:
+            T = self.object_pose_world(k)
+            return self.hulls[k] @ T[:3, :3].T + T[:3, 3]
+
+        eq = ConvexHull(hull_world(i)[:, :2]).equations  # (H, 3): a x + b y + c <= 0 inside
+        for k in self.active:
+            if k != i and np.any(np.all(hull_world(int(k))[:, :2] @ eq[:, :2].T + eq[:, 2] <= -inset, axis=1)):
+                return True
+        return False
 
     def _inside(self, area: SpawnArea) -> np.ndarray:
         """(len(active),) bool: the object centre lies over the area and the spawn box, grown by the

@@ -11,9 +11,10 @@ Built in (entry-point group :data:`ENTRY_POINT_GROUP`, like estimators and polic
 * ``pick``: the default task: 1-5 resting objects on the full spawn box, nominal camera, clean
   images (the same episodes as an env made without a scenario).
 * ``clutter``: 6-10 objects piled into a 0.20 x 0.24 m area: the target rests on the table with
-  2 cm around its footprint free of other footprints (so a top-down grasp exists), the others
-  fill the table and land on each other (:func:`~ycb_grasp.sim.spawn.sample_pile`), so the
-  target is often partly hidden and the grasp must avoid its neighbours.
+  2 cm around its footprint free of other footprints when dropped, the others fill the table and
+  land on each other (:func:`~ycb_grasp.sim.spawn.sample_pile`); a settled pile in which an
+  object lies on or leans over the target is drawn again, so the target stays uncovered from
+  above but is often partly hidden from the camera, and the grasp must avoid its neighbours.
 * ``shift``: the ``pick`` scenes seen by a camera moved 1.5-3 cm and turned 1.5-3 degrees from
   its nominal pose, under lights at 0.3-0.5x or 1.5-2x intensity moved 0.3-0.5 m (training:
   1 cm, 1 degree, 0.6-1.3x, 0.25 m), with motion blur (3-9 px), white balance (R, B gains
