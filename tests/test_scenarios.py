@@ -188,3 +188,27 @@ def test_a_far_off_estimate_fails_for_a_cause_from_the_simulation():
         env.close()
     failed = [c for c in causes if c is not None]
     assert failed and set(failed) <= {"pose_off", "collision", "slip"}
+
+
+def test_evaluate_a_scenario_records_its_fields_replays_and_leaderboard(tmp_path):
+    import json
+
+    from ycb_grasp.cli import main
+
+    args = ["evaluate", "--estimator", "noisy", "--noise-t", "0.02", "--scenario", "clutter", "--episodes", "2",
+            "--control-mode", "grasp", "--objects", *OBJECTS, "--video", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main(args) == 0
+    run = tmp_path / "clutter" / "noisy_t20mm_r5deg_m0"
+    records = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
+    assert json.loads((run / "run.json").read_text())["episode_config"]["scenario"] == "clutter"
+    for r in records:
+        assert r["scenario"] == "clutter" and 6 <= r["num_objects"] <= 10 and 0.0 <= r["target_visib_fract"] <= 1.0
+        assert (r["failure"] is None) == r["success"] and (r["failure"] is None or r["failure"] in FAILURES)
+        if r["detected"]:
+            assert len(r["err_t_table"]) == 3 and len(r["err_r_obj"]) == 3
+            assert 0.001 < np.linalg.norm(r["err_t_table"]) < 0.15 and np.linalg.norm(r["err_r_obj"]) > 0.0
+    assert sorted(p.name for p in (run / "videos").iterdir()) == ["episode_0000.mp4"]
+    board = json.loads((tmp_path / "leaderboard.json").read_text())
+    assert [s["scenario"] for s in board["scenarios"]] == ["clutter"]
+    assert (tmp_path / "clutter" / "summary.md").is_file() and (tmp_path / "leaderboard.html").is_file()
+    assert main(args[:-3] + ["--video", "-1", "--out", str(tmp_path / "x")]) == 2
