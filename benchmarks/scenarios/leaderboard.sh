@@ -6,14 +6,15 @@ set -euo pipefail
 out=${1:?usage: leaderboard.sh OUT [WORKERS]}
 workers=${2:-2}
 common=(--episodes 126 --seed 20000 --workers "$workers" --out "$out" --resume --no-progress)
+run() { ycb-grasp evaluate --scenario "$@" "${common[@]}"; }
+run clutter --estimator oracle
+run clutter --estimator noisy --noise-t 0.01 --noise-r 5
+run clutter --estimator noisy --noise-t 0.02 --noise-r 5
+run clutter --estimator yolopose
+run shift --estimator oracle
+run shift --estimator yolopose
+run clutter --estimator noisy --noise-t 0.005 --noise-r 5
 for scenario in clutter shift; do
-  ycb-grasp evaluate --scenario "$scenario" --estimator oracle "${common[@]}"
-  ycb-grasp evaluate --scenario "$scenario" --estimator yolopose "${common[@]}"
-done
-for sigma in 0.01 0.02 0.005; do
-  ycb-grasp evaluate --scenario clutter --estimator noisy --noise-t "$sigma" --noise-r 5 "${common[@]}"
-done
-for scenario in clutter shift; do
-  ycb-grasp evaluate --scenario "$scenario" --estimator yolopose --no-support-plane "${common[@]}"
-  ycb-grasp evaluate --scenario "$scenario" --estimator yolopose-epnp "${common[@]}"
+  run "$scenario" --estimator yolopose --no-support-plane
+  run "$scenario" --estimator yolopose-epnp
 done

@@ -35,6 +35,12 @@ for _id in (ENV_ID, NAMESPACED_ID):
     if _id not in gymnasium.registry:
         gymnasium.register(id=_id, entry_point="ycb_grasp.env:YCBGraspEnv", max_episode_steps=MAX_EPISODE_STEPS)
 
-__all__ = ["CATALOG", "ENV_ID", "MAX_EPISODE_STEPS", "NAMESPACED_ID", "NAMES", "ModelsNotFoundError", "ObjectModel",
+#: The clear-the-table task (:mod:`ycb_grasp.clear_env`); its episodes end by its own attempt budget.
+CLEAR_ENV_ID = "YCBClear-v0"
+for _id in (CLEAR_ENV_ID, f"ycb_grasp/{CLEAR_ENV_ID}"):
+    if _id not in gymnasium.registry:
+        gymnasium.register(id=_id, entry_point="ycb_grasp.clear_env:YCBClearEnv")
+
+__all__ = ["CATALOG", "CLEAR_ENV_ID", "ENV_ID", "MAX_EPISODE_STEPS", "NAMESPACED_ID", "NAMES", "ModelsNotFoundError", "ObjectModel",
            "load_model", "load_models", "spec"]
 __version__ = "0.1.0"

@@ -23,5 +23,7 @@ RENDER_PRESETS: tuple[str, ...] = ("fast", "realistic")
 SPAWN_ORIENTATIONS: tuple[str, ...] = ("resting", "random")
 #: Built-in ``scenario`` presets (:mod:`ycb_grasp.tasks.scenarios`; plugins add more).
 SCENARIOS: tuple[str, ...] = ("pick", "clutter", "shift")
+#: ``ordering`` of ``YCBClear-v0`` (:mod:`ycb_grasp.tasks.clear`): which object each attempt targets.
+CLEAR_ORDERINGS: tuple[str, ...] = ("nearest_first", "random", "policy")
 #: Default camera image (W, H), pixels: the YCB-Video camera's.
 CAMERA_WH: tuple[int, int] = YCBV_WH

@@ -102,14 +102,14 @@ def execute_grasp(world: World, task: Task, command: GraspCommand,
     yaw = world.gripper.target(world.data)[1]  # the clipped yaw
     above = np.array([command.x, command.y, z + timing.approach_clearance])
     for goal, speed in ((above, timing.descend_speed), (np.array([command.x, command.y, z]), timing.approach_speed)):
-        err = _drive(world, task, goal, yaw, MAX_OPENING, speed)
+        err = drive(world, task, goal, yaw, MAX_OPENING, speed)
         if err:
             return err
-    err = _wait(world, task, timing.settle_s) or _close(world, task, yaw, timing)
+    err = wait(world, task, timing.settle_s) or _close(world, task, yaw, timing)
     if err or _target_released(world, task):
         return err  # the jaw closed on nothing or on something else: no lift can succeed
     lift = np.array([command.x, command.y, z + GRASP_LIFT])
-    err = _drive(world, task, lift, yaw, 0.0, timing.lift_speed, until=lambda: _hold_decided(world, task))
+    err = drive(world, task, lift, yaw, 0.0, timing.lift_speed, until=lambda: _hold_decided(world, task))
     if err or task.success or _target_released(world, task):
         return err
     for _ in range(int(round((timing.settle_s + task.hold_time_required) / (CHUNK * world.model.opt.timestep)))):
@@ -119,7 +119,7 @@ def execute_grasp(world: World, task: Task, command: GraspCommand,
     return None
 
 
-def _drive(world: World, task: Task, pos: np.ndarray, yaw: float, opening: float, speed: float,
+def drive(world: World, task: Task, pos: np.ndarray, yaw: float, opening: float, speed: float,
            until: Callable[[], bool] | None = None) -> str | None:
     """Move the servo targets in a straight line to ``pos`` at ``speed`` m/s (20 ms target updates),
     stopping early once ``until()`` (called after every update) is True."""
@@ -134,7 +134,7 @@ def _drive(world: World, task: Task, pos: np.ndarray, yaw: float, opening: float
     return None
 
 
-def _wait(world: World, task: Task, seconds: float) -> str | None:
+def wait(world: World, task: Task, seconds: float) -> str | None:
     return world.simulate(max(1, int(round(seconds / world.model.opt.timestep)))) if seconds > 0 else None
 
 

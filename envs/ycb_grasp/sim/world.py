@@ -131,6 +131,32 @@ class World:
         self.update_camera_pose()
         return True
 
+    def layout(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """The active objects' poses as :meth:`load_layout` takes them (object index -> (pos, quat))."""
+        q = self.data.qpos
+        return {int(i): (q[self.index.obj_qpos[i]:self.index.obj_qpos[i] + 3].copy(),
+                         q[self.index.obj_qpos[i] + 3:self.index.obj_qpos[i] + 7].copy()) for i in self.active}
+
+    def load_layout(self, placements: dict[int, tuple[np.ndarray, np.ndarray]]) -> bool:
+        """Put a recorded layout back: object index -> (position (3,) m, quaternion (4,) w x y z) of
+        its model frame in the table frame; every other object parked, the gripper at home, the
+        nominal look. False if the layout does not rest (it was recorded at rest, so it should).
+        """
+        m, d = self.model, self.data
+        self.look.restore()
+        mujoco.mj_resetData(m, d)
+        self._park_all()
+        for i, (pos, quat) in placements.items():  # an object's body frame is its model frame
+            self._activate(int(i), np.asarray(pos, float), np.asarray(quat, float))
+        self.gripper.teleport(d, np.array(self.workspace.home), 0.0, MAX_OPENING)
+        self.active = np.array(sorted(placements, key=lambda i: self.object_models[i].obj_id), dtype=int)
+        area = SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y)
+        if not self._settle(area):
+            return False
+        self.health.reset(d)
+        self.update_camera_pose()
+        return True
+
     def _park_all(self) -> None:
         """Hide every object below the floor: no collisions, gravity-compensated, at rest."""
         for i in range(len(self.object_models)):

@@ -76,9 +76,15 @@ class PickTask:
             raise RuntimeError(f"could not settle a layout of {n} objects in {MAX_LAYOUT_ATTEMPTS} attempts; "
                                "use fewer or smaller objects")
         if pile:
-            self.target_index = chosen[0]
+            self.retarget(chosen[0])
         else:
-            self.target_index = int(rng.choice(w.active)) if target is None else target
+            self.retarget(int(rng.choice(w.active)) if target is None else target)
+
+    def retarget(self, target: int) -> None:
+        """Start an attempt on the object index ``target`` in the world as it is: its resting height
+        is read now, and the hold clock, success and contact log start over."""
+        w = self.world
+        self.target_index = int(target)
         self.rest_height = float(w.data.xpos[w.index.obj_body[self.target_index], 2])
         self.hold_time, self.success = 0.0, False
         self.contacts.reset(self.target_index)
