@@ -118,7 +118,11 @@ class YCBClearEnv(YCBGraspEnv):
         if self.ordering == "policy":
             chosen = self._chosen_object(float(a[4]))
             if chosen is None:
-                return self.skip("no_target", "the action chose an empty slot or an object that is done")
+                entry = {"object": None, "detected": None, "add": None, "add_s": None, "latency_s": None,
+                         "grasped": False, "placed": False, "failure": "no_target",
+                         "detail": "the action chose an empty slot or an object that is done", "moved": [],
+                         "off_table": []}
+                return self._after_attempt(entry, None, 0.0)
             self.task.retarget(chosen)
         target, entry = self.task.target_index, self._entry()
         before = self.clear.positions()

@@ -25,6 +25,7 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -234,15 +235,20 @@ def pose_error_components(env: Any) -> dict[str, list[float] | None]:
 def worker_runner(config: EpisodeConfig, spec: EstimatorSpec, policy: PolicySpec, videos: int = 0,
                   run_dir: str | None = None, threads: int | None = None) -> EpisodeRunner:
     """The runner of one worker (:func:`ycb_grasp.tools.backends.map_workers`), torch limited to its
-    share of the cores (``threads``; None: leave this process's settings as they are).
+    share of the cores (``threads``, :func:`limit_threads`)."""
+    return limit_threads(threads, lambda: EpisodeRunner(config, spec, policy, videos, run_dir))
+
+
+def limit_threads(threads: int | None, build: Callable[[], Any]) -> Any:
+    """``build()`` with torch limited to ``threads`` (None: leave this process's settings as they are).
 
     ``OMP_NUM_THREADS`` is set before the estimator is built: a worker imports torch only then, and
     a runtime that fixes its threads when it compiles (OpenVINO) reads torch's count.
     """
     if threads is None:
-        return EpisodeRunner(config, spec, policy, videos, run_dir)
+        return build()
     os.environ["OMP_NUM_THREADS"] = str(threads)
-    runner = EpisodeRunner(config, spec, policy, videos, run_dir)
+    runner = build()
     if "torch" in sys.modules:  # an estimator that runs torch (built-in or plugin)
         sys.modules["torch"].set_num_threads(threads)
     return runner

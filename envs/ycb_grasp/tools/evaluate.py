@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
@@ -90,4 +91,33 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
             bar.set_postfix(success=f"{wins}/{runs}")  # running rate of this session's episodes
     records = load_records(run_dir / RECORDS)
     write_object_table(records, run_dir)
+    return records
+
+
+def evaluate_clear(config: Any, spec: EstimatorSpec, out: str | os.PathLike, workers: int = 1, resume: bool = False,
+                   progress: bool = True, backend: str = "local", ray_address: str | None = None,
+                   policy: PolicySpec = PolicySpec()) -> list[dict[str, Any]]:
+    """Run (or continue) the clear-the-table episodes of a :class:`~ycb_grasp.tools.clear_eval.ClearConfig`;
+    writes ``<out>/clear/<label>/`` (``run.json``, ``episodes.jsonl`` one record per scene and ordering,
+    ``clear_table.md/json/png``) and returns all its records."""
+    from ycb_grasp.tools.clear_eval import CLEAR_SCENARIO, clear_worker_runner, write_clear_table
+    from ycb_grasp.tools.records import record_key
+
+    check_backend(backend, workers, ray_address)
+    label = spec.label
+    run_dir = Path(out) / CLEAR_SCENARIO / label
+    run_info = {"label": label, "task": CLEAR_SCENARIO, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
+    done = {record_key(r) for r in prepare_run(run_dir, run_info, resume)}
+    plan = config.plan()
+    todo = [e for e in plan if ("scene", e.scene, e.ordering, e.seed) not in done]
+    with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=f"clear {label}",
+                                                   unit="scene", disable=not progress) as bar:
+        if todo:
+            for rec in map_workers(clear_worker_runner, (config, spec, policy), "run", [(e,) for e in todo],
+                                   backend=backend, workers=workers, address=ray_address):
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
+                bar.update()
+    records = load_records(run_dir / RECORDS)
+    write_clear_table(records, run_dir, label)
     return records

@@ -52,7 +52,17 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                         "them as targets (default: all 21)")
     p.add_argument("--scenario", default="pick", metavar="NAME",
                    help="task preset (built in: " + ", ".join(SCENARIOS) + "; plugins register in the entry-point group "
-                        "ycb_grasp.scenarios; default: pick); runs of a scenario other than pick go to --out/NAME/")
+                        "ycb_grasp.scenarios; default: pick), or clear: the clear-the-table task (YCBClear-v0, one "
+                        "record per scene); runs of a scenario other than pick go to --out/NAME/")
+    p.add_argument("--ordering", nargs="+", choices=("nearest_first", "random"), default=["nearest_first"],
+                   help="--scenario clear: which object each attempt targets, one run per scene and ordering "
+                        "(default: nearest_first)")
+    p.add_argument("--scenes", type=int, default=20, metavar="N", help="--scenario clear: the first N of the 20 scenes")
+    p.add_argument("--scene-seed", type=int, metavar="S",
+                   help="--scenario clear: a fresh set of 20 scenes drawn by the same procedure from seed S "
+                        "(default: the stored set)")
+    p.add_argument("--retries", type=int, default=0, metavar="K",
+                   help="--scenario clear: extra attempts per object after a failed one (default: 0)")
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..10 (default: the scenario's; pick: "
                         "1..min(5, #objects))")
@@ -142,6 +152,8 @@ def _run_cli(args: argparse.Namespace) -> int:
     from ycb_grasp.tools.leaderboard import write_leaderboard
     from ycb_grasp.tools.report import object_table, write_report
 
+    if args.scenario == "clear":
+        return _run_clear(args)
     objects = tuple(args.objects) if args.objects else ()
     config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
@@ -165,4 +177,33 @@ def _run_cli(args: argparse.Namespace) -> int:
     board = write_leaderboard(args.out)
     print(f"leaderboard of {len(board['scenarios'])} scenario(s): {args.out / 'leaderboard.md'}, "
           f"{args.out / 'leaderboard.html'}")
+    return 0
+
+
+def _run_clear(args: argparse.Namespace) -> int:
+    """``--scenario clear``: the clear-the-table evaluation (:mod:`ycb_grasp.tools.clear_eval`)."""
+    from ycb_grasp.tools.clear_eval import ClearConfig
+    from ycb_grasp.tools.episodes import PolicySpec
+    from ycb_grasp.tools.evaluate import evaluate_clear
+
+    pick_only = [flag for flag, given in (("--objects", args.objects), ("--num-objects", args.num_objects),
+                                          ("--control-mode grasp", args.control_mode != "ee_delta"),
+                                          ("--video", args.video), ("--sweep", args.sweep)) if given]
+    if pick_only:
+        raise ValueError(f"{', '.join(pick_only)} {'does' if len(pick_only) == 1 else 'do'} not apply to --scenario "
+                         "clear (its scenes are fixed and it runs the grasp primitive)")
+    config = ClearConfig(scenes=args.scenes, orderings=tuple(args.ordering), scene_seed=args.scene_seed,
+                         retries=args.retries, seed=args.seed, camera_size=tuple(args.camera_size),
+                         render_settings=args.render_quality)
+    policy = PolicySpec(args.policy, parse_estimator_args(args.policy_args, "--policy-arg"))
+    with backend_session(args):
+        for spec in estimator_specs(args):
+            records = evaluate_clear(config, spec, args.out, workers=args.workers, resume=args.resume,
+                                     progress=not args.no_progress, backend=args.backend,
+                                     ray_address=args.ray_address, policy=policy)
+            placed = sum(r["placed"] for r in records)
+            grasped = sum(r["grasped"] for r in records)
+            objects = sum(r["num_objects"] for r in records)
+            print(f"{spec.label}: pick-and-place {placed}/{objects}, grasp {grasped}/{objects} over {len(records)} "
+                  f"scene runs -> {args.out / 'clear' / spec.label}/clear_table.md")
     return 0

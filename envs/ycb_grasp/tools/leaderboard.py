@@ -83,6 +83,8 @@ def find_runs(out: str | os.PathLike) -> list[Run]:
             raise ValueError(f"{run_file}: not JSON ({err})") from err
         if not isinstance(info, dict) or not isinstance(info.get("estimator"), dict) or "name" not in info["estimator"]:
             raise ValueError(f"{run_file}: no estimator name; is it a run.json of ycb-grasp evaluate?")
+        if info.get("task") == "clear":
+            continue  # clear-the-table runs have their own table (clear_table.md in the run folder)
         info["estimator"].setdefault("kwargs", {})
         for n, r in enumerate(records, 1):
             missing = [k for k in REQUIRED_FIELDS if k not in r]

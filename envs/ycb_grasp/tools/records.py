@@ -40,13 +40,20 @@ def load_records(path: str | os.PathLike, repair: bool = False) -> list[dict[str
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text("".join(f"{ln}\n" for ln in lines[:len(records)]))
         os.replace(tmp, path)
-    seen: set[tuple[str, int]] = set()
+    seen: set[tuple] = set()
     for r in records:
-        key = (r["object"], r["seed"])
+        key = record_key(r)
         if key in seen:
-            raise ValueError(f"{path}: episode (object {key[0]}, seed {key[1]}) is recorded twice")
+            raise ValueError(f"{path}: episode {key} is recorded twice")
         seen.add(key)
     return records
+
+
+def record_key(record: dict[str, Any]) -> tuple:
+    """What identifies an episode: (object, seed) for pick episodes, (scene, ordering, seed) for clear ones."""
+    if "scene" in record:
+        return ("scene", record["scene"], record["ordering"], record["seed"])
+    return (record["object"], record["seed"])
 
 
 def prepare_run(run_dir: Path, run_info: dict[str, Any], resume: bool) -> list[dict[str, Any]]:
