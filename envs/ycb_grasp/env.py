@@ -31,6 +31,17 @@ Observations (``obs_mode``; built by :mod:`ycb_grasp.observations`)
   ``env.unwrapped.pose_estimates`` / ``target_estimate``.
 ``proprio`` = [tcp_x, tcp_y, tcp_z (table frame, m), yaw (rad), opening (m), is_grasped (0/1)].
 
+Wrist camera (``wrist_camera=True``; :mod:`ycb_grasp.sim.wrist_camera`)
+-----------------------------------------------------------------------
+An eye-in-hand camera on the gripper, on the TCP axis 0.074 m above the TCP, looking down between
+the fingers (image right = the hand's +x, image down = its -y; at yaw 0 world +x and -y). Its image
+is ``wrist_camera_size`` (W, H) (default ``camera_size``); its K is the YCB-V K of that size with the
+focal lengths x 0.4 (a 74 x 59 degree view). ``"rgb"`` observations gain ``wrist_image`` (H, W, 3)
+uint8; every ``info`` gains ``K_wrist`` (3x3) and ``T_world_wrist`` (4x4, OpenCV wrist camera -> world,
+the pose the image is rendered from); ``env.unwrapped.render_wrist()`` renders it in any ``obs_mode``.
+The scenario's image corruption applies to the fixed camera only. The wrist camera changes neither
+the physics nor the fixed camera's images; without it no key, space or renderer is added.
+
 Actions (``control_mode``; :mod:`ycb_grasp.control`); out-of-range values are clipped to [-1, 1], NaN/inf raise ValueError
 --------------------------------------------------------------------------------------------------------------
 ``"ee_delta"``: Box(-1, 1, (5,)): dx, dy, dz (x ``control.ee_delta.MAX_DELTA_POS`` = 0.02 m per step), dyaw
@@ -158,6 +169,8 @@ class YCBGraspEnv(gym.Env):
             (default: the scenario's, else none).
         image_corruption: camera-sensor corruptions of every camera image, drawn per episode
             (default: the scenario's, else none).
+        wrist_camera: add the eye-in-hand camera on the gripper (see the module docstring).
+        wrist_camera_size: (W, H) of its image (default ``camera_size``); needs ``wrist_camera=True``.
 
     ``reset(options={"target": object})`` picks the episode's target (it must be in ``objects``),
     overriding ``target`` for that episode.
@@ -189,6 +202,8 @@ class YCBGraspEnv(gym.Env):
         spawn_area: SpawnArea | None = None,
         view_shift: ViewShift | None = None,
         image_corruption: ImageCorruption | None = None,
+        wrist_camera: bool = False,
+        wrist_camera_size: tuple[int, int] | None = None,
     ) -> None:
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode={obs_mode!r} is not supported; use one of {list(OBS_MODES)}")
@@ -206,6 +221,14 @@ class YCBGraspEnv(gym.Env):
         self.camera_size = cam.validate_wh(camera_size)
         self.render_settings = RenderSettings.from_name(render_settings)
         self.randomized_parts = randomization_parts(domain_randomization)
+        if not isinstance(wrist_camera, (bool, np.bool_)):
+            raise TypeError(f"wrist_camera must be True or False; got {wrist_camera!r}")
+        if wrist_camera_size is not None and not wrist_camera:
+            raise ValueError("wrist_camera_size needs wrist_camera=True")
+        self.wrist_camera = bool(wrist_camera)
+        #: (W, H) of the wrist image, or None without a wrist camera.
+        self.wrist_camera_size = (cam.validate_wh(wrist_camera_size, "wrist_camera_size")
+                                  if wrist_camera_size is not None else self.camera_size if wrist_camera else None)
         self.domain_randomization = bool(self.randomized_parts)
 
         names = resolve_names(objects)
@@ -219,7 +242,7 @@ class YCBGraspEnv(gym.Env):
             raise ValueError(f"target {self.target_name} is not in the objects list {names}")
 
         self.world = World(names, self.camera_size, self.render_settings, models_root, collision_settings,
-                           spawn_orientation, sleep)
+                           spawn_orientation, sleep, wrist_camera_size=self.wrist_camera_size)
         self.task = PickTask(self.world, reward_mode)
         self.spawn_orientation, self.flat_slots = spawn_orientation, bool(flat_slots)
         # the world's parts under the names policies, estimators and tools use
@@ -227,6 +250,7 @@ class YCBGraspEnv(gym.Env):
         self.model, self.data, self.index, self.gripper, self.health = w.model, w.data, w.index, w.gripper, w.health
         self.object_models: list[ObjectModel] = w.object_models
         self.workspace, self.K = w.workspace, w.K
+        self.K_wrist = w.K_wrist  # (3, 3), None without a wrist camera
 
         self.perception: Perception | None = None
         if obs_mode == "pose":
@@ -235,7 +259,7 @@ class YCBGraspEnv(gym.Env):
             raise ValueError(f"estimator, estimator_kwargs and estimate_every_step need obs_mode='pose'; "
                              f"got obs_mode={obs_mode!r}")
         self.observation_space = observation_space(obs_mode, self.workspace, self.camera_size, self.flat_slots,
-                                                   self.num_slots)
+                                                   self.num_slots, self.wrist_camera_size)
         self.action_space = self.controller.action_space
 
         self.physics_error: str | None = None
@@ -314,6 +338,9 @@ class YCBGraspEnv(gym.Env):
             "lift": self.target_lift() if self.physics_error is None else 0.0,
             "hold_time": float(self.hold_time),
         }
+        if self.wrist_camera:
+            info["K_wrist"] = self.K_wrist.copy()
+            info["T_world_wrist"] = self.T_world_wrist
         if self.physics_error is not None:
             info["physics_error"] = self.physics_error
         if self.perception is not None:
@@ -402,6 +429,11 @@ class YCBGraspEnv(gym.Env):
         """(4, 4) OpenCV camera -> world of the camera as built, before randomisation or moves."""
         return self.world.nominal_T_world_cam
 
+    @property
+    def T_world_wrist(self) -> np.ndarray:
+        """(4, 4) OpenCV wrist camera -> world, metres (RuntimeError without ``wrist_camera=True``)."""
+        return self.world.T_world_wrist
+
     def object_pose_world(self, i: int) -> np.ndarray:
         """(4, 4) model frame -> world of object index ``i`` (index into ``object_models``)."""
         return self.world.object_pose_world(i)
@@ -458,6 +490,11 @@ class YCBGraspEnv(gym.Env):
     def render_depth(self) -> np.ndarray:
         """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
         return self.world.render_depth()
+
+    def render_wrist(self) -> np.ndarray:
+        """(H, W, 3) uint8 wrist camera image (``wrist_camera_size``), row 0 at the top; RuntimeError
+        without ``wrist_camera=True``."""
+        return self.world.render_wrist()
 
     def segmentation(self, only: Iterable[int] | None = None) -> np.ndarray:
         """(H, W) int32 obj_id seen at each pixel (0 = none); ``only``: render just these spawned

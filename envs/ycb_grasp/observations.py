@@ -4,7 +4,8 @@ The env builds its ``observation_space`` in ``__init__`` with
 :func:`observation_space` and every observation with :func:`observe`; the keys of each mode are
 listed in :mod:`ycb_grasp.env`. In short, every mode has ``proprio`` and ``target_obj_id``;
 ``"state"`` adds ``num_slots`` object slots of ground truth (:data:`DEFAULT_SLOTS`, more
-for scenes of more objects), ``"rgb"`` the camera image and
+for scenes of more objects), ``"rgb"`` the camera image (and the wrist camera's, ``wrist_image``,
+when the env has one) and
 ``"pose"`` slots of a pose estimator's output (:func:`select_slots`), with ``obj_score``.
 
 Frames and units: ``obj_rot`` is R_cam_obj (model -> OpenCV camera frame) row-major and
@@ -39,13 +40,16 @@ PROPRIO_FIELDS = ("tcp_x", "tcp_y", "tcp_z", "yaw", "opening", "is_grasped")
 
 
 def observation_space(obs_mode: str, workspace: Workspace, camera_wh: tuple[int, int],
-                      flat_slots: bool = False, num_slots: int = DEFAULT_SLOTS) -> spaces.Dict:
+                      flat_slots: bool = False, num_slots: int = DEFAULT_SLOTS,
+                      wrist_wh: tuple[int, int] | None = None) -> spaces.Dict:
     """The space of ``obs_mode``: the common keys plus the mode's own.
 
     Args:
         camera_wh: (W, H) of the camera image, pixels.
         flat_slots: ``obj_rot`` (S * 9,) and ``obj_pos`` (S * 3,) instead of (S, 9) and (S, 3).
         num_slots: S, the object slots.
+        wrist_wh: (W, H) of the wrist camera image: ``"rgb"`` then has ``wrist_image`` too; None = no
+            wrist camera (other modes ignore it).
     """
     S = num_slots
     if obs_mode not in OBS_MODES:
@@ -58,6 +62,8 @@ def observation_space(obs_mode: str, workspace: Workspace, camera_wh: tuple[int,
     if obs_mode == "rgb":
         w, h = camera_wh
         own = {"image": spaces.Box(0, 255, (h, w, 3), np.uint8)}
+        if wrist_wh is not None:
+            own["wrist_image"] = spaces.Box(0, 255, (wrist_wh[1], wrist_wh[0], 3), np.uint8)
     else:
         def slot_shape(width: int) -> tuple[int, ...]:
             return (S * width,) if flat_slots else (S, width)
@@ -91,6 +97,8 @@ def observe(env: Any) -> dict[str, Any]:
         obs.update(_slots(entries, env.num_slots), target_slot=int(np.nonzero(env.active == env.target_index)[0][0]))
     elif env.obs_mode == "rgb":
         obs["image"] = env.render_camera()
+        if "wrist_image" in env.observation_space.spaces:
+            obs["wrist_image"] = env.render_wrist()
     else:
         estimates = env.pose_estimates
         obs.update(_slots([(e.obj_id, e.R, e.t) for e in estimates], env.num_slots, [e.score for e in estimates]),

@@ -30,11 +30,11 @@ MAX_SIDE = 4096
 MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
 
 
-def validate_wh(wh: tuple[int, int]) -> tuple[int, int]:
-    """Check a (W, H) image size: two integers in 16..4096.
+def validate_wh(wh: tuple[int, int], name: str = "camera_size") -> tuple[int, int]:
+    """Check a (W, H) image size: two integers in 16..4096; ``name`` is the argument the message names.
 
     Raises:
-        ValueError: naming the bad value and the allowed range.
+        ValueError: naming the argument, the bad value and the allowed range.
     """
     try:
         w, h = (int(wh[0]), int(wh[1]))
@@ -43,7 +43,7 @@ def validate_wh(wh: tuple[int, int]) -> tuple[int, int]:
         ok = False
     if not ok or not (16 <= w <= MAX_SIDE and 16 <= h <= MAX_SIDE):
         raise ValueError(
-            f"camera_size must be (width, height) in pixels, two integers in 16..{MAX_SIDE}; got {wh!r}"
+            f"{name} must be (width, height) in pixels, two integers in 16..{MAX_SIDE}; got {wh!r}"
         )
     return w, h
 

@@ -1,8 +1,10 @@
-"""Builds the MuJoCo model: table, lights, fixed camera, gripper and YCB objects.
+"""Builds the MuJoCo model: table, lights, fixed camera, gripper (optionally with a wrist camera) and YCB objects.
 
 The base scene comes from the project's MJCF files (``assets/scene.xml``, which includes
 ``assets/table.xml`` and ``assets/gripper.xml``); the camera (its intrinsics depend on the image size), the objects
-and the render quality are added here with ``mujoco.MjSpec``.
+and the render quality are added here with ``mujoco.MjSpec``. Given a wrist image size, the camera
+``wrist_cam`` is mounted on the gripper body (:mod:`ycb_grasp.sim.wrist_camera`); without one the
+model has no such camera.
 
 Objects
 -------
@@ -35,6 +37,7 @@ from ycb_grasp.sim import camera as cam
 from ycb_grasp.sim.collision import CollisionGeometry
 from ycb_grasp.sim.objects import ObjectModel
 from ycb_grasp.sim.visual import visual_mesh
+from ycb_grasp.sim.wrist_camera import WRIST_CAMERA, WristCamera
 
 ASSETS = Path(str(files("ycb_grasp.assets")))  # package data (the repository's assets/ in an editable install)
 SCENE_XML = ASSETS / "scene.xml"
@@ -143,6 +146,7 @@ class SceneIndex:
     table_geom: int
     table_materials: np.ndarray  # default table material first, then the randomisation ones
     contype: dict[int, tuple[int, int]] = field(default_factory=dict)  # nominal (contype, conaffinity)
+    wrist_camera: int = -1  # camera id of the wrist camera, -1 = the model has none
 
 
 def _add_object(spec: mujoco.MjSpec, model: ObjectModel, geometry: CollisionGeometry, index: int) -> None:
@@ -202,6 +206,8 @@ def build_model(
     render: RenderSettings | None = None,
     camera_pose: cam.CameraPose | None = None,
     workspace: Workspace | None = None,
+    wrist_camera_size: tuple[int, int] | None = None,
+    wrist_camera: WristCamera = WRIST_CAMERA,
 ) -> tuple[mujoco.MjModel, SceneIndex]:
     """Compile the scene with every given object (parked until the env spawns it).
 
@@ -211,11 +217,14 @@ def build_model(
         render: render quality; default :meth:`RenderSettings.fast`.
         camera_pose: nominal camera placement; default :class:`camera.CameraPose`.
         workspace: gripper and spawn limits; default :class:`Workspace`.
+        wrist_camera_size: (W, H) of the wrist camera's image; None = no wrist camera.
+        wrist_camera: the wrist camera's mount and lens (used only with ``wrist_camera_size``).
     """
     render = render or RenderSettings.fast()
     camera_pose = camera_pose or cam.CameraPose()
     ws = workspace or Workspace()
     w, h = cam.validate_wh(camera_size)
+    wrist_wh = None if wrist_camera_size is None else cam.validate_wh(wrist_camera_size, "wrist_camera_size")
 
     if not SCENE_XML.is_file():
         raise FileNotFoundError(
@@ -225,8 +234,8 @@ def build_model(
     _configure_gripper(spec, ws)
     _add_table_materials(spec)
 
-    spec.visual.global_.offwidth = max(w, 640)
-    spec.visual.global_.offheight = max(h, 480)
+    spec.visual.global_.offwidth = max(w, 640, wrist_wh[0] if wrist_wh else 0)
+    spec.visual.global_.offheight = max(h, 480, wrist_wh[1] if wrist_wh else 0)
     spec.visual.quality.shadowsize = render.shadowsize
     spec.visual.quality.offsamples = render.offsamples
     spec.light("key").castshadow = render.castshadow
@@ -243,11 +252,27 @@ def build_model(
         sensor_size=attrs["sensorsize"], focal_pixel=attrs["focalpixel"],
         principal_pixel=attrs["principalpixel"],
     )
+    if wrist_wh is not None:
+        _add_wrist_camera(spec, wrist_camera, wrist_wh)
     for i, (model, geometry) in enumerate(objects):
         _add_object(spec, model, geometry, i)
 
     m = spec.compile()
-    return m, _index(m, [model.name for model, _ in objects])
+    index = _index(m, [model.name for model, _ in objects])
+    if wrist_wh is not None:
+        index.wrist_camera = m.camera("wrist_cam").id
+    return m, index
+
+
+def _add_wrist_camera(spec: mujoco.MjSpec, wrist: WristCamera, wh: tuple[int, int]) -> None:
+    """Mount the camera ``wrist_cam`` on the gripper body: ``wrist``'s K at (W, H) = ``wh``."""
+    attrs = cam.mujoco_camera_attributes(wrist.intrinsics(wh), wh)
+    pos, quat = wrist.mount()
+    spec.body("gripper").add_camera(
+        name="wrist_cam", pos=pos, quat=quat, resolution=attrs["resolution"],
+        sensor_size=attrs["sensorsize"], focal_pixel=attrs["focalpixel"],
+        principal_pixel=attrs["principalpixel"],
+    )
 
 
 def _index(m: mujoco.MjModel, names: list[str]) -> SceneIndex:

@@ -9,7 +9,8 @@ the gripper, the physics health monitor, the camera and its renderer, and which 
 spawned (``active``, object indices sorted by obj_id); every other object is parked below the
 floor, without collisions. Tasks choose what to spawn (:meth:`World.spawn`), controllers move
 the gripper and advance the physics (:meth:`World.simulate`), estimators see the rendered
-camera image.
+camera image. With a wrist image size it also owns the eye-in-hand camera on the gripper
+(:mod:`ycb_grasp.sim.wrist_camera`): ``K_wrist``, ``T_world_wrist``, :meth:`World.render_wrist`.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from ycb_grasp.sim.robot import MAX_OPENING, Gripper, GripperState
 from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL, RenderSettings, Workspace, build_model
 from ycb_grasp.sim.spawn import SpawnArea, deepest_penetration, max_speeds, sample_layout, sample_pile
 from ycb_grasp.sim.stable_poses import stable_poses
+from ycb_grasp.sim.wrist_camera import WRIST_CAMERA
 
 #: Settling after a drop: at most this long (s), until every object is slower than these (m/s, rad/s).
 SETTLE_MAX_TIME = 3.0
@@ -52,12 +54,15 @@ class World:
         collision_settings: CoACD settings for the concave objects.
         spawn_orientation: one of :data:`SPAWN_ORIENTATIONS`.
         sleep: MuJoCo's island sleeping (bodies at rest are not simulated until a contact wakes them).
+        wrist_camera_size: (W, H) of the wrist camera's image, pixels; None = no wrist camera (the
+            model then has none, and no renderer is made for it).
     """
 
     def __init__(self, names: Sequence[str], camera_size: tuple[int, int], render_settings: RenderSettings,
                  models_root: str | os.PathLike | None = None,
                  collision_settings: DecompositionSettings | None = None,
-                 spawn_orientation: str = "resting", sleep: bool = True) -> None:
+                 spawn_orientation: str = "resting", sleep: bool = True,
+                 wrist_camera_size: tuple[int, int] | None = None) -> None:
         if spawn_orientation not in SPAWN_ORIENTATIONS:
             raise ValueError(f"spawn_orientation={spawn_orientation!r} is not supported; "
                              f"use one of {list(SPAWN_ORIENTATIONS)}")
@@ -68,7 +73,7 @@ class World:
         geometry = collision_geometries(self.object_models, collision_settings)
         self.model, self.index = build_model(
             [(m, geometry[m.name]) for m in self.object_models], camera_size, render_settings,
-            workspace=self.workspace)
+            workspace=self.workspace, wrist_camera_size=wrist_camera_size)
         if sleep:
             self.model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
         self.data = mujoco.MjData(self.model)
@@ -83,6 +88,11 @@ class World:
         self.look = SceneLook(self.model, self.index)
         self.K = cam.intrinsics(camera_size)
         self.renderer = OffscreenRenderer(camera_size)
+        self.wrist_camera_size = None if wrist_camera_size is None else tuple(self.model.cam_resolution[
+            self.index.wrist_camera].tolist())
+        #: (3, 3) K of the wrist camera (None without one).
+        self.K_wrist = None if wrist_camera_size is None else WRIST_CAMERA.intrinsics(self.wrist_camera_size)
+        self.wrist_renderer = self._wrist_renderer()
         self.active: np.ndarray = np.zeros(0, dtype=int)  # object indices spawned, sorted by obj_id
         self.T_world_cam = np.eye(4)
         #: Called as ``hook(world)`` after every :meth:`simulate` call (observers such as replay
@@ -383,13 +393,56 @@ class World:
         c = self.index.camera
         self.T_world_cam = cam.T_world_cam_cv(self.data.cam_xpos[c], self.data.cam_xmat[c])
 
+    # ------------------------------------------------------------------ wrist camera
+    def _wrist_renderer(self) -> OffscreenRenderer | None:
+        """The wrist camera's renderer: the main one when the sizes match, else one of its own; None without it."""
+        if self.wrist_camera_size is None:
+            return None
+        return self.renderer if self.wrist_camera_size == tuple(self.camera_size) else OffscreenRenderer(
+            self.wrist_camera_size)
+
+    def _check_wrist(self, call: str) -> None:
+        if self.wrist_renderer is None:
+            raise RuntimeError(f"{call} needs the wrist camera; build the env with wrist_camera=True")
+
+    def render_wrist(self) -> np.ndarray:
+        """(H, W, 3) uint8 wrist camera image, row 0 at the top (OpenCV convention); H, W from
+        ``wrist_camera_size``.
+
+        Raises:
+            RuntimeError: the scene has no wrist camera.
+        """
+        self._check_wrist("render_wrist()")
+        return self.wrist_renderer.rgb(self.model, self.data, self.index.wrist_camera)
+
+    @property
+    def T_world_wrist(self) -> np.ndarray:
+        """(4, 4) OpenCV wrist camera -> world, metres: the pose the last physics step computed, the
+        one :meth:`render_wrist` renders. The gripper's kinematic tree is actuated, so island sleeping
+        never puts it to sleep (``tree_sleep_policy`` ``mjSLEEP_AUTO_NEVER``): every physics step
+        recomputes this pose.
+
+        Raises:
+            RuntimeError: the scene has no wrist camera.
+        """
+        self._check_wrist("T_world_wrist")
+        c = self.index.wrist_camera
+        return cam.T_world_cam_cv(self.data.cam_xpos[c], self.data.cam_xmat[c])
+
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:
-        """Free the GL context (idempotent)."""
+        """Free the GL contexts (idempotent)."""
         self.renderer.close()
+        if self.wrist_renderer is not None:
+            self.wrist_renderer.close()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["renderer"] = OffscreenRenderer(self.camera_size)  # GL contexts do not pickle
+        state["wrist_renderer"] = None
         state["step_hooks"] = []  # observers belong to the original
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.wrist_renderer = self._wrist_renderer()  # shares the copy's main renderer when the sizes match
