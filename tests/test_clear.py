@@ -133,3 +133,11 @@ def test_evaluate_clear_writes_scene_records_and_the_scenereplica_table(tmp_path
     assert main(args + ["--resume"]) == 0  # nothing left to run
     assert len((run / "episodes.jsonl").read_text().splitlines()) == 2
     assert main(["evaluate", "--scenario", "clear", "--objects", "mug", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_the_stored_set_is_what_the_documented_procedure_builds():
+    from ycb_grasp.tasks.clear_scenes import GENERATION_SEED, N_CANDIDATES, SCENES_FILE, generate_scenes, scenes_to_json
+    from importlib import resources
+
+    stored = json.loads(resources.files("ycb_grasp.assets").joinpath(SCENES_FILE).read_text())
+    assert scenes_to_json(generate_scenes(progress=False), GENERATION_SEED, N_CANDIDATES) == stored

@@ -84,10 +84,14 @@ def generate_scenes(seed: int = GENERATION_SEED, n_scenes: int = N_SCENES, n_can
     """Build a scene set by the module's procedure (about 1 s a candidate on 2 cores)."""
     from tqdm import tqdm
 
-    from ycb_grasp.env import YCBGraspEnv
+    from ycb_grasp.sim.camera import YCBV_WH
+    from ycb_grasp.sim.objects import NAMES
+    from ycb_grasp.sim.scene import RenderSettings
+    from ycb_grasp.sim.world import World
+    from ycb_grasp.tasks.pick import PickTask
 
-    env = YCBGraspEnv(obs_mode="state", models_root=models_root)
-    world, task = env.world, env.task
+    world = World(list(NAMES), YCBV_WH, RenderSettings.from_name("fast"), models_root)
+    task = PickTask(world)
     layouts: list[dict[int, tuple[np.ndarray, np.ndarray]]] = []
     try:
         for c in tqdm(range(n_candidates), desc="candidate scenes", disable=not progress):
@@ -96,7 +100,7 @@ def generate_scenes(seed: int = GENERATION_SEED, n_scenes: int = N_SCENES, n_can
             layouts.append(world.layout())
         names = [world.object_models[i].name for i in range(len(world.object_models))]
     finally:
-        env.close()
+        world.close()
     picked = select_diverse([[names[i] for i in lay] for lay in layouts], n_scenes)
     return [ClearScene(k, tuple(SceneObject(names[i], tuple(round(float(v), 6) for v in pos),
                                             tuple(round(float(v), 6) for v in quat))
