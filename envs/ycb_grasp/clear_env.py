@@ -99,21 +99,11 @@ class YCBClearEnv(YCBGraspEnv):
             raise RuntimeError(f"scene {k} did not rest when loaded; the scene set may be for other object models")
         self.clear.reset(k, list(placements), self.np_random)
         self._attempts_left = len(placements) * (1 + self.retries)
-        self.physics_error = None
         self.task.retarget(self.clear.next_target())
-        if self.perception is not None:
-            self.perception.reset(seed)
-            self._estimate_poses()
-        obs = observe(self)
-        self._last_obs = obs
-        return obs, self._clear_info(estimated=self.perception is not None)
+        return self._begin_episode(seed), self._clear_info(estimated=self.perception is not None)
 
     def step(self, action: Any):
-        self._check_open("step")
-        if self._last_obs is None:
-            raise RuntimeError("call reset() before step()")
-        if self.physics_error is not None:
-            raise RuntimeError(f"the episode was truncated by a physics error ({self.physics_error}); call reset()")
+        self._check_steppable()
         a = self._validate_action(action)
         if self.ordering == "policy":
             chosen = self._chosen_object(float(a[4]))

@@ -287,13 +287,18 @@ class YCBGraspEnv(gym.Env):
             self.world.shift_view(self.np_random, self.view_shift)
         if self.sensor is not None:
             self.sensor.reset(self.np_random)
+        return self._begin_episode(seed), self._info(estimated=self.perception is not None)
+
+    def _begin_episode(self, seed: int | None) -> dict[str, Any]:
+        """After the scene is set: clear the physics error, run the estimator (``obs_mode="pose"``) and
+        return the first observation."""
         self.physics_error = None
         if self.perception is not None:
             self.perception.reset(seed)
             self._estimate_poses()
         obs = observe(self)
         self._last_obs = obs
-        return obs, self._info(estimated=self.perception is not None)
+        return obs
 
     def _validate_action(self, action: Any) -> np.ndarray:
         a = np.asarray(action, dtype=np.float64)
@@ -304,12 +309,15 @@ class YCBGraspEnv(gym.Env):
             raise ValueError(f"action contains NaN or inf: {a.tolist()}; actions must be finite numbers in [-1, 1]")
         return np.clip(a, -1.0, 1.0)
 
-    def step(self, action: Any):
+    def _check_steppable(self) -> None:
         self._check_open("step")
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")
         if self.physics_error is not None:
             raise RuntimeError(f"the episode was truncated by a physics error ({self.physics_error}); call reset()")
+
+    def step(self, action: Any):
+        self._check_steppable()
         self.physics_error = self.controller.step(self.world, self.task, self._validate_action(action))
         if self.physics_error is not None:
             return self._last_obs, 0.0, False, True, self._info()
