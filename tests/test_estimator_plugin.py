@@ -19,7 +19,7 @@ PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "estimator_plugin"
 
 
 def test_builtins_are_entry_points_and_arguments_parse():
-    assert estimator_names()[:4] == list(BUILTIN_ESTIMATORS)
+    assert estimator_names()[:len(BUILTIN_ESTIMATORS)] == list(BUILTIN_ESTIMATORS)
     assert parse_estimator_args(["bias=0.02", "name=abc", "flag=true"]) == {"bias": 0.02, "name": "abc", "flag": True}
     with pytest.raises(ValueError, match="--estimator-arg expects KEY=VALUE"):
         parse_estimator_args(["0.02"])

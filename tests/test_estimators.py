@@ -35,7 +35,7 @@ def test_registry_builds_each_ground_truth_estimator_and_rejects_bad_names_and_a
     assert isinstance(make_estimator("oracle"), OracleEstimator)
     noisy = make_estimator("noisy", sigma_t=0.02, sigma_r=3.0, miss_rate=0.1, seed=4)
     assert (noisy.sigma_t, noisy.sigma_r, noisy.miss_rate, noisy.seed) == (0.02, 3.0, 0.1, 4)
-    assert set(ESTIMATORS) == {"oracle", "noisy", "yolopose", "yolopose-epnp"}
+    assert set(ESTIMATORS) == {"oracle", "noisy", "offset", "yolopose", "yolopose-epnp"}
     with pytest.raises(ValueError, match="unknown estimator 'posecnn'.*oracle"):
         make_estimator("posecnn")
     with pytest.raises(ValueError, match="bad arguments for estimator 'noisy'.*sigma_t"):

@@ -17,7 +17,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from ycb_grasp import __version__
-from ycb_grasp.tools import bench_cli, demo_cli, download, evaluate_cli, leaderboard_cli, render_dataset_cli
+from ycb_grasp.tools import bench_cli, demo_cli, download, evaluate_cli, leaderboard_cli, render_dataset_cli, tolerance_cli
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     download.add_subcommand,
@@ -26,6 +26,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     demo_cli.add_subcommand,
     evaluate_cli.add_subcommand,
     leaderboard_cli.add_subcommand,
+    tolerance_cli.add_subcommand,
 )
 USER_ERROR_EXIT = 2
 

@@ -109,6 +109,8 @@ class GroundTruthSource(Protocol):
 
     active: np.ndarray  # object indices spawned this episode
     object_models: Sequence[Any]  # ObjectModel per object index (``.obj_id``)
+    target_obj_id: int  # obj_id of the episode's target (``offset`` moves only its pose)
+    T_world_cam: np.ndarray  # (4, 4) OpenCV camera -> world (table) frame, m
 
     def object_pose_cam(self, i: int) -> np.ndarray:
         """(4, 4) model frame -> OpenCV camera frame of object index ``i``."""

@@ -11,7 +11,7 @@ An estimator is registered in the entry-point group :data:`ENTRY_POINT_GROUP`
 After ``pip install`` of that package, ``make_estimator("my-estimator", **kwargs)``,
 ``YCBGraspEnv(obs_mode="pose", estimator="my-estimator")`` and
 ``ycb-grasp evaluate --estimator my-estimator --estimator-arg KEY=VALUE`` find it. The built-ins
-(``oracle``, ``noisy``, ``yolopose``, ``yolopose-epnp``) are registered the same way in this
+(``oracle``, ``noisy``, ``offset``, ``yolopose``, ``yolopose-epnp``) are registered the same way in this
 project's ``pyproject.toml``. Entry points load lazily, so listing names imports no estimator
 (and no torch).
 """
@@ -25,7 +25,7 @@ from ycb_grasp.estimators.base import PoseEstimator
 from ycb_grasp.plugins import PluginRegistry
 
 ENTRY_POINT_GROUP = "ycb_grasp.estimators"
-BUILTIN_ESTIMATORS = ("oracle", "noisy", "yolopose", "yolopose-epnp")
+BUILTIN_ESTIMATORS = ("oracle", "noisy", "offset", "yolopose", "yolopose-epnp")
 
 
 def _check(name: str, built: Any) -> None:
