@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 import ycb_grasp
 from ycb_grasp.estimators import (ESTIMATORS, Estimate, NoisyEstimator, OracleEstimator, PoseEstimator,
                                   check_inputs, make_estimator)
-from ycb_grasp.observations import MAX_SLOTS, select_slots
+from ycb_grasp.observations import DEFAULT_SLOTS, select_slots
 
 OBJECTS = ["004_sugar_box", "005_tomato_soup_can", "061_foam_brick"]
 SMALL = (160, 120)
@@ -188,11 +188,11 @@ def _est(obj_id, score, z=1.0):
 def test_select_slots_keeps_the_best_per_object_then_the_top_five_sorted_by_obj_id():
     items = [_est(9, 0.6), _est(9, 0.9), _est(2, 0.3), _est(17, 0.8), _est(1, 0.1), _est(12, 0.7), _est(20, 0.5),
              _est(5, 0.2)]
-    slots = select_slots(items, MAX_SLOTS)
+    slots = select_slots(items, DEFAULT_SLOTS)
     assert [e.obj_id for e in slots] == [2, 9, 12, 17, 20]
     assert [e.score for e in slots] == [0.3, 0.9, 0.7, 0.8, 0.5]
     with pytest.raises(TypeError, match="obj_id, score, R"):
-        select_slots([object()], MAX_SLOTS)
+        select_slots([object()], DEFAULT_SLOTS)
 
 
 def test_pose_observation_is_padded_masked_and_points_at_the_target(ycb_root):
@@ -203,8 +203,8 @@ def test_pose_observation_is_padded_masked_and_points_at_the_target(ycb_root):
         obs, info = env.reset(seed=0)
         space = env.observation_space
         assert space.contains(obs)
-        assert obs["obj_ids"].shape == (MAX_SLOTS,) and obs["obj_rot"].shape == (MAX_SLOTS, 9)
-        assert obs["obj_pos"].shape == (MAX_SLOTS, 3) and obs["obj_score"].shape == (MAX_SLOTS,)
+        assert obs["obj_ids"].shape == (DEFAULT_SLOTS,) and obs["obj_rot"].shape == (DEFAULT_SLOTS, 9)
+        assert obs["obj_pos"].shape == (DEFAULT_SLOTS, 3) and obs["obj_score"].shape == (DEFAULT_SLOTS,)
         assert obs["obj_ids"].tolist() == [4, 13, 21, 0, 0] and obs["obj_mask"].tolist() == [1, 1, 1, 0, 0]
         assert np.allclose(obs["obj_score"], [0.9, 0.6, 0.4, 0, 0])
         for key in ("obj_rot", "obj_pos", "obj_score"):
@@ -225,7 +225,7 @@ def test_a_missed_target_gets_the_empty_slot_and_infinite_error(ycb_root):
         obs, info = env.reset(seed=2)
         assert env.observation_space.contains(obs)
         assert not obs["obj_mask"].any() and not obs["obj_ids"].any() and not obs["obj_rot"].any()
-        assert obs["target_slot"] == MAX_SLOTS
+        assert obs["target_slot"] == DEFAULT_SLOTS
         assert not info["target_detected"] and math.isinf(info["target_add"]) and math.isinf(info["target_add_s"])
         assert env.unwrapped.target_estimate is None
     finally:
@@ -307,7 +307,7 @@ def test_yolopose_in_the_env_handles_a_miss_and_records_latency(ycb_root, tiny_c
         obs, info = env.reset(seed=0)
         assert env.observation_space.contains(obs)
         # an untrained network spreads its class probability (~1/22 each): nothing passes the 0.5 threshold
-        assert not obs["obj_mask"].any() and obs["target_slot"] == MAX_SLOTS
+        assert not obs["obj_mask"].any() and obs["target_slot"] == DEFAULT_SLOTS
         assert not info["target_detected"] and math.isinf(info["target_add"])
         assert 0 < info["estimator_latency"] < 30
     finally:
@@ -354,7 +354,7 @@ def test_evaluation_workers_fix_the_thread_count_before_the_estimator_is_built(m
     seen = {}
 
     class Runner:
-        def __init__(self, config, spec, policy):
+        def __init__(self, config, spec, policy, videos=0, run_dir=None):
             seen["threads"] = os.environ.get("OMP_NUM_THREADS")
 
     monkeypatch.setattr(episodes_tool, "EpisodeRunner", Runner)

@@ -28,8 +28,6 @@ from typing import Any
 from collections.abc import Callable
 
 import gymnasium as gym
-import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ycb_grasp import ENV_ID
 from ycb_grasp.choices import CAMERA_WH, CONTROL_MODES, RENDER_PRESETS
@@ -220,15 +218,16 @@ class EpisodeRunner:
 
 
 def pose_error_components(env: Any) -> dict[str, list[float] | None]:
-    """``err_t_table`` and ``err_r_obj`` of the target's estimate (module docstring), from the
-    unwrapped env right after the estimate; None for both when the target was missed."""
+    """``err_t_table`` and ``err_r_obj`` of the target's estimate (module docstring;
+    :func:`ycb_grasp.tools.pose_errors.pose_errors`), from the unwrapped env right after the
+    estimate; None for both when the target was missed."""
+    from ycb_grasp.tools.pose_errors import pose_errors
+
     e = env.target_estimate
     if e is None:
         return {"err_t_table": None, "err_r_obj": None}
     T = env.target_pose_cam()
-    R_world_cam = env.T_world_cam[:3, :3]
-    dt = R_world_cam @ (np.asarray(e.t) - T[:3, 3])
-    dr = Rotation.from_matrix(T[:3, :3].T @ np.asarray(e.R)).as_rotvec()
+    dt, dr = pose_errors(T[:3, :3], T[:3, 3], e.R, e.t, env.T_world_cam[:3, :3])
     return {"err_t_table": [round(float(v), 6) for v in dt], "err_r_obj": [round(float(v), 6) for v in dr]}
 
 
