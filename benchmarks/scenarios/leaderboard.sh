@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The scenario leaderboard: 126 seeded episodes per estimator and scenario on seeds 20000..20125,
+# The scenario leaderboard: 126 seeded episodes per estimator and scenario (pick, clutter, shift) on seeds 20000..20125,
 # which nothing was tuned on (the clutter layout was checked on seeds 10000..10041).
 # Resumable: rerun the same command to continue. Usage: benchmarks/scenarios/leaderboard.sh OUT [WORKERS]
 set -euo pipefail
@@ -7,6 +7,8 @@ out=${1:?usage: leaderboard.sh OUT [WORKERS]}
 workers=${2:-2}
 common=(--episodes 126 --seed 20000 --workers "$workers" --out "$out" --resume --no-progress)
 run() { ycb-grasp evaluate --scenario "$@" "${common[@]}"; }
+run pick --estimator oracle
+run pick --estimator yolopose
 run clutter --estimator oracle
 run clutter --estimator noisy --noise-t 0.01 --noise-r 5
 run clutter --estimator noisy --noise-t 0.02 --noise-r 5
