@@ -149,3 +149,11 @@ class PluginRegistry:
         """The arguments a run of ``name`` records: its ``run_kwargs`` classmethod, else ``kwargs``."""
         complete = getattr(self.factory(name), "run_kwargs", None)
         return dict(complete(dict(kwargs))) if callable(complete) else dict(kwargs)
+
+
+def kwargs_with_defaults(factory: Callable[..., Any], kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` completed with the defaults of ``factory``'s other parameters (for ``run_kwargs``:
+    a run that names every setting gets the same ``run.json`` whether a default was given or not)."""
+    defaults = {k: p.default for k, p in inspect.signature(factory).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    return {**defaults, **kwargs}

@@ -19,13 +19,11 @@ stream the env draws that episode's (or any other episode's) scene from: numpy s
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ycb_grasp.estimators.base import Estimate, GroundTruthEstimator, check_inputs
-from ycb_grasp.plugins import Option
+from ycb_grasp.plugins import Option, kwargs_with_defaults
 
 MAX_SIGMA_R_DEG = 60.0  # beyond this the folded angle |N| > 180 deg would be common
 NOISE_STREAM_KEY = 0x6E6F6973  # "nois": spawn key of the per-episode noise streams
@@ -55,8 +53,7 @@ class NoisyEstimator(GroundTruthEstimator):
     @classmethod
     def run_kwargs(cls, kwargs: dict) -> dict:
         """Every noise setting, defaults filled in: the label and ``run.json`` name all of them."""
-        defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()}
-        return {**defaults, **kwargs}
+        return kwargs_with_defaults(cls, kwargs)
 
     @classmethod
     def run_label(cls, kwargs: dict) -> str:

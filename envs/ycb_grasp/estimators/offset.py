@@ -20,13 +20,11 @@ magnitude * e_axis`` or ``err_r_obj = radians(magnitude) * e_axis``.
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ycb_grasp.estimators.base import Estimate, GroundTruthEstimator, check_inputs
-from ycb_grasp.plugins import Option
+from ycb_grasp.plugins import Option, kwargs_with_defaults
 
 TRANSLATION_AXES = ("x", "y", "z")  # table frame, metres
 ROTATION_AXES = ("rx", "ry", "rz")  # object frame, degrees
@@ -93,8 +91,7 @@ class OffsetEstimator(GroundTruthEstimator):
     @classmethod
     def run_kwargs(cls, kwargs: dict) -> dict:
         """Both settings, defaults filled in: the label and ``run.json`` name them."""
-        defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()}
-        return {**defaults, **kwargs}
+        return kwargs_with_defaults(cls, kwargs)
 
     @classmethod
     def run_label(cls, kwargs: dict) -> str:
