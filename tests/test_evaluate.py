@@ -179,7 +179,7 @@ def test_cli_reports_inconsistent_flags_and_a_missing_checkpoint(tmp_path, capsy
     assert main(["evaluate", "--estimator", "noisy", "--checkpoint", "x", "--out", str(tmp_path)]) == 2
     assert "--checkpoint (of yolopose, yolopose-epnp) does not apply to --estimator noisy" in capsys.readouterr().err
     assert main(["evaluate", "--estimator", "oracle", "--sweep", "--out", str(tmp_path)]) == 2
-    assert "--sweep needs an estimator that declares a swept argument (noisy); oracle declares none" in capsys.readouterr().err
+    assert "--sweep needs an estimator that declares a swept argument (noisy, offset); oracle declares none" in capsys.readouterr().err
     assert main(["evaluate", "--estimator", "yolopose", "--checkpoint", str(tmp_path / "none"), "--out",
                  str(tmp_path)]) == 2
     err = capsys.readouterr().err
