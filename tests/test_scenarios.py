@@ -212,3 +212,17 @@ def test_evaluate_a_scenario_records_its_fields_replays_and_leaderboard(tmp_path
     assert [s["scenario"] for s in board["scenarios"]] == ["clutter"]
     assert (tmp_path / "clutter" / "summary.md").is_file() and (tmp_path / "leaderboard.html").is_file()
     assert main(args[:-3] + ["--video", "-1", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_a_copied_env_keeps_its_contact_log_and_drops_other_observers():
+    import pickle
+
+    env = make(obs_mode="state", num_objects=2)
+    try:
+        u = env.unwrapped
+        u.world.step_hooks.append(lambda world: None)  # e.g. a replay recorder of the original
+        copy = pickle.loads(pickle.dumps(u))
+        assert copy.world.step_hooks == [copy.task.contacts] and copy.task.contacts is not u.task.contacts
+        copy.close()
+    finally:
+        env.close()

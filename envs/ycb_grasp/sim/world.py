@@ -96,7 +96,8 @@ class World:
         self.active: np.ndarray = np.zeros(0, dtype=int)  # object indices spawned, sorted by obj_id
         self.T_world_cam = np.eye(4)
         #: Called as ``hook(world)`` after every :meth:`simulate` call (observers such as replay
-        #: recorders; they must not change the physics).
+        #: recorders; they must not change the physics). A copy (pickle) keeps only the hooks with
+        #: ``keep_on_copy = True`` (such as the task's contact log).
         self.step_hooks: list[Callable[[World], None]] = []
 
     # ------------------------------------------------------------------ spawning
@@ -440,7 +441,8 @@ class World:
         state = self.__dict__.copy()
         state["renderer"] = OffscreenRenderer(self.camera_size)  # GL contexts do not pickle
         state["wrist_renderer"] = None
-        state["step_hooks"] = []  # observers belong to the original
+        # observers belong to the original, except those that are part of the simulated episode's state
+        state["step_hooks"] = [h for h in self.step_hooks if getattr(h, "keep_on_copy", False)]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:

@@ -33,6 +33,8 @@ FAILURES = ("missed", "no_grasp", "unreachable", "collision", "pose_off", "slip"
 class ContactLog:
     """The gripper's contacts over one episode with ``target`` (an object index)."""
 
+    keep_on_copy = True  # a pickled env's world keeps observing for its task
+
     def __init__(self) -> None:
         self.reset(-1)
 
