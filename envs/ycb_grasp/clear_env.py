@@ -36,6 +36,7 @@ from ycb_grasp.control.place import execute_place
 from ycb_grasp.env import YCBGraspEnv
 from ycb_grasp.observations import observe
 from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.sim.scene import GROUP_VISUAL
 from ycb_grasp.tasks.clear import ClearTask
 from ycb_grasp.tasks.clear_scenes import ClearScene, generate_scenes, load_scenes
 
@@ -77,6 +78,7 @@ class YCBClearEnv(YCBGraspEnv):
         else:
             self.scene_set = load_scenes(scenes)
         self.clear = ClearTask(self.world, ordering, retries)
+        self.model.geom_group[self.index.place_zone_geom] = GROUP_VISUAL  # the marked zone
         self.ordering, self.retries = ordering, int(retries)
         if ordering == "policy":
             self.action_space = spaces.Box(-1.0, 1.0, (5,), np.float32)

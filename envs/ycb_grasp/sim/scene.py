@@ -116,6 +116,8 @@ class Workspace:
     spawn_y: tuple[float, float] = (-0.17, 0.17)
     settled_margin: float = 0.05
     home: tuple[float, float, float] = (0.0, 0.34, 0.40)
+    #: where the clear-the-table task places objects (x, y ranges), beside the spawn box
+    place_zone: tuple[tuple[float, float], tuple[float, float]] = ((-0.30, 0.30), (0.24, 0.46))
     safe_z: float = 0.36
     table_height: float = 0.0
     table_half: tuple[float, float] = (0.5, 0.5)
@@ -147,6 +149,7 @@ class SceneIndex:
     table_materials: np.ndarray  # default table material first, then the randomisation ones
     contype: dict[int, tuple[int, int]] = field(default_factory=dict)  # nominal (contype, conaffinity)
     wrist_camera: int = -1  # camera id of the wrist camera, -1 = the model has none
+    place_zone_geom: int = -1  # the place-zone marking (hidden until a task shows it)
 
 
 def _add_object(spec: mujoco.MjSpec, model: ObjectModel, geometry: CollisionGeometry, index: int) -> None:
@@ -256,12 +259,24 @@ def build_model(
         _add_wrist_camera(spec, wrist_camera, wrist_wh)
     for i, (model, geometry) in enumerate(objects):
         _add_object(spec, model, geometry, i)
+    _add_place_zone(spec, ws)  # last, so no other body or geom id moves
 
     m = spec.compile()
     index = _index(m, [model.name for model, _ in objects])
     if wrist_wh is not None:
         index.wrist_camera = m.camera("wrist_cam").id
+    index.place_zone_geom = m.geom("place_zone").id
     return m, index
+
+
+def _add_place_zone(spec: mujoco.MjSpec, ws: Workspace) -> None:
+    """A thin, visual-only rectangle on the table at ``ws.place_zone`` (hidden: tasks that place
+    objects show it with ``model.geom_group[index.place_zone_geom] = GROUP_VISUAL``)."""
+    (x0, x1), (y0, y1) = ws.place_zone
+    body = spec.worldbody.add_body(name="place_zone_mark", pos=[(x0 + x1) / 2, (y0 + y1) / 2, ws.table_height])
+    body.add_geom(name="place_zone", type=mujoco.mjtGeom.mjGEOM_BOX, size=[(x1 - x0) / 2, (y1 - y0) / 2, 0.0005],
+                  pos=[0.0, 0.0, 0.0005], rgba=[0.15, 0.45, 0.85, 1.0], contype=0, conaffinity=0,
+                  group=GROUP_HIDDEN, density=0.0)
 
 
 def _add_wrist_camera(spec: mujoco.MjSpec, wrist: WristCamera, wh: tuple[int, int]) -> None:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ycb_grasp.choices import CLEAR_ORDERINGS
+from ycb_grasp.sim.scene import Workspace
 from ycb_grasp.sim.world import World
 
 MOVED = 0.02  # m
@@ -31,10 +32,11 @@ MOVED = 0.02  # m
 @dataclass(frozen=True)
 class PlaceZone:
     """A rectangle of the table (table frame, metres) beside the spawn area, at the edge of the
-    camera's view, with ``slots`` drop points along x at y = 0.35 (the gripper reaches y <= 0.36)."""
+    camera's view (the workspace's ``place_zone``, drawn on the table as a blue mark), with
+    ``slots`` drop points along x at y = 0.35 (the gripper reaches y <= 0.36)."""
 
-    x: tuple[float, float] = (-0.30, 0.30)
-    y: tuple[float, float] = (0.24, 0.46)
+    x: tuple[float, float] = Workspace.place_zone[0]
+    y: tuple[float, float] = Workspace.place_zone[1]
     slots: int = 5
 
     def drop_point(self, k: int) -> tuple[float, float]:
