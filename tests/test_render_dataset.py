@@ -293,3 +293,24 @@ def test_resume_with_other_code_is_checked_by_rerendering(tmp_path, ycb_root, mo
     with pytest.raises(ValueError, match=r"renders its scene 0 differently \(mask/000000_000000.png"):
         render_dataset(out, config, shard=(1, 2), progressbar=False)
     assert not list((out).glob(".reproduce-*"))
+
+
+def test_scenario_scenes_render_piles_and_shifted_views(tmp_path, ycb_root):
+    """``scenario="clutter"`` renders piles of 6+ objects; ``shift`` the same scene as ``pick`` seen otherwise."""
+    objects = ["003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle", "010_potted_meat_can", "011_banana",
+               "024_bowl", "025_mug", "037_scissors", "061_foam_brick", "009_gelatin_box"]
+    clutter = RenderConfig(images=2, seed=3, objects=objects, scenario="clutter", camera_size=(320, 240))
+    render_dataset(tmp_path / "clutter", clutter, progressbar=False)
+    gts = [json.loads(p.read_text()) for p in sorted((tmp_path / "clutter").glob("train_synt/*/scene_gt.json"))]
+    assert len(gts) == 2 and all(6 <= len(g["0"]) <= 10 for g in gts)
+    info = json.loads((tmp_path / "clutter" / "dataset_info.json").read_text())
+    assert "clutter" in json.dumps(info)
+    pick = RenderConfig(images=1, seed=3, objects=objects[:5], camera_size=(320, 240))
+    shift = RenderConfig(images=1, seed=3, objects=objects[:5], camera_size=(320, 240), scenario="shift")
+    for name, config in (("pick", pick), ("shift", shift)):
+        render_dataset(tmp_path / name, config, progressbar=False)
+    gt = {n: json.loads(next((tmp_path / n).glob("train_synt/*/scene_gt.json")).read_text())["0"] for n in ("pick", "shift")}
+    assert [o["obj_id"] for o in gt["pick"]] == [o["obj_id"] for o in gt["shift"]]  # the same scene ...
+    assert gt["pick"][0]["cam_t_m2c"] != gt["shift"][0]["cam_t_m2c"]  # ... from a moved camera
+    with pytest.raises(ValueError, match="unknown scenario"):
+        RenderConfig(images=1, scenario="nope")

@@ -72,6 +72,7 @@ from ycb_grasp.bop.gt_info import gt_info_entry, off_image_silhouette, project_v
 from ycb_grasp.env import YCBGraspEnv
 from ycb_grasp.sim.objects import resolve_names, spec
 from ycb_grasp.tasks.pick import MAX_OBJECTS
+from ycb_grasp.tasks.scenarios import make_scenario
 from ycb_grasp.sim.randomization import randomization_parts
 from ycb_grasp.bop.views import orbit_view, silhouettes
 from ycb_grasp.tools.backends import check_backend, map_workers
@@ -109,6 +110,9 @@ class RenderConfig:
         depth: write ``depth/``.
         images_per_scene: views M per settled layout (see the module docstring).
         render_quality: ``fast`` (no shadows, no MSAA) or ``realistic``.
+        scenario: a scenario of :mod:`ycb_grasp.tasks.scenarios` whose scenes to render (``clutter``:
+            piles of 6-10 objects; ``shift``: moved camera, out-of-range lights and corrupted images,
+            docs/scenarios.md); ``num_objects`` overrides its count.
     """
 
     images: int
@@ -123,6 +127,7 @@ class RenderConfig:
     depth: bool = False
     images_per_scene: int = 1
     render_quality: str = "fast"
+    scenario: str = "pick"
 
     def __post_init__(self) -> None:
         def check(ok: bool, message: str) -> None:
@@ -148,6 +153,7 @@ class RenderConfig:
                   f"(at most {MAX_OBJECTS} and the number of objects), got {self.num_objects!r}")
             object.__setattr__(self, "num_objects", (int(lo), int(hi)))
         object.__setattr__(self, "randomize", randomization_parts(self.randomize))
+        make_scenario(self.scenario)  # unknown names raise, listing the installed ones
         object.__setattr__(self, "camera_size", camera.validate_wh(self.camera_size))
 
     @property
@@ -167,7 +173,8 @@ class RenderConfig:
                 "num_objects": list(self.num_objects) if self.num_objects is not None else None,
                 "randomize": sorted(self.randomize), "camera_size": list(self.camera_size),
                 "image_format": self.image_format, "masks": self.masks, "depth": self.depth,
-                "images_per_scene": self.images_per_scene, "render_quality": self.render_quality}
+                "images_per_scene": self.images_per_scene, "render_quality": self.render_quality,
+                **({} if self.scenario == "pick" else {"scenario": self.scenario})}
 
 
 def _is_int(value) -> bool:
@@ -366,7 +373,8 @@ class SceneRenderer:
         self.config = config
         self.env = YCBGraspEnv(objects=list(config.objects), num_objects=config.num_objects,
                                camera_size=config.camera_size, render_settings=config.render_quality,
-                               domain_randomization=config.randomize, models_root=models_root)
+                               domain_randomization=config.randomize, models_root=models_root,
+                               scenario=config.scenario)
 
     def close(self) -> None:
         self.env.close()
