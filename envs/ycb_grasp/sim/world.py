@@ -115,12 +115,9 @@ class World:
         without interpenetrating (the caller draws again).
         """
         area = area or SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y)
-        m, d = self.model, self.data
-        self.look.restore()
+        self._clear_scene()
         if randomized_parts:
             self.look.randomize(rng, randomized_parts)
-        mujoco.mj_resetData(m, d)
-        self._park_all()
         if area.pile:  # the target (chosen[0]) first, then big objects first: they are hardest to fit
             chosen = [chosen[0]] + sorted(chosen[1:], key=lambda i: -self.footprints[i])
         else:
@@ -132,15 +129,8 @@ class World:
                                 margin=area.margin))
         if layout is None:
             return False
-        for i, p in zip(chosen, layout):
-            self._activate(i, p.pos, p.quat)
-        self.gripper.teleport(d, np.array(self.workspace.home), 0.0, MAX_OPENING)
-        self.active = np.array(sorted(chosen, key=lambda i: self.object_models[i].obj_id), dtype=int)
-        if not self._settle(area, chosen[0] if area.pile else None, min_count):
-            return False
-        self.health.reset(d)
-        self.update_camera_pose()
-        return True
+        return self._place_and_settle({i: (p.pos, p.quat) for i, p in zip(chosen, layout)}, area,
+                                      chosen[0] if area.pile else None, min_count)
 
     def layout(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """The active objects' poses as :meth:`load_layout` takes them (object index -> (pos, quat))."""
@@ -153,18 +143,26 @@ class World:
         its model frame in the table frame; every other object parked, the gripper at home, the
         nominal look. False if the layout does not rest (it was recorded at rest, so it should).
         """
-        m, d = self.model, self.data
+        self._clear_scene()
+        return self._place_and_settle(placements, SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y))
+
+    def _clear_scene(self) -> None:
+        """The nominal look, the physics reset and every object parked."""
         self.look.restore()
-        mujoco.mj_resetData(m, d)
+        mujoco.mj_resetData(self.model, self.data)
         self._park_all()
+
+    def _place_and_settle(self, placements: dict[int, tuple[np.ndarray, np.ndarray]], area: SpawnArea,
+                          keep: int | None = None, min_count: int = 1) -> bool:
+        """Activate objects at their poses (index -> (pos, quat w x y z), model frame in the table frame),
+        the gripper at home, then settle (:meth:`_settle`); True when the layout rests."""
         for i, (pos, quat) in placements.items():  # an object's body frame is its model frame
             self._activate(int(i), np.asarray(pos, float), np.asarray(quat, float))
-        self.gripper.teleport(d, np.array(self.workspace.home), 0.0, MAX_OPENING)
+        self.gripper.teleport(self.data, np.array(self.workspace.home), 0.0, MAX_OPENING)
         self.active = np.array(sorted(placements, key=lambda i: self.object_models[i].obj_id), dtype=int)
-        area = SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y)
-        if not self._settle(area):
+        if not self._settle(area, keep, min_count):
             return False
-        self.health.reset(d)
+        self.health.reset(self.data)
         self.update_camera_pose()
         return True
 

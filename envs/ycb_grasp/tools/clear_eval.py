@@ -53,6 +53,11 @@ class ClearEpisode:
     scene: int
     ordering: str
 
+    @property
+    def key(self) -> tuple:
+        """The key of its record (:func:`ycb_grasp.tools.records.record_key`)."""
+        return ("scene", self.scene, self.ordering, self.seed)
+
 
 @dataclass(frozen=True)
 class ClearConfig:

@@ -47,6 +47,11 @@ class Episode:
     seed: int
     target: str
 
+    @property
+    def key(self) -> tuple:
+        """The key of its record (:func:`ycb_grasp.tools.records.record_key`)."""
+        return (self.target, self.seed)
+
 
 @dataclass(frozen=True)
 class EpisodeConfig:

@@ -29,7 +29,7 @@ from ycb_grasp.sim.objects import find_model_files, models_root, resolve_names
 from ycb_grasp.sim.objects import spec as object_spec
 from ycb_grasp.tools.backends import check_backend, map_workers
 from ycb_grasp.tools.episodes import Episode, EpisodeConfig, EstimatorSpec, PolicySpec, run_name, worker_runner
-from ycb_grasp.tools.records import RECORDS, load_records, prepare_run
+from ycb_grasp.tools.records import RECORDS, load_records, prepare_run, record_key
 from ycb_grasp.tools.report import write_object_table
 
 
@@ -77,21 +77,34 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
     run_info = {"label": label, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
     if not policy.is_default:  # runs of the scripted policy keep the run.json of earlier versions
         run_info["policy"] = policy.to_dict()
-    done = {(r["object"], r["seed"]) for r in prepare_run(run_dir, run_info, resume)}
     plan = [config.episode(i) for i in range(episodes)]
-    todo = [e for e in plan if (e.target, e.seed) not in done]
-    with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=label,
-                                                   unit="episode", disable=not progress) as bar:
+    todo = _todo(plan, prepare_run(run_dir, run_info, resume))
+    _append(run_dir, run_episodes(config, spec, todo, workers, backend, ray_address, policy, videos, run_dir),
+            len(plan), len(todo), label, "episode", progress)
+    records = load_records(run_dir / RECORDS)
+    write_object_table(records, run_dir)
+    return records
+
+
+def _todo(plan: list[Any], recorded: list[dict[str, Any]]) -> list[Any]:
+    """The planned episodes (each with a ``key`` as :func:`~ycb_grasp.tools.records.record_key` makes) not recorded yet."""
+    done = {record_key(r) for r in recorded}
+    return [e for e in plan if e.key not in done]
+
+
+def _append(run_dir: Path, records: Iterator[dict[str, Any]], total: int, todo: int, desc: str, unit: str,
+            progress: bool) -> None:
+    """Append each record to ``<run_dir>/episodes.jsonl`` as it arrives (flushed), with a progress bar
+    showing the running success of this session's ones."""
+    with (run_dir / RECORDS).open("a") as f, tqdm(total=total, initial=total - todo, desc=desc, unit=unit,
+                                                   disable=not progress) as bar:
         wins, runs = 0, 0
-        for rec in run_episodes(config, spec, todo, workers, backend, ray_address, policy, videos, run_dir):
+        for rec in records:
             f.write(json.dumps(rec) + "\n")
             f.flush()
             wins, runs = wins + bool(rec["success"]), runs + 1
             bar.update()
-            bar.set_postfix(success=f"{wins}/{runs}")  # running rate of this session's episodes
-    records = load_records(run_dir / RECORDS)
-    write_object_table(records, run_dir)
-    return records
+            bar.set_postfix(success=f"{wins}/{runs}")
 
 
 def evaluate_clear(config: Any, spec: EstimatorSpec, out: str | os.PathLike, workers: int = 1, resume: bool = False,
@@ -101,23 +114,16 @@ def evaluate_clear(config: Any, spec: EstimatorSpec, out: str | os.PathLike, wor
     writes ``<out>/clear/<label>/`` (``run.json``, ``episodes.jsonl`` one record per scene and ordering,
     ``clear_table.md/json/png``) and returns all its records."""
     from ycb_grasp.tools.clear_eval import CLEAR_SCENARIO, clear_worker_runner, write_clear_table
-    from ycb_grasp.tools.records import record_key
 
     check_backend(backend, workers, ray_address)
     label = spec.label
     run_dir = Path(out) / CLEAR_SCENARIO / label
     run_info = {"label": label, "task": CLEAR_SCENARIO, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
-    done = {record_key(r) for r in prepare_run(run_dir, run_info, resume)}
     plan = config.plan()
-    todo = [e for e in plan if ("scene", e.scene, e.ordering, e.seed) not in done]
-    with (run_dir / RECORDS).open("a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc=f"clear {label}",
-                                                   unit="scene", disable=not progress) as bar:
-        if todo:
-            for rec in map_workers(clear_worker_runner, (config, spec, policy), "run", [(e,) for e in todo],
-                                   backend=backend, workers=workers, address=ray_address):
-                f.write(json.dumps(rec) + "\n")
-                f.flush()
-                bar.update()
+    todo = _todo(plan, prepare_run(run_dir, run_info, resume))
+    runs = map_workers(clear_worker_runner, (config, spec, policy), "run", [(e,) for e in todo], backend=backend,
+                       workers=workers, address=ray_address) if todo else iter(())
+    _append(run_dir, runs, len(plan), len(todo), f"clear {label}", "scene", progress)
     records = load_records(run_dir / RECORDS)
     write_clear_table(records, run_dir, label)
     return records
