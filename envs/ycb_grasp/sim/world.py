@@ -115,9 +115,7 @@ class World:
         without interpenetrating (the caller draws again).
         """
         area = area or SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y)
-        self._clear_scene()
-        if randomized_parts:
-            self.look.randomize(rng, randomized_parts)
+        self._clear_scene(rng, randomized_parts)
         if area.pile:  # the target (chosen[0]) first, then big objects first: they are hardest to fit
             chosen = [chosen[0]] + sorted(chosen[1:], key=lambda i: -self.footprints[i])
         else:
@@ -146,9 +144,13 @@ class World:
         self._clear_scene()
         return self._place_and_settle(placements, SpawnArea(self.workspace.spawn_x, self.workspace.spawn_y))
 
-    def _clear_scene(self) -> None:
-        """The nominal look, the physics reset and every object parked."""
+    def _clear_scene(self, rng: np.random.Generator | None = None, randomized_parts: frozenset[str] = frozenset()) -> None:
+        """The nominal look (with ``randomized_parts`` randomised), the physics reset and every object
+        parked. The look changes before the reset: with island sleeping, the reset is what makes the
+        next forward pass place the (static) camera anew."""
         self.look.restore()
+        if randomized_parts:
+            self.look.randomize(rng, randomized_parts)
         mujoco.mj_resetData(self.model, self.data)
         self._park_all()
 
