@@ -21,7 +21,8 @@ import torch
 from safetensors.torch import load_file
 
 from yolopose_data import NETWORK_OVERRIDES, OBJ_IDS, tiny_dataset
-from yolopose.cli import load_config, main
+from yolopose.cli import main
+from yolopose.config import load_config
 from yolopose.data.augment import AugmentConfig, PhotometricAugment
 from yolopose.data.dataset import collate, open_datasets
 from yolopose.engine.checkpoint import load

@@ -1,4 +1,5 @@
-"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone``, ``plot-losses``, ``convert``, ``convert-backbone``.
+"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone``, ``plot-losses``, ``convert``,
+``convert-backbone``, ``recipe``, ``calibrate``.
 
 Each command imports its code when it runs, so ``yolopose --help`` and ``yolopose <command>
 --help`` do not load torch. The flags' defaults are those of the options dataclasses
@@ -14,7 +15,7 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from yolopose.config import PRESETS, YOLOPoseConfig, get_config
+from yolopose.config import PRESETS, load_config
 from yolopose.engine.options import PRETRAINED_BACKBONE_LR, EvalOptions, PretrainOptions, TrainOptions
 from yolopose.engine.runtime import RUNTIMES
 from yolopose.models.backbone_specs import VARIANTS
@@ -45,33 +46,6 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 def _default(options: type, name: str):
     """The default of field ``name`` of an options dataclass: the one definition of a flag's default."""
     return options.__dataclass_fields__[name].default
-
-
-def load_config(name: str, overrides: list[str]) -> YOLOPoseConfig:
-    """Preset name or JSON file, then ``KEY=VALUE`` overrides (values parsed as JSON, else kept as strings)."""
-    if name in PRESETS:
-        data = get_config(name).to_dict()
-    elif Path(name).suffix == ".json" and Path(name).is_file():
-        data = json.loads(Path(name).read_text())
-    else:
-        raise ValueError(f"--config must be one of {sorted(PRESETS)} or an existing .json file, got {name!r}")
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        node, parts = data, key.split(".")
-        for part in parts[:-1]:
-            if not isinstance(node.get(part), dict):
-                raise ValueError(f"--set {item!r}: {part!r} is not a config section")
-            node = node[part]
-        if parts[-1] not in node:
-            raise ValueError(f"--set {item!r}: unknown config key {key!r}; known: {sorted(data)}")
-        node[parts[-1]] = value
-    return YOLOPoseConfig.from_dict(data)
 
 
 def _add_train(sub) -> None:
@@ -274,6 +248,71 @@ def _run_convert_backbone(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_recipe(sub) -> None:
+    p = sub.add_parser("recipe", formatter_class=HelpFormatter,
+                       help="build a checkpoint from an empty folder within a time budget (resumable)",
+                       description="Render the protocol's splits (ycb-grasp render-dataset), convert the ImageNet "
+                                   "backbone, cache its features, train the recipe's phases on a schedule sized to "
+                                   "--minutes, calibrate the score threshold on val, convert to fp16, evaluate on "
+                                   "test, and write model_card.md and a dev learning curve against wall-clock time. "
+                                   "Rerun the same command to resume (docs/training.md#yolopose-recipe).")
+    p.add_argument("--out", type=Path, required=True, help="recipe folder (empty, or one this command began)")
+    p.add_argument("--minutes", type=float, required=True, help="wall-clock budget, rendering included")
+    p.add_argument("--config", default="cpu", help="built-in recipe (cpu, toy) or a recipe .json (yolopose.recipe.config)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where training and evaluation run")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars or step messages")
+    p.set_defaults(func=_run_recipe)
+
+
+def _run_recipe(args: argparse.Namespace) -> int:
+    import os
+
+    check_output_folder(args.out)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads: idle threads must not spin
+    from yolopose.recipe.render import RenderError
+    from yolopose.recipe.runner import RecipeOptions, run_recipe
+
+    try:
+        card = run_recipe(RecipeOptions(out=args.out, minutes=args.minutes, config=args.config, device=args.device,
+                                        progress=not args.no_progress))
+    except RenderError as err:
+        raise ValueError(f"{err}\nrerun the same command once the cause is fixed: it resumes") from err
+    for name, row in card["test"].items():
+        print(f"{name}: AUC ADD-S {row['auc_add_s']:.1f}, AUC ADD(-S) {row['auc_add_or_s']:.1f}")
+    print(f"model card: {Path(args.out) / 'model_card.md'} ({card['elapsed_min']:.1f} min)")
+    return 0
+
+
+def _add_calibrate(sub) -> None:
+    p = sub.add_parser("calibrate", formatter_class=HelpFormatter,
+                       help="the detection score threshold with the best F1 on a held-out split (val)",
+                       description="Precision, recall and F1 of the detections above each threshold (IoU >= 0.5 "
+                                   "with the visible box, each object matched once); pass the best to "
+                                   "`yolopose convert --score-threshold`.")
+    p.add_argument("--checkpoint", type=Path, required=True, help=CHECKPOINT_HELP)
+    p.add_argument("--data", type=Path, required=True, help="BOP dataset folder holding models/ and the split")
+    p.add_argument("--split", default="val", help="split folder inside --data (the protocol's calibration split)")
+    p.add_argument("--out", type=Path, default=None, help="JSON file to write the table to")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_calibrate)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from yolopose.engine.calibrate import calibrate
+
+    result = calibrate(args.checkpoint, args.data, args.split, progress=not args.no_progress)
+    for row in result.rows:
+        print(f"score > {row['threshold']:.2f}: precision {row['precision']:.3f}, recall {row['recall']:.3f}, "
+              f"F1 {row['f1']:.3f}")
+    best = result.best
+    print(f"best F1 {best['f1']:.3f} at score > {best['threshold']:.2f} ({result.objects} objects)")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"checkpoint": str(args.checkpoint), "split": args.split, **result.to_dict()},
+                                       indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="yolopose", description="YOLOPose 6D pose estimation: train and evaluate")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -283,6 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plot(sub)
     _add_convert(sub)
     _add_convert_backbone(sub)
+    _add_recipe(sub)
+    _add_calibrate(sub)
     return parser
 
 

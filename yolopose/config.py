@@ -11,7 +11,9 @@ catalogue's (:data:`DEFAULT_NUM_CLASSES`, :data:`DEFAULT_IMAGE_SIZE`).
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from ycbv import CLASS_NAMES as YCBV_CLASS_NAMES
 
@@ -205,3 +207,30 @@ def get_config(name: str) -> YOLOPoseConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown YOLOPose preset {name!r}; choose one of {sorted(PRESETS)}")
     return PRESETS[name]()
+
+
+def load_config(name: str, overrides: list[str]) -> YOLOPoseConfig:
+    """Preset name or JSON file, then ``KEY=VALUE`` overrides (values parsed as JSON, else kept as strings)."""
+    if name in PRESETS:
+        data = get_config(name).to_dict()
+    elif Path(name).suffix == ".json" and Path(name).is_file():
+        data = json.loads(Path(name).read_text())
+    else:
+        raise ValueError(f"config must be one of {sorted(PRESETS)} or an existing .json file, got {name!r}")
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"override expects KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node, parts = data, key.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ValueError(f"override {item!r}: {part!r} is not a config section")
+            node = node[part]
+        if parts[-1] not in node:
+            raise ValueError(f"override {item!r}: unknown config key {key!r}; known: {sorted(data)}")
+        node[parts[-1]] = value
+    return YOLOPoseConfig.from_dict(data)

@@ -1,0 +1,118 @@
+"""``yolopose recipe``: the data protocol, recipe files, the budget plan, the state file, and a
+toy-scale recipe run end to end (render, backbone, probe, phases, calibration, release, test, report)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from yolopose.cli import main
+from yolopose.engine.calibrate import threshold_table
+from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, load
+from yolopose.recipe import protocol
+from yolopose.recipe.config import load_recipe, parse_recipe
+from yolopose.recipe.plan import make_plan, split_iterations
+from yolopose.recipe.state import RecipeState
+
+
+def test_protocol_splits_have_distinct_seeds_and_names():
+    specs = list(protocol.SPLITS.values())
+    assert len({s.seed for s in specs}) == len(specs) and len({s.name for s in specs}) == len(specs)
+    assert {*protocol.TRAIN, "dev", "val", *protocol.HELD_OUT} == set(protocol.SPLITS)
+    with pytest.raises(ValueError, match="distinct seeds; repeated: \\[3000\\]"):
+        protocol.check_disjoint([protocol.split("dev"), protocol.SplitSpec("more", 3000, "", "x")])
+    with pytest.raises(ValueError, match="unknown data split 'train'"):
+        protocol.split("train")
+
+
+def _toy() -> dict:
+    return load_recipe("toy").to_dict()
+
+
+def test_built_in_recipes_parse_and_round_trip():
+    for name in ("cpu", "toy"):
+        recipe = load_recipe(name)
+        assert parse_recipe(recipe.to_dict()) == recipe
+    cpu = load_recipe("cpu")
+    assert cpu.train_data.images_for(120) == 12000 and cpu.train_data.images_for(30) == 3000
+    assert sum(cpu.train_data.split_images(120).values()) == 12000
+    last = cpu.model_config(cpu.phases[-1]).loss
+    assert last.cross_ratio > 0 and last.keypoint_l1 > 0 and last.pose > 0  # every term of the paper at the end
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["phases"][0].update(fraction=0.9), "fractions must sum to 1"),
+    (lambda d: d["phases"][0].update(colour="red"), "unknown keys \\['colour'\\]"),
+    (lambda d: d["phases"][0]["set"].update({"loss.nope": 1}), "unknown config key 'loss.nope'"),
+    (lambda d: d["model"]["set"].update(freeze_backbone=False), "freeze_backbone=true"),
+    (lambda d: d["data"]["held_out"].update(val=0), "needs >= 1 image for each of \\['val'\\]"),
+    (lambda d: d.pop("phases"), "missing key 'phases'"),
+    (lambda d: d["data"]["train"].update(mix={"train_synt": 0.5, "dev": 0.5}), "names training splits"),
+    (lambda d: d["data"]["train"].update(mix={"train_synt": 0.5}), "sum to 1"),
+])
+def test_bad_recipes_say_what_is_wrong(edit, message):
+    data = _toy()
+    edit(data)
+    with pytest.raises(ValueError, match=message):
+        parse_recipe(data)
+
+
+def test_unknown_recipe_name_lists_the_built_in_ones(tmp_path):
+    with pytest.raises(ValueError, match="neither a built-in recipe \\(cpu, toy\\)"):
+        load_recipe(tmp_path / "missing.json")
+
+
+def test_split_iterations_keeps_the_total_and_every_phase():
+    assert split_iterations(100, [0.08, 0.52, 0.4]) == (8, 52, 40)
+    assert sum(split_iterations(1001, [0.08, 0.52, 0.4])) == 1001
+    assert split_iterations(2, [0.9, 0.05, 0.05]) == (1, 1, 1)  # at least one iteration each
+
+
+def test_plan_fits_the_budget_and_refuses_one_too_small():
+    recipe = load_recipe("cpu")
+    plan = make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=32.0, eval_s=10.0)
+    train_s = 3600 - 600 - recipe.reserve_minutes * 60 - recipe.curve_points * 10
+    assert plan.total_iters == int(train_s * 32 / recipe.batch)
+    assert plan.curve_at[-1] == plan.total_iters and len(plan.curve_at) == recipe.curve_points
+    assert plan.train_s <= train_s
+    with pytest.raises(ValueError, match="too little for 3 phases"):
+        make_plan(recipe, budget_s=600, elapsed_s=590, images_per_s=32.0, eval_s=10.0)
+
+
+def test_state_refuses_other_settings_and_sums_the_clock(tmp_path):
+    state = RecipeState.open(tmp_path, {"minutes": 30})
+    state.finish("a", 1.5)
+    state.finish("b", 2.0)
+    again = RecipeState.open(tmp_path, {"minutes": 30})
+    assert again.elapsed_s == 3.5 and again.done("a") and not again.done("c")
+    with pytest.raises(ValueError, match="other settings \\(minutes differ\\)"):
+        RecipeState.open(tmp_path, {"minutes": 120})
+
+
+def test_threshold_table_picks_the_best_f1():
+    scored = [(0.9, True), (0.8, True), (0.3, False), (0.2, True), (0.1, False)]
+    table = threshold_table(scored, objects=4)
+    assert table.best["threshold"] == 0.1  # above 0.1: 3 of 4 found, one false positive (the lowest best)
+    assert table.best["precision"] == 0.75 and table.best["recall"] == 0.75
+
+
+def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
+    out = tmp_path / "recipe"
+    assert main(["recipe", "--out", str(out), "--minutes", "3", "--config", "toy", "--no-progress"]) == 0
+    card = json.loads((out / "model_card.json").read_text())
+    assert set(card["test"]) == set(protocol.HELD_OUT)
+    assert all(0.0 <= v <= 100.0 for row in card["test"].values() for v in row.values() if v is not None)
+    assert [p["iters"] for p in card["phases"]] == [2, 2] and card["images_seen"] == 8
+    assert len(card["curve"]) == 2 and card["curve"][0]["elapsed_s"] < card["curve"][1]["elapsed_s"]
+    assert (out / "curve.png").stat().st_size > 0 and (out / "model_card.md").read_text().startswith("# `yolopose recipe`")
+    release = load(out / "release" / "yolopose")
+    assert release.metadata[SCORE_THRESHOLD_KEY] == card["calibration"]["best"]["threshold"]
+    assert sorted(p.name for p in (out / "data" / "train_synt").iterdir()) == ["000000", "000001"]  # 4 images, 2 a scene
+    steps = json.loads((out / "recipe.json").read_text())["steps"]
+    assert main(["recipe", "--out", str(out), "--minutes", "3", "--config", "toy", "--no-progress"]) == 0
+    assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # nothing ran again
+    capsys.readouterr()
+    assert main(["recipe", "--out", str(out), "--minutes", "5", "--config", "toy", "--no-progress"]) == 2
+    assert "other settings (minutes differ)" in capsys.readouterr().err

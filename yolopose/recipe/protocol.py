@@ -1,0 +1,67 @@
+"""The data protocol: which rendered split is for what, and the seeds that make them disjoint.
+
+Every image split the project renders for training or scoring the estimator is listed here, once.
+``ycb-grasp render-dataset --seed S`` draws scene ``s`` from ``SeedSequence(S, (s,))`` and its
+view ``k`` from ``SeedSequence(S, (s, k))``, so splits of different base seeds share no scene; the
+closed-loop evaluations reset the env with small integer seeds (``ycb-grasp evaluate
+--seed``, 20000 + i for the reported tables), never with these 64-bit hashes.
+
+Use of each split (docs/training.md#the-data-protocol):
+
+* ``train_synt``, ``train_clutter``, ``train_shift``: what the network learns from (the pick
+  scenario's scenes, the clutter scenario's piles, the shift scenario's views and corruptions).
+* ``dev``: learning curves, probes, ablations, every choice made while developing.
+* ``val``: calibration only (the detection score threshold), by the recipe itself.
+* ``test``, ``test_randomized``: scored once per shipped checkpoint, never looked at to choose anything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+RANDOMIZED = "lighting,table,camera"  # the env's domain randomisation, as render-dataset's --randomize
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """One rendered split: its BOP folder name, base seed, randomisation and what it is used for."""
+
+    name: str
+    seed: int
+    randomize: str
+    purpose: str
+    scenario: str = "pick"  # render-dataset --scenario (ycb_grasp.tasks.scenarios)
+
+
+SPLITS: dict[str, SplitSpec] = {s.name: s for s in (
+    SplitSpec("train_synt", 0, RANDOMIZED, "training images"),
+    SplitSpec("train_clutter", 100, RANDOMIZED, "training images of the clutter scenario's piles", "clutter"),
+    SplitSpec("train_shift", 101, RANDOMIZED, "training images of the shift scenario's views and corruptions", "shift"),
+    SplitSpec("dev", 3000, RANDOMIZED, "learning curves, probes, ablations"),
+    SplitSpec("val", 4000, RANDOMIZED, "calibrating the detection score threshold"),
+    SplitSpec("test", 1000, "", "held-out score of a shipped checkpoint (nominal camera)"),
+    SplitSpec("test_randomized", 2000, RANDOMIZED, "held-out score of a shipped checkpoint (randomised look)"),
+)}
+#: Training splits (what a recipe's ``data.train.mix`` may name); other scenarios' splits take
+#: base seeds 100 and up, one per split.
+TRAIN = ("train_synt", "train_clutter", "train_shift")
+HELD_OUT = ("test", "test_randomized")
+
+
+def split(name: str) -> SplitSpec:
+    """The spec of split ``name``; a ValueError naming the known splits otherwise."""
+    if name not in SPLITS:
+        raise ValueError(f"unknown data split {name!r}; the protocol's splits are {sorted(SPLITS)}")
+    return SPLITS[name]
+
+
+def check_disjoint(specs: list[SplitSpec]) -> None:
+    """Raise if two splits share a base seed or a folder name (they would share scenes)."""
+    for key in ("seed", "name"):
+        values = [getattr(s, key) for s in specs]
+        repeated = sorted({v for v in values if values.count(v) > 1})
+        if repeated:
+            raise ValueError(f"data splits must have distinct {key}s; repeated: {repeated}")
+
+
+check_disjoint(list(SPLITS.values()))

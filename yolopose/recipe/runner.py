@@ -1,0 +1,239 @@
+"""``yolopose recipe --out DIR --minutes M``: render, convert the backbone, probe, train the phases,
+calibrate, convert, evaluate, report. Every step is recorded in ``DIR/recipe.json`` when it ends
+(:mod:`yolopose.recipe.state`), and training checkpoints as it goes, so rerunning the command
+resumes where it stopped.
+
+Folder layout::
+
+    DIR/recipe.json                     settings, plan, step times, curve points, results
+    DIR/data/{train_*,dev,val,test,test_randomized}/, models/      the BOP dataset (protocol splits)
+    DIR/backbone/<arch>_imagenet.safetensors                        the converted ImageNet weights
+    DIR/features/                       cached backbone maps of the training images
+    DIR/probe/                          the timed iterations the plan is made from
+    DIR/train/<k>_<phase>/              one run folder per phase (checkpoints, log.jsonl, loss.png)
+    DIR/dev/iter_<N>/                   dev evaluations of the curve
+    DIR/release/yolopose.{safetensors,json}   the fp16 release file with the calibrated threshold
+    DIR/eval/<split>/                   its held-out reports (results.md, BOP CSV)
+    DIR/curve.{json,png}, DIR/model_card.{json,md}
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from yolopose.checkpoint_format import latest_checkpoint
+from yolopose.recipe.config import PhaseSpec, RecipeConfig, load_recipe
+from yolopose.recipe.plan import Plan, make_plan
+from yolopose.recipe.protocol import HELD_OUT, split
+from yolopose.recipe.render import render_split
+from yolopose.recipe.report import machine, write_card, write_curve
+from yolopose.recipe.state import RecipeState, StepTimer
+
+CKPT_EVERY = 200  # iterations between training checkpoints (what an interruption can lose)
+LOG_EVERY = 25
+
+
+@dataclass
+class RecipeOptions:
+    """``yolopose recipe`` settings: the folder, the budget (minutes, everything included), the recipe."""
+
+    out: Path
+    minutes: float
+    config: str = "cpu"
+    device: str = "cpu"
+    progress: bool = True
+
+
+class Recipe:
+    """One recipe folder; :meth:`run` does whatever its ``recipe.json`` does not record as done."""
+
+    def __init__(self, options: RecipeOptions) -> None:
+        if not options.minutes > 0:
+            raise ValueError(f"--minutes must be > 0, got {options.minutes}")
+        self.options, self.out = options, Path(options.out)
+        self.recipe: RecipeConfig = load_recipe(options.config)
+        self.state = RecipeState.open(self.out, {"recipe": self.recipe.to_dict(), "minutes": options.minutes,
+                                                 "device": options.device})
+        self.data = self.out / "data"
+        self.weights = self.out / "backbone" / f"{self.recipe.backbone}_imagenet.safetensors"
+
+    def _say(self, text: str) -> None:
+        if self.options.progress:
+            print(f"[recipe {self.state.elapsed_s / 60:6.1f} min] {text}", flush=True)
+
+    # --- steps -------------------------------------------------------------------------------
+    def render(self) -> None:
+        r = self.recipe
+        train = r.train_data.split_images(self.options.minutes)
+        jobs = [*((name, n, r.train_data.images_per_scene) for name, n in train.items()),
+                *((name, r.held_out[name], 1) for name in ("dev", "val", *HELD_OUT))]
+        for name, images, per_scene in jobs:
+            step = f"render_{name}"
+            if not self.state.done(step):
+                self._say(f"render {images} {name} images")
+                with StepTimer(self.state, step):
+                    render_split(self.data, split(name), images, r, per_scene, self.out / "render.log")
+        self.state.data["train_images"] = train
+
+    def backbone(self) -> None:
+        if self.state.done("backbone"):
+            return
+        from yolopose.models.backbone_convert import convert_efficientnet_lite
+
+        self._say(f"convert the ImageNet {self.recipe.backbone} weights")
+        with StepTimer(self.state, "backbone"):
+            convert_efficientnet_lite(self.recipe.backbone, self.weights)
+
+    def _train_options(self, phase: PhaseSpec, out: Path, iters: int, stop_at: int, init_from: Path | None):
+        from yolopose.engine.options import TrainOptions
+
+        r = self.recipe
+        resume = latest_checkpoint(out) is not None
+        return TrainOptions(
+            data=[self.data / name for name in r.train_data.mix], out=out, config=r.model_config(phase), iters=iters,
+            batch=r.batch, lr=phase.lr, adam_eps=phase.adam_eps, lr_drop_fraction=phase.lr_drop, workers=0,
+            ckpt_every=min(CKPT_EVERY, iters), keep_checkpoints=2, resume=resume, stop_at=stop_at,
+            backbone_weights=self.weights, device=self.options.device, seed=r.seed, augment=False,
+            log_every=min(LOG_EVERY, iters), progress=self.options.progress, cache_features=True,
+            feature_cache_dir=self.out / "features", init_from=None if resume else init_from)
+
+    def _dev_eval(self, checkpoint: Path, iteration: int) -> dict:
+        from yolopose.engine.evaluate import evaluate
+        from yolopose.engine.options import EvalOptions
+
+        report = evaluate(EvalOptions(data=self.data, checkpoint=checkpoint, split="dev",
+                                      out=self.out / "dev" / f"iter_{iteration:07d}", device=self.options.device,
+                                      max_images=self.recipe.dev_eval_images, progress=False))
+        return report.table.mean()
+
+    def probe(self) -> Plan:
+        """Time ``probe_iters`` iterations of the first phase (caching the features) and one dev
+        evaluation, then plan the rest of the budget."""
+        if self.state.data["plan"] is not None:
+            return Plan.from_dict(self.state.data["plan"])
+        from yolopose.engine.train import train
+
+        r, out = self.recipe, self.out / "probe"
+        self._say(f"probe: cache the features, time {r.probe_iters} iterations and a dev evaluation")
+        with StepTimer(self.state, "probe"):
+            last = train(self._train_options(r.phases[0], out, r.probe_iters, r.probe_iters, None))
+            tic = time.monotonic()
+            self._dev_eval(last, 0)
+            eval_s = time.monotonic() - tic
+            rate = _logged_rate(out)
+        plan = make_plan(r, self.options.minutes * 60, self.state.elapsed_s, rate, eval_s)
+        self.state.data["plan"] = plan.to_dict()
+        self.state.save()
+        self._say(f"plan: {plan.total_iters} iterations ({', '.join(map(str, plan.phase_iters))}) at {rate:.1f} "
+                  f"images/s, dev points after {list(plan.curve_at)}")
+        return plan
+
+    def train(self, plan: Plan) -> Path:
+        """Train every phase in chunks that end at the curve's points; returns the last checkpoint."""
+        from yolopose.engine.train import train
+
+        r, offset, previous = self.recipe, 0, None
+        for k, (phase, iters) in enumerate(zip(r.phases, plan.phase_iters)):
+            out = self.out / "train" / f"{k + 1}_{phase.name}"
+            stops = sorted({c - offset for c in plan.curve_at if offset < c <= offset + iters} | {iters})
+            for stop in stops:
+                step = f"train_{phase.name}_{stop}"
+                if not self.state.done(step):
+                    self._say(f"train phase {phase.name}: iterations {stop} of {iters}")
+                    with StepTimer(self.state, step):
+                        train(self._train_options(phase, out, iters, stop, previous))
+                if offset + stop in plan.curve_at:
+                    self._curve_point(phase, out, offset + stop)
+            previous = latest_checkpoint(out)
+            offset += iters
+        return previous
+
+    def _curve_point(self, phase: PhaseSpec, run: Path, iteration: int) -> None:
+        step = f"dev_{iteration}"
+        if self.state.done(step):
+            return
+        clock = self.state.elapsed_s
+        with StepTimer(self.state, step):
+            scores = self._dev_eval(latest_checkpoint(run), iteration)
+            self.state.data["curve"].append({"iteration": iteration, "images": iteration * self.recipe.batch,
+                                             "phase": phase.name, "elapsed_s": round(clock, 1), **scores})
+        write_curve(self.out, self.state.data["curve"], f"recipe {self.recipe.name}, {self.options.minutes:g} min")
+        self._say(f"dev after {iteration} iterations: AUC ADD-S {scores['auc_add_s']:.1f}, "
+                  f"ADD(-S) {scores['auc_add_or_s']:.1f}")
+
+    def release(self, last: Path) -> Path:
+        """Calibrate the threshold on ``val`` and write the fp16 release file with it."""
+        from yolopose.engine.calibrate import calibrate
+        from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, convert
+
+        prefix = self.out / "release" / "yolopose"
+        if not self.state.done("calibrate"):
+            self._say("calibrate the score threshold on val")
+            with StepTimer(self.state, "calibrate"):
+                self.state.data["calibration"] = calibrate(last, self.data, "val", progress=False).to_dict()
+        if not self.state.done("convert"):
+            threshold = self.state.data["calibration"]["best"]["threshold"]
+            with StepTimer(self.state, "convert"):
+                prefix.parent.mkdir(parents=True, exist_ok=True)
+                convert(last, prefix, fp16=True, metadata={SCORE_THRESHOLD_KEY: threshold,
+                                                           "recipe": self.recipe.name})
+        return prefix
+
+    def test(self, release: Path) -> dict:
+        """Score the release file once on each held-out split."""
+        from yolopose.engine.evaluate import evaluate
+        from yolopose.engine.options import EvalOptions
+
+        results = self.state.data.setdefault("test", {})
+        for name in HELD_OUT:
+            step = f"test_{name}"
+            if not self.state.done(step):
+                self._say(f"evaluate the release file on {name}")
+                with StepTimer(self.state, step):
+                    report = evaluate(EvalOptions(data=self.data, checkpoint=release, split=name,
+                                                  out=self.out / "eval" / name, device=self.options.device,
+                                                  progress=self.options.progress))
+                    results[name] = report.table.mean()
+        return results
+
+    def card(self, plan: Plan) -> dict:
+        from yolopose.precision import resolve_precision
+
+        r = self.recipe
+        card = {"recipe": r.name, "minutes": self.options.minutes, "elapsed_min": round(self.state.elapsed_s / 60, 2),
+                "machine": machine(), "precision": resolve_precision("auto", self.options.device),
+                "train_images": self.state.data["train_images"], "batch": r.batch, "iterations": plan.total_iters,
+                "images_seen": plan.total_iters * r.batch, "mix": dict(r.train_data.mix),
+                "phases": [{"name": p.name, "iters": n} for p, n in zip(r.phases, plan.phase_iters)],
+                "calibration": self.state.data["calibration"], "test": self.state.data["test"],
+                "curve": self.state.data["curve"], "steps": self.state.data["steps"],
+                "release": str((self.out / "release" / "yolopose.safetensors").relative_to(self.out))}
+        write_card(self.out, card)
+        return card
+
+    def run(self) -> dict:
+        """Every step not yet done; returns the model card."""
+        self.render()
+        self.backbone()
+        plan = self.probe()
+        last = self.train(plan)
+        release = self.release(last)
+        self.test(release)
+        card = self.card(plan)
+        self._say(f"done in {card['elapsed_min']:.1f} min: {self.out / 'model_card.md'}")
+        return card
+
+
+def _logged_rate(run: Path) -> float:
+    """The images/s of a run's last ``log.jsonl`` entry (the mean over its iterations)."""
+    import json
+
+    lines = [line for line in (run / "log.jsonl").read_text().splitlines() if line.strip()]
+    return float(json.loads(lines[-1])["images_per_s"])
+
+
+def run_recipe(options: RecipeOptions) -> dict:
+    """Run (or resume) a recipe folder; returns its model card (:mod:`yolopose.recipe.report`)."""
+    return Recipe(options).run()

@@ -1,0 +1,67 @@
+"""``DIR/recipe.json``: what a recipe folder has done, how long each step took, and its plan.
+
+The recipe clock is the sum of the seconds its steps ran, across reruns: a step's time is added
+when it finishes (an interrupted step's time up to its last checkpoint is lost from the clock,
+not its work). Writes are atomic (temporary file + rename).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+STATE_FILE = "recipe.json"
+
+
+class RecipeState:
+    """The recipe folder's record: ``steps`` (name -> seconds, once done), ``plan``, ``curve``, settings."""
+
+    def __init__(self, folder: Path, data: dict) -> None:
+        self.folder, self.data = Path(folder), data
+
+    @classmethod
+    def open(cls, folder: Path, settings: dict) -> "RecipeState":
+        """Load ``folder/recipe.json`` or start one; a folder begun with other settings is refused."""
+        path = Path(folder) / STATE_FILE
+        if path.is_file():
+            data = json.loads(path.read_text())
+            if data["settings"] != settings:
+                changed = sorted(k for k in settings if data["settings"].get(k) != settings[k])
+                raise ValueError(f"{folder} holds a recipe begun with other settings ({', '.join(changed)} differ); "
+                                 "rerun it with the same --config and --minutes, or give a new --out")
+            return cls(folder, data)
+        return cls(folder, {"settings": settings, "steps": {}, "plan": None, "curve": []})
+
+    @property
+    def elapsed_s(self) -> float:
+        return float(sum(self.data["steps"].values()))
+
+    def done(self, step: str) -> bool:
+        return step in self.data["steps"]
+
+    def finish(self, step: str, seconds: float) -> None:
+        self.data["steps"][step] = round(seconds, 3)
+        self.save()
+
+    def save(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        tmp = self.folder / f".{STATE_FILE}.{os.getpid()}"
+        tmp.write_text(json.dumps(self.data, indent=1))
+        os.replace(tmp, self.folder / STATE_FILE)
+
+
+class StepTimer:
+    """``with StepTimer(state, name):`` runs a step once and adds its seconds to the clock."""
+
+    def __init__(self, state: RecipeState, name: str) -> None:
+        self.state, self.name = state, name
+
+    def __enter__(self) -> "StepTimer":
+        self.start = time.monotonic()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.state.finish(self.name, time.monotonic() - self.start)
