@@ -81,6 +81,23 @@ def test_plan_fits_the_budget_and_refuses_one_too_small():
         make_plan(recipe, budget_s=600, elapsed_s=590, images_per_s=32.0, eval_s=10.0)
 
 
+def test_replan_keeps_the_phases_begun_and_resizes_the_rest():
+    recipe = load_recipe("cpu")
+    first = make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=16.0, eval_s=10.0)
+    done = first.phase_iters[0]
+    kept_points = [c for c in first.curve_at if c <= done]
+    faster = make_plan(recipe, budget_s=3600, elapsed_s=900, images_per_s=32.0, eval_s=10.0, previous=first,
+                       from_phase=1)
+    assert faster.phase_iters[0] == done and list(faster.curve_at[:len(kept_points)]) == kept_points
+    left = 3600 - 900 - recipe.reserve_minutes * 60 - (recipe.curve_points - len(kept_points)) * 10
+    assert sum(faster.phase_iters[1:]) == int(left * 32 / recipe.batch)
+    assert faster.phase_iters[1] / faster.phase_iters[2] == pytest.approx(0.52 / 0.40, rel=0.01)
+    assert faster.curve_at[-1] == faster.total_iters and len(faster.curve_at) == recipe.curve_points
+    late = make_plan(recipe, budget_s=3600, elapsed_s=3590, images_per_s=32.0, eval_s=10.0, previous=first,
+                     from_phase=1)  # out of time: the remaining phases still run, one iteration each
+    assert late.phase_iters == (done, 1, 1)
+
+
 def test_state_refuses_other_settings_and_sums_the_clock(tmp_path):
     state = RecipeState.open(tmp_path, {"minutes": 30})
     state.finish("a", 1.5)
@@ -100,7 +117,7 @@ def test_threshold_table_picks_the_best_f1():
 
 def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     out = tmp_path / "recipe"
-    assert main(["recipe", "--out", str(out), "--minutes", "3", "--config", "toy", "--no-progress"]) == 0
+    assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
     card = json.loads((out / "model_card.json").read_text())
     assert set(card["test"]) == set(protocol.HELD_OUT)
     assert all(0.0 <= v <= 100.0 for row in card["test"].values() for v in row.values() if v is not None)
@@ -111,8 +128,8 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     assert release.metadata[SCORE_THRESHOLD_KEY] == card["calibration"]["best"]["threshold"]
     assert sorted(p.name for p in (out / "data" / "train_synt").iterdir()) == ["000000", "000001"]  # 4 images, 2 a scene
     steps = json.loads((out / "recipe.json").read_text())["steps"]
-    assert main(["recipe", "--out", str(out), "--minutes", "3", "--config", "toy", "--no-progress"]) == 0
+    assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
     assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # nothing ran again
     capsys.readouterr()
-    assert main(["recipe", "--out", str(out), "--minutes", "5", "--config", "toy", "--no-progress"]) == 2
+    assert main(["recipe", "--out", str(out), "--minutes", "31", "--config", "toy", "--no-progress"]) == 2
     assert "other settings (minutes differ)" in capsys.readouterr().err

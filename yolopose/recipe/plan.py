@@ -2,8 +2,10 @@
 
 After rendering and the probe (a few timed iterations and one timed dev evaluation), the rest of
 the budget, less ``reserve_minutes`` for calibration, conversion and the test evaluation and less
-the dev evaluations of the curve, is spent training at the probe's rate. The plan is written to
-the recipe folder once, so a resumed recipe trains the schedule it started.
+the dev evaluations of the curve, is spent training at the probe's rate. At each later phase's
+start the phases not yet begun are sized again from the time left and the rate the training steps
+so far reached (the probe's few iterations misjudge it: warm-up, other load). Each plan is written
+to the recipe folder when made, so a resumed recipe trains the schedule it started.
 """
 
 from __future__ import annotations
@@ -60,23 +62,36 @@ def split_iterations(total: int, fractions: list[float]) -> tuple[int, ...]:
     return tuple(parts)
 
 
-def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_per_s: float, eval_s: float) -> Plan:
+def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_per_s: float, eval_s: float,
+              previous: Plan | None = None, from_phase: int = 0) -> Plan:
     """The plan for the time left: ``budget_s - elapsed_s - reserve``, less the curve's evaluations.
 
-    Raises a ValueError when rendering and the probe have already used the budget.
+    With ``previous`` and ``from_phase`` k, phases before k keep ``previous``'s iterations and curve
+    points, and phases k.. share the time left at ``images_per_s`` (the rate measured so far): a
+    re-plan at a phase boundary. The first plan raises a ValueError when rendering and the probe
+    have used the budget; a re-plan then gives each remaining phase one iteration (the recipe ends
+    late rather than without its phases).
     """
     if images_per_s <= 0:
-        raise ValueError(f"the probe measured {images_per_s} images/s; cannot plan a schedule")
-    left = budget_s - elapsed_s - recipe.reserve_minutes * 60 - recipe.curve_points * eval_s
+        raise ValueError(f"the measured training rate is {images_per_s} images/s; cannot plan a schedule")
+    kept = previous.phase_iters[:from_phase] if previous is not None else ()
+    offset = sum(kept)
+    kept_points = tuple(c for c in previous.curve_at if c <= offset) if previous is not None else ()
+    phases = recipe.phases[from_phase:]
+    points = max(1, recipe.curve_points - len(kept_points))
+    left = budget_s - elapsed_s - recipe.reserve_minutes * 60 - points * eval_s
     iters = math.floor(left * images_per_s / recipe.batch) if left > 0 else 0
     if recipe.max_iters is not None:
-        iters = min(iters, recipe.max_iters)
-    if iters < len(recipe.phases):
-        raise ValueError(f"the budget leaves {max(left, 0) / 60:.1f} min for training after {elapsed_s / 60:.1f} min "
-                         f"of rendering and probing: too little for {len(recipe.phases)} phases at "
-                         f"{images_per_s:.1f} images/s; give more --minutes or a recipe with fewer images")
-    phase_iters = split_iterations(iters, [p.fraction for p in recipe.phases])
-    total = sum(phase_iters)
-    points = min(recipe.curve_points, total)
-    curve_at = tuple(sorted({max(1, round(total * (k + 1) / points)) for k in range(points)}))
-    return Plan(phase_iters, curve_at, images_per_s, eval_s, total * recipe.batch / images_per_s)
+        iters = min(iters, recipe.max_iters - offset)
+    if iters < len(phases):
+        if previous is None:
+            raise ValueError(f"the budget leaves {max(left, 0) / 60:.1f} min for training after {elapsed_s / 60:.1f} "
+                             f"min of rendering and probing: too little for {len(phases)} phases at "
+                             f"{images_per_s:.1f} images/s; give more --minutes or a recipe with fewer images")
+        iters = len(phases)
+    fractions = [p.fraction for p in phases]
+    new = split_iterations(iters, [f / sum(fractions) for f in fractions])
+    total = sum(new)
+    points = min(points, total)
+    curve_new = tuple(sorted({offset + max(1, round(total * (k + 1) / points)) for k in range(points)}))
+    return Plan(tuple(kept) + new, kept_points + curve_new, images_per_s, eval_s, total * recipe.batch / images_per_s)

@@ -135,8 +135,11 @@ class Recipe:
         from yolopose.engine.train import train
 
         r, offset, previous = self.recipe, 0, None
-        for k, (phase, iters) in enumerate(zip(r.phases, plan.phase_iters)):
+        for k, phase in enumerate(r.phases):
             out = self.out / "train" / f"{k + 1}_{phase.name}"
+            if k > 0:
+                plan = self._replan(plan, k)
+            iters = plan.phase_iters[k]
             stops = sorted({c - offset for c in plan.curve_at if offset < c <= offset + iters} | {iters})
             for stop in stops:
                 step = f"train_{phase.name}_{stop}"
@@ -149,6 +152,23 @@ class Recipe:
             previous = latest_checkpoint(out)
             offset += iters
         return previous
+
+    def _replan(self, plan: Plan, k: int) -> Plan:
+        """Size phases k.. again from the time left and the training rate so far (once, when phase k starts)."""
+        replans = self.state.data.setdefault("replans", [])
+        if any(entry["phase"] == k for entry in replans):
+            return plan
+        offset, steps = sum(plan.phase_iters[:k]), self.state.data["steps"]
+        seconds = sum(v for name, v in steps.items() if name.startswith("train_"))
+        rate = offset * self.recipe.batch / seconds if seconds > 0 else plan.images_per_s
+        plan = make_plan(self.recipe, self.options.minutes * 60, self.state.elapsed_s, rate, plan.eval_s, plan, k)
+        replans.append({"phase": k, "images_per_s": round(rate, 2), "elapsed_s": round(self.state.elapsed_s, 1),
+                        "phase_iters": list(plan.phase_iters)})
+        self.state.data["plan"] = plan.to_dict()
+        self.state.save()
+        self._say(f"re-plan at {self.recipe.phases[k].name}: {rate:.1f} images/s so far, iterations "
+                  f"{', '.join(map(str, plan.phase_iters))}")
+        return plan
 
     def _curve_point(self, phase: PhaseSpec, run: Path, iteration: int) -> None:
         step = f"dev_{iteration}"
@@ -221,7 +241,7 @@ class Recipe:
         last = self.train(plan)
         release = self.release(last)
         self.test(release)
-        card = self.card(plan)
+        card = self.card(Plan.from_dict(self.state.data["plan"]))
         self._say(f"done in {card['elapsed_min']:.1f} min: {self.out / 'model_card.md'}")
         return card
 
