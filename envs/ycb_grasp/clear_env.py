@@ -20,6 +20,8 @@ used its attempts (``1 + retries`` each; at most ``5 (1 + retries)`` steps in al
 per attempt with ``object``, ``grasped``, ``placed``, ``failure``, ``add``, ``add_s``, ``detected``,
 ``latency_s`` (the estimate behind the attempt), ``moved`` and ``off_table`` (objects that pick
 disturbed). ``reset(options={"scene": k})`` chooses scene ``k`` (default: drawn from the seed).
+``defer()`` puts the current target behind the others without spending an attempt (once per object;
+``info["deferred"]`` lists them), e.g. when no view gave a confident estimate of it.
 """
 
 from __future__ import annotations
@@ -141,6 +143,31 @@ class YCBClearEnv(YCBGraspEnv):
         self.clear.state.attempts[self.task.target_index] += 1
         return self._after_attempt(entry, None, 0.0)
 
+    def can_defer(self) -> bool:
+        """The current target may be deferred (:meth:`defer`)."""
+        return self.clear.can_defer(self.task.target_index)
+
+    def defer(self, detail: str | None = None):
+        """Put the current target behind the other objects without spending an attempt (each object once),
+        the hand back home and the estimator run again on the next target's image; returns ``(obs, info)``.
+
+        Raises:
+            RuntimeError: before reset, after the episode ended, or when :meth:`can_defer` is False.
+        """
+        self._check_steppable()
+        if not self.can_defer():
+            raise RuntimeError(f"{self.object_models[self.task.target_index].name} cannot be deferred (deferred before, "
+                               "or it is the last object left); attempt it with step() or skip()")
+        self.clear.defer(self.task.target_index)
+        self.gripper.teleport(self.data, np.array(self.workspace.home), 0.0, MAX_OPENING)
+        self.task.retarget(self.clear.next_target())
+        estimated = self.perception is not None
+        if estimated:
+            self._estimate_poses()
+        obs = observe(self)
+        self._last_obs = obs
+        return obs, self._clear_info(estimated)
+
     def _entry(self) -> dict[str, Any]:
         info = self.perception.info if self.perception is not None else {}
         return {"object": self.object_models[self.task.target_index].name,
@@ -182,7 +209,8 @@ class YCBClearEnv(YCBGraspEnv):
         info = self._info(estimated)
         s, name = self.clear.state, (lambda i: self.object_models[i].name)
         info.update(scene=s.scene, ordering=s.ordering, cleared=self.clear.cleared, placed=[name(i) for i in s.placed],
-                    off_table=[name(i) for i in s.off_table], picks=[dict(p) for p in s.picks])
+                    off_table=[name(i) for i in s.off_table], deferred=[name(i) for i in s.deferred],
+                    picks=[dict(p) for p in s.picks])
         return info
 
     @property

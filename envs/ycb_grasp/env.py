@@ -86,8 +86,11 @@ Helpers for scripted policies and data generation (on ``env.unwrapped``)
 ``grasp_action(x, y, yaw, height)`` (metric grasp -> normalised grasp-mode action);
 ``render_camera()`` (with the scenario's image corruption), ``render_depth()``,
 ``segmentation(only=None)`` (per-pixel obj_id; ``only`` renders just the listed obj_ids,
-un-occluded), ``target_visible_fraction()``; ``set_camera_pose(T_world_cam)`` (move the camera
+un-occluded), ``target_visible_fraction(camera="fixed")``; ``set_camera_pose(T_world_cam)`` (move the camera
 until the next reset; ``nominal_T_world_cam`` is its placement before randomisation).
+With ``obs_mode="pose"`` and the wrist camera: ``look_wrist()`` (estimate on the wrist image now, the
+slots unchanged: :class:`~ycb_grasp.perception.Look`) and, in ``grasp`` mode, ``move_hand_to(pos, yaw)``
+(the open hand to a look pose the way the grasp primitive's transit goes).
 """
 
 from __future__ import annotations
@@ -120,6 +123,7 @@ from ycb_grasp.tasks.scenarios import Scenario, make_scenario
 
 if TYPE_CHECKING:
     from ycb_grasp.estimators import Estimate, PoseEstimator
+    from ycb_grasp.perception import Look
 
 
 class YCBGraspEnv(gym.Env):
@@ -467,9 +471,47 @@ class YCBGraspEnv(gym.Env):
         ``collision``, ``pose_off``, ``slip`` or ``physics_error``); None once it has succeeded."""
         return self.task.failure_cause(self.physics_error)
 
-    def target_visible_fraction(self) -> float:
-        """Fraction of the target's silhouette the camera sees now (0..1; BOP's ``visib_fract``)."""
-        return self.world.visible_fraction(self.task.target_index)
+    def target_visible_fraction(self, camera: str = "fixed") -> float:
+        """Fraction of the target's silhouette ``camera`` (``"fixed"`` or ``"wrist"``) sees now (0..1;
+        BOP's ``visib_fract``)."""
+        return self.world.visible_fraction(self.task.target_index, camera)
+
+    # ------------------------------------------------------------------ looks from the wrist camera
+    def look_wrist(self) -> Look:
+        """Run the estimator on the wrist camera's image now, under its view (poses in the wrist camera's
+        frame), leaving the observation's slots as they are; the target's scores are kept in
+        ``perception.looks`` (:meth:`Perception.look <ycb_grasp.perception.Perception.look>`).
+
+        Raises:
+            RuntimeError: without ``obs_mode="pose"`` or without ``wrist_camera=True`` (the message says which).
+        """
+        if self.perception is None or not self.wrist_camera:
+            raise RuntimeError("look_wrist() needs obs_mode='pose' and wrist_camera=True; got "
+                               f"obs_mode={self.obs_mode!r}, wrist_camera={self.wrist_camera}")
+        i = self.task.target_index
+        return self.perception.look("wrist", self.render_wrist(), self.K_wrist.copy(), self.T_world_wrist,
+                                    self.target_obj_id, self.object_pose_world(i), self.object_models[i],
+                                    self.target_visible_fraction("wrist"))
+
+    def move_hand_to(self, pos: np.ndarray, yaw: float, opening: float = MAX_OPENING) -> str | None:
+        """``grasp`` mode: take the hand to a TCP pose ``pos`` (3,) m, ``yaw`` rad (table frame), e.g. to look
+        with the wrist camera. As the grasp primitive's transit: placed at rest at the safe height above
+        ``pos`` (a flight above every object, skipped), then driven straight down to ``pos``
+        (0.5 m/s, simulated), and 0.1 s to come to rest. Returns the physics error, or None.
+
+        Raises:
+            RuntimeError: in ``ee_delta`` mode (move the hand with actions there) or before reset.
+        """
+        from ycb_grasp.control.grasp import drive, wait
+
+        if self.control_mode != "grasp":
+            raise RuntimeError("move_hand_to() is for the grasp control mode; in ee_delta mode the actions move the hand")
+        self._check_steppable()
+        p = np.asarray(pos, dtype=np.float64)
+        safe = self.table_height + self.workspace.safe_z
+        self.gripper.teleport(self.data, np.array([p[0], p[1], max(safe, p[2])]), float(yaw), float(opening))
+        err = drive(self.world, self.task, p, self.gripper.target(self.data)[1], float(opening), 0.5)
+        return err or wait(self.world, self.task, 0.1)  # the hand at rest for the picture
 
     def target_lift(self) -> float:
         """Height of the target's body origin above its resting height after settling, metres."""

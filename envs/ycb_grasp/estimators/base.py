@@ -11,16 +11,28 @@ from it (:class:`GroundTruthSource`). Learned ones estimate from the image and `
 time they may take what a robot knows before it looks (the object meshes, the camera pose and
 the table plane, e.g. for support-plane refinement), never the objects' state. :meth:`PoseEstimator.reset` reseeds
 per-episode randomness, so the same episode seed gives the same estimates in any process.
+
+Views: by default an image comes from the env's fixed camera (``env.T_world_cam``). An image taken by
+another camera (the wrist camera) is estimated under :meth:`PoseEstimator.view` (or
+:meth:`PoseEstimator.set_view`) with that camera's (4, 4) OpenCV camera -> world pose, metres: the
+ground-truth estimators then return the objects' poses in that camera's frame (``noisy`` adds its
+noise in that frame, ``offset`` its table-frame error through that camera's rotation), and the
+learned ones put their support plane under that camera. Estimators that read no camera pose (they
+estimate from the image and ``K`` alone) need nothing more: their poses are always in the frame of
+the camera that took the image.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
+
+from ycb_grasp.sim.camera import invert
 
 if TYPE_CHECKING:
     import gymnasium as gym
@@ -80,15 +92,53 @@ def check_inputs(rgb: np.ndarray, K: np.ndarray) -> None:
         raise ValueError(f"K must be a (3, 3) pinhole matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (pixels), got {K.tolist()}")
 
 
+def check_view(T_world_cam: np.ndarray) -> np.ndarray:
+    """``T_world_cam`` as a (4, 4) float64 copy; ValueError unless it is a finite rigid camera -> world transform."""
+    T = np.array(T_world_cam, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"a view needs the camera's (4, 4) camera -> world transform (metres), got shape {T.shape}"
+                         + ("" if T.shape != (4, 4) else " with NaN or inf"))
+    R = T[:3, :3]
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1.0, atol=1e-6)
+            and np.allclose(T[3], [0, 0, 0, 1])):
+        raise ValueError("a view's T_world_cam must be a rigid transform (orthonormal rotation with det +1, last row "
+                         f"[0, 0, 0, 1]); got {T.tolist()}")
+    return T
+
+
 class PoseEstimator(ABC):
     """Image + intrinsics -> object poses in the camera frame.
 
     Subclasses set :attr:`name` and implement :meth:`estimate`; ground-truth estimators set
-    :attr:`uses_ground_truth` and override :meth:`bind`.
+    :attr:`uses_ground_truth` and override :meth:`bind`. An estimator that reads a camera pose
+    reads :meth:`camera_pose` (the view's, else the env's fixed camera's).
     """
 
     name: ClassVar[str]
     uses_ground_truth: ClassVar[bool] = False
+    #: (4, 4) OpenCV camera -> world pose (m) of the camera whose images are estimated now
+    #: (:meth:`set_view`); None = the bound env's fixed camera (the default).
+    view_T_world_cam: np.ndarray | None = None
+
+    def set_view(self, T_world_cam: np.ndarray | None) -> None:
+        """Estimate the next images as taken by the camera at ``T_world_cam`` ((4, 4) OpenCV camera ->
+        world, metres); None = the env's fixed camera again."""
+        self.view_T_world_cam = None if T_world_cam is None else check_view(T_world_cam)
+
+    @contextmanager
+    def view(self, T_world_cam: np.ndarray) -> Iterator["PoseEstimator"]:
+        """``with estimator.view(T_world_wrist): estimator.estimate(rgb_wrist, K_wrist)``: the images of the
+        block come from the camera at ``T_world_cam`` ((4, 4) camera -> world, m); the previous view after it."""
+        previous = self.view_T_world_cam
+        self.set_view(T_world_cam)
+        try:
+            yield self
+        finally:
+            self.view_T_world_cam = previous
+
+    def camera_pose(self, fixed_T_world_cam: np.ndarray) -> np.ndarray:
+        """(4, 4) camera -> world of the camera that took the image: the view's, else ``fixed_T_world_cam``."""
+        return self.view_T_world_cam if self.view_T_world_cam is not None else np.asarray(fixed_T_world_cam, np.float64)
 
     def bind(self, env: "gym.Env") -> None:
         """Attach to the env that renders the images (ground-truth estimators read its state)."""
@@ -116,6 +166,10 @@ class GroundTruthSource(Protocol):
         """(4, 4) model frame -> OpenCV camera frame of object index ``i``."""
         ...
 
+    def object_pose_world(self, i: int) -> np.ndarray:
+        """(4, 4) model frame -> world (table) frame of object index ``i`` (read under a view)."""
+        ...
+
 
 class GroundTruthEstimator(PoseEstimator):
     """Base of the estimators that read the spawned objects' poses from a bound YCBGrasp env."""
@@ -128,14 +182,24 @@ class GroundTruthEstimator(PoseEstimator):
     def bind(self, env: "gym.Env") -> None:
         self._env = env.unwrapped
 
-    def ground_truth(self) -> list[Estimate]:
-        """Exact poses (score 1) of the spawned objects, in obj_id order."""
+    def _bound(self) -> GroundTruthSource:
         if self._env is None:
             raise RuntimeError(f"the {self.name!r} estimator reads ground truth: call bind(env) first "
                                "(YCBGraspEnv(obs_mode='pose', estimator=...) does it)")
-        env = self._env
-        out = []
-        for i in env.active:
-            T = env.object_pose_cam(int(i))
-            out.append(Estimate(env.object_models[int(i)].obj_id, 1.0, T[:3, :3], T[:3, 3]))
-        return out
+        return self._env
+
+    def ground_truth(self) -> list[Estimate]:
+        """Exact poses (score 1) of the spawned objects in the frame of the view's camera (the env's fixed
+        camera by default), in obj_id order."""
+        env = self._bound()
+        if self.view_T_world_cam is None:
+            poses = [env.object_pose_cam(int(i)) for i in env.active]
+        else:
+            T_cam_world = invert(self.view_T_world_cam)
+            poses = [T_cam_world @ env.object_pose_world(int(i)) for i in env.active]
+        return [Estimate(env.object_models[int(i)].obj_id, 1.0, T[:3, :3], T[:3, 3]) for i, T in zip(env.active, poses)]
+
+    def T_world_cam(self) -> np.ndarray:
+        """(4, 4) camera -> world of the camera the estimates are in: the view's, else the bound env's fixed camera."""
+        return self.camera_pose(self._bound().T_world_cam)
+

@@ -12,7 +12,9 @@ best per object).
 Support-plane refinement (``support_plane=True``, the default): the robot's calibration, the
 camera pose ``T_world_cam`` and the table height, read from the bound env at every estimate
 (never the objects' state), moves each estimate that stands on the table along its viewing ray
-until the model's lowest point touches the table (:mod:`ycb_grasp.estimators.support_plane`). The IBB needs each object's bounding-box size, read from the YCB models
+until the model's lowest point touches the table (:mod:`ycb_grasp.estimators.support_plane`); an
+image of another camera (the wrist camera), estimated under
+:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`, gets the plane under that camera's pose. The IBB needs each object's bounding-box size, read from the YCB models
 (:func:`ycb_grasp.sim.objects.load_model`), the same models the checkpoint is trained on.
 """
 
@@ -136,12 +138,14 @@ class YOLOPoseEstimator(PoseEstimator):
         self._plane = (np.asarray(T_world_cam, dtype=np.float64), float(table_height))
 
     def _calibration(self) -> tuple[np.ndarray, float]:
+        """(camera -> world (4, 4) of the camera that took the image, table z in metres): the view's
+        camera (:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`), else the fixed one."""
         if self._env is not None:
-            return np.asarray(self._env.T_world_cam, dtype=np.float64), float(self._env.table_height)
+            return self.camera_pose(self._env.T_world_cam), float(self._env.table_height)
         if self._plane is None:
             raise ValueError("support_plane=True needs the camera pose and table height: bind(env), "
                              "set_support_plane(T_world_cam, table_height), or pass support_plane=False")
-        return self._plane
+        return self.camera_pose(self._plane[0]), self._plane[1]
 
     def hull(self, obj_id: int) -> np.ndarray:
         """(V, 3) convex-hull vertices of an object's model, metres (cached): its candidate lowest points."""

@@ -14,7 +14,9 @@ object always consumes one uniform, three normals for ``t`` and four for the rot
 sweep over noise levels with the same seeds scales the same error directions. An episode's
 stream is seeded from ``(seed, episode seed)`` under its own spawn key, so it is never the
 stream the env draws that episode's (or any other episode's) scene from: numpy seeds
-``[s, 0]`` exactly like ``s``, the env's ``np_random(s)``.
+``[s, 0]`` exactly like ``s``, the env's ``np_random(s)``. Under a view
+(:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`, e.g. the wrist camera) the noise is added in
+that camera's frame, with the next draws of the episode's stream (fresh noise for a second look).
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ Only the episode's target gets the error; every other spawned object is returned
 (:mod:`ycb_grasp.tools.tolerance`), and the convention of a closed-loop record's ``err_t_table``
 (estimate minus truth of the model origin, table frame, m) and ``err_r_obj`` (rotation vector of
 ``R_true^T @ R_est``, object frame, rad): an ``offset`` estimate has ``err_t_table =
-magnitude * e_axis`` or ``err_r_obj = radians(magnitude) * e_axis``.
+magnitude * e_axis`` or ``err_r_obj = radians(magnitude) * e_axis``. Under a view
+(:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`, e.g. the wrist camera) the poses are in that
+camera's frame and the same table-frame error is applied through its rotation.
 """
 
 from __future__ import annotations
@@ -114,7 +116,7 @@ class OffsetEstimator(GroundTruthEstimator):
         if target is None:
             raise RuntimeError("the 'offset' estimator moves the episode's target: the bound env must name it "
                                "(target_obj_id), as YCBGraspEnv does")
-        R_cam_world = np.asarray(env.T_world_cam, dtype=np.float64)[:3, :3].T
+        R_cam_world = self.T_world_cam()[:3, :3].T  # the view's camera (default: the env's fixed one)
         out = []
         for e in truth:
             if e.obj_id == target:

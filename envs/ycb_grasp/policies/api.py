@@ -12,6 +12,8 @@ the estimators (:mod:`ycb_grasp.plugins`); built in:
 
 * ``scripted``: :class:`ScriptedPolicy`, the grasp planner + state machine of
   :mod:`ycb_grasp.policies.scripted` on the target's estimate (the default; both control modes);
+  ``second_look=True`` adds a wrist-camera look at the pre-grasp pose, fused with the first estimate
+  (:mod:`ycb_grasp.policies.second_look`; the env needs ``wrist_camera=True``);
 * ``sb3``: :class:`SB3GraspPolicy`, a stable-baselines3 model file trained on the target-centric
   grasp interface (:mod:`ycb_grasp.policies.target_grasp`, e.g. by ``examples/train_ppo.py``); grasp mode.
 
@@ -42,6 +44,14 @@ class PolicyFailure(Exception):
         self.kind, self.detail = kind, detail
 
 
+class DeferTarget(Exception):
+    """The policy asks to attempt the current target later (the clear env's ``defer()``); ``detail`` says why."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(detail)
+        self.detail = detail
+
+
 @runtime_checkable
 class Policy(Protocol):
     """What the evaluation drives (see the module docstring)."""
@@ -52,12 +62,54 @@ class Policy(Protocol):
 
 
 class ScriptedPolicy:
-    """The scripted grasp policy on the target's estimate; the other estimates are obstacles."""
+    """The scripted grasp policy on the target's estimate; the other estimates are obstacles.
 
-    def __init__(self) -> None:
+    Args:
+        second_look: after planning on the fixed camera's estimates, take the fully open hand to the
+            pre-grasp pose (above the planned grasp at the travel height), estimate again on the wrist
+            camera's image, fuse the views in the world frame and re-plan from the fused poses
+            (:mod:`ycb_grasp.policies.second_look`); the env needs ``obs_mode="pose"`` and
+            ``wrist_camera=True`` (:meth:`env_kwargs`). In ``ee_delta`` mode the state machine drives
+            there; in ``grasp`` mode (and ``YCBClear-v0``) the hand is taken there as the primitive's
+            transit goes (``move_hand_to``).
+        fusion, min_score, max_looks, relook_height, defer: :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
+
+    After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
+    env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
+    ``no_grasp``: no grasp fits the fused pose; ``kept_plan``: the same in ``ee_delta`` mode, where the
+    first plan goes on).
+    """
+
+    def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
+                 max_looks: int = 2, relook_height: float = 0.22, defer: bool = True) -> None:
+        from ycb_grasp.policies.second_look import SecondLookConfig
+
         self._policy, self._env = None, None
         self._models: dict = {}  # obj_id -> ObjectModel, kept across episodes
         self._grasp_action: np.ndarray | None = None
+        if not isinstance(second_look, bool):
+            raise TypeError(f"second_look must be True or False, got {second_look!r}")
+        self.second_look = second_look
+        self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer))
+        self.look_report: dict[str, Any] | None = None
+        self._session = None
+
+    @classmethod
+    def run_label(cls, kwargs: dict[str, Any]) -> str:
+        """``scripted``, or ``second_look`` plus the settings that differ from the defaults (e.g. ``second_look-best``)."""
+        import inspect
+
+        if not kwargs.get("second_look"):
+            return "scripted"
+        defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()}
+        parts = [f"{v}" if k == "fusion" else f"{k}{v}" for k, v in sorted(kwargs.items())
+                 if k != "second_look" and v != defaults.get(k)]
+        return "-".join(["second_look", *parts])
+
+    @classmethod
+    def env_kwargs(cls, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """What the env must be built with for these arguments: ``wrist_camera=True`` for the second look."""
+        return {"wrist_camera": True} if kwargs.get("second_look") else {}
 
     def _model(self, obj_id: int):
         """ObjectModel of an estimated obj_id (false positives may name objects outside the scene's pool)."""
@@ -79,12 +131,19 @@ class ScriptedPolicy:
         target = u.target_estimate
         others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]
         grasp_mode = u.control_mode == "grasp"
+        self.look_report, self._session = None, None
         try:
             self._policy.reset(target.R, target.t, self._model(target.obj_id), others,
                                opening=MAX_OPENING if grasp_mode else None)
         except NoGraspError as err:
             raise PolicyFailure("no_grasp", str(err)) from err
         self._grasp_action = None
+        if self.second_look:
+            self._start_session(u)
+            if not grasp_mode:
+                self._policy.look_at(self._pregrasp(), self._policy.plan.grasp.yaw, self._on_arrival)
+                return
+            self._look_in_grasp_mode(u)
         if grasp_mode:
             try:
                 self._grasp_action = self._policy.grasp_mode_action()
@@ -93,6 +152,84 @@ class ScriptedPolicy:
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         return self._grasp_action if self._grasp_action is not None else self._policy.act(obs)
+
+    # ------------------------------------------------------------------ the second look
+    def _start_session(self, u: Any) -> None:
+        from ycb_grasp.policies.fusion import to_world
+        from ycb_grasp.policies.second_look import LookSession
+
+        if not getattr(u, "wrist_camera", False):
+            raise ValueError("second_look=True needs an env built with wrist_camera=True (and obs_mode='pose'); "
+                             "ycb-grasp evaluate --second-look builds it so")
+        T = u.T_world_cam
+        self._session = LookSession(self.look_config, u.target_obj_id, [to_world(e, T) for e in u.pose_estimates])
+
+    def _pregrasp(self) -> np.ndarray:
+        """The pre-grasp pose: above the planned grasp at the travel height (TCP, world frame, m)."""
+        plan = self._policy.plan
+        return np.array([plan.grasp.position[0], plan.grasp.position[1], plan.travel_z])
+
+    def _look(self) -> None:
+        """One wrist look at the hand's current pose, added to the session."""
+        from ycb_grasp.policies.fusion import to_world
+
+        look = self._env.look_wrist()
+        self._session.add(look.index, [to_world(e, look.T_world_cam) for e in look.estimates])
+
+    def _next_look_pose(self) -> np.ndarray | None:
+        """Where to look again (None: enough looks)."""
+        if not self._session.wants_another_look():
+            return None
+        sp = self._policy.spec
+        return self._session.relook_pose(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi,
+                                         sp.gripper.pad_half_height)
+
+    def _fused_plan(self, opening: float | None) -> None:
+        """Re-plan from the fused poses (NoGraspError propagates, the plan unchanged)."""
+        fused = self._session.fused()
+        target = fused[self._session.target_obj_id]
+        others = [(e.T_world_obj, self._model(e.obj_id)) for i, e in fused.items() if i != self._session.target_obj_id]
+        self._policy.replan(target.T_world_obj, self._model(target.obj_id), others, opening)
+
+    def _on_arrival(self) -> None:
+        """ee_delta: the hand is at a look pose: look, then look again, or re-plan from the fused views."""
+        from ycb_grasp.policies.planner import NoGraspError
+
+        self._look()
+        pos = self._next_look_pose()
+        if pos is not None:
+            self._policy.look_at(pos, self._policy.plan.grasp.yaw, self._on_arrival)
+            return
+        try:
+            self._fused_plan(None)
+            self.look_report = self._session.report("grasp")
+        except NoGraspError:
+            self.look_report = self._session.report("kept_plan")  # the first plan goes on
+
+    def _look_in_grasp_mode(self, u: Any) -> None:
+        """grasp mode: the hand to the pre-grasp pose and, while unsure, to the next look pose; then defer
+        (clear env, not confident) or re-plan from the fused views."""
+        from ycb_grasp.policies.planner import NoGraspError
+        from ycb_grasp.sim.robot import MAX_OPENING
+
+        yaw, pos = self._policy.plan.grasp.yaw, self._pregrasp()
+        while pos is not None:
+            err = u.move_hand_to(pos, yaw)
+            if err is not None:
+                self.look_report = self._session.report("physics_error")
+                raise PolicyFailure("physics_error", err)
+            self._look()
+            pos = self._next_look_pose()
+        if (self.look_config.defer and not self._session.confident() and getattr(u, "can_defer", lambda: False)()):
+            self.look_report = self._session.report("defer")
+            raise DeferTarget(f"no view gave a confident estimate of the target (fused score "
+                              f"{getattr(self._session.target, 'score', 0.0):.2f} < {self.look_config.min_score})")
+        try:
+            self._fused_plan(MAX_OPENING)
+        except NoGraspError as err:
+            self.look_report = self._session.report("no_grasp")
+            raise PolicyFailure("no_grasp", f"on the fused estimate: {err}") from err
+        self.look_report = self._session.report("grasp")
 
 
 class SB3GraspPolicy:
@@ -142,3 +279,10 @@ policy_names = REGISTRY.names
 def make_policy(name: str, **kwargs: Any) -> Policy:
     """Build the registered policy ``name`` with its keyword arguments."""
     return REGISTRY.make(name, **kwargs)
+
+
+def policy_env_kwargs(name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Env arguments the policy ``name`` needs with ``kwargs`` (its ``env_kwargs`` classmethod, e.g.
+    ``{"wrist_camera": True}`` for the scripted policy's second look); {} for a policy without one."""
+    needs = getattr(REGISTRY.factory(name), "env_kwargs", None)
+    return dict(needs(dict(kwargs))) if callable(needs) else {}

@@ -11,7 +11,10 @@ the planned opening) -> ``descend`` (straight down to the grasp height) -> ``clo
 (squeeze until the jaw stops) -> ``lift`` -> ``hold`` (keep the object up until the episode ends).
 
 During the episode it reads only the proprioception of the observation (TCP pose and jaw
-opening); it never re-plans. The servo targets the env moves with each ``ee_delta`` action are
+opening). It re-plans only when told to: :meth:`ScriptedGraspPolicy.look_at` first takes the open
+hand to a look pose (``to_look``: rise, travel at the travel height, straight down to the pose) and,
+on arrival (``look``), calls back, e.g. to take a wrist-camera look and :meth:`ScriptedGraspPolicy.replan`
+from the fused estimate (:mod:`ycb_grasp.policies.second_look`). The servo targets the env moves with each ``ee_delta`` action are
 tracked inside the policy with the env's own rule (delta scaling, workspace clip, and the
 2-step anti-windup limit around the measured pose), so commands converge without overshoot.
 
@@ -21,6 +24,7 @@ Frames and units: world = table frame (z up, metres); camera = OpenCV frame, met
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -166,6 +170,7 @@ class ScriptedGraspPolicy:
         self._last_opening = np.inf
         self._descent_z: list[float] = []
         self._tracking = False
+        self._look: tuple[np.ndarray, float, Callable[[], None]] | None = None  # pose, yaw, callback
 
     # ------------------------------------------------------------------ planning
     def _T_world_cam(self, T_world_cam: np.ndarray | None) -> np.ndarray:
@@ -211,15 +216,46 @@ class ScriptedGraspPolicy:
         T_target = self._to_world(T_wc, target_R_cam, target_t_cam, "target pose")
         other_world = [(self._to_world(T_wc, R, t, f"pose of other object {k} ({m.name})"), m)
                        for k, (R, t, m) in enumerate(others or [])]
-        grasp = self.planner.best(T_target, model, other_world, opening)
+        self._tracking = False
+        return self.replan(T_target, model, other_world, opening)
+
+    def replan(self, T_world_target: np.ndarray, model: ObjectModel,
+               others: list[tuple[np.ndarray, ObjectModel]] | None = None, opening: float | None = None) -> GraspPlan:
+        """Plan again from world-frame poses and approach the new grasp, from wherever the hand is now.
+
+        Args:
+            T_world_target: (4, 4) model -> world of the target (e.g. a fused estimate), metres.
+            model: the target's model.
+            others: ((4, 4) model -> world, model) of the other objects.
+            opening: as for :meth:`reset`.
+
+        Raises:
+            NoGraspError: no grasp fits that pose; the plan and phase are then left as they were.
+        """
+        T = np.asarray(T_world_target, dtype=np.float64)
+        check_pose(T[:3, :3], T[:3, 3], "target pose")
+        grasp = self.planner.best(T, model, list(others or []), opening)
         ws = self.spec.workspace
         self.plan = GraspPlan(grasp, travel_z=float(np.clip(ws.table_height + ws.safe_z, *ws.tcp_z)))
-        self.phase = "approach"
-        self._steps_in_phase = 0
+        self._next("approach")
         self._last_opening = np.inf
-        self._descent_z: list[float] = []
-        self._tracking = False
+        self._descent_z = []
+        self._look = None
         return self.plan
+
+    def look_at(self, pos: np.ndarray, yaw: float, on_arrival: Callable[[], None]) -> None:
+        """Take the fully open hand to the TCP pose ``pos`` (3,) m, ``yaw`` rad (``to_look``) and, once there
+        (``look``), call ``on_arrival()`` inside that step's :meth:`act`. The callback calls :meth:`replan`
+        or :meth:`look_at` again; if it calls neither, the current plan goes on (``approach``).
+
+        Raises:
+            RuntimeError: before a plan exists.
+        """
+        if self.plan is None:
+            raise RuntimeError("call reset(...) before look_at()")
+        p = np.clip(np.asarray(pos, dtype=np.float64), self._lo, self._hi)
+        self._look = (p, float(yaw), on_arrival)
+        self._next("to_look")
 
     # ------------------------------------------------------------------ acting
     def _sync(self, proprio: np.ndarray) -> None:
@@ -263,6 +299,15 @@ class ScriptedGraspPolicy:
                            min(g.position[2] + c.lift_height, self.spec.workspace.tcp_z[1])])
         self._steps_in_phase += 1
         timeout = self._steps_in_phase > c.phase_timeout
+        if self.phase in ("to_look", "look"):
+            action = self._look_step(proprio)
+            if action is not None:
+                return action
+            g = self.plan.grasp  # the callback may have re-planned
+            above = np.array([g.position[0], g.position[1], self.plan.travel_z])
+            lifted = np.array([g.position[0], g.position[1],
+                               min(g.position[2] + c.lift_height, self.spec.workspace.tcp_z[1])])
+            timeout = False
         if self.phase == "approach":
             # rise first, then travel: the hand never sweeps low over the table
             high = proprio[2] >= self.plan.travel_z - 0.02
@@ -292,6 +337,32 @@ class ScriptedGraspPolicy:
             else:
                 return self._drive(proprio, lifted, g.yaw, 0.0, speed=c.lift_speed)
         return self._drive(proprio, lifted, g.yaw, 0.0)
+
+    def _look_step(self, proprio: np.ndarray) -> np.ndarray | None:
+        """The ``to_look`` / ``look`` phases: the action towards the look pose, or None once the arrival
+        callback left them (the caller goes on with ``approach``)."""
+        c, opening = self.config, self.spec.max_opening
+        for _ in range(c.phase_timeout):  # each pass either acts or changes the look
+            pos, yaw, on_arrival = self._look
+            if self.phase == "to_look":
+                arrived = self._arrived(proprio, pos, yaw) and abs(proprio[4] - opening) < 0.005
+                if not (arrived or self._steps_in_phase > 2 * c.phase_timeout):  # rise, travel and descend
+                    travel = max(self.plan.travel_z, pos[2])
+                    high = proprio[2] >= travel - 0.02
+                    over = np.linalg.norm(proprio[:2] - pos[:2]) < c.position_tolerance
+                    goal = pos if over else (np.array([pos[0], pos[1], travel]) if high
+                                             else np.array([proprio[0], proprio[1], travel]))
+                    return self._drive(proprio, goal, yaw if high else proprio[3], opening)
+                self._next("look")
+            look = self._look
+            on_arrival()
+            if self._look is look and self.phase == "look":  # neither re-planned nor moved: the plan goes on
+                self._look = None
+                self._next("approach")
+            if self.phase != "to_look":
+                return None
+        raise RuntimeError("the look callback kept asking for looks without moving; it must end with replan() "
+                           "or leave the plan as it is")
 
     # ------------------------------------------------------------------ grasp control mode
     def grasp_mode_action(self) -> np.ndarray:

@@ -303,19 +303,22 @@ class World:
         """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
         return self.renderer.depth(self.model, self.data, self.index.camera)
 
-    def segmentation(self, only: Iterable[int] | None = None) -> np.ndarray:
+    def segmentation(self, only: Iterable[int] | None = None, camera: str = "fixed") -> np.ndarray:
         """(H, W) int32 obj_id of the object seen at each pixel (0 = no object).
 
         Args:
             only: obj_ids of spawned objects to render alone: every other geom (other objects,
                 table, gripper) is hidden for this render, so their masks are un-occluded
                 silhouettes. None = the scene as the camera sees it.
+            camera: ``"fixed"`` (the scene camera, ``camera_size``) or ``"wrist"`` (the wrist
+                camera, ``wrist_camera_size``).
 
         Raises:
-            ValueError: ``only`` names an obj_id that is not spawned in this episode.
+            ValueError: ``only`` names an obj_id that is not spawned in this episode, or an unknown camera.
+            RuntimeError: ``camera="wrist"`` in a scene without a wrist camera.
         """
         if only is None:
-            return self._segment()
+            return self._segment(camera)
         only = [int(o) for o in only]
         spawned = {self.object_models[i].obj_id: int(i) for i in self.active}
         missing = sorted(set(only) - set(spawned))
@@ -328,19 +331,27 @@ class World:
             m.geom_group[:] = GROUP_HIDDEN
             for o in only:
                 m.geom_group[self.index.obj_visual_geoms[spawned[o]]] = GROUP_VISUAL
-            return self._segment()
+            return self._segment(camera)
         finally:
             m.geom_group[:] = saved
 
-    def visible_fraction(self, i: int) -> float:
-        """Fraction of object index ``i``'s silhouette that the camera sees (BOP's ``visib_fract``):
-        its pixels in the scene's segmentation over those of its un-occluded mask; 0 if out of view."""
+    def visible_fraction(self, i: int, camera: str = "fixed") -> float:
+        """Fraction of object index ``i``'s silhouette that ``camera`` (``"fixed"`` or ``"wrist"``) sees
+        (BOP's ``visib_fract``): its pixels in the scene's segmentation over those of its un-occluded
+        mask in the same image; 0 if out of view. The wrist camera's own fingers occlude too."""
         obj_id = self.object_models[i].obj_id
-        full = int(np.count_nonzero(self.segmentation([obj_id]) == obj_id))
-        return float(np.count_nonzero(self._segment() == obj_id) / full) if full else 0.0
+        full = int(np.count_nonzero(self.segmentation([obj_id], camera) == obj_id))
+        return float(np.count_nonzero(self._segment(camera) == obj_id) / full) if full else 0.0
 
-    def _segment(self) -> np.ndarray:
-        geom = self.renderer.segmentation(self.model, self.data, self.index.camera)  # geom ids, -1 = none
+    def _segment(self, camera: str = "fixed") -> np.ndarray:
+        if camera == "fixed":
+            renderer, cam_id = self.renderer, self.index.camera
+        elif camera == "wrist":
+            self._check_wrist("a wrist camera segmentation")
+            renderer, cam_id = self.wrist_renderer, self.index.wrist_camera
+        else:
+            raise ValueError(f"camera must be 'fixed' or 'wrist', got {camera!r}")
+        geom = renderer.segmentation(self.model, self.data, cam_id)  # geom ids, -1 = none
         owner = np.where(geom >= 0, self.index.geom_object[np.maximum(geom, 0)], -1)
         ids = np.array([m.obj_id for m in self.object_models] + [0], dtype=np.int32)
         return ids[owner]  # owner -1 picks the trailing 0

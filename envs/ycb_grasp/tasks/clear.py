@@ -10,6 +10,10 @@ Orderings (:data:`ycb_grasp.choices.CLEAR_ORDERINGS`): ``nearest_first`` (the ob
 nearest to the gripper's home, in the table plane: SceneReplica's near-to-far), ``random`` (a
 fixed permutation of the scene drawn from the episode seed), ``policy`` (the action chooses).
 
+*Deferred* (:meth:`ClearTask.defer`, a policy's choice, e.g. when no view gave a confident
+estimate): the object goes behind every object not deferred, without spending an attempt; each
+object can be deferred once.
+
 *Placed*: after release, the object's centre rests over :data:`PLACE_ZONE`. *Off the table*: an
 object whose centre fell below the table top; it leaves the task (recorded). Objects a pick
 moved by more than :data:`MOVED` m are recorded as ``moved`` in that attempt's entry.
@@ -64,6 +68,7 @@ class ClearState:
     off_table: list[int] = field(default_factory=list)
     attempts: dict[int, int] = field(default_factory=dict)
     picks: list[dict[str, Any]] = field(default_factory=list)
+    deferred: list[int] = field(default_factory=list)  # deferred once, in the order they were
 
 
 class ClearTask:
@@ -91,10 +96,12 @@ class ClearTask:
         return [i for i in s.on_table if s.attempts[i] <= self.retries]
 
     def next_target(self) -> int | None:
-        """The ordering's next object (None when done; for ``policy`` the nearest, a default only)."""
+        """The ordering's next object (None when done; for ``policy`` the nearest, a default only); deferred
+        objects come after every other candidate."""
         cands = self.candidates()
         if not cands:
             return None
+        cands = [i for i in cands if i not in self.state.deferred] or cands
         if self.ordering == "random":
             return next(i for i in self.state.order if i in cands)
         home = np.array(self.world.workspace.home[:2])
@@ -103,6 +110,17 @@ class ClearTask:
     @property
     def done(self) -> bool:
         return not self.candidates()
+
+    def can_defer(self, i: int) -> bool:
+        """Object index ``i`` has not been deferred yet and another candidate could go first."""
+        return i not in self.state.deferred and any(c != i for c in self.candidates())
+
+    def defer(self, i: int) -> None:
+        """Put object index ``i`` behind the other candidates (no attempt spent); ValueError unless :meth:`can_defer`."""
+        if not self.can_defer(i):
+            raise ValueError(f"object {self.world.object_models[i].name} cannot be deferred: it was deferred before, "
+                             "or no other object is left to go first")
+        self.state.deferred.append(int(i))
 
     # ------------------------------------------------------------------ judging
     def positions(self) -> dict[int, np.ndarray]:

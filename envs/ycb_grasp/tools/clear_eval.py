@@ -11,7 +11,11 @@ A record (:meth:`ClearRunner.run`) holds ``scene``, ``ordering``, ``seed``, ``ep
 ``seconds`` (wall-clock of the episode) and ``picks``: one entry per attempt with ``object``,
 ``grasped``, ``placed``, ``failure`` (a cause of :mod:`ycb_grasp.tasks.outcome`, ``place_failed``
 when the object was held but did not rest in the zone, or ``no_target``), ``detail``, ``add``,
-``add_s``, ``detected``, ``latency_s``, ``moved`` and ``off_table``.
+``add_s``, ``detected``, ``latency_s``, ``moved`` and ``off_table``. With the scripted policy's second
+look (``--second-look``) each entry adds the fixed view's ``target_visib_fract`` (before the attempt) and
+the fields of :mod:`ycb_grasp.tools.look_records`, and the record adds ``deferred`` (names of the objects
+put back once because no view was confident, or the fixed camera's estimate missed them) and
+``deferrals`` (per deferral: ``object``, ``target_visib_fract`` and the look fields).
 
 The table (:func:`write_clear_table`) is SceneReplica's (arXiv 2306.15620, Table 2): per scene
 and ordering, pick-and-place and grasp successes out of 5, and the totals out of 100 per
@@ -32,7 +36,7 @@ import gymnasium as gym
 
 from ycb_grasp import CLEAR_ENV_ID
 from ycb_grasp.choices import CAMERA_WH, CLEAR_ORDERINGS, RENDER_PRESETS
-from ycb_grasp.policies.api import PolicyFailure, make_policy
+from ycb_grasp.policies.api import DeferTarget, PolicyFailure, make_policy, policy_env_kwargs
 from ycb_grasp.tasks.clear_scenes import N_SCENES
 
 CLEAR_SCENARIO = "clear"
@@ -105,39 +109,67 @@ class ClearRunner:
     """One ``YCBClear-v0`` env per ordering, the estimator and the scripted policy; plays clear episodes."""
 
     def __init__(self, config: ClearConfig, spec: Any, policy: Any) -> None:
+        from ycb_grasp.tools.episodes import run_name
+
         self.config, self.spec = config, spec
-        if not policy.is_default:
-            raise ValueError("the clear evaluation drives the scripted policy; --policy is not supported with "
-                             "--scenario clear")
+        if policy.name != "scripted":
+            raise ValueError("the clear evaluation drives the scripted policy (with or without --second-look); "
+                             f"--policy {policy.name} is not supported with --scenario clear")
         self.policy = make_policy(policy.name, **policy.kwargs)
-        self.label = spec.label
+        self.second_look = bool(getattr(self.policy, "second_look", False))
+        self.label = run_name(spec, policy)
         self.envs = {o: gym.make(CLEAR_ENV_ID, ordering=o, retries=config.retries, scene_seed=config.scene_seed,
                                  estimator=spec.name, estimator_kwargs=spec.kwargs, camera_size=config.camera_size,
-                                 render_settings=config.render_settings) for o in config.orderings}
+                                 render_settings=config.render_settings,
+                                 **policy_env_kwargs(policy.name, policy.kwargs)) for o in config.orderings}
 
     def run(self, episode: ClearEpisode) -> dict[str, Any]:
+        from ycb_grasp.tools.look_records import look_fields
+
         start = time.perf_counter()
         env = self.envs[episode.ordering]
         obs, info = env.reset(seed=episode.seed, options={"scene": episode.scene})
         u, done = env.unwrapped, False
+        extras, deferrals = [], []  # per attempt: the second look's fields; per deferral: the same
         while not done:
+            extra = {"target_visib_fract": round(u.target_visible_fraction(), 4)} if self.second_look else {}
             if u.target_estimate is None:
+                if self.second_look and self.policy.look_config.defer and u.can_defer():
+                    deferrals.append({"object": u.object_models[u.target_index].name, **extra,
+                                      **look_fields(env, None)})
+                    obs, info = u.defer("the fixed camera's estimate missed the target")
+                    continue
+                if self.second_look:
+                    extra.update(look_fields(env, None))
                 obs, _, term, trunc, info = u.skip("missed")
             else:
                 try:
                     self.policy.reset(env, obs)
+                except DeferTarget as why:
+                    deferrals.append({"object": u.object_models[u.target_index].name, **extra,
+                                      **look_fields(env, self.policy.look_report)})
+                    obs, info = u.defer(why.detail)
+                    continue
                 except PolicyFailure as err:
+                    if self.second_look:
+                        extra.update(look_fields(env, self.policy.look_report))
                     obs, _, term, trunc, info = u.skip(err.kind, err.detail)
                 else:
+                    if self.second_look:
+                        extra.update(look_fields(env, self.policy.look_report))
                     obs, _, term, trunc, info = env.step(self.policy.act(obs))
+            extras.append(extra)
             done = term or trunc
-        picks = info["picks"]
-        return {"scene": episode.scene, "ordering": episode.ordering, "seed": episode.seed, "episode": episode.index,
-                "estimator": self.label, "scenario": CLEAR_SCENARIO, "num_objects": len(u.clear.state.objects),
-                "cleared": info["cleared"], "grasped": sum(p["grasped"] for p in picks),
-                "placed": sum(p["placed"] for p in picks), "off_table": info["off_table"],
-                "success": info["cleared"] == 1.0, "seconds": round(time.perf_counter() - start, 3),
-                "physics_error": info.get("physics_error"), "picks": picks}
+        picks = [{**p, **e} for p, e in zip(info["picks"], extras)]
+        rec = {"scene": episode.scene, "ordering": episode.ordering, "seed": episode.seed, "episode": episode.index,
+               "estimator": self.label, "scenario": CLEAR_SCENARIO, "num_objects": len(u.clear.state.objects),
+               "cleared": info["cleared"], "grasped": sum(p["grasped"] for p in picks),
+               "placed": sum(p["placed"] for p in picks), "off_table": info["off_table"],
+               "success": info["cleared"] == 1.0, "seconds": round(time.perf_counter() - start, 3),
+               "physics_error": info.get("physics_error"), "picks": picks}
+        if self.second_look:
+            rec.update(deferred=info["deferred"], deferrals=deferrals)
+        return rec
 
     def close(self) -> None:
         for env in self.envs.values():

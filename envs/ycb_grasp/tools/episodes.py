@@ -13,7 +13,8 @@ fraction in the estimator's image, from the segmentation), ``detected``, ``add``
 when missed), ``err_t_table`` ([dx, dy, dz] m: estimate minus truth of the target's model origin,
 table frame) and ``err_r_obj`` ([rx, ry, rz] rad: rotation vector of R_truth^T R_estimate, object
 frame; both null when missed), ``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one
-of :data:`ycb_grasp.tasks.outcome.FAILURES` or null) and ``detail``.
+of :data:`ycb_grasp.tasks.outcome.FAILURES` or null) and ``detail``. A policy with a second look
+(``scripted`` with ``second_look=True``) adds the fields of :mod:`ycb_grasp.tools.look_records`.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from ycb_grasp.tasks.scenarios import make_scenario
 from ycb_grasp.estimators.registry import REGISTRY as ESTIMATOR_REGISTRY
 from ycb_grasp.estimators.registry import run_label
 from ycb_grasp.policies.api import REGISTRY as POLICY_REGISTRY
-from ycb_grasp.policies.api import PolicyFailure, make_policy
+from ycb_grasp.policies.api import PolicyFailure, make_policy, policy_env_kwargs
 from ycb_grasp.sim.objects import resolve_names
 
 
@@ -167,8 +168,10 @@ class EpisodeRunner:
         self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
                             obs_mode="pose", control_mode=config.control_mode, camera_size=config.camera_size,
                             render_settings=config.render_settings, estimator=spec.name,
-                            estimator_kwargs=spec.kwargs, scenario=config.scenario)
+                            estimator_kwargs=spec.kwargs, scenario=config.scenario,
+                            **policy_env_kwargs(policy.name, policy.kwargs))
         self.policy = make_policy(policy.name, **policy.kwargs)
+        self.second_look = bool(getattr(self.policy, "second_look", False))
 
     def run(self, episode: Episode) -> dict[str, Any]:
         """Play one episode (recording its replay when it is one of the first ``videos``); returns its
@@ -187,6 +190,14 @@ class EpisodeRunner:
         return rec
 
     def _play(self, episode: Episode, recorder: Any) -> dict[str, Any]:
+        rec = self._play_episode(episode, recorder)
+        if self.second_look:
+            from ycb_grasp.tools.look_records import look_fields
+
+            rec.update(look_fields(self.env, self.policy.look_report if rec["detected"] else None))
+        return rec
+
+    def _play_episode(self, episode: Episode, recorder: Any) -> dict[str, Any]:
         obs, info = self.env.reset(seed=episode.seed, options={"target": episode.target})
         u = self.env.unwrapped
         rec: dict[str, Any] = {

@@ -116,9 +116,11 @@ def evaluate_clear(config: Any, spec: EstimatorSpec, out: str | os.PathLike, wor
     from ycb_grasp.tools.clear_eval import CLEAR_SCENARIO, clear_worker_runner, write_clear_table
 
     check_backend(backend, workers, ray_address)
-    label = spec.label
+    label = run_name(spec, policy)
     run_dir = Path(out) / CLEAR_SCENARIO / label
     run_info = {"label": label, "task": CLEAR_SCENARIO, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
+    if not policy.is_default:  # runs of the plain scripted policy keep the run.json of earlier versions
+        run_info["policy"] = policy.to_dict()
     plan = config.plan()
     todo = _todo(plan, prepare_run(run_dir, run_info, resume))
     runs = map_workers(clear_worker_runner, (config, spec, policy), "run", [(e,) for e in todo], backend=backend,

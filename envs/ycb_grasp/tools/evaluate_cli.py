@@ -76,6 +76,10 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-arg", dest="policy_args", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument of the policy, e.g. path=runs/ppo/oracle/model.zip (JSON, else a string); "
                         "repeatable")
+    p.add_argument("--second-look", action="store_true",
+                   help="the scripted policy looks again with a wrist camera at the pre-grasp pose, fuses that "
+                        "estimate with the first one and re-plans (its settings: --policy-arg fusion=weighted|best|"
+                        "last, min_score=P, max_looks=N, defer=false; the run is labelled <estimator>+second_look...)")
     p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
                    help=f"camera image the estimator sees (default: {CAMERA_WH[0]} {CAMERA_WH[1]})")
     p.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast",
@@ -147,7 +151,7 @@ def _run_cli(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
     if args.video < 0:
         raise ValueError(f"--video must be >= 0 (episodes to replay), got {args.video}")
-    from ycb_grasp.tools.episodes import EpisodeConfig, PolicySpec, run_name
+    from ycb_grasp.tools.episodes import EpisodeConfig, run_name
     from ycb_grasp.tools.evaluate import evaluate
     from ycb_grasp.tools.leaderboard import write_leaderboard
     from ycb_grasp.tools.report import object_table, write_report
@@ -159,7 +163,7 @@ def _run_cli(args: argparse.Namespace) -> int:
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
                            render_settings=args.render_quality, scenario=args.scenario)
     specs = estimator_specs(args)
-    policy = PolicySpec(args.policy, parse_estimator_args(args.policy_args, "--policy-arg"))
+    policy = policy_spec(args)
     with backend_session(args):  # one Ray instance for every run of a sweep
         for spec in specs:
             records = evaluate(config, spec, args.episodes, args.out, workers=args.workers, resume=args.resume,
@@ -180,10 +184,22 @@ def _run_cli(args: argparse.Namespace) -> int:
     return 0
 
 
+def policy_spec(args: argparse.Namespace):
+    """The policy of ``--policy`` / ``--policy-arg`` / ``--second-look``; ValueError when they do not fit together."""
+    from ycb_grasp.tools.episodes import PolicySpec
+
+    kwargs = parse_estimator_args(args.policy_args, "--policy-arg")
+    if args.second_look:
+        if args.policy != "scripted":
+            raise ValueError(f"--second-look is an option of the scripted policy, not of --policy {args.policy}")
+        kwargs["second_look"] = True
+    return PolicySpec(args.policy, kwargs)
+
+
 def _run_clear(args: argparse.Namespace) -> int:
     """``--scenario clear``: the clear-the-table evaluation (:mod:`ycb_grasp.tools.clear_eval`)."""
     from ycb_grasp.tools.clear_eval import ClearConfig
-    from ycb_grasp.tools.episodes import PolicySpec
+    from ycb_grasp.tools.episodes import run_name
     from ycb_grasp.tools.evaluate import evaluate_clear
 
     pick_only = [flag for flag, given in (("--objects", args.objects), ("--num-objects", args.num_objects),
@@ -195,7 +211,7 @@ def _run_clear(args: argparse.Namespace) -> int:
     config = ClearConfig(scenes=args.scenes, orderings=tuple(args.ordering), scene_seed=args.scene_seed,
                          retries=args.retries, seed=args.seed, camera_size=tuple(args.camera_size),
                          render_settings=args.render_quality)
-    policy = PolicySpec(args.policy, parse_estimator_args(args.policy_args, "--policy-arg"))
+    policy = policy_spec(args)
     with backend_session(args):
         for spec in estimator_specs(args):
             records = evaluate_clear(config, spec, args.out, workers=args.workers, resume=args.resume,
@@ -204,6 +220,7 @@ def _run_clear(args: argparse.Namespace) -> int:
             placed = sum(r["placed"] for r in records)
             grasped = sum(r["grasped"] for r in records)
             objects = sum(r["num_objects"] for r in records)
-            print(f"{spec.label}: pick-and-place {placed}/{objects}, grasp {grasped}/{objects} over {len(records)} "
-                  f"scene runs -> {args.out / 'clear' / spec.label}/clear_table.md")
+            label = run_name(spec, policy)
+            print(f"{label}: pick-and-place {placed}/{objects}, grasp {grasped}/{objects} over {len(records)} "
+                  f"scene runs -> {args.out / 'clear' / label}/clear_table.md")
     return 0

@@ -1,0 +1,130 @@
+"""The second look's decisions: which views to fuse, when to look again, where from, and when to defer.
+
+A :class:`LookSession` holds one attempt's views of the scene in the world (= table) frame: first the
+fixed camera's estimates, then each wrist-camera look's (:mod:`ycb_grasp.policies.fusion` moves them to
+the world frame and fuses them per object). It sees estimates only, never the simulator's state.
+
+* **Another look**: when the target's score in the latest wrist look is below
+  :attr:`SecondLookConfig.min_score` (a missed target scores 0) and fewer than
+  :attr:`SecondLookConfig.max_looks` wrist looks were taken, the hand looks again from
+  :meth:`LookSession.relook_pose`: straight above the fused estimate of the target's centre, the TCP at
+  :attr:`SecondLookConfig.relook_height` above the table, raised until the open fingertips clear the
+  highest estimated object within :data:`RELOOK_REACH` of that point by :attr:`SecondLookConfig.clearance`.
+* **Defer** (clear the table): when after the looks the fused target's score is still below
+  ``min_score`` (no view was confident), the object may be put behind the others
+  (:meth:`LookSession.confident`).
+
+The ground-truth estimators score every estimate 1, so with them the hand looks again only when a wrist
+look missed the target (``noisy`` with ``miss_rate`` > 0), and never defers. Units: metres, radians.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ycb_grasp.policies.fusion import WorldEstimate, check_rule, fuse_views
+from ycb_grasp.sim.objects import ObjectModel
+
+RELOOK_REACH = 0.15  # m: objects whose centre lies this close (table plane) to the look point count for its height
+
+
+@dataclass(frozen=True)
+class SecondLookConfig:
+    """How the scripted policy takes its second look.
+
+    Attributes:
+        fusion: the fusion rule (:data:`ycb_grasp.policies.fusion.FUSION_RULES`).
+        min_score: the target's score below which a wrist look counts as unsure (look again) and a
+            fused estimate as not confident (defer), in [0, 1].
+        max_looks: wrist looks per attempt at most (1 = the second look only), >= 1.
+        relook_height: TCP height above the table of a look after the first wrist look, metres.
+        clearance: room kept between the open fingertips and the estimated tops below them, metres.
+        defer: in the clear-the-table env, defer an object whose fused estimate is not confident
+            (once per object).
+    """
+
+    fusion: str = "weighted"
+    min_score: float = 0.5
+    max_looks: int = 2
+    relook_height: float = 0.22
+    clearance: float = 0.05
+    defer: bool = True
+
+    def __post_init__(self) -> None:
+        check_rule(self.fusion)
+        if not 0.0 <= self.min_score <= 1.0:
+            raise ValueError(f"min_score must be a score in [0, 1], got {self.min_score}")
+        if int(self.max_looks) != self.max_looks or self.max_looks < 1:
+            raise ValueError(f"max_looks must be an integer >= 1 (wrist looks per attempt), got {self.max_looks}")
+        if not (0.0 < self.relook_height < 1.0 and 0.0 <= self.clearance < 0.5):
+            raise ValueError(f"relook_height (m above the table, in (0, 1)) and clearance (m, in [0, 0.5)) are metres; "
+                             f"got {self.relook_height} and {self.clearance}")
+
+
+class LookSession:
+    """One attempt's views, fused (module docstring).
+
+    Args:
+        config: the second look's settings.
+        target_obj_id: the attempt's target.
+        first: the fixed camera's estimates in the world frame.
+    """
+
+    def __init__(self, config: SecondLookConfig, target_obj_id: int, first: Sequence[WorldEstimate]) -> None:
+        self.config, self.target_obj_id = config, int(target_obj_id)
+        self.views: list[list[WorldEstimate]] = [list(first)]
+        self.look_indices: list[int] = []  # the env's numbers of the wrist looks (Perception.looks)
+
+    def add(self, look_index: int, estimates: Sequence[WorldEstimate]) -> None:
+        """Add a wrist look's estimates (world frame), the env's look number ``look_index``."""
+        self.views.append(list(estimates))
+        self.look_indices.append(int(look_index))
+
+    @property
+    def wrist_looks(self) -> int:
+        return len(self.look_indices)
+
+    def fused(self) -> dict[int, WorldEstimate]:
+        """obj_id -> the fused estimate of every object some view saw."""
+        return fuse_views(self.views, self.config.fusion)
+
+    @property
+    def target(self) -> WorldEstimate | None:
+        """The target's fused estimate (None when no view saw it)."""
+        return self.fused().get(self.target_obj_id)
+
+    def last_target_score(self) -> float:
+        """The target's score in the latest view (0 when it missed the target)."""
+        return next((e.score for e in self.views[-1] if e.obj_id == self.target_obj_id), 0.0)
+
+    def wants_another_look(self) -> bool:
+        """The latest wrist look was unsure of the target and the look budget is not spent."""
+        return 0 < self.wrist_looks < self.config.max_looks and self.last_target_score() < self.config.min_score
+
+    def confident(self) -> bool:
+        """The fused target's score reaches ``min_score``."""
+        t = self.target
+        return t is not None and t.score >= self.config.min_score
+
+    def relook_pose(self, model: Callable[[int], ObjectModel], table_height: float,
+                    tcp_lo: np.ndarray, tcp_hi: np.ndarray, pad_half_height: float) -> np.ndarray | None:
+        """TCP position (3,) of the next look (module docstring), within the TCP box ``tcp_lo``..``tcp_hi``;
+        None when no view saw the target. ``model(obj_id)`` gives an object's model (for its height)."""
+        target = self.target
+        if target is None:
+            return None
+        xy = np.clip(target.T_world_obj[:2, 3], tcp_lo[:2], tcp_hi[:2])
+        z = table_height + self.config.relook_height
+        for e in self.fused().values():
+            if np.linalg.norm(e.T_world_obj[:2, 3] - xy) < RELOOK_REACH:
+                top = float((model(e.obj_id).vertices @ e.T_world_obj[:3, :3].T + e.T_world_obj[:3, 3])[:, 2].max())
+                z = max(z, top + self.config.clearance + pad_half_height)
+        return np.array([xy[0], xy[1], float(np.clip(z, tcp_lo[2], tcp_hi[2]))])
+
+    def report(self, decision: str) -> dict:
+        """What the attempt's records need of the session (no ground truth): the env's look numbers, the
+        fused target (:class:`WorldEstimate` or None) and the ``decision`` taken."""
+        return {"looks": list(self.look_indices), "fused": self.target, "decision": decision}

@@ -1,0 +1,258 @@
+"""The second look: estimator views, the fusion rules, the scripted policy's wrist look, and clear's deferral."""
+
+import math
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import ycb_grasp
+from ycb_grasp.estimators import Estimate, make_estimator
+from ycb_grasp.estimators.base import check_view
+from ycb_grasp.policies.api import ScriptedPolicy, make_policy
+from ycb_grasp.policies.fusion import WorldEstimate, fuse, fuse_views, to_world
+from ycb_grasp.policies.second_look import LookSession, SecondLookConfig
+from ycb_grasp.sim import camera as cam
+from ycb_grasp.tools.pose_errors import pose_errors
+
+OBJECTS = ["004_sugar_box", "005_tomato_soup_can", "061_foam_brick"]
+SMALL = (160, 120)
+
+
+def pose_env(estimator, **kwargs):
+    kwargs = {"objects": OBJECTS, "num_objects": 3, "camera_size": SMALL, "obs_mode": "pose", "wrist_camera": True,
+              "estimator": estimator, **kwargs}
+    return gym.make(ycb_grasp.ENV_ID, **kwargs)
+
+
+def hand_over_target(env, height=0.3, steps=25):
+    """Drive the open hand above the target (ee_delta) so that the wrist camera looks down at it."""
+    u = env.unwrapped
+    goal = u.object_pose_world(u.target_index)[:3, 3] + [0.02, -0.03, height]
+    for _ in range(steps):
+        env.step(u.action_towards(goal, 0.4, 0.18))
+
+
+def world_pose(R, t):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+# ---------------------------------------------------------------------- views
+def test_a_view_gives_the_ground_truth_estimators_exact_poses_in_that_camera(ycb_root):
+    env = pose_env("oracle")
+    try:
+        env.reset(seed=3)
+        hand_over_target(env)
+        u, est = env.unwrapped, env.unwrapped.estimator
+        rgb, K = u.render_wrist(), u.K_wrist
+        T_cam_world = cam.invert(u.T_world_wrist)
+        with est.view(u.T_world_wrist):
+            wrist = est.estimate(rgb, K)
+        assert est.view_T_world_cam is None  # the view ends with the block
+        assert [e.obj_id for e in wrist] == [u.object_models[i].obj_id for i in u.active]
+        for e, i in zip(wrist, u.active):
+            T = T_cam_world @ u.object_pose_world(int(i))
+            np.testing.assert_allclose(e.R, T[:3, :3], atol=1e-12)
+            np.testing.assert_allclose(e.t, T[:3, 3], atol=1e-12)
+        fixed = est.estimate(u.render_camera(), u.K)  # default: the fixed camera, exactly as before
+        for e, i in zip(fixed, u.active):
+            T = u.object_pose_cam(int(i))
+            assert np.array_equal(e.R, T[:3, :3]) and np.array_equal(e.t, T[:3, 3])
+        with pytest.raises(ValueError, match="rigid transform"):
+            est.set_view(np.diag([1.0, 1.0, 2.0, 1.0]))
+        with pytest.raises(ValueError, match=r"\(4, 4\)"):
+            check_view(np.eye(3))
+    finally:
+        env.close()
+
+
+def test_noisy_adds_the_same_draws_in_the_views_frame_and_offset_its_table_error(ycb_root):
+    env = pose_env("oracle")
+    try:
+        env.reset(seed=5)
+        hand_over_target(env)
+        u = env.unwrapped
+        rgb, T_w = u.render_wrist(), u.T_world_wrist
+        truth_fixed = {e.obj_id: e for e in u.estimator.estimate(u.render_camera(), u.K)}
+        with u.estimator.view(T_w):
+            truth_wrist = {e.obj_id: e for e in u.estimator.estimate(rgb, u.K_wrist)}
+
+        noisy = make_estimator("noisy", sigma_t=0.02, sigma_r=5.0)
+        noisy.bind(env)
+        noisy.reset(7)
+        in_fixed = noisy.estimate(rgb, u.K)
+        noisy.reset(7)
+        with noisy.view(T_w):
+            in_wrist = noisy.estimate(rgb, u.K_wrist)
+        for a, b in zip(in_fixed, in_wrist):  # the same noise, in each camera's own frame
+            np.testing.assert_allclose(a.t - truth_fixed[a.obj_id].t, b.t - truth_wrist[b.obj_id].t, atol=1e-12)
+            np.testing.assert_allclose(a.R @ truth_fixed[a.obj_id].R.T, b.R @ truth_wrist[b.obj_id].R.T, atol=1e-12)
+        with noisy.view(T_w):
+            fresh = noisy.estimate(rgb, u.K_wrist)  # a second look draws fresh noise
+        assert not np.allclose(fresh[0].t, in_wrist[0].t)
+
+        offset = make_estimator("offset", axis="y", magnitude=0.01)
+        offset.bind(env)
+        with offset.view(T_w):
+            moved = next(e for e in offset.estimate(rgb, u.K_wrist) if e.obj_id == u.target_obj_id)
+        true = truth_wrist[u.target_obj_id]
+        dt, dr = pose_errors(true.R, true.t, moved.R, moved.t, T_w[:3, :3])
+        np.testing.assert_allclose(dt, [0.0, 0.01, 0.0], atol=1e-12)
+        np.testing.assert_allclose(dr, 0.0, atol=1e-12)
+    finally:
+        env.close()
+
+
+def test_the_learned_estimators_support_plane_follows_the_view():
+    from ycb_grasp.estimators.learned import YOLOPoseEstimator
+
+    fixed = world_pose(Rotation.from_euler("x", 150, degrees=True).as_matrix(), [0.0, -0.4, 0.6])
+    wrist = world_pose(np.diag([1.0, -1.0, -1.0]), [0.05, 0.0, 0.4])
+    est = YOLOPoseEstimator.__new__(YOLOPoseEstimator)  # the calibration needs no network
+    est._env, est._plane, est.support_plane = None, None, True
+    est.set_support_plane(fixed, 0.01)
+    assert np.array_equal(est._calibration()[0], fixed)
+    with est.view(wrist):
+        T, h = est._calibration()
+        assert np.array_equal(T, wrist) and h == 0.01
+    est._env = SimpleNamespace(T_world_cam=fixed, table_height=0.0)
+    assert np.array_equal(est._calibration()[0], fixed)
+    with est.view(wrist):
+        assert np.array_equal(est._calibration()[0], wrist)
+
+
+# ---------------------------------------------------------------------- fusion
+def _view(obj_id, score, t, yaw=0.0):
+    return WorldEstimate(obj_id, score, world_pose(Rotation.from_euler("z", yaw).as_matrix(), t))
+
+
+def test_fusion_rules():
+    a, b = _view(3, 1.0, [0.0, 0.0, 0.1], 0.1), _view(3, 1.0, [0.02, -0.04, 0.1], 0.3)
+    w = fuse([a, b], "weighted")
+    np.testing.assert_allclose(w.T_world_obj[:3, 3], [0.01, -0.02, 0.1])  # equal scores: the mean
+    np.testing.assert_array_equal(w.T_world_obj[:3, :3], b.T_world_obj[:3, :3])  # ties: the later rotation
+    c = _view(3, 0.25, [0.04, 0.0, 0.1])
+    np.testing.assert_allclose(fuse([a, c], "weighted").T_world_obj[:3, 3], [0.008, 0.0, 0.1])
+    assert fuse([a, c], "best") is a and fuse([a, c], "last") is c and fuse([c, None], "last") is c
+    assert fuse([None, None]) is None and fuse([None, a]) is a
+    both = fuse_views([[a, _view(5, 0.9, [0.1, 0, 0])], [c]], "best")
+    assert sorted(both) == [3, 5] and both[3] is a
+    with pytest.raises(ValueError, match="fusion rule"):
+        fuse([a], "mean")
+    with pytest.raises(ValueError, match="one object"):
+        fuse([a, _view(4, 1.0, [0, 0, 0])])
+    e = Estimate(3, 0.5, np.eye(3), [0.1, 0.2, 0.3])
+    T_wc = world_pose(Rotation.from_euler("xyz", [2.0, 0.1, -0.3]).as_matrix(), [0.1, -0.5, 0.7])
+    back = to_world(e, T_wc).in_camera(T_wc)
+    np.testing.assert_allclose(back.t, e.t, atol=1e-12) and np.testing.assert_allclose(back.R, e.R, atol=1e-12)
+
+
+def test_a_look_session_asks_for_another_look_while_unsure():
+    cfg = SecondLookConfig(min_score=0.5, max_looks=2)
+    s = LookSession(cfg, 3, [_view(3, 0.9, [0.0, 0.0, 0.05])])
+    assert not s.wants_another_look()  # no wrist look yet
+    s.add(0, [])  # the wrist look missed the target
+    assert s.wants_another_look() and s.confident() and s.target.score == 0.9
+    box = SimpleNamespace(vertices=np.array([[0, 0, -0.05], [0, 0, 0.15]]))
+    pos = s.relook_pose(lambda obj_id: box, 0.0, np.array([-0.3, -0.3, 0.02]), np.array([0.3, 0.36, 0.45]), 0.02)
+    np.testing.assert_allclose(pos, [0.0, 0.0, 0.05 + 0.15 + 0.05 + 0.02])  # above the top of the object
+    s.add(1, [_view(3, 0.2, [0.01, 0.0, 0.05])])
+    assert not s.wants_another_look()  # the budget of two wrist looks is spent
+    assert s.report("grasp")["looks"] == [0, 1]
+    low = LookSession(cfg, 3, [_view(3, 0.3, [0.0, 0.0, 0.05])])
+    assert not low.confident()
+    with pytest.raises(ValueError, match="max_looks"):
+        SecondLookConfig(max_looks=0)
+
+
+# ---------------------------------------------------------------------- the policy in the envs
+def test_the_fused_estimate_with_the_oracle_is_the_truth_and_the_look_is_scored(ycb_root):
+    env = pose_env("oracle", control_mode="grasp")
+    try:
+        obs, _ = env.reset(seed=1)
+        u = env.unwrapped
+        policy = make_policy("scripted", second_look=True)
+        policy.reset(env, obs)
+        report = policy.look_report
+        assert report["decision"] == "grasp" and report["looks"] == [0]
+        truth = u.object_pose_world(u.target_index)
+        # the mean of the truth at reset and at the look: the resting objects creep ~1 um in between
+        np.testing.assert_allclose(report["fused"].T_world_obj, truth, atol=1e-5)
+        score = u.perception.looks[0]
+        assert score.camera == "wrist" and score.detected and score.add < 1e-9 and 0 < score.target_visib_fract <= 1
+        assert u.perception.score_world(0, report["fused"].T_world_obj)[0] < 1e-5
+        gs = u.gripper_state()  # the hand waits at the pre-grasp pose, fully open
+        np.testing.assert_allclose(gs.pos[2], u.table_height + u.workspace.safe_z, atol=3e-3)
+        _, _, terminated, _, info = env.step(policy.act(obs))
+        assert terminated and info["success"]
+    finally:
+        env.close()
+
+
+def test_a_second_look_episode_with_the_noisy_estimator_records_both_estimates(ycb_root, tmp_path):
+    from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec, PolicySpec
+
+    config = EpisodeConfig(objects=tuple(OBJECTS), num_objects=(3, 3), seed=10000, camera_size=SMALL)
+    spec = EstimatorSpec("noisy", {"sigma_t": 0.02})
+    policy = PolicySpec("scripted", {"second_look": True})
+    assert policy.label == "second_look" and PolicySpec("scripted", {"second_look": True, "fusion": "best"}).label \
+        == "second_look-best"
+    runner = EpisodeRunner(config, spec, policy)
+    try:
+        rec = runner.run(config.episode(0))
+    finally:
+        runner.close()
+    assert rec["estimator"] == "noisy_t20mm_r5deg_m0+second_look" and rec["second_look"]
+    assert rec["look_decision"] == "grasp" and len(rec["looks"]) == 1 and rec["steps"] > 20
+    look = rec["looks"][0]
+    assert look["camera"] == "wrist" and look["detected"] and look["score"] == 1.0 and 0 < look["target_visib_fract"] <= 1
+    assert rec["add"] > 0 and look["add"] > 0 and rec["fused_add"] > 0 and math.isfinite(rec["fused_add_s"])
+    assert rec["fused_add"] != rec["add"] and 0 <= rec["target_visib_fract"] <= 1
+
+
+def test_the_default_policy_takes_no_look_and_records_no_look_fields(ycb_root):
+    from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec
+
+    assert ScriptedPolicy.run_label({}) == "scripted" and ScriptedPolicy.env_kwargs({}) == {}
+    config = EpisodeConfig(objects=tuple(OBJECTS), num_objects=(3, 3), seed=10000, camera_size=SMALL,
+                           control_mode="grasp")
+    runner = EpisodeRunner(config, EstimatorSpec("noisy", {"sigma_t": 0.02}))
+    try:
+        assert not runner.env.unwrapped.wrist_camera
+        rec = runner.run(config.episode(0))
+        assert runner.policy.look_report is None and "looks" not in rec and rec["estimator"] == "noisy_t20mm_r5deg_m0"
+    finally:
+        runner.close()
+    with pytest.raises(ValueError, match="wrist_camera=True"):
+        env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, camera_size=SMALL, obs_mode="pose")
+        try:
+            obs, _ = env.reset(seed=0)
+            make_policy("scripted", second_look=True).reset(env, obs)
+        finally:
+            env.close()
+
+
+def test_clear_defers_an_object_once_without_spending_an_attempt(ycb_root):
+    env = gym.make(ycb_grasp.CLEAR_ENV_ID, estimator="oracle", camera_size=SMALL)
+    try:
+        env.reset(seed=0, options={"scene": 0})
+        u = env.unwrapped
+        first = u.task.target_index
+        assert u.can_defer()
+        _, info = u.defer("test")
+        assert u.task.target_index != first and info["deferred"] == [u.object_models[first].name]
+        assert info["picks"] == [] and u.clear.state.attempts[first] == 0
+        for _ in range(3):  # the three others go first
+            assert u.task.target_index != first
+            _, _, _, _, info = u.skip("missed")
+        assert u.task.target_index != first  # the fourth other object, then the deferred one
+        u.skip("missed")
+        assert u.task.target_index == first and not u.can_defer()
+        with pytest.raises(RuntimeError, match="cannot be deferred"):
+            u.defer()
+    finally:
+        env.close()
