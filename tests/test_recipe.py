@@ -32,7 +32,7 @@ def _toy() -> dict:
 
 
 def test_built_in_recipes_parse_and_round_trip():
-    for name in ("cpu", "toy"):
+    for name in ("cpu", "finetune", "toy"):
         recipe = load_recipe(name)
         assert parse_recipe(recipe.to_dict()) == recipe
     cpu = load_recipe("cpu")
@@ -60,7 +60,7 @@ def test_bad_recipes_say_what_is_wrong(edit, message):
 
 
 def test_unknown_recipe_name_lists_the_built_in_ones(tmp_path):
-    with pytest.raises(ValueError, match="neither a built-in recipe \\(cpu, toy\\)"):
+    with pytest.raises(ValueError, match="neither a built-in recipe \\(cpu, finetune, toy\\)"):
         load_recipe(tmp_path / "missing.json")
 
 

@@ -260,6 +260,9 @@ def _add_recipe(sub) -> None:
     p.add_argument("--minutes", type=float, required=True, help="wall-clock budget, rendering included")
     p.add_argument("--config", default="cpu", help="built-in recipe (cpu, toy) or a recipe .json (yolopose.recipe.config)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where training and evaluation run")
+    p.add_argument("--init-from", type=Path, default=None,
+                   help=f"start the first phase from the weights of {CHECKPOINT_HELP} (fine-tuning; default: "
+                        "ImageNet backbone, the rest fresh)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars or step messages")
     p.set_defaults(func=_run_recipe)
 
@@ -274,7 +277,7 @@ def _run_recipe(args: argparse.Namespace) -> int:
 
     try:
         card = run_recipe(RecipeOptions(out=args.out, minutes=args.minutes, config=args.config, device=args.device,
-                                        progress=not args.no_progress))
+                                        progress=not args.no_progress, init_from=args.init_from))
     except RenderError as err:
         raise ValueError(f"{err}\nrerun the same command once the cause is fixed: it resumes") from err
     for name, row in card["test"].items():

@@ -33,7 +33,7 @@ from yolopose.config import YOLOPoseConfig, load_config
 from yolopose.engine.options import ADAM_EPS
 from yolopose.recipe.protocol import HELD_OUT, TRAIN
 
-BUILT_IN = ("cpu", "toy")
+BUILT_IN = ("cpu", "finetune", "toy")
 
 
 @dataclass(frozen=True)

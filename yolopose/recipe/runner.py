@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from yolopose.checkpoint_format import latest_checkpoint
+from yolopose.checkpoint_format import latest_checkpoint, resolve_checkpoint
 from yolopose.recipe.config import PhaseSpec, RecipeConfig, load_recipe
 from yolopose.recipe.plan import Plan, make_plan
 from yolopose.recipe.protocol import HELD_OUT, split
@@ -44,6 +44,7 @@ class RecipeOptions:
     config: str = "cpu"
     device: str = "cpu"
     progress: bool = True
+    init_from: Path | None = None  # a checkpoint whose weights start the first phase (fine-tuning)
 
 
 class Recipe:
@@ -54,8 +55,10 @@ class Recipe:
             raise ValueError(f"--minutes must be > 0, got {options.minutes}")
         self.options, self.out = options, Path(options.out)
         self.recipe: RecipeConfig = load_recipe(options.config)
+        self.init_from = None if options.init_from is None else resolve_checkpoint(options.init_from).resolve()
         self.state = RecipeState.open(self.out, {"recipe": self.recipe.to_dict(), "minutes": options.minutes,
-                                                 "device": options.device})
+                                                 "device": options.device,
+                                                 **({"init_from": str(self.init_from)} if self.init_from else {})})
         self.data = self.out / "data"
         self.weights = self.out / "backbone" / f"{self.recipe.backbone}_imagenet.safetensors"
 
@@ -118,7 +121,7 @@ class Recipe:
         r, out = self.recipe, self.out / "probe"
         self._say(f"probe: cache the features, time {r.probe_iters} iterations and a dev evaluation")
         with StepTimer(self.state, "probe"):
-            last = train(self._train_options(r.phases[0], out, r.probe_iters, r.probe_iters, None))
+            last = train(self._train_options(r.phases[0], out, r.probe_iters, r.probe_iters, self.init_from))
             tic = time.monotonic()
             self._dev_eval(last, 0)
             eval_s = time.monotonic() - tic
@@ -134,7 +137,7 @@ class Recipe:
         """Train every phase in chunks that end at the curve's points; returns the last checkpoint."""
         from yolopose.engine.train import train
 
-        r, offset, previous = self.recipe, 0, None
+        r, offset, previous = self.recipe, 0, self.init_from
         for k, phase in enumerate(r.phases):
             out = self.out / "train" / f"{k + 1}_{phase.name}"
             if k > 0:
