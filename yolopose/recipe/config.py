@@ -10,7 +10,8 @@ weights with its own loss settings and learning rate. Keys::
      "data": {"train": {"images_per_minute": float, "min_images": int, "max_images": int,
                         "images_per_scene": int, "mix": {TRAIN_SPLIT: share}},
               "objects": [str] | null,
-              "held_out": {"dev": int, "val": int, "test": int, "test_randomized": int},
+              "held_out": {"dev": int, "val": int, "test": int, "test_randomized": int,
+                           "test_clutter": int (optional), "test_shift": int (optional)},
               "shards": int, "format": "jpg" | "png"},
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null,
@@ -31,7 +32,7 @@ from pathlib import Path
 
 from yolopose.config import YOLOPoseConfig, load_config
 from yolopose.engine.options import ADAM_EPS
-from yolopose.recipe.protocol import HELD_OUT, TRAIN
+from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TRAIN
 
 BUILT_IN = ("cpu", "finetune", "toy")
 
@@ -159,6 +160,10 @@ def _check(recipe: RecipeConfig, source: str) -> None:
     missing = [s for s in ("dev", "val", *HELD_OUT) if recipe.held_out.get(s, 0) < 1]
     if missing:
         raise ValueError(f"{source}: data.held_out needs >= 1 image for each of {missing}")
+    unknown = sorted(set(recipe.held_out) - {"dev", "val", *HELD_OUT, *SCENARIO_HELD_OUT})
+    if unknown:
+        raise ValueError(f"{source}: data.held_out names unknown splits {unknown}; held-out splits are "
+                         f"dev, val, {', '.join(HELD_OUT + SCENARIO_HELD_OUT)}")
     for name in ("batch", "probe_iters", "curve_points", "dev_eval_images", "shards"):
         if getattr(recipe, name) < 1:
             raise ValueError(f"{source}: {name} must be >= 1, got {getattr(recipe, name)}")

@@ -12,7 +12,8 @@ Use of each split (docs/training.md#the-data-protocol):
   scenario's scenes, the clutter scenario's piles, the shift scenario's views and corruptions).
 * ``dev``: learning curves, probes, ablations, every choice made while developing.
 * ``val``: calibration only (the detection score threshold), by the recipe itself.
-* ``test``, ``test_randomized``: scored once per shipped checkpoint, never looked at to choose anything.
+* ``test``, ``test_randomized`` (and ``test_clutter``, ``test_shift``, the harder scenarios'):
+  scored once per shipped checkpoint, never looked at to choose anything.
 """
 
 from __future__ import annotations
@@ -41,11 +42,15 @@ SPLITS: dict[str, SplitSpec] = {s.name: s for s in (
     SplitSpec("val", 4000, RANDOMIZED, "calibrating the detection score threshold"),
     SplitSpec("test", 1000, "", "held-out score of a shipped checkpoint (nominal camera)"),
     SplitSpec("test_randomized", 2000, RANDOMIZED, "held-out score of a shipped checkpoint (randomised look)"),
+    SplitSpec("test_clutter", 1100, RANDOMIZED, "held-out score on the clutter scenario's piles", "clutter"),
+    SplitSpec("test_shift", 1101, RANDOMIZED, "held-out score on the shift scenario's views and corruptions", "shift"),
 )}
 #: Training splits (what a recipe's ``data.train.mix`` may name); other scenarios' splits take
 #: base seeds 100 and up, one per split.
 TRAIN = ("train_synt", "train_clutter", "train_shift")
 HELD_OUT = ("test", "test_randomized")
+#: Held-out splits of the harder scenarios: a recipe scores them when its ``data.held_out`` lists them.
+SCENARIO_HELD_OUT = ("test_clutter", "test_shift")
 
 
 def split(name: str) -> SplitSpec:

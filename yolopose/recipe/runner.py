@@ -26,7 +26,7 @@ from pathlib import Path
 from yolopose.checkpoint_format import latest_checkpoint, resolve_checkpoint
 from yolopose.recipe.config import PhaseSpec, RecipeConfig, load_recipe
 from yolopose.recipe.plan import Plan, make_plan
-from yolopose.recipe.protocol import HELD_OUT, split
+from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, split
 from yolopose.recipe.render import render_split
 from yolopose.recipe.report import machine, write_card, write_curve
 from yolopose.recipe.state import RecipeState, StepTimer
@@ -71,7 +71,7 @@ class Recipe:
         r = self.recipe
         train = r.train_data.split_images(self.options.minutes)
         jobs = [*((name, n, r.train_data.images_per_scene) for name, n in train.items()),
-                *((name, r.held_out[name], 1) for name in ("dev", "val", *HELD_OUT))]
+                *((name, n, 1) for name, n in r.held_out.items())]
         for name, images, per_scene in jobs:
             step = f"render_{name}"
             if not self.state.done(step):
@@ -210,7 +210,7 @@ class Recipe:
         from yolopose.engine.options import EvalOptions
 
         results = self.state.data.setdefault("test", {})
-        for name in HELD_OUT:
+        for name in self.held_out_tests():
             step = f"test_{name}"
             if not self.state.done(step):
                 self._say(f"evaluate the release file on {name}")
@@ -220,6 +220,10 @@ class Recipe:
                                                   progress=self.options.progress))
                     results[name] = report.table.mean()
         return results
+
+    def held_out_tests(self) -> list[str]:
+        """The test splits this recipe scores: the protocol's two, then the scenario ones it lists."""
+        return [*HELD_OUT, *(s for s in SCENARIO_HELD_OUT if s in self.recipe.held_out)]
 
     def card(self, plan: Plan) -> dict:
         from yolopose.precision import resolve_precision
