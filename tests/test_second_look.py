@@ -236,6 +236,16 @@ def test_the_default_policy_takes_no_look_and_records_no_look_fields(ycb_root):
             env.close()
 
 
+def test_the_cli_refuses_a_second_look_for_another_policy_and_bad_settings(tmp_path, capsys):
+    from ycb_grasp.cli import main
+
+    assert main(["evaluate", "--estimator", "oracle", "--second-look", "--policy", "sb3", "--out", str(tmp_path)]) == 2
+    assert "--second-look is an option of the scripted policy, not of --policy sb3" in capsys.readouterr().err
+    assert main(["evaluate", "--estimator", "oracle", "--second-look", "--policy-arg", "fusion=mean", "--episodes", "1",
+                 "--out", str(tmp_path)]) == 2
+    assert "fusion rule must be one of ['weighted', 'best', 'last']" in capsys.readouterr().err
+
+
 def test_clear_defers_an_object_once_without_spending_an_attempt(ycb_root):
     env = gym.make(ycb_grasp.CLEAR_ENV_ID, estimator="oracle", camera_size=SMALL)
     try:
@@ -256,3 +266,46 @@ def test_clear_defers_an_object_once_without_spending_an_attempt(ycb_root):
             u.defer()
     finally:
         env.close()
+
+
+# ---------------------------------------------------------------------- wrist-view training images
+def test_render_dataset_wrist_camera_writes_pre_grasp_views_whose_poses_explain_the_masks(tmp_path, ycb_root):
+    import json
+
+    import cv2
+
+    from ycb_grasp.sim.objects import load_model
+    from ycb_grasp.sim.wrist_camera import WRIST_CAMERA
+    from ycb_grasp.tools.render_dataset import RenderConfig, render_dataset
+    from yolopose.data.bop import BopDataset
+
+    W, H = 160, 120
+    config = RenderConfig(images=3, seed=2, objects=("004_sugar_box", "007_tuna_fish_can"), num_objects=(2, 2),
+                          camera_size=(W, H), masks=True, depth=True, images_per_scene=3, camera="wrist")
+    render_dataset(tmp_path, config, progressbar=False)
+    info = json.loads((tmp_path / "dataset_info.json").read_text())["splits"]["train_synt"]
+    assert info["camera"]["K"] == WRIST_CAMERA.intrinsics((W, H)).reshape(-1).tolist() and "wrist_views" in info["camera"]
+    cams = json.loads((tmp_path / "train_synt" / "000000" / "scene_camera.json").read_text())
+    heights = set()
+    for cam_entry in cams.values():
+        R_w2c, t_w2c = np.array(cam_entry["cam_R_w2c"]).reshape(3, 3), np.array(cam_entry["cam_t_w2c"]) / 1000
+        np.testing.assert_allclose(R_w2c.T[:, 2], [0, 0, -1], atol=1e-9)  # looking straight down
+        heights.add(round(float((-R_w2c.T @ t_w2c)[2]), 4))
+    assert len(heights) == 3 and all(0.22 + 0.074 - 1e-3 <= h <= 0.45 + 0.074 for h in heights)  # seeded poses
+    seen = 0
+    for sample in BopDataset(tmp_path, "train_synt", visib_threshold=0.0):
+        for k, obj in enumerate(sample.objects):
+            full_path = obj.mask_visib_path.parent.parent / "mask" / obj.mask_visib_path.name
+            full = cv2.imread(str(full_path), cv2.IMREAD_GRAYSCALE) > 127
+            if full.sum() < 30:
+                continue
+            seen += 1
+            pts = load_model(obj.obj_id).sample_points(400, seed=k) @ obj.R.T + obj.t
+            uv = np.round(pts[:, :2] / pts[:, 2:] * [sample.K[0, 0], sample.K[1, 1]] + sample.K[:2, 2]).astype(int)
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+            grown = cv2.dilate(full.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            assert grown[uv[inside, 1], uv[inside, 0]].mean() > 0.98  # the wrist-frame pose explains the mask
+            assert 0.0 <= obj.visib_fract <= 1.0
+    assert seen >= 3  # every view shows the object it was taken above
+    with pytest.raises(ValueError, match="camera must be one of"):
+        RenderConfig(images=1, camera="side")

@@ -537,19 +537,20 @@ class YCBGraspEnv(gym.Env):
         rgb = self.world.render_camera()
         return rgb if self.sensor is None else self.sensor(rgb)
 
-    def render_depth(self) -> np.ndarray:
-        """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
-        return self.world.render_depth()
+    def render_depth(self, camera: str = "fixed") -> np.ndarray:
+        """(H, W) float32 depth along ``camera``'s (``"fixed"`` or ``"wrist"``) optical axis (OpenCV z), metres."""
+        return self.world.render_depth(camera)
 
     def render_wrist(self) -> np.ndarray:
         """(H, W, 3) uint8 wrist camera image (``wrist_camera_size``), row 0 at the top; RuntimeError
         without ``wrist_camera=True``."""
         return self.world.render_wrist()
 
-    def segmentation(self, only: Iterable[int] | None = None) -> np.ndarray:
-        """(H, W) int32 obj_id seen at each pixel (0 = none); ``only``: render just these spawned
-        obj_ids, un-occluded (:meth:`World.segmentation <ycb_grasp.sim.world.World.segmentation>`)."""
-        return self.world.segmentation(only)
+    def segmentation(self, only: Iterable[int] | None = None, camera: str = "fixed") -> np.ndarray:
+        """(H, W) int32 obj_id seen at each pixel of ``camera``'s (``"fixed"`` or ``"wrist"``) image (0 = none);
+        ``only``: render just these spawned obj_ids, un-occluded
+        (:meth:`World.segmentation <ycb_grasp.sim.world.World.segmentation>`)."""
+        return self.world.segmentation(only, camera)
 
     def set_camera_pose(self, T_world_cam: np.ndarray) -> None:
         """Move the camera to ``T_world_cam`` ((4, 4) OpenCV camera -> world, m) until the next reset."""

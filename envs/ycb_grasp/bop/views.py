@@ -2,6 +2,8 @@
 
 * :func:`orbit_view`: another camera pose looking at the same table spot (several views of
   one layout, placed with ``env.set_camera_pose``).
+* :func:`wrist_view`: a pre-grasp pose of the hand above a random object of the scene, the pose
+  the wrist camera looks from (:func:`place_hand` puts the hand there without simulating).
 * :func:`silhouettes`: the objects' full, un-occluded masks (``env.segmentation(only=...)``),
   sharing one render among objects whose projections cannot overlap.
 
@@ -22,6 +24,11 @@ from ycb_grasp.env import YCBGraspEnv
 VIEW_AZIMUTH_DEG = 15.0  # about the vertical through the look-at point
 VIEW_ELEVATION_DEG = 8.0  # up/down (the nominal camera is 25 degrees from vertical)
 VIEW_DISTANCE = 0.10  # relative change of the distance to the look-at point
+#: Wrist views: the hand above a random object, as the scripted policy's second look places it.
+WRIST_HEIGHT = (0.22, 0.36)  # m: TCP above the table (0.36: the travel height of the first look; 0.22: a relook)
+WRIST_OFFSET = 0.03  # m: the TCP up to this far (per table axis) from the object's centre
+WRIST_OPENING = (0.12, 0.18)  # m: jaw opening (0.18: fully open, as the policy looks)
+WRIST_CLEARANCE = 0.07  # m: the TCP at least this far above the object's top (the fingertips 5 cm above it)
 
 
 def orbit_view(T_world_cam: np.ndarray, rng: np.random.Generator, table_height: float) -> np.ndarray:
@@ -54,6 +61,29 @@ def orbit_view(T_world_cam: np.ndarray, rng: np.random.Generator, table_height: 
     return T
 
 
+def wrist_view(env: YCBGraspEnv, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+    """A pre-grasp hand pose above a random object of the scene: (TCP position (3,) m, yaw rad, opening m).
+
+    The object is drawn uniformly from ``env.active``; the TCP lies within :data:`WRIST_OFFSET` of its
+    centre (table plane) at a height drawn from :data:`WRIST_HEIGHT`, raised to :data:`WRIST_CLEARANCE`
+    above the object's top; yaw uniform in [-pi/2, pi/2); opening uniform in :data:`WRIST_OPENING`.
+    """
+    i = int(env.active[rng.integers(len(env.active))])
+    T = env.object_pose_world(i)
+    top = float((env.object_models[i].vertices @ T[:3, :3].T + T[:3, 3])[:, 2].max())
+    xy = T[:2, 3] + rng.uniform(-WRIST_OFFSET, WRIST_OFFSET, 2)
+    z = max(env.table_height + rng.uniform(*WRIST_HEIGHT), top + WRIST_CLEARANCE)
+    yaw = float(rng.uniform(-np.pi / 2, np.pi / 2))
+    return np.array([xy[0], xy[1], z]), yaw, float(rng.uniform(*WRIST_OPENING))
+
+
+def place_hand(env: YCBGraspEnv, pos: np.ndarray, yaw: float, opening: float) -> None:
+    """Put the hand at a pose (clipped to the workspace) and update the kinematics (cameras included)
+    without simulating: the objects stay where they settled."""
+    env.gripper.teleport(env.data, np.asarray(pos, dtype=np.float64), yaw, opening)
+    mujoco.mj_forward(env.model, env.data)
+
+
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_axisAngle2Quat(q, axis, angle)
@@ -62,8 +92,9 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     return R.reshape(3, 3)
 
 
-def silhouettes(env: YCBGraspEnv, objects: Sequence[int], boxes: np.ndarray) -> list[np.ndarray]:
-    """(H, W) bool un-occluded masks of the object indices ``objects`` (into ``env.object_models``).
+def silhouettes(env: YCBGraspEnv, objects: Sequence[int], boxes: np.ndarray, camera: str = "fixed") -> list[np.ndarray]:
+    """(H, W) bool un-occluded masks of the object indices ``objects`` (into ``env.object_models``) in
+    ``camera``'s image (``"fixed"`` or ``"wrist"``).
 
     Objects whose projected extents are disjoint cannot occlude each other, so they share one
     ``env.segmentation(only=...)`` render: ``boxes`` (N, 4) are (u_min, v_min, u_max, v_max)
@@ -80,7 +111,7 @@ def silhouettes(env: YCBGraspEnv, objects: Sequence[int], boxes: np.ndarray) -> 
     obj_ids = [env.object_models[i].obj_id for i in objects]
     masks: list[np.ndarray] = [np.zeros(0, bool)] * len(objects)
     for members in passes:
-        seg = env.segmentation(only=[obj_ids[k] for k in members])
+        seg = env.segmentation(only=[obj_ids[k] for k in members], camera=camera)
         for k in members:
             masks[k] = seg == obj_ids[k]
     return masks

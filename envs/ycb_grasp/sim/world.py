@@ -299,9 +299,10 @@ class World:
         """(H, W, 3) uint8 camera image, row 0 at the top (OpenCV convention)."""
         return self.renderer.rgb(self.model, self.data, self.index.camera)
 
-    def render_depth(self) -> np.ndarray:
-        """(H, W) float32 depth along the camera's optical axis (OpenCV z), metres."""
-        return self.renderer.depth(self.model, self.data, self.index.camera)
+    def render_depth(self, camera: str = "fixed") -> np.ndarray:
+        """(H, W) float32 depth along ``camera``'s (``"fixed"`` or ``"wrist"``) optical axis (OpenCV z), metres."""
+        renderer, cam_id = self._camera(camera)
+        return renderer.depth(self.model, self.data, cam_id)
 
     def segmentation(self, only: Iterable[int] | None = None, camera: str = "fixed") -> np.ndarray:
         """(H, W) int32 obj_id of the object seen at each pixel (0 = no object).
@@ -343,14 +344,17 @@ class World:
         full = int(np.count_nonzero(self.segmentation([obj_id], camera) == obj_id))
         return float(np.count_nonzero(self._segment(camera) == obj_id) / full) if full else 0.0
 
-    def _segment(self, camera: str = "fixed") -> np.ndarray:
+    def _camera(self, camera: str) -> tuple[OffscreenRenderer, int]:
+        """The renderer and MuJoCo camera id of ``"fixed"`` or ``"wrist"``."""
         if camera == "fixed":
-            renderer, cam_id = self.renderer, self.index.camera
-        elif camera == "wrist":
-            self._check_wrist("a wrist camera segmentation")
-            renderer, cam_id = self.wrist_renderer, self.index.wrist_camera
-        else:
-            raise ValueError(f"camera must be 'fixed' or 'wrist', got {camera!r}")
+            return self.renderer, self.index.camera
+        if camera == "wrist":
+            self._check_wrist(f"camera={camera!r}")
+            return self.wrist_renderer, self.index.wrist_camera
+        raise ValueError(f"camera must be 'fixed' or 'wrist', got {camera!r}")
+
+    def _segment(self, camera: str = "fixed") -> np.ndarray:
+        renderer, cam_id = self._camera(camera)
         geom = renderer.segmentation(self.model, self.data, cam_id)  # geom ids, -1 = none
         owner = np.where(geom >= 0, self.index.geom_object[np.maximum(geom, 0)], -1)
         ids = np.array([m.obj_id for m in self.object_models] + [0], dtype=np.int32)

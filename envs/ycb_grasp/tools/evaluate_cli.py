@@ -193,6 +193,9 @@ def policy_spec(args: argparse.Namespace):
         if args.policy != "scripted":
             raise ValueError(f"--second-look is an option of the scripted policy, not of --policy {args.policy}")
         kwargs["second_look"] = True
+        from ycb_grasp.policies.api import make_policy
+
+        make_policy("scripted", **kwargs)  # its settings fail here, before any env is built
     return PolicySpec(args.policy, kwargs)
 
 

@@ -27,6 +27,14 @@ from the camera orbited about its look-at point (:func:`ycb_grasp.bop.views.orbi
 which is cheaper than settling a new layout. The default M = 1 gives every image its own
 layout. ``images`` = N gives ceil(N / M) scenes; the last one holds the remainder.
 
+``camera="wrist"`` renders the wrist (eye-in-hand) camera instead (:mod:`ycb_grasp.sim.wrist_camera`;
+its K, ``camera_size``, is in ``scene_camera.json``): every image of a scene, image 0 included, puts
+the hand at a seeded pre-grasp pose above a random object of the scene
+(:func:`ycb_grasp.bop.views.wrist_view`: the TCP 0.22-0.36 m above the table, within 3 cm of the
+object's centre, any yaw, the jaw 0.12-0.18 m open) without simulating, so the objects stay settled.
+The fingers are part of the image and occlude like any object (they lower ``visib_fract``). These are
+the views of the scripted policy's second look, for training an estimator on them.
+
 Seeds, shards, determinism
 --------------------------
 Scene ``s`` is reset with a seed derived from ``(seed, s)`` and its view ``k`` draws from
@@ -74,7 +82,7 @@ from ycb_grasp.sim.objects import resolve_names, spec
 from ycb_grasp.tasks.pick import MAX_OBJECTS
 from ycb_grasp.tasks.scenarios import make_scenario
 from ycb_grasp.sim.randomization import randomization_parts
-from ycb_grasp.bop.views import orbit_view, silhouettes
+from ycb_grasp.bop.views import orbit_view, silhouettes, wrist_view
 from ycb_grasp.tools.backends import check_backend, map_workers
 from ycb_grasp.choices import RENDER_PRESETS
 
@@ -84,6 +92,7 @@ JPEG_QUALITY = 95
 PNG_COMPRESSION = 3  # zlib level of the RGB PNGs (masks use the same)
 IMAGE_FORMATS = ("png", "jpg")
 RENDER_QUALITIES = RENDER_PRESETS
+CAMERAS = ("scene", "wrist")  # the env's fixed camera, or the wrist camera at pre-grasp poses
 #: Modules whose source decides what is rendered (hashed into dataset_info.json).
 #: The sources that decide a rendered dataset's content (hashed into its ``code_version``): the env, its
 #: simulation, tasks and controllers, the BOP helpers and this module, as paths inside the package.
@@ -113,6 +122,8 @@ class RenderConfig:
         scenario: a scenario of :mod:`ycb_grasp.tasks.scenarios` whose scenes to render (``clutter``:
             piles of 6-10 objects; ``shift``: moved camera, out-of-range lights and corrupted images,
             docs/scenarios.md); ``num_objects`` overrides its count.
+        camera: ``scene`` (the fixed camera, orbited for views after the first) or ``wrist`` (the
+            wrist camera at pre-grasp poses, see the module docstring).
     """
 
     images: int
@@ -128,6 +139,7 @@ class RenderConfig:
     images_per_scene: int = 1
     render_quality: str = "fast"
     scenario: str = "pick"
+    camera: str = "scene"
 
     def __post_init__(self) -> None:
         def check(ok: bool, message: str) -> None:
@@ -143,6 +155,8 @@ class RenderConfig:
         check(self.image_format in IMAGE_FORMATS, f"image_format must be one of {IMAGE_FORMATS}, got {self.image_format!r}")
         check(self.render_quality in RENDER_QUALITIES,
               f"render_quality must be one of {RENDER_QUALITIES}, got {self.render_quality!r}")
+        check(self.camera in CAMERAS, f"camera must be one of {CAMERAS} (scene: the fixed camera; wrist: the "
+                                      f"wrist camera at pre-grasp poses), got {self.camera!r}")
         names = tuple(resolve_names(list(self.objects) if self.objects is not None else None))
         check(len(set(names)) == len(names), f"objects names an object twice: {list(names)}")
         object.__setattr__(self, "objects", tuple(sorted(names, key=lambda n: spec(n).obj_id)))
@@ -174,7 +188,8 @@ class RenderConfig:
                 "randomize": sorted(self.randomize), "camera_size": list(self.camera_size),
                 "image_format": self.image_format, "masks": self.masks, "depth": self.depth,
                 "images_per_scene": self.images_per_scene, "render_quality": self.render_quality,
-                **({} if self.scenario == "pick" else {"scenario": self.scenario})}
+                **({} if self.scenario == "pick" else {"scenario": self.scenario}),
+                **({} if self.camera == "scene" else {"camera": self.camera})}
 
 
 def _is_int(value) -> bool:
@@ -371,10 +386,11 @@ class SceneRenderer:
 
     def __init__(self, config: RenderConfig, models_root: str | os.PathLike | None = None) -> None:
         self.config = config
+        self.wrist = config.camera == "wrist"
         self.env = YCBGraspEnv(objects=list(config.objects), num_objects=config.num_objects,
                                camera_size=config.camera_size, render_settings=config.render_quality,
                                domain_randomization=config.randomize, models_root=models_root,
-                               scenario=config.scenario)
+                               scenario=config.scenario, **({"wrist_camera": True} if self.wrist else {}))
 
     def close(self) -> None:
         self.env.close()
@@ -393,10 +409,15 @@ class SceneRenderer:
             obj["mesh_sha256"] = meshes[obj["obj_id"]]
         views = {"azimuth_deg": scene_views.VIEW_AZIMUTH_DEG, "elevation_deg": scene_views.VIEW_ELEVATION_DEG,
                  "distance_fraction": scene_views.VIEW_DISTANCE}
-        return {**settings, "scenes": len(c.scene_sizes), "depth_scale": DEPTH_SCALE,
-                "camera": {"K": self.env.K.reshape(-1).tolist(),
-                           "T_world_cam_nominal": self.env.nominal_T_world_cam.reshape(-1).tolist(),
-                           "extra_views": views},
+        if self.wrist:
+            cam_info = {"K": self.env.K_wrist.reshape(-1).tolist(), "wrist_views": {
+                "tcp_height_m": list(scene_views.WRIST_HEIGHT), "offset_m": scene_views.WRIST_OFFSET,
+                "opening_m": list(scene_views.WRIST_OPENING), "clearance_m": scene_views.WRIST_CLEARANCE}}
+        else:
+            cam_info = {"K": self.env.K.reshape(-1).tolist(),
+                        "T_world_cam_nominal": self.env.nominal_T_world_cam.reshape(-1).tolist(),
+                        "extra_views": views}
+        return {**settings, "scenes": len(c.scene_sizes), "depth_scale": DEPTH_SCALE, "camera": cam_info,
                 "code": code_version()}
 
     def render_scene(self, folder: Path, scene_id: int, n_images: int) -> Iterator[int]:
@@ -409,7 +430,9 @@ class SceneRenderer:
             (folder / sub).mkdir(parents=True, exist_ok=True)
         cams, gts, infos = {}, {}, {}
         for im_id in range(n_images):
-            if im_id > 0:
+            if self.wrist:
+                scene_views.place_hand(env, *wrist_view(env, view_rng(c.seed, scene_id, im_id)))
+            elif im_id > 0:
                 env.set_camera_pose(orbit_view(base, view_rng(c.seed, scene_id, im_id), env.table_height))
             cams[im_id], gts[im_id], infos[im_id] = self._render_image(folder, im_id)
             yield im_id
@@ -419,14 +442,17 @@ class SceneRenderer:
 
     def _render_image(self, folder: Path, im_id: int) -> tuple[dict, list[dict], list[dict]]:
         c, env = self.config, self.env
-        T_cam_world = env.T_cam_world
-        _write_image(folder / "rgb" / f"{im_id:06d}.{c.image_format}", env.render_camera())
-        seg = env.segmentation()  # (H, W) obj_id, 0 = none
+        which = "wrist" if self.wrist else "fixed"
+        T_cam_world = camera.invert(env.T_world_wrist) if self.wrist else env.T_cam_world
+        K = env.K_wrist if self.wrist else env.K
+        _write_image(folder / "rgb" / f"{im_id:06d}.{c.image_format}",
+                     env.render_wrist() if self.wrist else env.render_camera())
+        seg = env.segmentation(camera=which)  # (H, W) obj_id, 0 = none
         models = [env.object_models[i] for i in env.active]
         poses = [T_cam_world @ env.object_pose_world(i) for i in env.active]  # (4, 4) model -> camera, metres
-        uvs = [project_vertices(m.vertices @ T[:3, :3].T + T[:3, 3], env.K) for m, T in zip(models, poses)]
+        uvs = [project_vertices(m.vertices @ T[:3, :3].T + T[:3, 3], K) for m, T in zip(models, poses)]
         boxes = np.array([np.concatenate([uv.min(axis=0), uv.max(axis=0)]) for uv in uvs]).reshape(-1, 4)
-        fulls = silhouettes(env, list(env.active), boxes)
+        fulls = silhouettes(env, list(env.active), boxes, which)
         gt_list, info_list = [], []
         for k, (model, T, uv, full) in enumerate(zip(models, poses, uvs, fulls)):
             visible = seg == model.obj_id
@@ -437,10 +463,10 @@ class SceneRenderer:
                 _write_image(folder / "mask" / f"{im_id:06d}_{k:06d}.png", full.astype(np.uint8) * 255)
                 _write_image(folder / "mask_visib" / f"{im_id:06d}_{k:06d}.png", visible.astype(np.uint8) * 255)
         if c.depth:
-            units = np.round(env.render_depth() * (1000.0 / DEPTH_SCALE))  # (H, W) depth_scale units
+            units = np.round(env.render_depth(which) * (1000.0 / DEPTH_SCALE))  # (H, W) depth_scale units
             units[units > np.iinfo(np.uint16).max] = 0  # farther than 6.55 m: no depth, as BOP
             _write_image(folder / "depth" / f"{im_id:06d}.png", units.astype(np.uint16))
-        cam_entry = {"cam_K": env.K.reshape(-1).tolist(), "cam_R_w2c": T_cam_world[:3, :3].reshape(-1).tolist(),
+        cam_entry = {"cam_K": K.reshape(-1).tolist(), "cam_R_w2c": T_cam_world[:3, :3].reshape(-1).tolist(),
                      "cam_t_w2c": (T_cam_world[:3, 3] * 1000.0).tolist(), "depth_scale": DEPTH_SCALE}
         return cam_entry, gt_list, info_list
 

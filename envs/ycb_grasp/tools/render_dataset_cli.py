@@ -38,6 +38,9 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default="pick", metavar="NAME",
                    help="render the scenes of a scenario (pick, clutter, shift or a plugin's; default: pick); "
                         "--num-objects overrides its object count")
+    p.add_argument("--camera", choices=("scene", "wrist"), default="scene",
+                   help="scene: the fixed camera (views after the first orbit it); wrist: the wrist camera, the hand "
+                        "at seeded pre-grasp poses above a random object of each scene (default: scene)")
     p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
                    help="image size in pixels (default: %(default)s, the YCB-V camera)")
     p.add_argument("--format", choices=("png", "jpg"), default="png", help="rgb image format (default: png)")
@@ -66,6 +69,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         num_objects=tuple(args.num_objects) if args.num_objects else None, randomize=args.randomize,
         camera_size=tuple(args.camera_size), image_format=args.format, masks=args.masks, depth=args.depth,
         images_per_scene=args.images_per_scene, render_quality=args.render_quality, scenario=args.scenario,
+        camera=args.camera,
     )
     with backend_session(args):
         report = render_dataset(args.out, config, shard=parse_shard(args.shard), models_root=args.models_root,
