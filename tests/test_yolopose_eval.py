@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -126,6 +128,8 @@ def test_eval_scores_a_perfect_estimator_100_and_counts_misses(tiny, checkpoint,
         assert row.count == n
         assert row.add_or_s_01d == pytest.approx(expected)
         assert row.auc_add_s == pytest.approx(expected, abs=1e-3) and row.auc_add_or_s == pytest.approx(expected, abs=1e-3)
+    occluded = json.loads(report.json_path.read_text())["occluded"]  # the < 0.5 visible instances, scored again
+    assert occluded["instances"] == sum(o.visib_fract < 0.5 for s in samples for o in s.objects)
     for variant, means in report.ablation.items():  # EPnP on exact keypoints recovers the exact pose
         assert means == pytest.approx(report.table.mean(), abs=1e-3), variant
     estimates = read_bop_csv(report.csv_path)
@@ -138,6 +142,19 @@ def test_eval_scores_a_perfect_estimator_100_and_counts_misses(tiny, checkpoint,
     right = overlay[:, overlay.shape[1] // 2:]
     assert ((right == (0, 0, 255)).all(-1)).sum() > 20  # predicted contours in blue (drawn over the green GT)
     assert ((overlay[:, : overlay.shape[1] // 2] == (255, 0, 0)).all(-1)).sum() > 5  # keypoint corners in red
+
+
+def test_occluded_instances_are_scored_on_their_own(tiny, objects):
+    sample = list(BopDataset(tiny, "test"))[0]
+    hidden, seen = (dataclasses.replace(o, visib_fract=v) for o, v in zip(sample.objects[:2], (0.3, 0.8)))
+    sample = dataclasses.replace(sample, objects=(hidden, seen))
+    perfect = {o.obj_id: SimpleNamespace(R=o.R, t=o.t) for o in sample.objects}
+    evaluator = evaluate_module._evaluators(objects, tuple(YCBV_CLASS_NAMES))[evaluate_module.MAIN_VARIANT]
+    evaluate_module._score_occluded(sample, perfect, evaluator)
+    summary = evaluate_module._occluded_summary(evaluator)
+    assert summary["instances"] == 1 and summary["auc_add_s"] == pytest.approx(100.0, abs=1e-3)
+    evaluate_module._score_occluded(sample, {}, evaluator)  # the same instance missed in another image
+    assert evaluate_module._occluded_summary(evaluator)["auc_add_s"] == pytest.approx(50.0, abs=1e-3)
 
 
 def test_bop_csv_round_trip_and_millimetres(tmp_path):

@@ -44,6 +44,8 @@ from yolopose.precision import resolve_precision
 from yolopose.visualize import PosedObject, pose_overlay, save_overlay
 
 MAIN_VARIANT = "ibb_rotest_r_head_t"
+#: Instances whose visible fraction is below this are also scored on their own ("occluded").
+OCCLUDED_BELOW = 0.5
 VARIANT_LABELS = {
     "ibb_epnp": "IBB + EPnP",
     "ibb_epnp_r_head_t": "IBB + EPnP for R; head for t",
@@ -105,6 +107,21 @@ def _score_image(sample: BopSample, best: dict[int, Detection], objects: ObjectM
     return seconds
 
 
+def _score_occluded(sample: BopSample, best: dict[int, Detection], evaluator: PoseEvaluator) -> None:
+    """Add the instances of one image that are less than :data:`OCCLUDED_BELOW` visible (main variant)."""
+    for obj in sample.objects:
+        if obj.visib_fract < OCCLUDED_BELOW:
+            d = best.get(obj.obj_id)
+            evaluator.add(obj.obj_id, obj.R, obj.t, *((d.R, d.t) if d is not None else (None, None)))
+
+
+def _occluded_summary(evaluator: PoseEvaluator) -> dict:
+    """Instance count and class-mean AUCs of the occluded instances (``instances`` 0: none in the split)."""
+    table = evaluator.table()
+    count = sum(r.count for r in table.rows)
+    return {"visib_fract_below": OCCLUDED_BELOW, "instances": count, **(table.mean() if count else {})}
+
+
 def _evaluators(objects: ObjectModels, class_names: tuple[str, ...]) -> dict[str, PoseEvaluator]:
     names = {i: class_names[i - 1] for i in objects.obj_ids if i <= len(class_names)}
     return {v: PoseEvaluator(objects.points, objects.diameters, objects.symmetric_ids, names) for v in VARIANTS}
@@ -161,6 +178,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
     out = Path(options.out) if options.out is not None else ckpt_path.parent / f"eval_{options.split}"
     out.mkdir(parents=True, exist_ok=True)
     evaluators = _evaluators(objects, ckpt.class_names)
+    occluded = _evaluators(objects, ckpt.class_names)[MAIN_VARIANT]
     estimates: list[PoseEstimate] = []
     overlays: list[Path] = []
     net_times, epnp_times, instances = [], [], 0
@@ -183,6 +201,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
                           for d in best.values()]
             instances += len(sample.objects)
             epnp_times.append(_score_image(sample, best, objects, evaluators))
+            _score_occluded(sample, best, occluded)
             if len(overlays) < options.visualize:
                 matched = [best[o.obj_id] for o in sample.objects if o.obj_id in best]
                 preds = [PosedObject(d.obj_id, d.R, d.t, d.keypoints) for d in matched]
@@ -193,6 +212,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
     bar.close()
 
     table = evaluators[MAIN_VARIANT].table()
+    occluded_summary = _occluded_summary(occluded)
     ablation = _ablation_rows(evaluators)
     inference_s, epnp_s = float(np.mean(net_times)), float(np.mean(epnp_times))
     dataset_name = Path(options.data).resolve().name
@@ -202,11 +222,16 @@ def evaluate(options: EvalOptions) -> EvalReport:
             "score_threshold": options.score_threshold, "models_hash_matches": ckpt.models_hash == objects.models_hash,
             "precision": resolve_precision(options.precision, options.device), "runtime": runtime}
     markdown = _markdown(f"{dataset_name}/{options.split}", table, ablation, inference_s, epnp_s, info)
+    if occluded_summary["instances"]:
+        o = occluded_summary
+        markdown += (f"\n## Occluded instances (visible fraction < {OCCLUDED_BELOW:g})\n\n{o['instances']} instances: "
+                     f"AUC ADD-S {o['auc_add_s']:.1f}, AUC ADD(-S) {o['auc_add_or_s']:.1f}, "
+                     f"ADD(-S) 0.1d {o['add_or_s_01d']:.1f} (class means).\n")
     json_path = out / "results.json"
     json_path.write_text(json.dumps({**info, "table1": table.to_dict(),
                                      "table3": {VARIANT_LABELS[v]: ablation[v] for v in VARIANTS},
                                      "inference_time_s": inference_s, "epnp_time_s": epnp_s,
-                                     "bop_csv": csv_path.name}, indent=2))
+                                     "occluded": occluded_summary, "bop_csv": csv_path.name}, indent=2))
     markdown_path = out / "results.md"
     markdown_path.write_text(markdown)
     return EvalReport(table, ablation, inference_s, epnp_s, markdown, out, csv_path, json_path, markdown_path, overlays)
