@@ -193,6 +193,28 @@ def test_the_fused_estimate_with_the_oracle_is_the_truth_and_the_look_is_scored(
         env.close()
 
 
+def test_a_wrist_look_that_misses_the_target_looks_again_closer_above_it(ycb_root):
+    env = pose_env("noisy", control_mode="grasp",
+                   estimator_kwargs={"miss_rate": 0.5, "sigma_t": 0.0, "sigma_r": 0.0})
+    try:
+        obs, info = env.reset(seed=0)  # seeded: the fixed camera sees the target, the first wrist look misses it
+        u = env.unwrapped
+        assert info["target_detected"]
+        policy = make_policy("scripted", second_look=True)
+        policy.reset(env, obs)
+        assert policy.look_report["looks"] == [0, 1] and policy.look_report["decision"] == "grasp"
+        assert [s.detected for s in u.perception.looks] == [False, True]
+        centre = u.object_pose_world(u.target_index)[:3, 3]
+        hand = u.gripper_state().pos  # at the second look: above the target's centre, lower than the first
+        np.testing.assert_allclose(hand[:2], centre[:2], atol=3e-3)
+        assert u.table_height + 0.22 - 3e-3 <= hand[2] < u.table_height + u.workspace.safe_z - 0.05
+        np.testing.assert_allclose(policy.look_report["fused"].T_world_obj[:3, 3], centre, atol=1e-5)
+        _, _, _, _, info = env.step(policy.act(obs))
+        assert info["success"]
+    finally:
+        env.close()
+
+
 def test_a_second_look_episode_with_the_noisy_estimator_records_both_estimates(ycb_root, tmp_path):
     from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec, PolicySpec
 
