@@ -233,7 +233,7 @@ def test_a_second_look_episode_with_the_noisy_estimator_records_both_estimates(y
     look = rec["looks"][0]
     assert look["camera"] == "wrist" and look["detected"] and look["score"] == 1.0 and 0 < look["target_visib_fract"] <= 1
     assert rec["add"] > 0 and look["add"] > 0 and rec["fused_add"] > 0 and math.isfinite(rec["fused_add_s"])
-    assert rec["fused_add"] != rec["add"] and 0 <= rec["target_visib_fract"] <= 1
+    assert rec["fused_add"] != rec["add"] and 0 <= rec["target_visib_fract"] <= 1 and rec["first_score"] == 1.0
 
 
 def test_the_default_policy_takes_no_look_and_records_no_look_fields(ycb_root):

@@ -126,5 +126,7 @@ class LookSession:
 
     def report(self, decision: str) -> dict:
         """What the attempt's records need of the session (no ground truth): the env's look numbers, the
-        fused target (:class:`WorldEstimate` or None) and the ``decision`` taken."""
-        return {"looks": list(self.look_indices), "fused": self.target, "decision": decision}
+        fused target (:class:`WorldEstimate` or None), the ``decision`` taken and the first view's score
+        of the target (None when it missed it)."""
+        first = next((e.score for e in self.views[0] if e.obj_id == self.target_obj_id), None)
+        return {"looks": list(self.look_indices), "fused": self.target, "decision": decision, "first_score": first}

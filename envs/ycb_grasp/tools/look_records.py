@@ -8,7 +8,7 @@ truth) and the env's look scores (:attr:`ycb_grasp.perception.Perception.looks`,
   fraction in that image), ``detected``, ``score``, ``add``, ``add_s`` (m, of that look's own estimate of
   the target, null when missed) and ``latency_s``;
 * ``fused_add``, ``fused_add_s`` (m): the fused target estimate the grasp was planned on, against the
-  truth at the last look; ``fused_score``;
+  truth at the last look; ``fused_score``; ``first_score``: the fixed camera's estimate's score;
 * ``look_decision``: ``grasp``, ``defer``, ``no_grasp``, ``kept_plan`` or ``physics_error``
   (:class:`~ycb_grasp.policies.api.ScriptedPolicy`); null when no look ran.
 
@@ -32,7 +32,7 @@ def look_fields(env: Any, report: dict[str, Any] | None) -> dict[str, Any]:
     u = env.unwrapped
     if report is None or not report["looks"]:
         return {"second_look": False, "looks": [], "fused_add": None, "fused_add_s": None, "fused_score": None,
-                "look_decision": None}
+                "first_score": None, "look_decision": None}
     looks = []
     for i in report["looks"]:
         s = u.perception.looks[i]
@@ -42,4 +42,6 @@ def look_fields(env: Any, report: dict[str, Any] | None) -> dict[str, Any]:
     fused = report["fused"]
     add, add_s = u.perception.score_world(report["looks"][-1], None if fused is None else fused.T_world_obj)
     return {"second_look": True, "looks": looks, "fused_add": _m(add), "fused_add_s": _m(add_s),
-            "fused_score": None if fused is None else round(fused.score, 4), "look_decision": report["decision"]}
+            "fused_score": None if fused is None else round(fused.score, 4),
+            "first_score": None if report["first_score"] is None else round(report["first_score"], 4),
+            "look_decision": report["decision"]}
