@@ -14,6 +14,7 @@ from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, load
 from yolopose.recipe import protocol
 from yolopose.recipe.config import load_recipe, parse_recipe
 from yolopose.recipe.plan import make_plan, split_iterations
+from yolopose.recipe.render import render_command
 from yolopose.recipe.state import RecipeState
 
 
@@ -62,6 +63,17 @@ def test_bad_recipes_say_what_is_wrong(edit, message):
 def test_unknown_recipe_name_lists_the_built_in_ones(tmp_path):
     with pytest.raises(ValueError, match="neither a built-in recipe \\(cpu, finetune, toy\\)"):
         load_recipe(tmp_path / "missing.json")
+
+
+def test_render_commands_follow_the_protocol(tmp_path):
+    recipe = load_recipe("cpu")
+    wrist = render_command(tmp_path, protocol.split("train_wrist"), 40, recipe, (1, 2), images_per_scene=4)
+    assert wrist[wrist.index("--seed") + 1] == "102" and wrist[wrist.index("--camera") + 1] == "wrist"
+    assert wrist[wrist.index("--shard") + 1] == "1/2" and "--scenario" not in wrist
+    clutter = render_command(tmp_path, protocol.split("test_clutter"), 300, recipe, (0, 1))
+    assert clutter[clutter.index("--scenario") + 1] == "clutter" and "--camera" not in clutter
+    nominal = render_command(tmp_path, protocol.split("test"), 300, recipe, (0, 1))
+    assert "--randomize" not in nominal and nominal[nominal.index("--split") + 1] == "test"
 
 
 def test_split_iterations_keeps_the_total_and_every_phase():

@@ -8,11 +8,12 @@ closed-loop evaluations reset the env with small integer seeds (``ycb-grasp eval
 
 Use of each split (docs/training.md#the-data-protocol):
 
-* ``train_synt``, ``train_clutter``, ``train_shift``: what the network learns from (the pick
-  scenario's scenes, the clutter scenario's piles, the shift scenario's views and corruptions).
+* ``train_synt``, ``train_clutter``, ``train_shift``, ``train_wrist``: what the network learns from
+  (the pick scenario's scenes, the clutter scenario's piles, the shift scenario's views and
+  corruptions, the wrist camera's views at pre-grasp poses).
 * ``dev``: learning curves, probes, ablations, every choice made while developing.
 * ``val``: calibration only (the detection score threshold), by the recipe itself.
-* ``test``, ``test_randomized`` (and ``test_clutter``, ``test_shift``, the harder scenarios'):
+* ``test``, ``test_randomized`` (and ``test_clutter``, ``test_shift``, ``test_wrist``, the harder views'):
   scored once per shipped checkpoint, never looked at to choose anything.
 """
 
@@ -32,25 +33,28 @@ class SplitSpec:
     randomize: str
     purpose: str
     scenario: str = "pick"  # render-dataset --scenario (ycb_grasp.tasks.scenarios)
+    camera: str = "scene"  # render-dataset --camera: the fixed camera, or the wrist camera at pre-grasp poses
 
 
 SPLITS: dict[str, SplitSpec] = {s.name: s for s in (
     SplitSpec("train_synt", 0, RANDOMIZED, "training images"),
     SplitSpec("train_clutter", 100, RANDOMIZED, "training images of the clutter scenario's piles", "clutter"),
     SplitSpec("train_shift", 101, RANDOMIZED, "training images of the shift scenario's views and corruptions", "shift"),
+    SplitSpec("train_wrist", 102, RANDOMIZED, "training images of the wrist camera at pre-grasp poses", camera="wrist"),
     SplitSpec("dev", 3000, RANDOMIZED, "learning curves, probes, ablations"),
     SplitSpec("val", 4000, RANDOMIZED, "calibrating the detection score threshold"),
     SplitSpec("test", 1000, "", "held-out score of a shipped checkpoint (nominal camera)"),
     SplitSpec("test_randomized", 2000, RANDOMIZED, "held-out score of a shipped checkpoint (randomised look)"),
     SplitSpec("test_clutter", 1100, RANDOMIZED, "held-out score on the clutter scenario's piles", "clutter"),
     SplitSpec("test_shift", 1101, RANDOMIZED, "held-out score on the shift scenario's views and corruptions", "shift"),
+    SplitSpec("test_wrist", 1102, RANDOMIZED, "held-out score on wrist-camera views", camera="wrist"),
 )}
 #: Training splits (what a recipe's ``data.train.mix`` may name); other scenarios' splits take
 #: base seeds 100 and up, one per split.
-TRAIN = ("train_synt", "train_clutter", "train_shift")
+TRAIN = ("train_synt", "train_clutter", "train_shift", "train_wrist")
 HELD_OUT = ("test", "test_randomized")
 #: Held-out splits of the harder scenarios: a recipe scores them when its ``data.held_out`` lists them.
-SCENARIO_HELD_OUT = ("test_clutter", "test_shift")
+SCENARIO_HELD_OUT = ("test_clutter", "test_shift", "test_wrist")
 
 
 def split(name: str) -> SplitSpec:

@@ -31,6 +31,8 @@ def render_command(root: Path, spec: SplitSpec, images: int, recipe: RecipeConfi
         cmd += ["--randomize", spec.randomize]
     if spec.scenario != "pick":
         cmd += ["--scenario", spec.scenario]
+    if spec.camera != "scene":
+        cmd += ["--camera", spec.camera]
     if recipe.objects:
         cmd += ["--objects", *recipe.objects]
     return cmd
