@@ -165,6 +165,14 @@ def test_a_look_session_asks_for_another_look_while_unsure():
     assert s.report("grasp")["looks"] == [0, 1]
     low = LookSession(cfg, 3, [_view(3, 0.3, [0.0, 0.0, 0.05])])
     assert not low.confident()
+    far = LookSession(cfg, 3, [_view(3, 0.6, [0.0, 0.0, 0.05]), _view(5, 0.9, [0.1, 0.0, 0.05])])
+    far.add(0, [_view(3, 0.95, [0.0, 0.0, 0.55]), _view(5, 0.9, [0.12, 0.0, 0.05])])  # the target 0.5 m off
+    assert far.target_fused == [False] and far.wants_another_look()  # not fused, counts as unsure
+    np.testing.assert_allclose(far.target.T_world_obj[:3, 3], [0.0, 0.0, 0.05])
+    np.testing.assert_allclose(far.fused()[5].T_world_obj[:3, 3], [0.11, 0.0, 0.05])  # 2 cm apart: averaged
+    trusting = LookSession(SecondLookConfig(max_disagreement=None), 3, [_view(3, 0.6, [0.0, 0.0, 0.05])])
+    trusting.add(0, [_view(3, 0.6, [0.0, 0.0, 0.55])])
+    np.testing.assert_allclose(trusting.target.T_world_obj[:3, 3], [0.0, 0.0, 0.3])
     with pytest.raises(ValueError, match="max_looks"):
         SecondLookConfig(max_looks=0)
 
@@ -232,6 +240,7 @@ def test_a_second_look_episode_with_the_noisy_estimator_records_both_estimates(y
     assert rec["look_decision"] == "grasp" and len(rec["looks"]) == 1 and rec["steps"] > 20
     look = rec["looks"][0]
     assert look["camera"] == "wrist" and look["detected"] and look["score"] == 1.0 and 0 < look["target_visib_fract"] <= 1
+    assert look["fused"]
     assert rec["add"] > 0 and look["add"] > 0 and rec["fused_add"] > 0 and math.isfinite(rec["fused_add_s"])
     assert rec["fused_add"] != rec["add"] and 0 <= rec["target_visib_fract"] <= 1 and rec["first_score"] == 1.0
 

@@ -72,7 +72,8 @@ class ScriptedPolicy:
             ``wrist_camera=True`` (:meth:`env_kwargs`). In ``ee_delta`` mode the state machine drives
             there; in ``grasp`` mode (and ``YCBClear-v0``) the hand is taken there as the primitive's
             transit goes (``move_hand_to``).
-        fusion, min_score, max_looks, relook_height, defer: :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
+        fusion, min_score, max_looks, relook_height, defer, max_disagreement:
+            :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
     env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
@@ -81,7 +82,8 @@ class ScriptedPolicy:
     """
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
-                 max_looks: int = 2, relook_height: float = 0.22, defer: bool = True) -> None:
+                 max_looks: int = 2, relook_height: float = 0.22, defer: bool = True,
+                 max_disagreement: float | None = 0.10) -> None:
         from ycb_grasp.policies.second_look import SecondLookConfig
 
         self._policy, self._env = None, None
@@ -90,7 +92,8 @@ class ScriptedPolicy:
         if not isinstance(second_look, bool):
             raise TypeError(f"second_look must be True or False, got {second_look!r}")
         self.second_look = second_look
-        self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer))
+        self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer),
+                                            max_disagreement=None if max_disagreement is None else float(max_disagreement))
         self.look_report: dict[str, Any] | None = None
         self._session = None
 

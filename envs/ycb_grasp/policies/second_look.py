@@ -4,6 +4,12 @@ A :class:`LookSession` holds one attempt's views of the scene in the world (= ta
 fixed camera's estimates, then each wrist-camera look's (:mod:`ycb_grasp.policies.fusion` moves them to
 the world frame and fuses them per object). It sees estimates only, never the simulator's state.
 
+* **Consistency**: a wrist look's estimate of an object whose position lies more than
+  :attr:`SecondLookConfig.max_disagreement` from the fixed camera's estimate of it is left out of the
+  fusion (for the target it counts as a miss). The shipped YOLOPose network, trained on the fixed
+  camera's views only, puts objects seen by the wrist camera about 0.5 m off (mostly in depth: the
+  wrist lens is 0.4x the YCB-V focal length) with scores of 0.7-0.9; averaged in, such an estimate
+  would move the grasp by decimetres.
 * **Another look**: when the target's score in the latest wrist look is below
   :attr:`SecondLookConfig.min_score` (a missed target scores 0) and fewer than
   :attr:`SecondLookConfig.max_looks` wrist looks were taken, the hand looks again from
@@ -44,6 +50,9 @@ class SecondLookConfig:
         clearance: room kept between the open fingertips and the estimated tops below them, metres.
         defer: in the clear-the-table env, defer an object whose fused estimate is not confident
             (once per object).
+        max_disagreement: a wrist look's estimate farther than this (metres, model origins in the
+            world frame) from the fixed camera's estimate of the same object is not fused; None = fuse
+            every view.
     """
 
     fusion: str = "weighted"
@@ -52,6 +61,7 @@ class SecondLookConfig:
     relook_height: float = 0.22
     clearance: float = 0.05
     defer: bool = True
+    max_disagreement: float | None = 0.10
 
     def __post_init__(self) -> None:
         check_rule(self.fusion)
@@ -59,6 +69,8 @@ class SecondLookConfig:
             raise ValueError(f"min_score must be a score in [0, 1], got {self.min_score}")
         if int(self.max_looks) != self.max_looks or self.max_looks < 1:
             raise ValueError(f"max_looks must be an integer >= 1 (wrist looks per attempt), got {self.max_looks}")
+        if self.max_disagreement is not None and not 0.0 < self.max_disagreement < 1.0:
+            raise ValueError(f"max_disagreement is metres in (0, 1) or None (fuse every view), got {self.max_disagreement}")
         if not (0.0 < self.relook_height < 1.0 and 0.0 <= self.clearance < 0.5):
             raise ValueError(f"relook_height (m above the table, in (0, 1)) and clearance (m, in [0, 0.5)) are metres; "
                              f"got {self.relook_height} and {self.clearance}")
@@ -77,11 +89,22 @@ class LookSession:
         self.config, self.target_obj_id = config, int(target_obj_id)
         self.views: list[list[WorldEstimate]] = [list(first)]
         self.look_indices: list[int] = []  # the env's numbers of the wrist looks (Perception.looks)
+        self.target_fused: list[bool] = []  # per wrist look: its estimate of the target entered the fusion
 
     def add(self, look_index: int, estimates: Sequence[WorldEstimate]) -> None:
-        """Add a wrist look's estimates (world frame), the env's look number ``look_index``."""
-        self.views.append(list(estimates))
+        """Add a wrist look's estimates (world frame), the env's look number ``look_index``; estimates that
+        disagree with the fixed camera's by more than ``max_disagreement`` are left out."""
+        first = {e.obj_id: e for e in self.views[0]}
+        limit = self.config.max_disagreement
+
+        def consistent(e: WorldEstimate) -> bool:
+            ref = first.get(e.obj_id)
+            return limit is None or ref is None or np.linalg.norm(e.T_world_obj[:3, 3] - ref.T_world_obj[:3, 3]) <= limit
+
+        kept = [e for e in estimates if consistent(e)]
+        self.views.append(kept)
         self.look_indices.append(int(look_index))
+        self.target_fused.append(any(e.obj_id == self.target_obj_id for e in kept))
 
     @property
     def wrist_looks(self) -> int:
@@ -97,7 +120,7 @@ class LookSession:
         return self.fused().get(self.target_obj_id)
 
     def last_target_score(self) -> float:
-        """The target's score in the latest view (0 when it missed the target)."""
+        """The target's score in the latest view (0 when it missed the target or disagreed with the fixed camera)."""
         return next((e.score for e in self.views[-1] if e.obj_id == self.target_obj_id), 0.0)
 
     def wants_another_look(self) -> bool:
@@ -129,4 +152,5 @@ class LookSession:
         fused target (:class:`WorldEstimate` or None), the ``decision`` taken and the first view's score
         of the target (None when it missed it)."""
         first = next((e.score for e in self.views[0] if e.obj_id == self.target_obj_id), None)
-        return {"looks": list(self.look_indices), "fused": self.target, "decision": decision, "first_score": first}
+        return {"looks": list(self.look_indices), "fused": self.target, "decision": decision, "first_score": first,
+                "target_fused": list(self.target_fused)}

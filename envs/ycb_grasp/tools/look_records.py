@@ -6,7 +6,8 @@ truth) and the env's look scores (:attr:`ycb_grasp.perception.Perception.looks`,
 * ``second_look``: a wrist look ran in this attempt;
 * ``looks``: one entry per wrist look: ``camera``, ``target_visib_fract`` (the target's visible
   fraction in that image), ``detected``, ``score``, ``add``, ``add_s`` (m, of that look's own estimate of
-  the target, null when missed) and ``latency_s``;
+  the target, null when missed), ``fused`` (that estimate entered the fusion: detected and consistent
+  with the fixed camera's) and ``latency_s``;
 * ``fused_add``, ``fused_add_s`` (m): the fused target estimate the grasp was planned on, against the
   truth at the last look; ``fused_score``; ``first_score``: the fixed camera's estimate's score;
 * ``look_decision``: ``grasp``, ``defer``, ``no_grasp``, ``kept_plan`` or ``physics_error``
@@ -34,11 +35,11 @@ def look_fields(env: Any, report: dict[str, Any] | None) -> dict[str, Any]:
         return {"second_look": False, "looks": [], "fused_add": None, "fused_add_s": None, "fused_score": None,
                 "first_score": None, "look_decision": None}
     looks = []
-    for i in report["looks"]:
+    for i, fused_in in zip(report["looks"], report["target_fused"]):
         s = u.perception.looks[i]
         looks.append({"camera": s.camera, "target_visib_fract": round(s.target_visib_fract, 4), "detected": s.detected,
                       "score": None if s.score is None else round(s.score, 4), "add": _m(s.add), "add_s": _m(s.add_s),
-                      "latency_s": s.latency_s})
+                      "fused": fused_in, "latency_s": s.latency_s})
     fused = report["fused"]
     add, add_s = u.perception.score_world(report["looks"][-1], None if fused is None else fused.T_world_obj)
     return {"second_look": True, "looks": looks, "fused_add": _m(add), "fused_add_s": _m(add_s),
