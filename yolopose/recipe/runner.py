@@ -78,7 +78,7 @@ class Recipe:
                 self._say(f"render {images} {name} images")
                 with StepTimer(self.state, step):
                     render_split(self.data, split(name), images, r, per_scene, self.out / "render.log")
-        self.state.data["train_images"] = train
+        self.state.data["train_images"] = {name: _images_on_disk(self.data / name) for name in train}
 
     def backbone(self) -> None:
         if self.state.done("backbone"):
@@ -251,6 +251,11 @@ class Recipe:
         card = self.card(Plan.from_dict(self.state.data["plan"]))
         self._say(f"done in {card['elapsed_min']:.1f} min: {self.out / 'model_card.md'}")
         return card
+
+
+def _images_on_disk(split_dir: Path) -> int:
+    """The RGB images of a rendered BOP split folder (what training reads, whatever the settings said)."""
+    return sum(1 for _ in split_dir.glob("*/rgb/*"))
 
 
 def _logged_rate(run: Path) -> float:
