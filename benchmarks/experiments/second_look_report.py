@@ -1,10 +1,11 @@
 """One look against two looks: paired runs of ``ycb-grasp evaluate`` with and without ``--second-look``.
 
-For every run folder ``<runs>/<label>+second_look...`` whose one-look run ``<runs>/<label>`` holds the
+For every run folder ``<runs>/<label>+second_look...`` (or ``__second_look...``) whose one-look run ``<runs>/<label>`` holds the
 same episodes (pick-style records: ``object``, ``seed``, ``target_visib_fract``), the episodes are
 paired by (object, seed) and binned by the target's visible fraction in the fixed camera's image
 (:data:`BINS`). Per bin and in total: episodes, successes with one look and with two, the paired wins
-and losses of the second look (it succeeded where one look failed, and the reverse), the mean ADD (mm)
+and losses of the second look (it succeeded where one look failed, and the reverse) with the exact
+McNemar test's two-sided p of the total, the mean ADD (mm)
 of the first estimate, of the first wrist look's own estimate and of the fused one the grasp was
 planned on, and the mean visible fraction in the wrist image. A missed estimate has no ADD and is left
 out of its mean. Clear runs (``<runs>/clear/<label>...``) are compared by objects placed, and their
@@ -64,8 +65,9 @@ def compare_pick(one: list[dict[str, Any]], two: list[dict[str, Any]]) -> dict[s
         n, k1, k2 = len(sel), sum(a["success"] for a, _ in sel), sum(b["success"] for _, b in sel)
         wrist = [b["looks"][0]["target_visib_fract"] for _, b in sel if b.get("looks")]
         return {"bin": name, "episodes": n, "one_look": k1, "two_looks": k2,
-                "wins": sum(b["success"] and not a["success"] for a, b in sel),
-                "losses": sum(a["success"] and not b["success"] for a, b in sel),
+                "wins": (wins := sum(b["success"] and not a["success"] for a, b in sel)),
+                "losses": (losses := sum(a["success"] and not b["success"] for a, b in sel)),
+                "mcnemar_p": round(binomtest(min(wins, losses), wins + losses).pvalue, 4) if wins + losses else None,
                 "one_look_ci95": wilson(k1, n), "two_looks_ci95": wilson(k2, n),
                 "add_first_mm": _mean_mm([b["add"] for _, b in sel]),
                 "add_fused_mm": _mean_mm([b["fused_add"] if b.get("second_look") else b["add"] for _, b in sel]),
@@ -100,13 +102,19 @@ def compare_clear(one: list[dict[str, Any]], two: list[dict[str, Any]]) -> dict[
             "attempts": len(attempts), "rows": rows, "total": row(attempts, "all")}
 
 
+#: How a two-look run's folder joins the estimator label and the policy label: ``ycb-grasp evaluate`` writes
+#: ``+``; the copies under ``benchmarks/results/`` (plain file names only) use ``__``.
+JOINERS = ("+", "__")
+
+
 def find_pairs(runs: Path) -> list[tuple[str, Path, Path]]:
     """(kind, one-look run, two-look run) for every two-look run under ``runs`` with its one-look run beside it."""
     out = []
-    for two in sorted(runs.rglob("*+second_look*/episodes.jsonl")):
-        one = two.parent.with_name(two.parent.name.split("+second_look")[0])
-        if (one / "episodes.jsonl").is_file():
-            out.append(("clear" if two.parent.parent.name == "clear" else "pick", one, two.parent))
+    for joiner in JOINERS:
+        for two in sorted(runs.rglob(f"*{joiner}second_look*/episodes.jsonl")):
+            one = two.parent.with_name(two.parent.name.split(f"{joiner}second_look")[0])
+            if (one / "episodes.jsonl").is_file():
+                out.append(("clear" if two.parent.parent.name == "clear" else "pick", one, two.parent))
     return out
 
 
@@ -124,7 +132,8 @@ def markdown(results: list[dict[str, Any]]) -> str:
             t = res["total"]
             lines += ["", f"Success {t['one_look']}/{t['episodes']} ({t['one_look_ci95'][0]}-{t['one_look_ci95'][1]} %) with "
                       f"one look, {t['two_looks']}/{t['episodes']} ({t['two_looks_ci95'][0]}-{t['two_looks_ci95'][1]} %) "
-                      f"with two; {t['second_looks']} second looks ran, {t['relooks']} further looks.", ""]
+                      f"with two (paired: exact McNemar p = {t['mcnemar_p']}); {t['second_looks']} second looks ran, "
+                      f"{t['relooks']} further looks.", ""]
         else:
             lines += [f"Placed {res['placed_one_look']}/{res['objects']} with one look, {res['placed_two_looks']}/"
                       f"{res['objects']} with two ({res['scenes']} scenes; {res['deferred']} objects deferred).", "",
