@@ -13,7 +13,7 @@ from ycb_grasp.estimators import Estimate, make_estimator
 from ycb_grasp.estimators.base import check_view
 from ycb_grasp.policies.api import ScriptedPolicy, make_policy
 from ycb_grasp.policies.fusion import WorldEstimate, fuse, fuse_views, to_world
-from ycb_grasp.policies.second_look import LookSession, SecondLookConfig
+from ycb_grasp.policies.second_look import AttemptViews, SecondLookConfig
 from ycb_grasp.sim import camera as cam
 from ycb_grasp.tools.pose_errors import pose_errors
 
@@ -151,9 +151,9 @@ def test_fusion_rules():
     np.testing.assert_allclose(back.t, e.t, atol=1e-12) and np.testing.assert_allclose(back.R, e.R, atol=1e-12)
 
 
-def test_a_look_session_asks_for_another_look_while_unsure():
+def test_the_views_of_an_attempt_ask_for_another_look_while_unsure():
     cfg = SecondLookConfig(min_score=0.5, max_looks=2)
-    s = LookSession(cfg, 3, [_view(3, 0.9, [0.0, 0.0, 0.05])])
+    s = AttemptViews(cfg, 3, [_view(3, 0.9, [0.0, 0.0, 0.05])])
     assert not s.wants_another_look()  # no wrist look yet
     s.add(0, [])  # the wrist look missed the target
     assert s.wants_another_look() and s.confident() and s.target.score == 0.9
@@ -163,14 +163,14 @@ def test_a_look_session_asks_for_another_look_while_unsure():
     s.add(1, [_view(3, 0.2, [0.01, 0.0, 0.05])])
     assert not s.wants_another_look()  # the budget of two wrist looks is spent
     assert s.report("grasp")["looks"] == [0, 1]
-    low = LookSession(cfg, 3, [_view(3, 0.3, [0.0, 0.0, 0.05])])
+    low = AttemptViews(cfg, 3, [_view(3, 0.3, [0.0, 0.0, 0.05])])
     assert not low.confident()
-    far = LookSession(cfg, 3, [_view(3, 0.6, [0.0, 0.0, 0.05]), _view(5, 0.9, [0.1, 0.0, 0.05])])
+    far = AttemptViews(cfg, 3, [_view(3, 0.6, [0.0, 0.0, 0.05]), _view(5, 0.9, [0.1, 0.0, 0.05])])
     far.add(0, [_view(3, 0.95, [0.0, 0.0, 0.55]), _view(5, 0.9, [0.12, 0.0, 0.05])])  # the target 0.5 m off
     assert far.target_fused == [False] and far.wants_another_look()  # not fused, counts as unsure
     np.testing.assert_allclose(far.target.T_world_obj[:3, 3], [0.0, 0.0, 0.05])
     np.testing.assert_allclose(far.fused()[5].T_world_obj[:3, 3], [0.11, 0.0, 0.05])  # 2 cm apart: averaged
-    trusting = LookSession(SecondLookConfig(max_disagreement=None), 3, [_view(3, 0.6, [0.0, 0.0, 0.05])])
+    trusting = AttemptViews(SecondLookConfig(max_disagreement=None), 3, [_view(3, 0.6, [0.0, 0.0, 0.05])])
     trusting.add(0, [_view(3, 0.6, [0.0, 0.0, 0.55])])
     np.testing.assert_allclose(trusting.target.T_world_obj[:3, 3], [0.0, 0.0, 0.3])
     with pytest.raises(ValueError, match="max_looks"):

@@ -95,7 +95,7 @@ class ScriptedPolicy:
         self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer),
                                             max_disagreement=None if max_disagreement is None else float(max_disagreement))
         self.look_report: dict[str, Any] | None = None
-        self._session = None
+        self._views = None
 
     @classmethod
     def run_label(cls, kwargs: dict[str, Any]) -> str:
@@ -134,7 +134,7 @@ class ScriptedPolicy:
         target = u.target_estimate
         others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]
         grasp_mode = u.control_mode == "grasp"
-        self.look_report, self._session = None, None
+        self.look_report, self._views = None, None
         try:
             self._policy.reset(target.R, target.t, self._model(target.obj_id), others,
                                opening=MAX_OPENING if grasp_mode else None)
@@ -142,7 +142,7 @@ class ScriptedPolicy:
             raise PolicyFailure("no_grasp", str(err)) from err
         self._grasp_action = None
         if self.second_look:
-            self._start_session(u)
+            self._start_views(u)
             if not grasp_mode:
                 self._policy.look_at(self._pregrasp(), self._policy.plan.grasp.yaw, self._on_arrival)
                 return
@@ -157,15 +157,15 @@ class ScriptedPolicy:
         return self._grasp_action if self._grasp_action is not None else self._policy.act(obs)
 
     # ------------------------------------------------------------------ the second look
-    def _start_session(self, u: Any) -> None:
+    def _start_views(self, u: Any) -> None:
         from ycb_grasp.policies.fusion import to_world
-        from ycb_grasp.policies.second_look import LookSession
+        from ycb_grasp.policies.second_look import AttemptViews
 
         if not getattr(u, "wrist_camera", False):
             raise ValueError("second_look=True needs an env built with wrist_camera=True (and obs_mode='pose'); "
                              "ycb-grasp evaluate --second-look builds it so")
         T = u.T_world_cam
-        self._session = LookSession(self.look_config, u.target_obj_id, [to_world(e, T) for e in u.pose_estimates])
+        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T) for e in u.pose_estimates])
 
     def _pregrasp(self) -> np.ndarray:
         """The pre-grasp pose: above the planned grasp at the travel height (TCP, world frame, m)."""
@@ -173,25 +173,25 @@ class ScriptedPolicy:
         return np.array([plan.grasp.position[0], plan.grasp.position[1], plan.travel_z])
 
     def _look(self) -> None:
-        """One wrist look at the hand's current pose, added to the session."""
+        """One wrist look at the hand's current pose, added to the views."""
         from ycb_grasp.policies.fusion import to_world
 
         look = self._env.look_wrist()
-        self._session.add(look.index, [to_world(e, look.T_world_cam) for e in look.estimates])
+        self._views.add(look.index, [to_world(e, look.T_world_cam) for e in look.estimates])
 
     def _next_look_pose(self) -> np.ndarray | None:
         """Where to look again (None: enough looks)."""
-        if not self._session.wants_another_look():
+        if not self._views.wants_another_look():
             return None
         sp = self._policy.spec
-        return self._session.relook_pose(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi,
+        return self._views.relook_pose(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi,
                                          sp.gripper.pad_half_height)
 
     def _fused_plan(self, opening: float | None) -> None:
         """Re-plan from the fused poses (NoGraspError propagates, the plan unchanged)."""
-        fused = self._session.fused()
-        target = fused[self._session.target_obj_id]
-        others = [(e.T_world_obj, self._model(e.obj_id)) for i, e in fused.items() if i != self._session.target_obj_id]
+        fused = self._views.fused()
+        target = fused[self._views.target_obj_id]
+        others = [(e.T_world_obj, self._model(e.obj_id)) for i, e in fused.items() if i != self._views.target_obj_id]
         self._policy.replan(target.T_world_obj, self._model(target.obj_id), others, opening)
 
     def _on_arrival(self) -> None:
@@ -205,9 +205,9 @@ class ScriptedPolicy:
             return
         try:
             self._fused_plan(None)
-            self.look_report = self._session.report("grasp")
+            self.look_report = self._views.report("grasp")
         except NoGraspError:
-            self.look_report = self._session.report("kept_plan")  # the first plan goes on
+            self.look_report = self._views.report("kept_plan")  # the first plan goes on
 
     def _look_in_grasp_mode(self, u: Any) -> None:
         """grasp mode: the hand to the pre-grasp pose and, while unsure, to the next look pose; then defer
@@ -219,20 +219,20 @@ class ScriptedPolicy:
         while pos is not None:
             err = u.move_hand_to(pos, yaw)
             if err is not None:
-                self.look_report = self._session.report("physics_error")
+                self.look_report = self._views.report("physics_error")
                 raise PolicyFailure("physics_error", err)
             self._look()
             pos = self._next_look_pose()
-        if (self.look_config.defer and not self._session.confident() and getattr(u, "can_defer", lambda: False)()):
-            self.look_report = self._session.report("defer")
+        if (self.look_config.defer and not self._views.confident() and getattr(u, "can_defer", lambda: False)()):
+            self.look_report = self._views.report("defer")
             raise DeferTarget(f"no view gave a confident estimate of the target (fused score "
-                              f"{getattr(self._session.target, 'score', 0.0):.2f} < {self.look_config.min_score})")
+                              f"{getattr(self._views.target, 'score', 0.0):.2f} < {self.look_config.min_score})")
         try:
             self._fused_plan(MAX_OPENING)
         except NoGraspError as err:
-            self.look_report = self._session.report("no_grasp")
+            self.look_report = self._views.report("no_grasp")
             raise PolicyFailure("no_grasp", f"on the fused estimate: {err}") from err
-        self.look_report = self._session.report("grasp")
+        self.look_report = self._views.report("grasp")
 
 
 class SB3GraspPolicy:

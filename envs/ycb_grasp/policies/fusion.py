@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ycb_grasp.estimators.base import Estimate
+from ycb_grasp.sim.camera import invert
 
 FUSION_RULES = ("weighted", "best", "last")
 
@@ -44,8 +45,7 @@ class WorldEstimate:
 
     def in_camera(self, T_world_cam: np.ndarray) -> Estimate:
         """This pose as an :class:`Estimate` in the frame of the camera at ``T_world_cam`` ((4, 4) camera -> world)."""
-        T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))
-        T = T_cam_world @ self.T_world_obj
+        T = invert(np.asarray(T_world_cam, dtype=np.float64)) @ self.T_world_obj
         return Estimate(self.obj_id, self.score, T[:3, :3], T[:3, 3])
 
 

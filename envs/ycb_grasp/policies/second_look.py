@@ -1,6 +1,6 @@
 """The second look's decisions: which views to fuse, when to look again, where from, and when to defer.
 
-A :class:`LookSession` holds one attempt's views of the scene in the world (= table) frame: first the
+A :class:`AttemptViews` holds one attempt's views of the scene in the world (= table) frame: first the
 fixed camera's estimates, then each wrist-camera look's (:mod:`ycb_grasp.policies.fusion` moves them to
 the world frame and fuses them per object). It sees estimates only, never the simulator's state.
 
@@ -13,12 +13,12 @@ the world frame and fuses them per object). It sees estimates only, never the si
 * **Another look**: when the target's score in the latest wrist look is below
   :attr:`SecondLookConfig.min_score` (a missed target scores 0) and fewer than
   :attr:`SecondLookConfig.max_looks` wrist looks were taken, the hand looks again from
-  :meth:`LookSession.relook_pose`: straight above the fused estimate of the target's centre, the TCP at
+  :meth:`AttemptViews.relook_pose`: straight above the fused estimate of the target's centre, the TCP at
   :attr:`SecondLookConfig.relook_height` above the table, raised until the open fingertips clear the
   highest estimated object within :data:`RELOOK_REACH` of that point by :attr:`SecondLookConfig.clearance`.
 * **Defer** (clear the table): when after the looks the fused target's score is still below
   ``min_score`` (no view was confident), the object may be put behind the others
-  (:meth:`LookSession.confident`).
+  (:meth:`AttemptViews.confident`).
 
 The ground-truth estimators score every estimate 1, so with them the hand looks again only when a wrist
 look missed the target (``noisy`` with ``miss_rate`` > 0), and never defers. Units: metres, radians.
@@ -76,7 +76,7 @@ class SecondLookConfig:
                              f"got {self.relook_height} and {self.clearance}")
 
 
-class LookSession:
+class AttemptViews:
     """One attempt's views, fused (module docstring).
 
     Args:
@@ -148,7 +148,7 @@ class LookSession:
         return np.array([xy[0], xy[1], float(np.clip(z, tcp_lo[2], tcp_hi[2]))])
 
     def report(self, decision: str) -> dict:
-        """What the attempt's records need of the session (no ground truth): the env's look numbers, the
+        """What the attempt's records need of these views (no ground truth): the env's look numbers, the
         fused target (:class:`WorldEstimate` or None), the ``decision`` taken and the first view's score
         of the target (None when it missed it)."""
         first = next((e.score for e in self.views[0] if e.obj_id == self.target_obj_id), None)
