@@ -1,5 +1,5 @@
 """The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone``, ``plot-losses``, ``convert``,
-``convert-backbone``, ``recipe``, ``calibrate``.
+``convert-backbone``, ``recipe``, ``calibrate``, ``quantize``.
 
 Each command imports its code when it runs, so ``yolopose --help`` and ``yolopose <command>
 --help`` do not load torch. The flags' defaults are those of the options dataclasses
@@ -16,11 +16,11 @@ from functools import partial
 from pathlib import Path
 
 from yolopose.config import PRESETS, load_config
-from yolopose.engine.options import PRETRAINED_BACKBONE_LR, EvalOptions, PretrainOptions, TrainOptions
+from yolopose.engine.options import PRETRAINED_BACKBONE_LR, EvalOptions, PretrainOptions, QuantizeOptions, TrainOptions
 from yolopose.engine.runtime import RUNTIMES
 from yolopose.models.backbone_specs import VARIANTS
 from yolopose.paths import check_output_folder
-from yolopose.precision import PRECISIONS
+from yolopose.precision import INFERENCE_PRECISIONS, PRECISIONS
 
 DEFAULT_PRESET = "small"
 CHECKPOINT_HELP = ("a checkpoint (.safetensors or .json file, their prefix, or a checkpoint folder) or a training "
@@ -129,8 +129,9 @@ def _add_eval(sub) -> None:
     p.add_argument("--targets", default=d("targets"),
                    help="only these images: 'bop19' (test_targets_bop19.json) or a target .json / YCB-V keyframe.txt")
     p.add_argument("--max-images", type=int, default=d("max_images"), help="evaluate only the first N images")
-    p.add_argument("--precision", choices=PRECISIONS, default=d("precision"),
-                   help="forward precision (auto: bf16 where native)")
+    p.add_argument("--precision", choices=INFERENCE_PRECISIONS, default=d("precision"),
+                   help="forward precision (auto: bf16 where native; int8: OpenVINO only, the IR that "
+                        "`yolopose quantize` wrote beside the checkpoint)")
     p.add_argument("--runtime", choices=RUNTIMES, default=d("runtime"),
                    help="what runs the network: auto = OpenVINO on the CPU, torch on a GPU")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -316,6 +317,45 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_quantize(sub) -> None:
+    d = partial(_default, QuantizeOptions)
+    p = sub.add_parser("quantize", formatter_class=HelpFormatter,
+                       help="post-training int8 quantisation of a checkpoint's OpenVINO IR (NNCF)",
+                       description="Quantise the checkpoint's OpenVINO IR to int8 with nncf.quantize on calibration "
+                                   "images of a BOP split (the protocol's val) and write <prefix>.int8.xml/.bin with "
+                                   "the provenance <prefix>.int8.json; beside the checkpoint, `yolopose eval "
+                                   "--runtime openvino --precision int8` and the ycb-grasp yolopose estimator's "
+                                   "precision='int8' run it.")
+    p.add_argument("--checkpoint", type=Path, required=True, help=CHECKPOINT_HELP)
+    p.add_argument("--data", type=Path, required=True, help="BOP dataset folder holding models/ and the split")
+    p.add_argument("--split", default=d("split"), help="calibration split inside --data")
+    p.add_argument("--images", type=int, default=d("images"), metavar="N",
+                   help="calibrate on the first N images of the split (default: all)")
+    p.add_argument("--out", type=Path, default=d("out"), metavar="PREFIX",
+                   help="write PREFIX.int8.{xml,bin,json} (default: the checkpoint's prefix, where precision int8 "
+                        "looks for them)")
+    p.add_argument("--float", dest="float_modules", nargs="*", default=list(d("float_modules")), metavar="MODULE",
+                   help="top-level modules kept in float (nncf ignored scope), e.g. rotest heads")
+    p.add_argument("--int8-depthwise", action="store_true",
+                   help="quantise the depthwise convolutions too (by default they stay in float: in int8 they cost "
+                        "the shipped checkpoint most of its AUC loss)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_quantize)
+
+
+def _run_quantize(args: argparse.Namespace) -> int:
+    from yolopose.engine.quantize import quantize
+
+    result = quantize(QuantizeOptions(
+        checkpoint=args.checkpoint, data=args.data, split=args.split, images=args.images, out=args.out,
+        float_modules=tuple(args.float_modules), float_depthwise=not args.int8_depthwise,
+        progress=not args.no_progress))
+    for path in (result.files.xml, result.files.bin, result.files.json):
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    print(f"{result.provenance['images']} calibration images of {args.split}, nncf {result.seconds:.0f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="yolopose", description="YOLOPose 6D pose estimation: train and evaluate")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -327,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_convert_backbone(sub)
     _add_recipe(sub)
     _add_calibrate(sub)
+    _add_quantize(sub)
     return parser
 
 

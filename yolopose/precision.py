@@ -6,6 +6,11 @@ and matmuls run several times faster than float32. Elsewhere ``auto`` is float32
 covers the backbone and the transformer; the heads, RotEst and the losses run in float32
 (:class:`yolopose.models.model.YOLOPose` leaves autocast around them).
 
+Inference (``yolopose eval``, the ycb-grasp ``yolopose`` estimators) also takes ``int8``
+(:data:`INFERENCE_PRECISIONS`): the post-training quantised graph that ``yolopose quantize``
+writes beside a checkpoint, run by the OpenVINO runtime only
+(:mod:`yolopose.engine.int8`). Training and torch inference refuse it.
+
 torch is imported by the functions that need it: the command line lists :data:`PRECISIONS`
 (``--help``) without loading it.
 """
@@ -19,6 +24,12 @@ if TYPE_CHECKING:
     import torch
 
 PRECISIONS = ("auto", "fp32", "bf16")
+INT8 = "int8"
+#: ``--precision`` of inference: :data:`PRECISIONS` and, on the OpenVINO runtime, :data:`INT8`.
+INFERENCE_PRECISIONS = (*PRECISIONS, INT8)
+_INT8_ONLY_OPENVINO = ("precision int8 is inference on the OpenVINO runtime only (runtime openvino, or auto on the "
+                       "CPU), from the int8 IR that `yolopose quantize` writes beside the checkpoint; torch trains "
+                       "and runs in fp32 or bf16")
 
 
 def cpu_has_bf16() -> bool:
@@ -30,6 +41,8 @@ def cpu_has_bf16() -> bool:
 
 def resolve_precision(precision: str, device: str | torch.device) -> str:
     """``auto``/``fp32``/``bf16`` on ``device`` -> ``"fp32"`` or ``"bf16"``; ``ValueError`` otherwise."""
+    if precision == INT8:
+        raise ValueError(_INT8_ONLY_OPENVINO)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if precision != "auto":
@@ -40,6 +53,16 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
     if kind == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
     return "bf16" if kind == "cpu" and cpu_has_bf16() else "fp32"
+
+
+def resolve_inference_precision(precision: str, runtime: str, device: str | torch.device) -> str:
+    """An inference ``precision`` on a resolved ``runtime`` (``"torch"``/``"openvino"``) -> ``"fp32"``,
+    ``"bf16"`` or ``"int8"``; ``ValueError`` for int8 on torch or an unknown name."""
+    if precision == INT8:
+        if runtime != "openvino":
+            raise ValueError(f"{_INT8_ONLY_OPENVINO}; got runtime {runtime!r}")
+        return INT8
+    return resolve_precision(precision, device)
 
 
 def autocast(precision: str, device: str | torch.device) -> contextlib.AbstractContextManager:

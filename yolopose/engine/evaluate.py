@@ -15,7 +15,9 @@ inference time per image), the BOP results file ``yolopose_<dataset>-<split>.csv
 (translations in mm, per-image time in s), and with ``--visualize N`` the first N overlays in
 ``vis/``. Inference time is the wall time of :func:`yolopose.models.inference.predict` (resize,
 network, decoding) per image, after one warm-up batch; EPnP time is reported separately. The
-network runs on ``runtime`` (:mod:`yolopose.engine.runtime`: ``auto`` = OpenVINO on the CPU).
+network runs on ``runtime`` (:mod:`yolopose.engine.runtime`: ``auto`` = OpenVINO on the CPU) in
+``precision``; ``int8`` (OpenVINO only) reads the IR that ``yolopose quantize`` wrote beside the
+checkpoint.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from yolopose.engine.runtime import build_runtime, resolve_runtime
 from yolopose.geometry.metrics import COLUMNS, PoseEvaluator, ResultsTable
 from yolopose.geometry.pnp import VARIANTS, PnPError, solve_ibb_epnp
 from yolopose.models.inference import Detection, predict
-from yolopose.precision import resolve_precision
+from yolopose.precision import INT8, resolve_inference_precision
 from yolopose.visualize import PosedObject, pose_overlay, save_overlay
 
 MAIN_VARIANT = "ibb_rotest_r_head_t"
@@ -138,7 +140,8 @@ def _markdown(title: str, table: ResultsTable, ablation: dict, inference_s: floa
 
     lines = [f"# YOLOPose evaluation: {title}", "",
              f"Checkpoint `{info['checkpoint']}`, {info['images']} images, {info['instances']} object instances, "
-             f"device {info['device']}, batch {info['batch']}, runtime {info['runtime']}, precision {info['precision']}.", "",
+             f"device {info['device']}, batch {info['batch']}, runtime {info['runtime']}, precision {info['precision']}"
+             + (f" (layers left in float: {info['float_precision']})" if "float_precision" in info else "") + ".", "",
              "## Per-class results (Table 1 layout; IBB + RotEst for R and head for t)", "",
              "Percentages; `*` = symmetric (ADD-S inside ADD(-S)); AUC over thresholds 0-0.1 m.", "",
              table.to_markdown(), "",
@@ -169,8 +172,9 @@ def evaluate(options: EvalOptions) -> EvalReport:
     objects = load_object_models(models_dir_of_split(Path(options.data) / options.split), YCBV_SYMMETRIC_IDS)
     ckpt_path = resolve_checkpoint(options.checkpoint)
     runtime = resolve_runtime(options.runtime, options.device)
+    precision = resolve_inference_precision(options.precision, runtime, options.device)
     ckpt = load(ckpt_path, device=options.device)
-    model = build_runtime(ckpt.model, runtime, options.precision)
+    model = build_runtime(ckpt.model, runtime, options.precision, checkpoint=ckpt_path)
     if options.max_images is not None:
         samples = samples[: options.max_images]
     if not samples:
@@ -220,7 +224,9 @@ def evaluate(options: EvalOptions) -> EvalReport:
     info = {"checkpoint": str(ckpt_path), "data": str(options.data), "split": options.split, "images": len(samples),
             "instances": instances, "device": options.device, "batch": options.batch,
             "score_threshold": options.score_threshold, "models_hash_matches": ckpt.models_hash == objects.models_hash,
-            "precision": resolve_precision(options.precision, options.device), "runtime": runtime}
+            "precision": precision, "runtime": runtime}
+    if precision == INT8:
+        info["float_precision"] = model.float_precision  # of the layers NNCF left in float
     markdown = _markdown(f"{dataset_name}/{options.split}", table, ablation, inference_s, epnp_s, info)
     if occluded_summary["instances"]:
         o = occluded_summary

@@ -9,7 +9,10 @@ for the CPU with the latency hint. ``precision`` ``auto`` is bf16 where the CPU 
 Unlike torch's autocast, OpenVINO's bf16 covers every layer, the heads and RotEst included (its
 Python API offers no per-layer precision); its effect on the outputs of held-out images is in
 docs/yolopose.md#speed. ``precision="fp32"`` runs the graph in float32 (outputs equal torch's
-to ~1e-5).
+to ~1e-5). ``precision="int8"`` runs the post-training quantised IR that ``yolopose quantize``
+wrote beside the checkpoint (:mod:`yolopose.engine.int8`; the ``checkpoint`` argument says
+where): int8 where NNCF quantised a layer, and the layers it left in float in bf16 where the
+CPU has it natively, else fp32.
 
 Threads: ``num_threads`` None = ``torch.get_num_threads()`` when the runtime is built, so the
 settings of :func:`torch.set_num_threads` / ``OMP_NUM_THREADS`` hold for both runtimes.
@@ -32,28 +35,35 @@ from yolopose.imaging import IMAGENET_MEAN, IMAGENET_STD
 from yolopose.models.inference import DEFAULT_SCORE_THRESHOLD, predict
 from yolopose.models.model import OUTPUT_KEYS, YOLOPose
 from yolopose.paths import user_cache
-from yolopose.precision import cpu_has_bf16, resolve_precision
+from yolopose.precision import INT8, cpu_has_bf16, resolve_inference_precision
 
-#: OpenVINO's names of the two inference precisions.
+#: OpenVINO's names of the two float inference precisions.
 _OV_PRECISION = {"bf16": "bf16", "fp32": "f32"}
 
 
 def _resolve(precision: str) -> str:
-    """:func:`resolve_precision` on the CPU; OpenVINO runs bf16 only where the CPU has it natively."""
-    resolved = resolve_precision(precision, "cpu")
+    """An inference precision on OpenVINO (``auto``/``fp32``/``bf16``/``int8``) -> ``fp32``, ``bf16``
+    or ``int8``; bf16 runs only where the CPU has it natively."""
+    resolved = resolve_inference_precision(precision, "openvino", "cpu")
     if resolved == "bf16" and not cpu_has_bf16():
         raise ValueError("OpenVINO runs bf16 only on CPUs with AMX or AVX-512 BF16 (this one has neither); "
                          "use precision fp32 or auto")
     return resolved
 
 
-def model_key(model: YOLOPose, image_hw: tuple[int, int]) -> str:
-    """Hex SHA-256 of the weights, config, input size and OpenVINO version: the IR cache's key."""
-    import openvino as ov
+def model_key(model: YOLOPose, image_hw: tuple[int, int], openvino_version: str | None = None) -> str:
+    """Hex SHA-256 of the weights, config, input size and OpenVINO version: the IR cache's key.
 
+    ``openvino_version`` None is the installed one (an int8 IR's provenance passes the one it
+    was made with).
+    """
+    if openvino_version is None:
+        import openvino as ov
+
+        openvino_version = ov.__version__
     digest = hashlib.sha256()
     digest.update(json.dumps({"config": model.config.to_dict(), "classes": list(model.class_names or ()),
-                              "image_hw": list(image_hw), "openvino": ov.__version__}, sort_keys=True).encode())
+                              "image_hw": list(image_hw), "openvino": openvino_version}, sort_keys=True).encode())
     for name, tensor in model.state_dict().items():
         digest.update(name.encode())
         digest.update(tensor.detach().to("cpu", torch.float32).contiguous().numpy().tobytes())
@@ -90,9 +100,12 @@ class OpenVINOYOLOPose:
 
     Args:
         model: the torch network (its weights, config and class names are taken; it is not kept).
-        precision: ``auto`` (bf16 where native), ``bf16`` or ``fp32``.
+        precision: ``auto`` (bf16 where native), ``bf16``, ``fp32`` or ``int8`` (the quantised IR
+            beside ``checkpoint``; its float layers in bf16 where native, else fp32).
         num_threads: inference threads (None: ``torch.get_num_threads()``).
         cache_dir: IR cache folder (default ``<user cache>/yolopose/openvino``).
+        checkpoint: the checkpoint ``model`` was loaded from (any form of
+            :func:`~yolopose.checkpoint_format.resolve_checkpoint`); needed by ``int8`` only.
 
     Calling it maps a (B, H, W, 3) uint8 RGB batch at the network's input size
     (``config.image_size``, :func:`yolopose.imaging.resize_batch`) to the dict of the
@@ -105,14 +118,24 @@ class OpenVINOYOLOPose:
     runtime = "openvino"
 
     def __init__(self, model: YOLOPose, precision: str = "auto", num_threads: int | None = None,
-                 cache_dir: str | os.PathLike | None = None) -> None:
+                 cache_dir: str | os.PathLike | None = None, checkpoint: str | os.PathLike | None = None) -> None:
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"num_threads must be >= 1, got {num_threads}")
         self.precision = _resolve(precision)
+        #: precision of the float layers: the whole graph's, or those NNCF left in float for int8
+        self.float_precision = ("bf16" if cpu_has_bf16() else "fp32") if self.precision == INT8 else self.precision
         self.config, self.class_names = model.config, model.class_names
         self.image_hw = tuple(model.config.image_size)
         self.num_threads = int(num_threads or torch.get_num_threads())
-        self.ir = cached_ir(model, self.image_hw, None if cache_dir is None else Path(cache_dir))
+        if self.precision == INT8:
+            from yolopose.engine.int8 import find_int8_ir
+
+            if checkpoint is None:
+                raise ValueError("precision int8 reads the int8 IR beside the checkpoint: pass the checkpoint the "
+                                 "model was loaded from (checkpoint=...)")
+            self.ir = find_int8_ir(checkpoint, lambda version: model_key(model, self.image_hw, version), self.image_hw)
+        else:
+            self.ir = cached_ir(model, self.image_hw, None if cache_dir is None else Path(cache_dir))
         self._requests: dict[int, tuple] = {}
         self._request(1)
 
@@ -131,7 +154,7 @@ class OpenVINOYOLOPose:
             ppp.input().preprocess().convert_element_type(ov.Type.f32).mean(
                 (255.0 * IMAGENET_MEAN).tolist()).scale((255.0 * IMAGENET_STD).tolist())
             compiled = core.compile_model(ppp.build(), "CPU", {
-                "INFERENCE_PRECISION_HINT": _OV_PRECISION[self.precision],
+                "INFERENCE_PRECISION_HINT": _OV_PRECISION[self.float_precision],
                 "INFERENCE_NUM_THREADS": self.num_threads,
                 "PERFORMANCE_HINT": "LATENCY",
                 "ENABLE_CPU_PINNING": False,

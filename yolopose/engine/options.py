@@ -1,4 +1,4 @@
-"""Settings of ``yolopose train``, ``eval`` and ``pretrain-backbone``, and their defaults.
+"""Settings of ``yolopose train``, ``eval``, ``pretrain-backbone`` and ``quantize``, and their defaults.
 
 The command line (:mod:`yolopose.cli`) takes its flags' defaults from these dataclasses, so each
 default is written once; the module does not import torch, so ``yolopose <command> --help`` runs
@@ -161,4 +161,35 @@ class PretrainOptions:
     workers: int = 1
     seed: int = 0
     device: str = "cpu"
+    progress: bool = True
+
+
+@dataclass
+class QuantizeOptions:
+    """Settings of :func:`yolopose.engine.quantize.quantize` (``yolopose quantize``).
+
+    Attributes:
+        checkpoint: the checkpoint whose OpenVINO IR is quantised (any form of ``resolve_checkpoint``).
+        data: BOP dataset folder holding the calibration split.
+        split: calibration split (the protocol's ``val``).
+        images: the first N images of the split (None: all of them).
+        out: prefix of the written files, ``<out>.int8.{xml,bin,json}`` (None: the checkpoint's
+            prefix, where ``precision int8`` looks for them).
+        float_modules: top-level modules of the network (``backbone``, ``transformer``, ``heads``,
+            ``rotest`` ...) that stay in float (nncf ignored scope).
+        float_depthwise: keep the depthwise (grouped) convolutions in float: on the shipped
+            checkpoint int8 depthwise convolutions cost 0.8 AUC ADD(-S) on ``dev``, float ones 0.3
+            (benchmarks/results/int8_quantization.md).
+        fast_bias_correction: nncf's fast bias correction (False: the full one, many times slower
+            to quantise and not better on the shipped checkpoint's ``dev`` AUCs).
+    """
+
+    checkpoint: Path
+    data: Path
+    split: str = "val"
+    images: int | None = None
+    out: Path | None = None
+    float_modules: tuple[str, ...] = ()
+    float_depthwise: bool = True
+    fast_bias_correction: bool = True
     progress: bool = True

@@ -63,7 +63,10 @@ class YOLOPoseEstimator(PoseEstimator):
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
         runtime: what runs the network: ``auto`` (OpenVINO on the CPU, torch on a GPU), ``torch``
             or ``openvino`` (:mod:`yolopose.engine.runtime`).
-        precision: ``auto`` (bf16 where the device runs it natively), ``bf16`` or ``fp32``.
+        precision: ``auto`` (bf16 where the device runs it natively), ``bf16``, ``fp32``, or ``int8``
+            (OpenVINO runtime only: the IR ``yolopose quantize`` wrote beside the checkpoint,
+            ``<checkpoint prefix>.int8.xml``; an error names the command when it is missing or
+            was quantised from other weights).
         num_threads: OpenVINO's inference threads (None: ``torch.get_num_threads()`` when built);
             torch's come from :func:`torch.set_num_threads`.
     """
@@ -79,13 +82,13 @@ class YOLOPoseEstimator(PoseEstimator):
             raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
         from yolopose.engine.checkpoint import load
         from yolopose.engine.runtime import build_runtime, resolve_runtime
-        from yolopose.precision import resolve_precision
+        from yolopose.precision import resolve_inference_precision
 
         self.runtime = resolve_runtime(runtime, device)  # argument errors before the checkpoint is read
-        self.precision = resolve_precision(precision, device)
+        self.precision = resolve_inference_precision(precision, self.runtime, device)
         self.checkpoint = resolve_checkpoint(checkpoint)
         ckpt = load(self.checkpoint, device=device)
-        self.model = build_runtime(ckpt.model, self.runtime, self.precision, num_threads)
+        self.model = build_runtime(ckpt.model, self.runtime, self.precision, num_threads, checkpoint=self.checkpoint)
         if score_threshold is None:
             score_threshold = ckpt.score_threshold  # the calibrated one, else yolopose's default
         self.score_threshold, self.models_root = float(score_threshold), models_root
