@@ -46,18 +46,17 @@ def scored_detections(model, samples, progress: bool = True) -> tuple[list[tuple
     scored, objects = [], 0
     for s in tqdm(samples, desc="calibrate", unit="img", disable=not progress):
         dets = sorted(predict(model, s.load_image(), s.K, score_threshold=0.0), key=lambda d: -d.score)
-        gts = [(o.obj_id, _visible_box(o)) for o in s.objects]
-        objects += len(gts)
+        objects += len(s.objects)
+        if not dets:
+            continue
+        ious = np.zeros((len(dets), len(s.objects)))
+        if s.objects:  # (detections, objects) IoU with the visible boxes, in one call
+            ious = box_iou(torch.as_tensor(np.array([d.bbox for d in dets], np.float64)),
+                           torch.as_tensor(np.array([_visible_box(o) for o in s.objects])))[0].numpy()
         used: set[int] = set()
-        for d in dets:
-            match = None
-            for i, (oid, box) in enumerate(gts):
-                if i in used or oid != d.obj_id:
-                    continue
-                iou = box_iou(torch.as_tensor(np.asarray(d.bbox, np.float64)[None]), torch.as_tensor(box[None]))[0][0, 0]
-                if float(iou) >= 0.5:
-                    match = i
-                    break
+        for d, row in zip(dets, ious):
+            match = next((i for i, o in enumerate(s.objects)
+                          if i not in used and o.obj_id == d.obj_id and row[i] >= 0.5), None)
             if match is not None:
                 used.add(match)
             scored.append((d.score, match is not None))

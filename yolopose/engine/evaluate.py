@@ -124,9 +124,13 @@ def _occluded_summary(evaluator: PoseEvaluator) -> dict:
     return {"visib_fract_below": OCCLUDED_BELOW, "instances": count, **(table.mean() if count else {})}
 
 
-def _evaluators(objects: ObjectModels, class_names: tuple[str, ...]) -> dict[str, PoseEvaluator]:
+def _evaluator(objects: ObjectModels, class_names: tuple[str, ...]) -> PoseEvaluator:
     names = {i: class_names[i - 1] for i in objects.obj_ids if i <= len(class_names)}
-    return {v: PoseEvaluator(objects.points, objects.diameters, objects.symmetric_ids, names) for v in VARIANTS}
+    return PoseEvaluator(objects.points, objects.diameters, objects.symmetric_ids, names)
+
+
+def _evaluators(objects: ObjectModels, class_names: tuple[str, ...]) -> dict[str, PoseEvaluator]:
+    return {v: _evaluator(objects, class_names) for v in VARIANTS}
 
 
 def _ablation_rows(evaluators: dict[str, PoseEvaluator]) -> dict[str, dict[str, float | None]]:
@@ -182,7 +186,7 @@ def evaluate(options: EvalOptions) -> EvalReport:
     out = Path(options.out) if options.out is not None else ckpt_path.parent / f"eval_{options.split}"
     out.mkdir(parents=True, exist_ok=True)
     evaluators = _evaluators(objects, ckpt.class_names)
-    occluded = _evaluators(objects, ckpt.class_names)[MAIN_VARIANT]
+    occluded = _evaluator(objects, ckpt.class_names)
     estimates: list[PoseEstimate] = []
     overlays: list[Path] = []
     net_times, epnp_times, instances = [], [], 0

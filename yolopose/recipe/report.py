@@ -47,8 +47,8 @@ def write_curve(folder: Path, curve: list[dict], title: str) -> Path:
     minutes = [e["elapsed_s"] / 60 for e in curve]
     for key, label in METRICS[:2]:
         ax.plot(minutes, [e[key] for e in curve], "-o", markersize=4, label=f"{label} (dev)")
-    for e in curve:
-        if e is curve[0] or e["phase"] != curve[curve.index(e) - 1]["phase"]:
+    for i, e in enumerate(curve):
+        if i == 0 or e["phase"] != curve[i - 1]["phase"]:  # where each phase's points begin
             ax.annotate(e["phase"], (e["elapsed_s"] / 60, 2), fontsize=7, rotation=90, va="bottom")
     ax.set(xlabel="recipe wall-clock (min, rendering included)", ylabel="%", ylim=(0, 100), title=title)
     ax.grid(alpha=0.3)

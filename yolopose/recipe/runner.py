@@ -19,6 +19,7 @@ Folder layout::
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +61,7 @@ class Recipe:
                                                  "device": options.device,
                                                  **({"init_from": str(self.init_from)} if self.init_from else {})})
         self.data = self.out / "data"
+        self.release_prefix = self.out / "release" / "yolopose"
         self.weights = self.out / "backbone" / f"{self.recipe.backbone}_imagenet.safetensors"
 
     def _say(self, text: str) -> None:
@@ -102,14 +104,19 @@ class Recipe:
             log_every=min(LOG_EVERY, iters), progress=self.options.progress, cache_features=True,
             feature_cache_dir=self.out / "features", init_from=None if resume else init_from)
 
-    def _dev_eval(self, checkpoint: Path, iteration: int) -> dict:
+    def _evaluate(self, checkpoint: Path, split_name: str, out: Path, max_images: int | None = None,
+                  progress: bool = False) -> dict:
+        """Class-mean AUCs of ``checkpoint`` on a split of the recipe's data (report written to ``out``)."""
         from yolopose.engine.evaluate import evaluate
         from yolopose.engine.options import EvalOptions
 
-        report = evaluate(EvalOptions(data=self.data, checkpoint=checkpoint, split="dev",
-                                      out=self.out / "dev" / f"iter_{iteration:07d}", device=self.options.device,
-                                      max_images=self.recipe.dev_eval_images, progress=False))
-        return report.table.mean()
+        return evaluate(EvalOptions(data=self.data, checkpoint=checkpoint, split=split_name, out=out,
+                                    device=self.options.device, max_images=max_images,
+                                    progress=progress)).table.mean()
+
+    def _dev_eval(self, checkpoint: Path, iteration: int) -> dict:
+        return self._evaluate(checkpoint, "dev", self.out / "dev" / f"iter_{iteration:07d}",
+                              self.recipe.dev_eval_images)
 
     def probe(self) -> Plan:
         """Time ``probe_iters`` iterations of the first phase (caching the features) and one dev
@@ -191,7 +198,7 @@ class Recipe:
         from yolopose.engine.calibrate import calibrate
         from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, convert
 
-        prefix = self.out / "release" / "yolopose"
+        prefix = self.release_prefix
         if not self.state.done("calibrate"):
             self._say("calibrate the score threshold on val")
             with StepTimer(self.state, "calibrate"):
@@ -206,19 +213,14 @@ class Recipe:
 
     def test(self, release: Path) -> dict:
         """Score the release file once on each held-out split."""
-        from yolopose.engine.evaluate import evaluate
-        from yolopose.engine.options import EvalOptions
-
         results = self.state.data.setdefault("test", {})
         for name in self.held_out_tests():
             step = f"test_{name}"
             if not self.state.done(step):
                 self._say(f"evaluate the release file on {name}")
                 with StepTimer(self.state, step):
-                    report = evaluate(EvalOptions(data=self.data, checkpoint=release, split=name,
-                                                  out=self.out / "eval" / name, device=self.options.device,
-                                                  progress=self.options.progress))
-                    results[name] = report.table.mean()
+                    results[name] = self._evaluate(release, name, self.out / "eval" / name,
+                                                   progress=self.options.progress)
         return results
 
     def held_out_tests(self) -> list[str]:
@@ -236,7 +238,7 @@ class Recipe:
                 "phases": [{"name": p.name, "iters": n} for p, n in zip(r.phases, plan.phase_iters)],
                 "calibration": self.state.data["calibration"], "test": self.state.data["test"],
                 "curve": self.state.data["curve"], "steps": self.state.data["steps"],
-                "release": str((self.out / "release" / "yolopose.safetensors").relative_to(self.out))}
+                "release": str(self.release_prefix.with_suffix(".safetensors").relative_to(self.out))}
         write_card(self.out, card)
         return card
 
@@ -260,8 +262,6 @@ def _images_on_disk(split_dir: Path) -> int:
 
 def _logged_rate(run: Path) -> float:
     """The images/s of a run's last ``log.jsonl`` entry (the mean over its iterations)."""
-    import json
-
     lines = [line for line in (run / "log.jsonl").read_text().splitlines() if line.strip()]
     return float(json.loads(lines[-1])["images_per_s"])
 
