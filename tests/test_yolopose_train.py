@@ -207,10 +207,16 @@ class _WorkerSettings(torch.utils.data.Dataset):
 def test_cpu_training_workers_run_niced_with_one_opencv_thread(tiny, tmp_path):
     import os
 
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(2)  # a parallel OpenCV call first: a forked worker would inherit its pool and hang
+    cv2.GaussianBlur(np.zeros((1000, 1000, 3), np.uint8), (31, 31), 0)
+    cv2.setNumThreads(threads)
+
     options = TrainOptions(data=[tiny / "train"], out=tmp_path / "run", config=load_config("small", OVERRIDES), workers=1, batch=2)
     loader = Trainer(options, init_world("cpu")).loader()
     assert loader.num_workers == 1
-    settings = torch.utils.data.DataLoader(_WorkerSettings(), batch_size=2, num_workers=1, worker_init_fn=loader.worker_init_fn)
+    settings = torch.utils.data.DataLoader(_WorkerSettings(), batch_size=2, num_workers=1, worker_init_fn=loader.worker_init_fn,
+                                           multiprocessing_context=loader.multiprocessing_context)
     nice, threads = next(iter(settings))[0].tolist()
     assert nice == min(os.nice(0) + 19, 19) and threads == 1  # the training process itself is untouched
     assert os.nice(0) < 19
@@ -280,9 +286,10 @@ def test_config_overrides_are_validated():
 
 @pytest.fixture(scope="module")
 def trained(tiny, tmp_path_factory) -> Path:
-    """8 seeded iterations with augmentation and one DataLoader worker."""
+    """8 seeded iterations with augmentation and one DataLoader worker, in fp32: bf16 rounding differs
+    between CPUs (AMX, AVX-512 BF16) and 8 noisy steps leave no margin for it."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
-    assert main(_train_args(tiny, out, 8, "--log-every", "1", "--ckpt-every", "4", "--workers", "1")) == 0
+    assert main(_train_args(tiny, out, 8, "--log-every", "1", "--ckpt-every", "4", "--workers", "1", "--precision", "fp32")) == 0
     return out
 
 

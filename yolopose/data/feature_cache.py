@@ -22,6 +22,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from yolopose.data.dataset import PoseDataset
+from yolopose.data.workers import worker_context
 from yolopose.imaging import normalise
 from yolopose.paths import user_cache
 from yolopose.precision import autocast
@@ -81,7 +82,8 @@ def compute_features(dataset: PoseDataset, model, precision: str, indices: range
     model.eval()
     device = next(model.parameters()).device
     indices = range(len(dataset)) if indices is None else indices
-    loader = DataLoader(_Images(dataset, indices), batch_size=batch, num_workers=workers)
+    loader = DataLoader(_Images(dataset, indices), batch_size=batch, num_workers=workers,
+                        multiprocessing_context=worker_context(workers))
     levels: list[list[torch.Tensor]] = []
     for images in tqdm(loader, desc="backbone features", unit="batch", disable=not progress, dynamic_ncols=True):
         images = normalise(images.to(device), torch.channels_last)

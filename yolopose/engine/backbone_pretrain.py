@@ -33,6 +33,7 @@ from tqdm import tqdm
 from yolopose.config import DEFAULT_NUM_CLASSES
 from yolopose.data.bop import BopDataset, BopSample
 from yolopose.data.sampling import DrawSampler
+from yolopose.data.workers import worker_context
 from yolopose.engine.options import PretrainOptions
 from yolopose.imaging import normalise
 from yolopose.models.backbone import ResNet
@@ -137,7 +138,7 @@ def pretrain(options: PretrainOptions) -> PretrainReport:
     torch.manual_seed(o.seed)
     crops = ObjectCrops(_open(o.data), o.crop, o.num_classes)
     loader = DataLoader(crops, batch_size=o.batch, sampler=DrawSampler(len(crops), o.batch, o.seed), num_workers=o.workers,
-                        persistent_workers=o.workers > 0)
+                        persistent_workers=o.workers > 0, multiprocessing_context=worker_context(o.workers))
     device = torch.device(o.device)
     model = CropClassifier(o.arch, o.norm, o.num_classes).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, weight_decay=o.weight_decay)

@@ -43,6 +43,7 @@ from yolopose.config import YOLOPoseConfig
 from yolopose.data.dataset import PoseDataset, collate, open_datasets
 from yolopose.data.feature_cache import CachedFeatureDataset, collate_features, load_or_compute
 from yolopose.data.sampling import DrawSampler
+from yolopose.data.workers import worker_context
 from yolopose.engine.checkpoint import load as load_model_checkpoint
 from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
 from yolopose.engine.loss_plot import plot_losses
@@ -261,7 +262,9 @@ class Trainer:
         o = self.options
         sampler = DrawSampler(len(self.dataset), o.batch, o.seed, self.start_iteration, self.world.rank, self.world.size)
         # cached maps live in memory: workers would only copy them between processes
-        return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=0 if o.cache_features else o.workers,
+        workers = 0 if o.cache_features else o.workers
+        return DataLoader(self.inputs, batch_size=o.batch, sampler=sampler, num_workers=workers,
+                          multiprocessing_context=worker_context(workers),
                           collate_fn=collate_features if o.cache_features else collate,
                           pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed),
                           worker_init_fn=partial(init_worker, nice=WORKER_NICE_CPU if self.world.device.type == "cpu" else 0))
