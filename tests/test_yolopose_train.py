@@ -45,8 +45,10 @@ def tiny(tmp_path_factory, ycb_root) -> Path:
 
 
 def _train_args(data: Path, out: Path, iters: int, *extra: str) -> list[str]:
+    """``yolopose train`` arguments in fp32: bf16 rounding differs between CPUs (AMX, AVX-512 BF16),
+    and the smoke run's 8 noisy steps leave no margin for it."""
     return ["train", "--data", str(data / "train"), "--config", "small", "--set", *OVERRIDES, "--out", str(out),
-            "--iters", str(iters), "--batch", "2", "--no-progress", *extra]
+            "--iters", str(iters), "--batch", "2", "--precision", "fp32", "--no-progress", *extra]
 
 
 def _log(run: Path) -> list[dict]:
@@ -286,10 +288,9 @@ def test_config_overrides_are_validated():
 
 @pytest.fixture(scope="module")
 def trained(tiny, tmp_path_factory) -> Path:
-    """8 seeded iterations with augmentation and one DataLoader worker, in fp32: bf16 rounding differs
-    between CPUs (AMX, AVX-512 BF16) and 8 noisy steps leave no margin for it."""
+    """8 seeded iterations with augmentation and one DataLoader worker."""
     out = tmp_path_factory.mktemp("runs") / "smoke"
-    assert main(_train_args(tiny, out, 8, "--log-every", "1", "--ckpt-every", "4", "--workers", "1", "--precision", "fp32")) == 0
+    assert main(_train_args(tiny, out, 8, "--log-every", "1", "--ckpt-every", "4", "--workers", "1")) == 0
     return out
 
 
