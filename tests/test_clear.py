@@ -140,4 +140,12 @@ def test_the_stored_set_is_what_the_documented_procedure_builds():
     from importlib import resources
 
     stored = json.loads(resources.files("ycb_grasp.assets").joinpath(SCENES_FILE).read_text())
-    assert scenes_to_json(generate_scenes(progress=False), GENERATION_SEED, N_CANDIDATES) == stored
+    built = scenes_to_json(generate_scenes(progress=False), GENERATION_SEED, N_CANDIDATES)
+    assert {k: v for k, v in built.items() if k != "scenes"} == {k: v for k, v in stored.items() if k != "scenes"}
+    assert len(built["scenes"]) == len(stored["scenes"])
+    for new, old in zip(built["scenes"], stored["scenes"]):  # the same scenes: objects, order and resting poses
+        assert {k: v for k, v in new.items() if k != "objects"} == {k: v for k, v in old.items() if k != "objects"}
+        assert [o["name"] for o in new["objects"]] == [o["name"] for o in old["objects"]]
+        for a, b in zip(new["objects"], old["objects"]):  # settled by physics: CPUs differ in the last digits
+            assert np.abs(np.subtract(a["pos"], b["pos"])).max() < 1e-3, (a, b)  # metres
+            assert 2 * np.arccos(min(1.0, abs(float(np.dot(a["quat"], b["quat"]))))) < 0.01, (a, b)  # radians

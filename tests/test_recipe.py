@@ -114,8 +114,10 @@ def test_state_refuses_other_settings_and_sums_the_clock(tmp_path):
     state = RecipeState.open(tmp_path, {"minutes": 30})
     state.finish("a", 1.5)
     state.finish("b", 2.0)
+    state.finish("render_test", 4.0)  # the test steps are timed outside the recipe clock
+    state.finish("test_test", 1.0)
     again = RecipeState.open(tmp_path, {"minutes": 30})
-    assert again.elapsed_s == 3.5 and again.done("a") and not again.done("c")
+    assert again.elapsed_s == 3.5 and again.test_s == 5.0 and again.done("a") and not again.done("c")
     with pytest.raises(ValueError, match="other settings \\(minutes differ\\)"):
         RecipeState.open(tmp_path, {"minutes": 120})
 
@@ -134,6 +136,8 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     assert set(card["test"]) == set(protocol.HELD_OUT)
     assert all(0.0 <= v <= 100.0 for row in card["test"].values() for v in row.values() if v is not None)
     assert [p["iters"] for p in card["phases"]] == [2, 2] and card["images_seen"] == 8
+    steps = list(card["steps"])
+    assert steps.index("render_test") > steps.index("convert") and card["test_min"] > 0  # rendered after the clock
     assert len(card["curve"]) == 2 and card["curve"][0]["elapsed_s"] < card["curve"][1]["elapsed_s"]
     assert (out / "curve.png").stat().st_size > 0 and (out / "model_card.md").read_text().startswith("# `yolopose recipe`")
     release = load(out / "release" / "yolopose")

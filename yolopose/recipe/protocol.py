@@ -55,6 +55,8 @@ TRAIN = ("train_synt", "train_clutter", "train_shift", "train_wrist")
 HELD_OUT = ("test", "test_randomized")
 #: Held-out splits of the harder scenarios: a recipe scores them when its ``data.held_out`` lists them.
 SCENARIO_HELD_OUT = ("test_clutter", "test_shift", "test_wrist")
+#: Every test split: rendered and scored once a release file exists, outside the recipe clock.
+TESTS = HELD_OUT + SCENARIO_HELD_OUT
 
 
 def split(name: str) -> SplitSpec:

@@ -27,7 +27,7 @@ from pathlib import Path
 from yolopose.checkpoint_format import latest_checkpoint, resolve_checkpoint
 from yolopose.recipe.config import PhaseSpec, RecipeConfig, load_recipe
 from yolopose.recipe.plan import Plan, make_plan
-from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, split
+from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TESTS, split
 from yolopose.recipe.render import render_split
 from yolopose.recipe.report import machine, write_card, write_curve
 from yolopose.recipe.state import RecipeState, StepTimer
@@ -73,14 +73,17 @@ class Recipe:
         r = self.recipe
         train = r.train_data.split_images(self.options.minutes)
         jobs = [*((name, n, r.train_data.images_per_scene) for name, n in train.items()),
-                *((name, n, 1) for name, n in r.held_out.items())]
+                *((name, n, 1) for name, n in r.held_out.items() if name not in TESTS)]
         for name, images, per_scene in jobs:
-            step = f"render_{name}"
-            if not self.state.done(step):
-                self._say(f"render {images} {name} images")
-                with StepTimer(self.state, step):
-                    render_split(self.data, split(name), images, r, per_scene, self.out / "render.log")
+            self._render(name, images, per_scene)
         self.state.data["train_images"] = {name: _images_on_disk(self.data / name) for name in train}
+
+    def _render(self, name: str, images: int, per_scene: int = 1) -> None:
+        step = f"render_{name}"
+        if not self.state.done(step):
+            self._say(f"render {images} {name} images")
+            with StepTimer(self.state, step):
+                render_split(self.data, split(name), images, self.recipe, per_scene, self.out / "render.log")
 
     def backbone(self) -> None:
         if self.state.done("backbone"):
@@ -212,9 +215,10 @@ class Recipe:
         return prefix
 
     def test(self, release: Path) -> dict:
-        """Score the release file once on each held-out split."""
+        """Render each test split and score the release file on it once (after the recipe clock stops)."""
         results = self.state.data.setdefault("test", {})
         for name in self.held_out_tests():
+            self._render(name, self.recipe.held_out[name])
             step = f"test_{name}"
             if not self.state.done(step):
                 self._say(f"evaluate the release file on {name}")
@@ -232,6 +236,7 @@ class Recipe:
 
         r = self.recipe
         card = {"recipe": r.name, "minutes": self.options.minutes, "elapsed_min": round(self.state.elapsed_s / 60, 2),
+                "test_min": round(self.state.test_s / 60, 2),
                 "machine": machine(), "precision": resolve_precision("auto", self.options.device),
                 "train_images": self.state.data["train_images"], "batch": r.batch, "iterations": plan.total_iters,
                 "images_seen": plan.total_iters * r.batch, "mix": dict(r.train_data.mix),

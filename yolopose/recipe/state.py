@@ -2,7 +2,10 @@
 
 The recipe clock is the sum of the seconds its steps ran, across reruns: a step's time is added
 when it finishes (an interrupted step's time up to its last checkpoint is lost from the clock,
-not its work). Writes are atomic (temporary file + rename).
+not its work). It counts every step that builds the release file, rendering the training, ``dev``
+and ``val`` images included; rendering and scoring the test splits come after it and are timed on
+their own (:data:`TEST_STEPS`), as a time-to-accuracy benchmark stops its clock at the model.
+Writes are atomic (temporary file + rename).
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ import time
 from pathlib import Path
 
 STATE_FILE = "recipe.json"
+#: Name prefixes of the steps that score the release file (outside the recipe clock).
+TEST_STEPS = ("render_test", "test_")
 
 
 class RecipeState:
@@ -36,7 +41,13 @@ class RecipeState:
 
     @property
     def elapsed_s(self) -> float:
-        return float(sum(self.data["steps"].values()))
+        """The recipe clock: seconds of the steps done that build the release file."""
+        return float(sum(v for k, v in self.data["steps"].items() if not k.startswith(TEST_STEPS)))
+
+    @property
+    def test_s(self) -> float:
+        """Seconds of the test steps done (rendering and scoring the test splits)."""
+        return float(sum(v for k, v in self.data["steps"].items() if k.startswith(TEST_STEPS)))
 
     def done(self, step: str) -> bool:
         return step in self.data["steps"]
