@@ -256,6 +256,41 @@ def test_cpu_training_attention_matches_multihead_attention_and_drops_weights():
     a.sum().backward()
     assert layer.attn.in_proj_weight.grad.abs().sum() > 0 and layer.attn.out_proj.weight.grad.abs().sum() > 0
 
+
+def test_bf16_cpu_training_attention_runs_its_core_in_float32():
+    """Without dropout, training under CPU bf16 autocast takes Attention.attend: the projections in
+    bf16, softmax(QK^T)V in float32 (its CPU backward is faster), padded keys still ignored."""
+    from yolopose.models.transformer import Attention
+
+    torch.manual_seed(0)
+    layer = Attention(32, 4, dropout=0.0).train()
+    q, k, v = torch.randn(2, 5, 32), torch.randn(2, 12, 32), torch.randn(2, 12, 32)
+    mask = torch.zeros(2, 12, dtype=torch.bool)
+    mask[1, 7:] = True
+    expected = layer.attn(q, k, v, key_padding_mask=mask, need_weights=False)[0]  # float32, torch's
+    calls = []
+    original = torch.nn.functional.scaled_dot_product_attention
+
+    def spy(*args, **kwargs):
+        calls.append(args[0].dtype)
+        return original(*args, **kwargs)
+
+    torch.nn.functional.scaled_dot_product_attention = spy
+    try:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = layer.attend(q, k, v, mask)
+            k_padded = k.clone()
+            k_padded[1, 7:] += 100.0
+            padded = layer.attend(q, k_padded, v, mask)
+    finally:
+        torch.nn.functional.scaled_dot_product_attention = original
+    assert calls == [torch.float32, torch.float32]
+    torch.testing.assert_close(out.float(), expected, rtol=0.05, atol=0.05)  # bf16 projections
+    torch.testing.assert_close(padded, out)
+    out.float().sum().backward()
+    assert layer.attn.in_proj_weight.grad.abs().sum() > 0
+
+
 # ---------------------------------------------------------------- heads and RotEst
 
 

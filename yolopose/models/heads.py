@@ -72,13 +72,16 @@ class PredictionHeads(nn.Module):
             nn.init.zeros_(self.keypoint_head.layers[-1].weight)
             nn.init.zeros_(self.keypoint_head.layers[-1].bias)
 
-    def forward(self, hs: torch.Tensor, pose_grad: float = 1.0, memory: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def forward(self, hs: torch.Tensor, pose_grad: float = 1.0, memory: torch.Tensor | None = None,
+                box_features_dtype: torch.dtype | None = None) -> dict[str, torch.Tensor]:
         """``hs`` (L, B, N, d) decoder embeddings -> outputs (L, B, N, ...).
 
         ``pose_grad`` scales the gradient that the keypoint and translation heads pass down to
         ``hs`` (and, with ``box_features``, to ``memory``, the (B, d, h, w) map the decoder read):
         1 = end to end, 0 = detached (their losses train those heads and RotEst only), in
-        between the decoder sees that fraction of it. The forward values never change."""
+        between the decoder sees that fraction of it. The forward values never change.
+        ``box_features_dtype``: the autocast dtype of the box features' output projection
+        (:class:`~yolopose.models.roi_features.BoxPooledFeatures`); None = full precision."""
         pose_in = scale_gradient(hs, float(pose_grad))
         t = self.translation_head(pose_in)  # (..., 3)
         boxes = self.bbox_head(hs).sigmoid()  # (..., 4) cx, cy, w, h in [0, 1]
@@ -86,7 +89,8 @@ class PredictionHeads(nn.Module):
         if self.box_features is not None:
             if memory is None:
                 raise ValueError("these heads pool box features: pass the decoder's memory map")
-            keypoint_in = pose_in + self.box_features(scale_gradient(memory, float(pose_grad)), boxes.detach())
+            keypoint_in = pose_in + self.box_features(scale_gradient(memory, float(pose_grad)), boxes.detach(),
+                                                      box_features_dtype)
         offsets = self.keypoint_head(keypoint_in).unflatten(-1, (self.num_keypoints, 2))  # (..., K, 2)
         if self.keypoint_anchor == "box":
             anchor = boxes.detach()[..., None, :]  # (..., 1, 4)

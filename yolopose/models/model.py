@@ -121,10 +121,12 @@ class YOLOPose(nn.Module):
         aux = self.training and self.config.loss.aux_loss
         if not aux:  # only the aux losses read the earlier layers: skip their heads and RotEst
             hs = hs[-1:]
-        with torch.autocast(hs.device.type, enabled=False):  # heads in full precision under bf16 autocast
-            dtype = self.query_embed.weight.dtype
+        device = hs.device.type
+        mixed = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
+        with torch.autocast(device, enabled=False):  # heads in full precision under bf16 autocast,
+            dtype = self.query_embed.weight.dtype  # but for the box features' wide output projection
             per_layer = self.heads(hs.to(dtype), pose_grad=self.config.loss.pose_grad_to_decoder,
-                                   memory=None if memory is None else memory.to(dtype))
+                                   memory=None if memory is None else memory.to(dtype), box_features_dtype=mixed)
         per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3), hidden layers autocast
         out: dict = {k: v[-1] for k, v in per_layer.items()}
         if aux:

@@ -45,10 +45,16 @@ class BoxPooledFeatures(nn.Module):
         pooled = pooled.unflatten(2, (-1, self.size)).permute(0, 2, 3, 4, 1)  # (B, R, S, S, d)
         return pooled.reshape(B, *lead, N, self.size, self.size, -1).movedim(0, len(lead))
 
-    def forward(self, memory: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    def forward(self, memory: torch.Tensor, boxes: torch.Tensor, out_dtype: torch.dtype | None = None) -> torch.Tensor:
+        """``out_dtype``: the autocast dtype of the output projection (S*S*reduced -> d, most of
+        this module's arithmetic), e.g. the caller's bfloat16 (4x faster on CPU); None = the
+        inputs' precision. The output is float32 either way."""
         # reduce the channels on the map, then sample: bilinear sampling is linear, so this equals
         # sampling first wherever a sample lies inside the map, at ~1/10 of the cost (the map has
         # fewer cells than there are samples, and grid_sample's backward scales with channels)
         reduced = self.reduce(memory.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, reduced, h, w)
-        cells = F.relu(self.sample(reduced, boxes))  # (..., B, N, S, S, reduced)
-        return self.out(cells.flatten(-3))  # (..., B, N, d)
+        cells = F.relu(self.sample(reduced, boxes)).flatten(-3)  # (..., B, N, S*S*reduced)
+        if out_dtype is None:
+            return self.out(cells)  # (..., B, N, d)
+        with torch.autocast(cells.device.type, dtype=out_dtype):
+            return self.out(cells).float()

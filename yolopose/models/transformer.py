@@ -37,10 +37,13 @@ class Attention(nn.Module):
     """Multi-head attention with residual + LayerNorm: (B, Lq, d) query -> (B, Lq, d).
 
     The parameters are ``nn.MultiheadAttention``'s (``attn.in_proj_*``, ``attn.out_proj.*``).
-    Training on CPU with dropout computes the attention here so that the attention weights'
-    dropout draws its masks from numpy (:class:`yolopose.models.dropout.Dropout`; torch's
-    ``bernoulli_`` on the encoder's (B, heads, HW, HW) weights costs 2 % of a ``small`` step);
-    everywhere else ``nn.MultiheadAttention`` runs, with the same result (tested).
+    Training on CPU computes the attention here (:meth:`attend`): with dropout, so that the
+    attention weights' dropout draws its masks from numpy (:class:`yolopose.models.dropout.Dropout`;
+    torch's ``bernoulli_`` on the encoder's (B, heads, HW, HW) weights costs 2 % of a ``small``
+    step); under bf16 autocast, so that softmax(QK^T)V runs in float32: the CPU flash kernel's
+    forward + backward takes 0.3-0.8 of bfloat16's time at the ``cpu`` preset's shapes
+    (benchmarks/results/attention_precision.md).
+    Everywhere else ``nn.MultiheadAttention`` runs, with the same result (tested).
     """
 
     def __init__(self, d_model: int, n_heads: int, dropout: float):
@@ -51,7 +54,7 @@ class Attention(nn.Module):
         self.norm = nn.LayerNorm(d_model)
 
     def forward(self, x: torch.Tensor, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
-        if self.training and self.attn_dropout.threshold and q.device.type == "cpu":
+        if self.training and q.device.type == "cpu" and (self.attn_dropout.threshold or torch.is_autocast_enabled("cpu")):
             out = self.attend(q, k, v, key_padding_mask)
         else:
             out = self.attn(q, k, v, key_padding_mask=key_padding_mask, need_weights=False)[0]
@@ -68,10 +71,15 @@ class Attention(nn.Module):
         w, b = self.attn.in_proj_weight.chunk(3), self.attn.in_proj_bias.chunk(3)
         q, k, v = (nn.functional.linear(t, wi, bi).view(B, -1, heads, d // heads).transpose(1, 2)
                    for t, wi, bi in zip((q, k, v), w, b))  # (B, heads, L, d / heads)
-        scores = (q * (d // heads) ** -0.5) @ k.transpose(-2, -1)  # (B, heads, Lq, Lk)
-        if key_padding_mask is not None:
-            scores = scores.masked_fill(key_padding_mask.view(B, 1, 1, Lk), float("-inf"))
-        out = self.attn_dropout(scores.softmax(-1)) @ v  # (B, heads, Lq, d / heads)
+        if self.attn_dropout.threshold:
+            scores = (q * (d // heads) ** -0.5) @ k.transpose(-2, -1)  # (B, heads, Lq, Lk)
+            if key_padding_mask is not None:
+                scores = scores.masked_fill(key_padding_mask.view(B, 1, 1, Lk), float("-inf"))
+            out = self.attn_dropout(scores.softmax(-1)) @ v  # (B, heads, Lq, d / heads)
+        else:  # the attention core in float32 (the projections keep the caller's autocast)
+            keep = None if key_padding_mask is None else ~key_padding_mask.view(B, 1, 1, Lk)
+            with torch.autocast(q.device.type, enabled=False):
+                out = nn.functional.scaled_dot_product_attention(q.float(), k.float(), v.float(), attn_mask=keep)
         return self.attn.out_proj(out.transpose(1, 2).reshape(B, Lq, d))
 
 
