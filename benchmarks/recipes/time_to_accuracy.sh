@@ -17,7 +17,8 @@ export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 yolopose recipe --out "$RUN" --minutes "$MINUTES" --config "${CONFIG:-cpu}"
 mkdir -p "$RESULTS"
 cp "$RUN/model_card.md" "$RUN/model_card.json" "$RUN/curve.png" "$RUN/curve.json" "$RESULTS/"
-for split in test test_randomized; do  # the run folder's path shown as RUN_DIR: no machine paths in results
-  sed "s|$RUN|RUN_DIR|g" "$RUN/eval/$split/results.md" > "$RESULTS/results_$split.md"
+for report in "$RUN"/eval/*/results.md; do  # every test split; the run folder's path shown as RUN_DIR
+  split=$(basename "$(dirname "$report")")
+  sed "s|$RUN|RUN_DIR|g" "$report" > "$RESULTS/results_$split.md"
 done
 echo "results: $RESULTS"
