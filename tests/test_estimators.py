@@ -301,6 +301,58 @@ def test_yolopose_estimators_return_rotations_and_metric_translations(ycb_root, 
         assert np.allclose(e.R @ e.R.T, np.eye(3), atol=1e-5) and np.linalg.det(e.R) > 0
 
 
+def test_a_batch_estimate_equals_the_one_by_one_estimates(ycb_root, tiny_checkpoint):
+    """One network call for three images of two sizes, each under its own view's support plane.
+    (RotEst poses: EPnP on an untrained network's keypoints turns float rounding into other poses.)"""
+    est = make_estimator("yolopose", checkpoint=tiny_checkpoint, score_threshold=0.0, runtime="torch", precision="fp32")
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 256, shape, dtype=np.uint8) for shape in ((120, 160, 3), (120, 160, 3), (96, 128, 3))]
+    Ks = [np.array([[266.0, 0, 78], [0, 266.0, 60], [0, 0, 1]])] * 2 + [np.array([[200.0, 0, 64], [0, 200.0, 48], [0, 0, 1]])]
+    fixed = np.eye(4)
+    fixed[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]  # looking straight down from 1 m
+    fixed[2, 3] = 1.0
+    other = fixed.copy()
+    other[2, 3] = 0.8
+    est.set_support_plane(fixed, 0.0)
+    views = [None, other, None]
+    batch = est.estimate_batch(images, Ks, views)
+    single = [est.estimate(images[0], Ks[0])]
+    with est.view(other):
+        single.append(est.estimate(images[1], Ks[1]))
+    single.append(est.estimate(images[2], Ks[2]))
+    assert [len(b) for b in batch] == [len(s) for s in single] and sum(map(len, batch)) > 0
+    for got, want in zip(batch, single):
+        for a, b in zip(got, want):
+            assert a.obj_id == b.obj_id and a.score == pytest.approx(b.score, abs=1e-5)
+            np.testing.assert_allclose(a.R, b.R, atol=1e-4)
+            np.testing.assert_allclose(a.t, b.t, atol=1e-4)
+    with pytest.raises(ValueError, match="3 images and 2 camera matrices"):
+        est.estimate_batch(images, Ks[:2])
+    with pytest.raises(ValueError, match="image 2 of the batch: rgb must be"):
+        est.estimate_batch(images[:2] + [images[2].astype(np.float32)], Ks)
+
+
+def test_the_default_batch_estimate_runs_each_image_under_its_view(ycb_root):
+    env = make_env(estimator="oracle")
+    try:
+        env.reset(seed=3)
+        u = env.unwrapped
+        est, rgb = u.perception.estimator, u.render_camera()
+        wrist = u.T_world_cam.copy()
+        wrist[:3, 3] += [0.05, 0.0, -0.2]
+        batch = est.estimate_batch([rgb, rgb], u.K, views=[None, wrist])
+        with est.view(wrist):
+            expected = est.estimate(rgb, u.K)
+        assert [e.obj_id for e in batch[0]] == [e.obj_id for e in est.estimate(rgb, u.K)]
+        for a, b in zip(batch[1], expected):
+            assert np.array_equal(a.R, b.R) and np.array_equal(a.t, b.t)
+        assert not np.allclose(batch[0][0].t, batch[1][0].t)  # the second image's poses are in the wrist camera's frame
+        with pytest.raises(ValueError, match="2 images and 1 views"):
+            est.estimate_batch([rgb, rgb], u.K, views=[None])
+    finally:
+        env.close()
+
+
 def test_yolopose_in_the_env_handles_a_miss_and_records_latency(ycb_root, tiny_checkpoint):
     env = make_env(estimator="yolopose-epnp", estimator_kwargs={"checkpoint": str(tiny_checkpoint)})
     try:

@@ -41,6 +41,12 @@ def test_built_in_recipes_parse_and_round_trip():
     assert sum(cpu.train_data.split_images(120).values()) == 12000
     last = cpu.model_config(cpu.phases[-1]).loss
     assert last.cross_ratio > 0 and last.keypoint_l1 > 0 and last.pose > 0  # every term of the paper at the end
+    data = _toy()
+    assert "warmup" not in data["phases"][0] and "warmup" not in parse_recipe(data).to_dict()["phases"][0]
+    data["phases"][1]["warmup"] = 0.1  # a phase's warm-up: a share of its iterations
+    phase = parse_recipe(data).phases[1]
+    assert phase.warmup_iters(300) == 30 and phase.warmup_iters(4) == 0
+    assert parse_recipe(parse_recipe(data).to_dict()) == parse_recipe(data)
 
 
 @pytest.mark.parametrize("edit, message", [
@@ -52,6 +58,7 @@ def test_built_in_recipes_parse_and_round_trip():
     (lambda d: d.pop("phases"), "missing key 'phases'"),
     (lambda d: d["data"]["train"].update(mix={"train_synt": 0.5, "dev": 0.5}), "names training splits"),
     (lambda d: d["data"]["train"].update(mix={"train_synt": 0.5}), "sum to 1"),
+    (lambda d: d["phases"][0].update(warmup=1.0), "warmup must be in \\[0, lr_drop\\)"),
 ])
 def test_bad_recipes_say_what_is_wrong(edit, message):
     data = _toy()

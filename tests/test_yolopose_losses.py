@@ -165,6 +165,26 @@ def test_build_target_encodings(scene):
     assert (corners.min(0) < centre[0]).all() and (centre[0] < corners.max(0)).all()
 
 
+def test_the_depth_code_is_the_depth_the_ycbv_camera_would_see():
+    """The YCB-V camera's codes are the depths themselves at any image size; a camera with 0.4x its
+    focal length (the env's wrist camera) codes an object at 0.3 m as 0.75 m (where it looks that
+    large to the YCB-V camera) and decodes it back to 0.3 m."""
+    from ycbv import CAMERA_INTRINSICS, CAMERA_WH
+    from yolopose.pose_coding import encode_translation, focal_ratio
+
+    fx, fy, cx, cy = CAMERA_INTRINSICS
+    t = torch.tensor([0.05, -0.02, 0.3], dtype=torch.float64)
+    for scale in (1.0, 0.5, 0.25):
+        W, H = round(CAMERA_WH[0] * scale), round(CAMERA_WH[1] * scale)
+        K = torch.tensor([[fx * scale, 0, cx * scale], [0, fy * scale, cy * scale], [0, 0, 1]], dtype=torch.float64)
+        assert float(focal_ratio(K, (H, W))) == pytest.approx(1.0, abs=1e-12)
+        assert float(encode_translation(t, K, (H, W))[2]) == pytest.approx(0.3, abs=1e-12)
+    wide = torch.tensor([[0.4 * fx, 0, cx], [0, 0.4 * fy, cy], [0, 0, 1]], dtype=torch.float64)
+    code = encode_translation(t, wide, (480, 640))
+    assert float(code[2]) == pytest.approx(0.75)
+    torch.testing.assert_close(decode_translation(code, wide, (480, 640)), t)
+
+
 def test_projected_boxes_are_clipped_to_the_image():
     pts = np.array([[-0.1, -0.05, 0.0], [0.1, 0.05, 0.0]])
     t = np.array([[0.5, 0.0, 1.0]])  # u from 80 + 150 * 0.4 = 140 to 80 + 150 * 0.6 = 170 > W = 160

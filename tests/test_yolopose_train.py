@@ -240,6 +240,11 @@ def test_schedule_drops_lr_tenfold_at_81_percent_and_backbone_gets_its_own_lr(tm
     options = TrainOptions(data=[tmp_path], out=tmp_path, config=load_config("small", OVERRIDES), iters=335_000)
     assert options.lr_drop_iteration == 271_000
     assert lr_factor(options, 270_999) == 1.0 and lr_factor(options, 271_000) == pytest.approx(0.1)
+    warm = TrainOptions(data=[tmp_path], out=tmp_path, config=options.config, iters=1000, lr_warmup_iters=100)
+    assert [lr_factor(warm, i) for i in (0, 49, 99, 100, 808, 809)] == pytest.approx([0.01, 0.5, 1.0, 1.0, 1.0, 0.1])
+    assert warm.resume_key()["lr_warmup_iters"] == 100 and "lr_warmup_iters" not in options.resume_key()
+    with pytest.raises(ValueError, match="--lr-warmup must be in 0..--iters"):
+        TrainOptions(data=[tmp_path], out=tmp_path, config=options.config, iters=10, lr_warmup_iters=11).validate()
     model = YOLOPose(options.config)
     assert [g["lr"] for g in param_groups(model, options)] == [2e-4, 2e-4]  # backbone from scratch
     options.backbone_weights = tmp_path / "resnet18.pth"

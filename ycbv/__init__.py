@@ -27,6 +27,9 @@ CLASS_NAMES: tuple[str, ...] = (
     "019_pitcher_base", "021_bleach_cleanser", "024_bowl", "025_mug", "035_power_drill", "036_wood_block",
     "037_scissors", "040_large_marker", "051_large_clamp", "052_extra_large_clamp", "061_foam_brick",
 )
+#: The YCB-Video camera (Xiang et al. 2018): fx, fy, cx, cy in pixels of its (W, H) = CAMERA_WH images.
+CAMERA_INTRINSICS: tuple[float, float, float, float] = (1066.778, 1067.487, 312.9869, 241.3109)
+CAMERA_WH: tuple[int, int] = (640, 480)
 #: Number of object classes (obj_ids 1..NUM_CLASSES).
 NUM_CLASSES: int = len(CLASS_NAMES)
 #: obj_ids of the paper's symmetric objects: bowl, wood_block, both clamps, foam_brick.

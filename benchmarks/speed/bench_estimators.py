@@ -6,9 +6,14 @@ each estimator on all frames in turn after an untimed pass (its per-object cache
 (default: the shipped one), once per ``--runtimes`` entry (torch eager, OpenVINO; precision auto);
 ``--untrained PRESET`` instead times a randomly initialised network of that preset, which costs
 the same compute as a trained one (the number of detections, and so the EPnP work, differs).
+``--batch-sizes B ...`` also times ``estimate_batch`` (one network call for B frames, as for a
+vector env's cameras) of each YOLOPose estimator on the same frames in groups of B: its rows give
+ms per frame (a group's time / B) and frames/s against the same estimator one by one.
 Writes ``benchmarks/results/estimator_latency.md``.
 
     MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py --frames 40
+    MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py --frames 40 --batch-sizes 2 4 8 --runtimes openvino \
+        --out benchmarks/results/estimator_batch.md
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--warmup", type=int, default=1, help="untimed passes over the frames per estimator first")
     p.add_argument("--runtimes", nargs="+", default=["torch", "openvino"], choices=["torch", "openvino"])
+    p.add_argument("--batch-sizes", type=int, nargs="*", default=[], metavar="B",
+                   help="also time estimate_batch of the YOLOPose estimators in groups of B frames")
     p.add_argument("--out", type=Path, default=RESULTS)
     args = p.parse_args()
     import gymnasium as gym
@@ -93,11 +100,24 @@ def main() -> None:
                 est.estimate(rgb, u.K)
         for rgb in frames:
             timed(name, rgb)
+        for B in args.batch_sizes:  # one network call per group of B frames; ms per frame = group time / B
+            key = f"{name}, batch {B}"
+            times[key], counts[key] = [], []
+            groups = [frames[i:i + B] for i in range(0, len(frames) - B + 1, B)]
+            est.estimate_batch(groups[0], u.K)  # untimed: this batch size's graph compiled
+            for group in groups:
+                start = time.perf_counter()
+                out = est.estimate_batch(group, u.K)
+                times[key] += [1000.0 * (time.perf_counter() - start) / B] * B
+                counts[key] += [len(o) for o in out]
     env.close()
-    rows = [f"| {name} | {np.mean(t):.1f} | {np.median(t):.1f} | {np.percentile(t, 90):.1f} | {np.mean(counts[name]):.1f} |"
+    one_by_one = {name: np.mean(t) for name, t in times.items()}
+    rows = [f"| {name} | {np.mean(t):.1f} | {np.median(t):.1f} | {np.percentile(t, 90):.1f} | {np.mean(counts[name]):.1f} "
+            f"| {1000.0 / np.mean(t):.0f} | {one_by_one[name.split(', batch')[0]] / np.mean(t):.2f} |"
             for name, t in times.items()]
     source = f"untrained {args.untrained} preset" if args.untrained else str(args.checkpoint or "shipped checkpoint")
-    lines = ["| estimator | mean ms/frame | median | p90 | estimates/frame |", "|---|---:|---:|---:|---:|", *rows, "",
+    lines = ["| estimator | mean ms/frame | median | p90 | estimates/frame | frames/s | x one by one |",
+             "|---|---:|---:|---:|---:|---:|---:|", *rows, "",
              f"{args.frames} rendered frames {args.camera_size[0]}x{args.camera_size[1]} (seeds 0..{args.frames - 1}), each estimator "
              f"timed on all of them after {args.warmup} untimed pass(es), "
              f"network: {source}, device {args.device}, torch threads {torch.get_num_threads()} (OpenVINO: the same), "

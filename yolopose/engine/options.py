@@ -40,6 +40,11 @@ class TrainOptions:
             RotEst's weights with gradients ~5e-10 after clipping, so at 1e-8 RotEst moves at ~1/20
             of the learning rate (measured on the ``cpu`` preset; docs/yolopose.md). 1e-12 lets
             Adam normalise them as intended.
+        lr_warmup_iters: the learning rate ramps linearly from 1/N to its value over the first N
+            iterations (0 = none, the paper). A run started from other weights (``init_from``, a
+            recipe's later phase) begins with a fresh AdamW, whose first steps move every weight
+            by about the learning rate whatever its gradient; the ramp keeps them from undoing
+            what the weights had learnt.
         log_every: iterations between tensorboard / ``log.jsonl`` entries.
         precision: forward precision, ``auto``/``fp32``/``bf16`` (:mod:`yolopose.precision`).
         cache_features: compute the frozen backbone's maps once per image (:mod:`yolopose.data.feature_cache`).
@@ -61,6 +66,7 @@ class TrainOptions:
     weight_decay: float = 1e-4
     adam_eps: float = ADAM_EPS
     lr_drop_fraction: float = PAPER_LR_DROP
+    lr_warmup_iters: int = 0
     clip_max_norm: float = 0.1
     workers: int = 2
     ckpt_every: int = 1000
@@ -88,6 +94,8 @@ class TrainOptions:
             raise ValueError(f"--adam-eps must be > 0, got {self.adam_eps}")
         if not 0.0 < self.lr_drop_fraction <= 1.0:
             raise ValueError(f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}")
+        if not 0 <= self.lr_warmup_iters <= self.iters:
+            raise ValueError(f"--lr-warmup must be in 0..--iters ({self.iters}), got {self.lr_warmup_iters}")
         if self.stop_at is not None and not 1 <= self.stop_at <= self.iters:
             raise ValueError(f"--stop-at must be in 1..--iters ({self.iters}), got {self.stop_at}")
         resolve_precision(self.precision, self.device)
@@ -115,6 +123,7 @@ class TrainOptions:
         return {"iters": self.iters, "batch": self.batch, "lr": self.lr, "lr_backbone": self.backbone_lr,
                 "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
                 **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
+                **({"lr_warmup_iters": self.lr_warmup_iters} if self.lr_warmup_iters else {}),  # and this
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
                 "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}

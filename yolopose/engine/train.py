@@ -100,8 +100,10 @@ def resume_refusal(folder: Path, out: Path, changes: list[tuple[str, object, obj
 
 
 def lr_factor(options: TrainOptions, iteration: int) -> float:
-    """Learning-rate multiplier of 0-based ``iteration``: 1, then 0.1 from the drop on."""
-    return 0.1 if iteration >= options.lr_drop_iteration else 1.0
+    """Learning-rate multiplier of 0-based ``iteration``: (i + 1) / N over the first N =
+    ``lr_warmup_iters`` iterations, then 1, and 0.1 from the drop on."""
+    warmup = min(1.0, (iteration + 1) / options.lr_warmup_iters) if options.lr_warmup_iters else 1.0
+    return warmup * (0.1 if iteration >= options.lr_drop_iteration else 1.0)
 
 
 def param_groups(model: YOLOPose, options: TrainOptions) -> list[dict]:

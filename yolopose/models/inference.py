@@ -3,9 +3,9 @@
 Images of any size are resized (aspect ratio not kept) to the network input
 ``config.image_size``. All network outputs are normalised image coordinates, which a resize
 does not change, so boxes, keypoints and translations are decoded directly with the ORIGINAL
-image size and camera matrix ``K``. Depth ``z`` is read from the image as the training camera
-saw it: a camera with a very different focal length (in pixels of the resized input) than
-the training data gives proportionally wrong depths.
+image size and camera matrix ``K``. The depth the network reads is the YCB-V camera's, scaled by
+the image's focal length over that camera's (:func:`yolopose.pose_coding.focal_ratio`): a
+wide-angle camera's objects look farther than they are, and ``K`` says by how much.
 """
 
 from __future__ import annotations

@@ -16,11 +16,13 @@ weights with its own loss settings and learning rate. Keys::
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null,
      "phases": [{"name": str, "fraction": float, "lr": float, "lr_drop": float, "adam_eps": float,
-                 "set": {KEY: VALUE}}]}
+                 "warmup": float, "set": {KEY: VALUE}}]}
 
 ``set`` entries are :func:`yolopose.config.load_config` overrides (dotted keys for the loss); a
 phase's ``set`` applies on top of the model's. ``lr_drop`` is the fraction of the phase after which
-its learning rate drops 10x (1 = never).
+its learning rate drops 10x (1 = never); ``warmup`` the fraction over which it ramps up linearly
+first (0 = none: each phase starts a fresh AdamW, whose first steps move every weight by about
+the learning rate).
 """
 
 from __future__ import annotations
@@ -46,7 +48,12 @@ class PhaseSpec:
     lr: float = 2e-4
     lr_drop: float = 1.0
     adam_eps: float = ADAM_EPS
+    warmup: float = 0.0  # the fraction of the phase over which its learning rate ramps up (TrainOptions.lr_warmup_iters)
     set: dict = field(default_factory=dict)
+
+    def warmup_iters(self, iters: int) -> int:
+        """Warm-up iterations of this phase when it trains ``iters`` iterations."""
+        return min(iters, round(self.warmup * iters))
 
 
 @dataclass(frozen=True)
@@ -104,7 +111,8 @@ class RecipeConfig:
                          "objects": list(self.objects) if self.objects else None},
                 "probe_iters": self.probe_iters, "curve_points": self.curve_points,
                 "dev_eval_images": self.dev_eval_images, "reserve_minutes": self.reserve_minutes,
-                "max_iters": self.max_iters, "phases": [p.__dict__ for p in self.phases]}
+                "max_iters": self.max_iters,
+                "phases": [{k: v for k, v in p.__dict__.items() if k != "warmup" or v} for p in self.phases]}  # as before warm-ups
 
 
 def _phase(entry: dict, where: str) -> PhaseSpec:
@@ -116,6 +124,8 @@ def _phase(entry: dict, where: str) -> PhaseSpec:
         raise ValueError(f"{where}: fraction must be in (0, 1], got {phase.fraction}")
     if not 0.0 < phase.lr_drop <= 1.0:
         raise ValueError(f"{where}: lr_drop must be in (0, 1], got {phase.lr_drop}")
+    if not 0.0 <= phase.warmup < phase.lr_drop:
+        raise ValueError(f"{where}: warmup must be in [0, lr_drop), got {phase.warmup}")
     if not phase.lr > 0 or not phase.adam_eps > 0:
         raise ValueError(f"{where}: lr and adam_eps must be > 0")
     return phase

@@ -18,7 +18,7 @@ The YOLOPose estimators import torch only when built.
 
 from __future__ import annotations
 
-from ycb_grasp.estimators.base import Estimate, GroundTruthEstimator, PoseEstimator, check_inputs
+from ycb_grasp.estimators.base import Estimate, GroundTruthEstimator, PoseEstimator, check_batch, check_inputs
 from ycb_grasp.estimators.noisy import NoisyEstimator
 from ycb_grasp.estimators.offset import OffsetEstimator
 from ycb_grasp.estimators.oracle import OracleEstimator
@@ -30,4 +30,4 @@ ESTIMATORS = BUILTIN_ESTIMATORS  # the built-in names; estimator_names() lists p
 
 __all__ = ["BUILTIN_ESTIMATORS", "ENTRY_POINT_GROUP", "ESTIMATORS", "Estimate", "estimator_factory", "estimator_names",
            "run_label", "GroundTruthEstimator", "NoisyEstimator", "OffsetEstimator", "OracleEstimator", "PoseEstimator",
-           "check_inputs", "make_estimator"]
+           "check_batch", "check_inputs", "make_estimator"]

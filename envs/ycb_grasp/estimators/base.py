@@ -92,6 +92,34 @@ def check_inputs(rgb: np.ndarray, K: np.ndarray) -> None:
         raise ValueError(f"K must be a (3, 3) pinhole matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (pixels), got {K.tolist()}")
 
 
+def check_batch(images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarray],
+                views: Sequence[np.ndarray | None] | None = None
+                ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray | None]]:
+    """The inputs of :meth:`PoseEstimator.estimate_batch` as three lists of one entry per image.
+
+    ``images``: a non-empty sequence of (H, W, 3) uint8 images (or a (B, H, W, 3) array); ``Ks``: one
+    (3, 3) matrix for all or one per image; ``views``: None, or one (4, 4) camera -> world pose (or
+    None) per image. ValueError naming the entry that is wrong otherwise.
+    """
+    images = list(images) if not isinstance(images, np.ndarray) or images.ndim == 4 else None
+    if not images:
+        raise ValueError("estimate_batch needs a non-empty sequence of (H, W, 3) uint8 images or a (B, H, W, 3) array")
+    K_array = np.asarray(Ks, dtype=np.float64)
+    Ks = [K_array] * len(images) if K_array.shape == (3, 3) else list(K_array)
+    if len(Ks) != len(images):
+        raise ValueError(f"estimate_batch got {len(images)} images and {len(Ks)} camera matrices: give one K "
+                         "for all or one per image")
+    views = [None] * len(images) if views is None else list(views)
+    if len(views) != len(images):
+        raise ValueError(f"estimate_batch got {len(images)} images and {len(views)} views: give one per image or none")
+    for i, (rgb, K) in enumerate(zip(images, Ks)):
+        try:
+            check_inputs(rgb, K)
+        except ValueError as err:
+            raise ValueError(f"image {i} of the batch: {err}") from err
+    return images, Ks, [None if v is None else check_view(v) for v in views]
+
+
 def check_view(T_world_cam: np.ndarray) -> np.ndarray:
     """``T_world_cam`` as a (4, 4) float64 copy; ValueError unless it is a finite rigid camera -> world transform."""
     T = np.array(T_world_cam, dtype=np.float64)
@@ -149,6 +177,31 @@ class PoseEstimator(ABC):
     @abstractmethod
     def estimate(self, rgb: np.ndarray, K: np.ndarray) -> list[Estimate]:
         """Estimates for one (H, W, 3) uint8 RGB image with intrinsics ``K`` (3, 3, pixels)."""
+
+    def estimate_batch(self, images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarray],
+                       views: Sequence[np.ndarray | None] | None = None) -> list[list[Estimate]]:
+        """Estimates for several images at once, e.g. the frames of a vector env's cameras.
+
+        Args:
+            images: B (H, W, 3) uint8 RGB images (sizes may differ) or a (B, H, W, 3) array.
+            Ks: one (3, 3) intrinsics matrix (pixels) for all, or one per image.
+            views: per image, the (4, 4) OpenCV camera -> world pose (m) of the camera that took it
+                (:meth:`view`), or None for the current view; None = the current view for all.
+
+        Returns:
+            One list of estimates per image, as :meth:`estimate` returns them. This default
+            estimates the images one by one; the learned estimators override it with one network
+            call for the batch (``yolopose``).
+        """
+        images, Ks, views = check_batch(images, Ks, views)
+        out = []
+        for rgb, K, view in zip(images, Ks, views):
+            if view is None:
+                out.append(self.estimate(rgb, K))
+            else:
+                with self.view(view):
+                    out.append(self.estimate(rgb, K))
+        return out
 
     def close(self) -> None:
         """Free resources (models, sessions); the default holds none."""

@@ -21,12 +21,13 @@ image of another camera (the wrist camera), estimated under
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 
-from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_inputs
+from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_batch, check_inputs
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
 from ycb_grasp.plugins import Option
 from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, models_root
@@ -169,15 +170,35 @@ class YOLOPoseEstimator(PoseEstimator):
         return self._models[obj_id]
 
     def estimate(self, rgb: np.ndarray, K: np.ndarray) -> list[Estimate]:
-        from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
+        check_inputs(rgb, K)
+        return self.estimate_batch([rgb], [K])[0]
+
+    def estimate_batch(self, images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarray],
+                       views: Sequence[np.ndarray | None] | None = None) -> list[list[Estimate]]:
+        """One network call for all the images (:meth:`PoseEstimator.estimate_batch`); each image's
+        estimates are refined onto the table under its own view's camera pose."""
         from yolopose.models.inference import predict
 
-        check_inputs(rgb, K)
-        plane = self._calibration() if self.support_plane else None
-        detections = sorted(predict(self.model, rgb, K, score_threshold=self.score_threshold, precision=self.precision),
-                            key=lambda d: -d.score)
+        images, Ks, views = check_batch(images, Ks, views)
+        planes = [self._plane_for(view) for view in views]
+        per_image = predict(self.model, images, Ks, score_threshold=self.score_threshold, precision=self.precision)
+        return [self._estimates(d, K, plane) for d, K, plane in zip(per_image, Ks, planes)]
+
+    def _plane_for(self, view: np.ndarray | None) -> tuple[np.ndarray, float] | None:
+        """The support plane of an image taken at ``view`` (None: the current view), or None without refinement."""
+        if not self.support_plane:
+            return None
+        if view is None:
+            return self._calibration()
+        with self.view(view):
+            return self._calibration()
+
+    def _estimates(self, detections: list, K: np.ndarray, plane: tuple[np.ndarray, float] | None) -> list[Estimate]:
+        """One image's detections -> estimates, best score first (EPnP poses for ``yolopose-epnp``)."""
+        from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
+
         out = []
-        for d in detections:
+        for d in sorted(detections, key=lambda d: -d.score):
             R, t = d.R, d.t
             if self.pose == "epnp":
                 try:

@@ -20,10 +20,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from ycbv import CAMERA_INTRINSICS, CAMERA_WH
 
-#: YCB-Video camera (Xiang et al. 2018) at 640x480: fx, fy, cx, cy in pixels.
-YCBV_INTRINSICS = (1066.778, 1067.487, 312.9869, 241.3109)
-YCBV_WH = (640, 480)  # (W, H) pixels
+#: YCB-Video camera (Xiang et al. 2018) at (W, H) = YCBV_WH = 640x480: fx, fy, cx, cy in pixels.
+YCBV_INTRINSICS, YCBV_WH = CAMERA_INTRINSICS, CAMERA_WH
 MAX_SIDE = 4096
 
 #: MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV camera frame.
