@@ -460,6 +460,8 @@ def test_select_postprocessing():
 
 
 def test_predict_decodes_outputs_in_original_pixels(small_model):
+    from yolopose.pose_coding import focal_ratio
+
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
     dets = small_model.predict(img, K_640, score_threshold=0.0, precision="fp32")
@@ -475,7 +477,8 @@ def test_predict_decodes_outputs_in_original_pixels(small_model):
         np.testing.assert_allclose(d.R @ d.R.T, np.eye(3), atol=1e-5)
         uvw = K_640 @ d.t  # the translation re-projects to the predicted centre at the predicted depth
         code = out["pred_translation"][0, q].double().numpy()
-        np.testing.assert_allclose([uvw[0] / uvw[2] / 640, uvw[1] / uvw[2] / 480, d.t[2]], code, rtol=1e-5)
+        depth = code[2] * float(focal_ratio(torch.as_tensor(K_640), (480, 640)))  # the YCB-V camera's depth, rescaled
+        np.testing.assert_allclose([uvw[0] / uvw[2] / 640, uvw[1] / uvw[2] / 480, d.t[2]], [*code[:2], depth], rtol=1e-5)
     assert small_model.training is False
 
 
