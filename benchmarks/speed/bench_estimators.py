@@ -8,7 +8,8 @@ each estimator on all frames in turn after an untimed pass (its per-object cache
 the same compute as a trained one (the number of detections, and so the EPnP work, differs).
 ``--batch-sizes B ...`` also times ``estimate_batch`` (one network call for B frames, as for a
 vector env's cameras) of each YOLOPose estimator on the same frames in groups of B: its rows give
-ms per frame (a group's time / B) and frames/s against the same estimator one by one.
+ms per frame (a group's time / B) and frames/s, and their ratio to the same groups estimated one
+by one right before each batch.
 Writes ``benchmarks/results/estimator_latency.md``.
 
     MUJOCO_GL=egl python benchmarks/speed/bench_estimators.py --frames 40
@@ -75,6 +76,7 @@ def main() -> None:
             for name in ("yolopose", "yolopose-epnp"):
                 estimators[f"{name} ({runtime})"] = make_estimator(name, **learned)
     times = {name: [] for name in estimators}
+    paired: dict[str, list[float]] = {}  # batch rows: ms per frame of the same groups one by one, timed beside them
     counts = {name: [] for name in estimators}
 
     def timed(name: str, rgb: np.ndarray) -> None:
@@ -102,18 +104,21 @@ def main() -> None:
             timed(name, rgb)
         for B in args.batch_sizes:  # one network call per group of B frames; ms per frame = group time / B
             key = f"{name}, batch {B}"
-            times[key], counts[key] = [], []
+            times[key], counts[key], paired[key] = [], [], []
             groups = [frames[i:i + B] for i in range(0, len(frames) - B + 1, B)]
             est.estimate_batch(groups[0], u.K)  # untimed: this batch size's graph compiled
-            for group in groups:
+            for group in groups:  # each group one by one, then batched: the ratio holds if the machine drifts
+                start = time.perf_counter()
+                for rgb in group:
+                    est.estimate(rgb, u.K)
+                paired[key].append(1000.0 * (time.perf_counter() - start) / B)
                 start = time.perf_counter()
                 out = est.estimate_batch(group, u.K)
                 times[key] += [1000.0 * (time.perf_counter() - start) / B] * B
                 counts[key] += [len(o) for o in out]
     env.close()
-    one_by_one = {name: np.mean(t) for name, t in times.items()}
     rows = [f"| {name} | {np.mean(t):.1f} | {np.median(t):.1f} | {np.percentile(t, 90):.1f} | {np.mean(counts[name]):.1f} "
-            f"| {1000.0 / np.mean(t):.0f} | {one_by_one[name.split(', batch')[0]] / np.mean(t):.2f} |"
+            f"| {1000.0 / np.mean(t):.0f} | {np.mean(paired.get(name, t)) / np.mean(t):.2f} |"
             for name, t in times.items()]
     source = f"untrained {args.untrained} preset" if args.untrained else str(args.checkpoint or "shipped checkpoint")
     lines = ["| estimator | mean ms/frame | median | p90 | estimates/frame | frames/s | x one by one |",
