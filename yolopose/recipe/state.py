@@ -15,9 +15,11 @@ import os
 import time
 from pathlib import Path
 
+from yolopose.recipe.protocol import TESTS
+
 STATE_FILE = "recipe.json"
-#: Name prefixes of the steps that score the release file (outside the recipe clock).
-TEST_STEPS = ("render_test", "test_")
+#: The steps that score the release file (outside the recipe clock): rendering and evaluating each test split.
+TEST_STEPS = frozenset(f"{step}_{name}" for name in TESTS for step in ("render", "test"))
 
 
 class RecipeState:
@@ -42,12 +44,12 @@ class RecipeState:
     @property
     def elapsed_s(self) -> float:
         """The recipe clock: seconds of the steps done that build the release file."""
-        return float(sum(v for k, v in self.data["steps"].items() if not k.startswith(TEST_STEPS)))
+        return float(sum(v for k, v in self.data["steps"].items() if k not in TEST_STEPS))
 
     @property
     def test_s(self) -> float:
         """Seconds of the test steps done (rendering and scoring the test splits)."""
-        return float(sum(v for k, v in self.data["steps"].items() if k.startswith(TEST_STEPS)))
+        return float(sum(v for k, v in self.data["steps"].items() if k in TEST_STEPS))
 
     def done(self, step: str) -> bool:
         return step in self.data["steps"]

@@ -171,15 +171,19 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def estimate(self, rgb: np.ndarray, K: np.ndarray) -> list[Estimate]:
         check_inputs(rgb, K)
-        return self.estimate_batch([rgb], [K])[0]
+        return self._estimate_checked([rgb], [np.asarray(K, dtype=np.float64)], [None])[0]
 
     def estimate_batch(self, images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarray],
                        views: Sequence[np.ndarray | None] | None = None) -> list[list[Estimate]]:
         """One network call for all the images (:meth:`PoseEstimator.estimate_batch`); each image's
         estimates are refined onto the table under its own view's camera pose."""
+        return self._estimate_checked(*check_batch(images, Ks, views))
+
+    def _estimate_checked(self, images: list[np.ndarray], Ks: list[np.ndarray],
+                          views: list[np.ndarray | None]) -> list[list[Estimate]]:
+        """:meth:`estimate_batch` on inputs already validated (one entry per image in each list)."""
         from yolopose.models.inference import predict
 
-        images, Ks, views = check_batch(images, Ks, views)
         planes = [self._plane_for(view) for view in views]
         per_image = predict(self.model, images, Ks, score_threshold=self.score_threshold, precision=self.precision)
         return [self._estimates(d, K, plane) for d, K, plane in zip(per_image, Ks, planes)]
