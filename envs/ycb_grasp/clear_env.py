@@ -47,6 +47,12 @@ def _finite(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
+def policy_slot(a: float, num_slots: int) -> int:
+    """The slot that ``ordering="policy"``'s fifth action component ``a`` in [-1, 1] chooses:
+    floor((a + 1) / 2 * num_slots), clipped to 0..num_slots - 1."""
+    return int(np.clip(np.floor((float(a) + 1) / 2 * num_slots), 0, num_slots - 1))
+
+
 class YCBClearEnv(YCBGraspEnv):
     """Clear-the-table pick-and-place (see the module docstring).
 
@@ -195,7 +201,7 @@ class YCBClearEnv(YCBGraspEnv):
         return obs, reward, done, False, self._clear_info(estimated)
 
     def _chosen_object(self, a: float) -> int | None:
-        slot = int(np.clip(np.floor((a + 1) / 2 * self.num_slots), 0, self.num_slots - 1))
+        slot = policy_slot(a, self.num_slots)
         if self.obs_mode == "pose":
             ids = [e.obj_id for e in self.pose_estimates]
         else:

@@ -34,21 +34,45 @@ def check_pose_grasp_env(env: gym.Env) -> None:
                          f"got {u.obs_mode!r} and {u.control_mode!r}")
 
 
-def target_features(env: gym.Env, obs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """(37,) float32 features of the target's estimate in ``obs`` and the (2,) centre the action is relative to."""
-    u = env.unwrapped
+def estimate_features(obs: dict[str, Any], slot: int, obj_id: int, T_world_cam: np.ndarray,
+                      extents: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(37,) float32 features of the estimate in ``slot`` of a pose observation, and its (2,) centre.
+
+    Args:
+        obs: the env's ``obs_mode="pose"`` observation (``obj_mask``, ``obj_rot``, ``obj_pos``; flat or
+            (S, 9) / (S, 3) slots).
+        slot: the slot to describe; ``slot >= S`` or an empty slot = not detected.
+        obj_id: the class for the one-hot (1..21; 0 = none).
+        T_world_cam: (4, 4) OpenCV camera -> table frame, metres.
+        extents: (3,) bounding-box size of ``obj_id``'s model, metres (read only when detected).
+
+    Returns:
+        The features (all zeros but the one-hot when not detected; clipped to [-5, 5]) and the
+        estimated centre (x, y) in the table frame (zeros when not detected).
+    """
     f = np.zeros(FEATURES, np.float32)
-    target_id = int(obs["target_obj_id"])
-    f[16 + target_id - 1] = 1.0
-    slot = int(obs["target_slot"])
-    if slot >= len(obs["obj_mask"]):  # the estimator missed the target
+    if obj_id:
+        if not 1 <= obj_id <= N_CLASSES:
+            raise ValueError(f"obj_id must be in 1..{N_CLASSES} (0 = none), got {obj_id}")
+        f[16 + obj_id - 1] = 1.0
+    mask = obs["obj_mask"]
+    if not 0 <= slot < len(mask) or not mask[slot]:
         return f, np.zeros(2)
     R_cam = np.asarray(obs["obj_rot"], np.float64).reshape(-1, 9)[slot].reshape(3, 3)
     t_cam = np.asarray(obs["obj_pos"], np.float64).reshape(-1, 3)[slot]
-    T = u.T_world_cam
+    T = np.asarray(T_world_cam, np.float64)
     pos, R = T[:3, :3] @ t_cam + T[:3, 3], T[:3, :3] @ R_cam
-    f[0], f[1:4], f[4:13], f[13:16] = 1.0, pos, R.reshape(9), u.models[target_id].extents  # the target is spawned
+    f[0], f[1:4], f[4:13], f[13:16] = 1.0, pos, R.reshape(9), extents
     return np.clip(f, -5.0, 5.0), pos[:2]
+
+
+def target_features(env: gym.Env, obs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(37,) float32 features of the target's estimate in ``obs`` and the (2,) centre the action is relative to."""
+    u = env.unwrapped
+    target_id, slot = int(obs["target_obj_id"]), int(obs["target_slot"])
+    detected = slot < len(obs["obj_mask"])
+    extents = u.models[target_id].extents if detected else None  # the target is spawned
+    return estimate_features(obs, slot, target_id, u.T_world_cam, extents)
 
 
 def env_action(action: np.ndarray, centre: np.ndarray) -> np.ndarray:
