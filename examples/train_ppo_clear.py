@@ -102,12 +102,13 @@ def _env_factory(args: argparse.Namespace, scenes: Path):
 
 class CurveLog:
     """SB3 callback state: per finished training episode (timestep, placed, attempts, no_target, scene),
-    and the 1-minute load average sampled at every rollout's end."""
+    and the 1-minute load average sampled at every rollout's end (when ``csv`` is given, the rows so far
+    are written there too, so a long run's curve can be read while it trains)."""
 
-    def __init__(self, max_seconds: float | None = None) -> None:
+    def __init__(self, max_seconds: float | None = None, csv: Path | None = None) -> None:
         self.rows: list[tuple[int, int, int, int, int]] = []
         self.load: list[float] = []
-        self.max_seconds, self.stopped_early = max_seconds, False
+        self.max_seconds, self.stopped_early, self.csv = max_seconds, False, csv
         self._start = time.perf_counter()
 
     def callback(self):
@@ -131,6 +132,8 @@ class CurveLog:
 
             def _on_rollout_end(self) -> None:
                 log.load.append(os.getloadavg()[0])
+                if log.csv is not None:
+                    log.write_csv(log.csv)
 
         return _Callback()
 
@@ -147,7 +150,7 @@ def train(args: argparse.Namespace, out: Path):
     scenes = training_scenes(args, out)
     fns = [_env_factory(args, scenes) for _ in range(args.envs)]
     venv = SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
-    log = CurveLog(None if args.max_minutes is None else 60.0 * args.max_minutes)
+    log = CurveLog(None if args.max_minutes is None else 60.0 * args.max_minutes, out / "progress.csv")
     start = time.perf_counter()
     try:
         model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,

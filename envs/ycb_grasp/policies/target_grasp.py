@@ -9,7 +9,9 @@ missed), yaw (x pi/2 rad), TCP height (-1..1 -> 0.022..0.25 m above the table).
 
 :class:`TargetGraspWrapper` applies it to a ``grasp``-mode pose env (for training, e.g. with
 SB3); :class:`ycb_grasp.policies.api.SB3GraspPolicy` uses the same two functions to act in
-``ycb-grasp evaluate``.
+``ycb-grasp evaluate``. :func:`estimate_features` describes any slot's estimate the same way;
+:mod:`ycb_grasp.policies.clear_grasp` uses it, and :func:`env_action`, for every object of the
+clear task.
 """
 
 from __future__ import annotations
