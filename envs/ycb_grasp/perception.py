@@ -3,7 +3,9 @@ score its estimate of the target against the ground truth.
 
 :class:`Perception` owns (or borrows) the estimator, keeps the slots of the last estimate
 (:func:`ycb_grasp.observations.select_slots`), the target's estimate, its ADD / ADD-S (m) and the
-wall-clock latency of the ``estimate`` call (s).
+wall-clock latency of the ``estimate`` call (s); an estimator that computes its estimates elsewhere
+(:class:`ycb_grasp.vector.RemoteEstimator`: one estimator in a vector env's main process) reports that
+call's seconds itself (:attr:`~ycb_grasp.estimators.base.PoseEstimator.last_latency`).
 
 Looks from another camera (:meth:`Perception.look`, e.g. the wrist camera's second look) run the
 estimator under that camera's view (:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`) without
@@ -125,7 +127,7 @@ class Perception:
         ``T_cam_target`` (4, 4, model -> camera) using points of ``target_model`` (an ObjectModel)."""
         start = time.perf_counter()
         raw = self.estimator.estimate(rgb, K)
-        self.latency = time.perf_counter() - start
+        self.latency = self._elapsed(start)
         self.estimates = select_slots(raw, self.num_slots)
         self.target_estimate = next((e for e in self.estimates if e.obj_id == target_obj_id), None)
         add_m, add_s_m = pose_errors(self._target_points(target_obj_id, target_model), T_cam_target[:3, :3],
@@ -148,7 +150,7 @@ class Perception:
         start = time.perf_counter()
         with self.estimator.view(T_world_cam):
             raw = self.estimator.estimate(rgb, K)
-        latency = time.perf_counter() - start
+        latency = self._elapsed(start)
         estimates = select_slots(raw, self.num_slots)
         target = next((e for e in estimates if e.obj_id == target_obj_id), None)
         T_cam_target = invert(np.asarray(T_world_cam, dtype=np.float64)) @ T_world_target
@@ -158,6 +160,13 @@ class Perception:
                                     None if target is None else target.score, add_m, add_s_m, latency))
         self._look_truth.append((int(target_obj_id), np.array(T_world_target, dtype=np.float64)))
         return Look(len(self.looks) - 1, camera, np.array(T_world_cam, dtype=np.float64), estimates, target, latency)
+
+    def _elapsed(self, start: float) -> float:
+        """Seconds of the ``estimate`` call begun at ``perf_counter()`` time ``start``, or the estimator's
+        own :attr:`~ycb_grasp.estimators.base.PoseEstimator.last_latency` when it reports one (an estimate
+        computed in another process: the time of the call that computed it, not the wait for it)."""
+        reported = self.estimator.last_latency
+        return time.perf_counter() - start if reported is None else float(reported)
 
     def score_world(self, look: int, T_world_estimate: np.ndarray | None) -> tuple[float, float]:
         """(ADD, ADD-S) in metres of a (4, 4) model -> world pose of that look's target against its truth at

@@ -147,6 +147,10 @@ class PoseEstimator(ABC):
     #: (4, 4) OpenCV camera -> world pose (m) of the camera whose images are estimated now
     #: (:meth:`set_view`); None = the bound env's fixed camera (the default).
     view_T_world_cam: np.ndarray | None = None
+    #: Seconds the last :meth:`estimate` took where it was computed, for an estimator whose estimates are
+    #: computed elsewhere (:class:`ycb_grasp.vector.RemoteEstimator`: the vector env's batch call in its
+    #: main process); None (the default): the caller times the call itself.
+    last_latency: float | None = None
 
     def set_view(self, T_world_cam: np.ndarray | None) -> None:
         """Estimate the next images as taken by the camera at ``T_world_cam`` ((4, 4) OpenCV camera ->
