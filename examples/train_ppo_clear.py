@@ -27,7 +27,10 @@ Usage::
     MUJOCO_GL=egl python examples/train_ppo_clear.py --timesteps 10000 --out runs/ppo_clear
 
 ``--estimator`` defaults to ``yolopose`` when the shipped checkpoint exists and to ``noisy``
-otherwise (said on stdout). Writes into ``--out``: ``model.zip``, ``progress.csv`` (per finished
+otherwise (said on stdout). ``--envs N`` trains on N envs in spawned processes, each with its own
+estimator (``--vec subproc``) or with one estimator in the main process that estimates every env's
+frame in one batch call (``--vec batched``, :class:`ycb_grasp.vector.BatchedEstimateVecEnv`).
+``--max-minutes`` stops training at a wall-clock limit (the results say so). Writes into ``--out``: ``model.zip``, ``progress.csv`` (per finished
 training episode: timestep, placed, attempts, no_target, scene), ``learning_curve.png`` (objects
 placed per episode against env steps), ``eval_episodes.jsonl`` (one record per policy and scene)
 and ``results.json`` / ``results.md`` (objects placed by each policy, 95 % Wilson intervals).
@@ -100,6 +103,32 @@ def _env_factory(args: argparse.Namespace, scenes: Path):
     return build
 
 
+def _batched_env_factory(args: argparse.Namespace, scenes: Path):
+    """A factory of :class:`ycb_grasp.vector.BatchedEstimateVecEnv`: called in its worker with the estimator to use."""
+    def build(estimator) -> gym.Env:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = gym.make(ycb_grasp.CLEAR_ENV_ID, ordering="policy", retries=args.retries, scenes=scenes,
+                       obs_mode="pose", camera_size=tuple(args.camera_size), estimator=estimator)
+        return Monitor(ClearGraspWrapper(env))
+    return build
+
+
+def make_vec_env(args: argparse.Namespace, scenes: Path):
+    """The training VecEnv: ``--vec subproc`` (each env with its own estimator; DummyVecEnv for one env)
+    or ``--vec batched`` (:class:`ycb_grasp.vector.BatchedEstimateVecEnv`: one estimator in this process
+    estimates every worker's frame in one batch call)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    if args.vec == "batched":
+        from ycb_grasp.vector import BatchedEstimateVecEnv
+
+        return BatchedEstimateVecEnv([_batched_env_factory(args, scenes) for _ in range(args.envs)], args.estimator,
+                                     estimator_kwargs(args), worker_threads=args.threads)
+    fns = [_env_factory(args, scenes) for _ in range(args.envs)]
+    return SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
+
+
 class CurveLog:
     """SB3 callback state: per finished training episode (timestep, placed, attempts, no_target, scene),
     and the 1-minute load average sampled at every rollout's end (when ``csv`` is given, the rows so far
@@ -145,11 +174,9 @@ class CurveLog:
 def train(args: argparse.Namespace, out: Path):
     """Train PPO on the training scenes; writes ``model.zip`` and ``progress.csv``; returns (model, CurveLog, seconds)."""
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     scenes = training_scenes(args, out)
-    fns = [_env_factory(args, scenes) for _ in range(args.envs)]
-    venv = SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
+    venv = make_vec_env(args, scenes)
     log = CurveLog(None if args.max_minutes is None else 60.0 * args.max_minutes, out / "progress.csv")
     start = time.perf_counter()
     try:
@@ -283,6 +310,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop training after this many minutes of wall-clock even if --timesteps are not reached")
     p.add_argument("--envs", type=int, default=1, help="parallel envs (SubprocVecEnv, spawn) (default 1)")
+    p.add_argument("--vec", choices=("subproc", "batched"), default="subproc",
+                   help="training VecEnv: subproc (default; an estimator per env) or batched (ycb_grasp.vector: "
+                        "one estimator here, one batch call per step of all envs)")
     p.add_argument("--threads", type=int, default=None,
                    help="torch / OpenVINO threads per env process (default: max(1, cores // envs))")
     p.add_argument("--train-scene-seed", type=int, default=1,
