@@ -127,3 +127,18 @@ def test_threads_default_to_torchs(cpu_model, ir_cache):
         assert OpenVINOYOLOPose(cpu_model, precision="fp32", cache_dir=ir_cache).num_threads == 1
     finally:
         torch.set_num_threads(threads)
+
+
+def test_query_selection_graph_matches_torch(ir_cache, frames):
+    """The encoder's top-k query selection (topk + gather) converts: the fp32 graph equals torch."""
+    config = get_config("cpu")
+    config.image_size, config.query_selection = (96, 128), True
+    torch.manual_seed(0)
+    model = YOLOPose(config).eval()
+    with torch.no_grad():  # a random backbone's maps are ~1e-6 and alike at every position: make the tokens differ
+        model.input_proj_c4.weight.mul_(1e5)
+    net = OpenVINOYOLOPose(model, precision="fp32", num_threads=2, cache_dir=ir_cache)
+    batch = resize_batch(list(frames), config.image_size)
+    got, ref = network_outputs(net, batch), network_outputs(model, batch, precision="fp32")
+    for k in OUTPUT_KEYS:
+        np.testing.assert_allclose(got[k].numpy(), ref[k].numpy(), atol=2e-4, rtol=0, err_msg=k)

@@ -324,3 +324,20 @@ def test_criterion_gradients_and_bad_inputs(scene):
         SetCriterion(pts, sym, LossConfig(), num_classes=C)
     with pytest.raises(KeyError, match="pred_rotation"):
         make_criterion(pts, sym)({k: v for k, v in out.items() if k != "pred_rotation"}, targets)
+
+
+def test_criterion_scores_query_selection_proposals_on_their_own(scene):
+    """enc_outputs add class and box terms (suffix _enc) to the sum; perfect proposals have no box loss."""
+    targets, pts, sym = scene
+    crit = make_criterion(pts, sym)
+    out = noisy_outputs(targets)
+    base = crit(out, targets)
+    perfect = perfect_outputs(targets)
+    out["enc_outputs"] = {"pred_logits": perfect["pred_logits"], "pred_boxes": perfect["pred_boxes"]}
+    losses = crit(out, targets)
+    assert losses["loss_bbox_enc"] == 0 and losses["loss_giou_enc"].abs() < 1e-6 and losses["loss_ce_enc"] < 1e-3
+    out["enc_outputs"] = {"pred_logits": out["pred_logits"], "pred_boxes": out["pred_boxes"]}  # the decoder's own outputs
+    losses = crit(out, targets)
+    for term in ("loss_ce", "loss_bbox", "loss_giou"):
+        torch.testing.assert_close(losses[f"{term}_enc"], base[term])
+    torch.testing.assert_close(losses["loss"], base["loss"] + base["loss_ce"] + base["loss_bbox"] + base["loss_giou"])

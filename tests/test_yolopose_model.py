@@ -534,3 +534,67 @@ def test_onnx_matches_eager(small_model, tmp_path):
         np.testing.assert_allclose(got[k], ref[k].numpy(), atol=1e-4, rtol=0, err_msg=k)
     with pytest.raises(ValueError, match="float32"):
         session(np.zeros((1, 3, 240, 320), np.float32))
+
+
+# ---------------------------------------------------------------- query selection (RT-DETR, an option)
+
+
+def query_selection_config():
+    cfg = get_config("cpu")
+    cfg.query_selection, cfg.image_size = True, (128, 160)
+    return cfg
+
+
+def test_query_selection_picks_the_most_confident_tokens_and_starts_at_their_anchors():
+    from yolopose.models.query_selection import QuerySelection, anchor_logits
+
+    torch.manual_seed(0)
+    qs = QuerySelection(d_model=16, num_queries=3, num_logits=5, class_loss="focal", class_prior=0.01)
+    memory = torch.zeros(2, 4 * 6, 16)
+    hot = [[7, 0, 23], [5, 11, 12]]  # the tokens that carry the class head's feature, by image
+    with torch.no_grad():
+        qs.enc_output[0].weight.copy_(torch.eye(16))
+        qs.enc_output[0].bias.zero_()
+        qs.class_head.weight.zero_()
+        qs.class_head.weight[2, 0] = 1.0  # class 2 reads feature 0
+        for b, tokens in enumerate(hot):
+            for rank, t in enumerate(tokens):
+                memory[b, t, 0], memory[b, t, 1] = 3.0 - rank, -(3.0 - rank)  # zero mean, so LayerNorm keeps the order
+        padding = torch.zeros(2, 24, dtype=torch.bool)
+        padding[1, 11] = True  # a padded token is never chosen
+        tgt, query_pos, reference, proposals = qs(memory, (4, 6), padding)
+    anchors = anchor_logits(4, 6, torch.device("cpu")).sigmoid()
+    assert tgt.shape == query_pos.shape == (2, 3, 16) and reference.shape == (2, 3, 4)
+    assert proposals["pred_logits"].shape == (2, 3, 5)
+    chosen = [[int(i) for i in (anchors[:, None, :2] - reference[b, None, :, :2]).abs().sum(-1).argmin(0)] for b in range(2)]
+    assert chosen[0] == hot[0] and chosen[1][:2] == [5, 12]  # confidence order; padding skipped
+    torch.testing.assert_close(proposals["pred_boxes"][0], anchors[hot[0]])  # zero-initialised refinement
+    torch.testing.assert_close(anchors[6 + 1], torch.tensor([1.5 / 6, 1.5 / 4, 0.1, 0.1]))  # row-major cell centres
+    assert not tgt.requires_grad and not reference.requires_grad
+    with pytest.raises(ValueError, match="at least num_queries=3 tokens"):
+        qs(torch.zeros(1, 2, 16), (1, 2))
+
+
+def test_query_selection_model_trains_its_proposals_and_refines_their_boxes():
+    torch.manual_seed(0)
+    model = YOLOPose(query_selection_config()).train()
+    assert not hasattr(model, "query_embed")
+    out = model(torch.randn(2, 3, 128, 160))
+    assert set(out["enc_outputs"]) == {"pred_logits", "pred_boxes"} and out["enc_outputs"]["pred_boxes"].shape == (2, 20, 4)
+    (out["enc_outputs"]["pred_logits"].sum() + out["enc_outputs"]["pred_boxes"].sum() + out["pred_boxes"].sum()).backward()
+    for part in ("enc_output", "class_head", "bbox_head.layers.2", "query_pos_head"):
+        grads = [p.grad for n, p in model.query_selection.named_parameters() if n.startswith(part)]
+        assert grads and all(g is not None and g.abs().sum() > 0 for g in grads), part
+    with torch.no_grad():  # with a zero box head the decoder's boxes are its reference boxes, the proposals
+        model.heads.bbox_head.layers[-1].weight.zero_()
+        model.heads.bbox_head.layers[-1].bias.zero_()
+        out = model(torch.randn(1, 3, 128, 160))
+        torch.testing.assert_close(out["pred_boxes"], out["enc_outputs"]["pred_boxes"], rtol=1e-4, atol=1e-5)
+        assert set(model.eval()(torch.randn(1, 3, 128, 160))) == set(OUTPUT_KEYS)  # eval: the contract's keys only
+
+
+def test_query_selection_needs_the_hybrid_encoder():
+    cfg = get_config("small")
+    cfg.query_selection = True
+    with pytest.raises(ValueError, match="query_selection=true needs hybrid_encoder=true"):
+        YOLOPose(cfg)

@@ -89,6 +89,10 @@ class YOLOPoseConfig:
     dim_feedforward: int = 2048
     dropout: float = 0.1
     num_queries: int = 20
+    # True: the object queries are the num_queries memory tokens whose own class/box proposals are the
+    # most confident, their proposal boxes the decoder's reference boxes (RT-DETR's query selection,
+    # yolopose.models.query_selection; needs hybrid_encoder); False: learned queries (the paper).
+    query_selection: bool = False
     num_classes: int = DEFAULT_NUM_CLASSES  # YCB-V objects; index num_classes is the no-object class
     num_keypoints: int = 32  # interpolated bounding box: 8 corners + 24 edge points
     # Where the keypoint head's output is placed: "image" = the paper, (x/W, y/H) = 0.5 + a;
@@ -145,6 +149,8 @@ class YOLOPoseConfig:
             raise ValueError(f"keypoint_anchor must be one of {KEYPOINT_ANCHORS}, got {self.keypoint_anchor!r}")
         if self.keypoint_box_features and not self.hybrid_encoder:
             raise ValueError("keypoint_box_features=true needs hybrid_encoder=true (it pools the stride-16 memory map)")
+        if self.query_selection and not self.hybrid_encoder:
+            raise ValueError("query_selection=true needs hybrid_encoder=true (it selects tokens of the stride-16 memory map)")
         if self.freeze_backbone and self.backbone_norm != "frozen":
             raise ValueError("freeze_backbone=true needs backbone_norm=frozen (fixed BatchNorm statistics)")
 

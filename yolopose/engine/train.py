@@ -51,12 +51,13 @@ from yolopose.engine.options import ADAM_EPS, TrainOptions
 from yolopose.engine.run_state import TrainState, load_train_state, save_train_checkpoint
 from yolopose.imaging import normalise
 from yolopose.losses.criterion import SetCriterion, pose_loss_scale
+from yolopose.engine.rotest_pretrain import load_rotest_weights
 from yolopose.models.backbone import load_backbone_weights
 from yolopose.models.model import YOLOPose
 from yolopose.precision import autocast, resolve_precision
 
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
-                "loss_rotation", "loss_translation")
+                "loss_rotation", "loss_translation", "loss_ce_enc", "loss_bbox_enc", "loss_giou_enc")  # _enc: with query selection
 WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest priority (init_worker)
 KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
 
@@ -130,10 +131,12 @@ def match_state_layout(optimizer: torch.optim.Optimizer) -> None:
 
 
 def _float_outputs(outputs: dict) -> dict:
-    """Network outputs (maybe bf16 under autocast) -> float32, aux layers included."""
-    out = {k: v.float() for k, v in outputs.items() if k != "aux_outputs"}
+    """Network outputs (maybe bf16 under autocast) -> float32, aux layers and proposals included."""
+    out = {k: v.float() for k, v in outputs.items() if k not in ("aux_outputs", "enc_outputs")}
     if "aux_outputs" in outputs:
         out["aux_outputs"] = [{k: v.float() for k, v in aux.items()} for aux in outputs["aux_outputs"]]
+    if "enc_outputs" in outputs:
+        out["enc_outputs"] = {k: v.float() for k, v in outputs["enc_outputs"].items()}
     return out
 
 
@@ -184,6 +187,8 @@ class Trainer:
             self._init_from(options.init_from)
         if options.backbone_weights is not None:  # after init_from: the explicit file wins for the backbone
             load_backbone_weights(self.model.backbone, options.backbone_weights)
+        if options.rotest_weights is not None:  # and for RotEst
+            load_rotest_weights(self.model.rotest, options.rotest_weights)
         objects = self.dataset.objects
         self.criterion = SetCriterion.from_config(options.config, objects.stacked_points(options.config.num_classes),
                                                   objects.symmetric_mask(options.config.num_classes)).to(world.device)

@@ -24,7 +24,9 @@ pixel units (normalised keypoints times the (W, H) of the network input), the im
 of the paper's formula. The overall scale does not change the value.
 
 With ``aux_loss`` every entry of ``outputs["aux_outputs"]`` (one per earlier decoder layer)
-is matched and scored the same way; its terms get the suffix ``_<layer index>``.
+is matched and scored the same way; its terms get the suffix ``_<layer index>``. The proposals of
+query selection (``outputs["enc_outputs"]``) are matched on their own and scored by the class and
+box terms alone (suffix ``_enc``), as RT-DETR scores its encoder's top-k.
 """
 
 from __future__ import annotations
@@ -233,12 +235,10 @@ class SetCriterion(torch.nn.Module):
         tgt = {k: torch.cat([t[k][j] for layer_idx in indices for t, (_, j) in zip(targets, layer_idx)]).to(device)
                for k in TARGET_KEYS}  # (M, ...) over all layers' matches
         boxes, kps = pred["pred_boxes"][layer, batch, query], pred["pred_keypoints"][layer, batch, query]
-        giou = paired_generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(tgt["boxes"]))
         rot = rotation_loss(tgt["rotation"], pred["pred_rotation"][layer, batch, query], self.model_points[tgt["labels"]],
                             self.symmetric[tgt["labels"]], cfg.sloss_points)
         per_match = {
-            "loss_bbox": cfg.bbox_l1 * (boxes - tgt["boxes"]).abs().flatten(1).sum(1),
-            "loss_giou": cfg.bbox_giou * (1 - giou),
+            **self.box_terms(boxes, tgt["boxes"]),
             "loss_keypoints": cfg.keypoint_l1 * (kps - tgt["keypoints"]).abs().flatten(1).sum(1),
             "loss_cross_ratio": cfg.cross_ratio * cross_ratio_loss(kps, self.image_hw),
             "loss_rotation": cfg.pose * rot,
@@ -252,7 +252,32 @@ class SetCriterion(torch.nn.Module):
             losses.update({(k if i == 0 else f"{k}_{i - 1}"): v[i] for k, v in per_layer.items()})
         weights = torch.tensor([pose_scale if k in POSE_TERMS else 1.0 for k in per_layer], device=device)
         losses["loss"] = (torch.stack(list(per_layer.values())).sum(1) * weights).sum()
+        if "enc_outputs" in outputs:
+            proposal_terms = self.proposal_losses(outputs["enc_outputs"], targets, num_boxes)
+            losses.update(proposal_terms)
+            losses["loss"] = losses["loss"] + sum(proposal_terms.values())
         return losses
+
+    def box_terms(self, boxes: torch.Tensor, target_boxes: torch.Tensor) -> dict[str, torch.Tensor]:
+        """(M, 4) matched predicted and target boxes (cxcywh, normalised) -> weighted (M,) L1 and GIoU terms."""
+        giou = paired_generalized_box_iou(box_cxcywh_to_xyxy(boxes), box_cxcywh_to_xyxy(target_boxes))
+        return {"loss_bbox": self.cfg.bbox_l1 * (boxes - target_boxes).abs().flatten(1).sum(1),
+                "loss_giou": self.cfg.bbox_giou * (1 - giou)}
+
+    def proposal_losses(self, proposals: dict, targets: list[dict], num_boxes: float) -> dict[str, torch.Tensor]:
+        """Class and box terms (suffix ``_enc``) of query selection's proposals, Hungarian-matched on their own.
+
+        ``proposals``: ``pred_logits`` (B, N, num_logits) and ``pred_boxes`` (B, N, 4) of the selected tokens.
+        """
+        indices = self.matcher.match_layers([proposals], targets)
+        matched = _matched(indices)
+        device = proposals["pred_boxes"].device
+        labels = torch.cat([t["labels"][j] for t, (_, j) in zip(targets, indices[0])]).to(device)
+        target_boxes = torch.cat([t["boxes"][j] for t, (_, j) in zip(targets, indices[0])]).to(device)
+        boxes = proposals["pred_boxes"][matched[1], matched[2]]
+        terms = {"loss_ce_enc": self.cfg.ce * self.class_losses(proposals["pred_logits"][None], matched, labels, num_boxes)[0]}
+        terms.update({f"{k}_enc": v.sum() / num_boxes for k, v in self.box_terms(boxes, target_boxes).items()})
+        return terms
 
 
 def _matched(indices: list[Indices]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -7,7 +7,8 @@ decoder embedding to:
   no-object class), C sigmoid logits for focal classification, whose last layer's bias starts
   at the prior probability ``class_prior`` (0.01, RetinaNet / Deformable DETR);
 * box ``(cx, cy, w, h)`` normalised by the image size, through a sigmoid (boxes are clipped to
-  the image, so [0, 1] is their true range);
+  the image, so [0, 1] is their true range); with query selection, as a refinement of each
+  query's reference box in logit space;
 * translation code ``(u/W, v/H, z)`` of :mod:`yolopose.pose_coding`: ``u/W, v/H = 0.5 + a``
   (linear, because the projected centre of a truncated object can leave the image) and
   ``z = softplus(a)`` metres (positive, about linear for z above ~1 m; 0.69 m at a = 0);
@@ -73,7 +74,8 @@ class PredictionHeads(nn.Module):
             nn.init.zeros_(self.keypoint_head.layers[-1].bias)
 
     def forward(self, hs: torch.Tensor, pose_grad: float = 1.0, memory: torch.Tensor | None = None,
-                box_features_dtype: torch.dtype | None = None) -> dict[str, torch.Tensor]:
+                box_features_dtype: torch.dtype | None = None,
+                reference_logits: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """``hs`` (L, B, N, d) decoder embeddings -> outputs (L, B, N, ...).
 
         ``pose_grad`` scales the gradient that the keypoint and translation heads pass down to
@@ -81,10 +83,15 @@ class PredictionHeads(nn.Module):
         1 = end to end, 0 = detached (their losses train those heads and RotEst only), in
         between the decoder sees that fraction of it. The forward values never change.
         ``box_features_dtype``: the autocast dtype of the box features' output projection
-        (:class:`~yolopose.models.roi_features.BoxPooledFeatures`); None = full precision."""
+        (:class:`~yolopose.models.roi_features.BoxPooledFeatures`); None = full precision.
+        ``reference_logits``: (B, N, 4) logits of each query's reference box (query selection); the
+        box head then refines it, box = sigmoid(reference_logits + head(hs))."""
         pose_in = scale_gradient(hs, float(pose_grad))
         t = self.translation_head(pose_in)  # (..., 3)
-        boxes = self.bbox_head(hs).sigmoid()  # (..., 4) cx, cy, w, h in [0, 1]
+        box_logits = self.bbox_head(hs)
+        if reference_logits is not None:
+            box_logits = box_logits + reference_logits
+        boxes = box_logits.sigmoid()  # (..., 4) cx, cy, w, h in [0, 1]
         keypoint_in = pose_in
         if self.box_features is not None:
             if memory is None:

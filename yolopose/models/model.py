@@ -12,6 +12,8 @@ criterion)::
     aux_outputs       list of dec_layers - 1 dicts with the five keys above, one per earlier
                       decoder layer (only in training mode with ``config.loss.aux_loss``: in
                       eval mode the heads and RotEst run on the last layer alone)
+    enc_outputs       with ``config.query_selection``, in training mode: the selected tokens'
+                      proposals, ``pred_logits`` (B, N, .) and ``pred_boxes`` (B, N, 4)
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from yolopose.models.backbone import build_backbone
 from yolopose.models.heads import PredictionHeads
 from yolopose.models.inference import DEFAULT_SCORE_THRESHOLD, Detection, predict
 from yolopose.models.position_encoding import PositionEmbeddingSine
+from yolopose.models.query_selection import QuerySelection, inverse_sigmoid
 from yolopose.models.roi_features import BoxPooledFeatures
 from yolopose.models.rotest import RotEst
 from yolopose.models.transformer import Transformer
@@ -60,10 +63,15 @@ class YOLOPose(nn.Module):
         self.input_proj = nn.Conv2d(c5, d, kernel_size=1)  # stride-32 map -> d
         self.input_proj_c4 = nn.Conv2d(c4, d, kernel_size=1) if 16 in config.feature_strides else None
         self.position_encoding = PositionEmbeddingSine(d // 2)
-        self.query_embed = nn.Embedding(config.num_queries, d)
+        class_prior = 0.01 if config.loss.class_loss == "focal" else None
+        if config.query_selection:  # the queries come from the encoder's tokens
+            self.query_selection = QuerySelection(d, config.num_queries, config.num_logits, config.loss.class_loss,
+                                                  class_prior)
+        else:  # DETR's learned object queries
+            self.query_embed = nn.Embedding(config.num_queries, d)
         self.transformer = Transformer(d, config.n_heads, config.enc_layers, config.dec_layers, config.dim_feedforward, config.dropout)
         self.heads = PredictionHeads(d, config.head_hidden, config.head_layers, config.num_logits, config.num_keypoints,
-                                     class_prior=0.01 if config.loss.class_loss == "focal" else None,
+                                     class_prior=class_prior,
                                      keypoint_anchor=config.keypoint_anchor,
                                      box_features=BoxPooledFeatures(d) if config.keypoint_box_features else None)
         self.rotest = RotEst(config.num_keypoints, config.rotest_hidden, config.rotest_layers, config.rotest_dropout)
@@ -105,13 +113,19 @@ class YOLOPose(nn.Module):
         if not torch.is_autocast_enabled(features[-1].device.type):  # e.g. bf16 cached maps in an fp32 run
             features = [f.to(self.input_proj.weight.dtype) for f in features]
         features = self.backbone.neck(features)
+        reference = proposals = None  # query selection's reference boxes and proposals
         src = self.input_proj(features[-1])  # (B, d, h32, w32)
         if self.input_proj_c4 is not None and self.config.hybrid_encoder:
             # RT-DETR's efficient hybrid encoder: attention within the stride-32 tokens only,
             # then the stride-16 tokens join them for the decoder
             memory = self._join_c4(features[0], self._encode(src, mask))  # (B, d, h16, w16)
             pos, key_padding_mask = self._positions(memory, mask)
-            hs = self.transformer.decode(memory.flatten(2).transpose(1, 2), pos, self.query_embed.weight, key_padding_mask)
+            tokens = memory.flatten(2).transpose(1, 2)  # (B, HW, d)
+            if self.config.query_selection:
+                tgt, query_pos, reference, proposals = self.query_selection(tokens, memory.shape[-2:], key_padding_mask)
+                hs = self.transformer.decode(tokens, pos, query_pos, key_padding_mask, tgt=tgt)
+            else:
+                hs = self.transformer.decode(tokens, pos, self.query_embed.weight, key_padding_mask)
         else:
             memory = None
             if self.input_proj_c4 is not None:
@@ -124,13 +138,16 @@ class YOLOPose(nn.Module):
         device = hs.device.type
         mixed = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
         with torch.autocast(device, enabled=False):  # heads in full precision under bf16 autocast,
-            dtype = self.query_embed.weight.dtype  # but for the box features' wide output projection
+            dtype = self.input_proj.weight.dtype  # but for the box features' wide output projection
             per_layer = self.heads(hs.to(dtype), pose_grad=self.config.loss.pose_grad_to_decoder,
-                                   memory=None if memory is None else memory.to(dtype), box_features_dtype=mixed)
+                                   memory=None if memory is None else memory.to(dtype), box_features_dtype=mixed,
+                                   reference_logits=None if reference is None else inverse_sigmoid(reference.to(dtype)))
         per_layer["pred_rotation"] = self.rotest(per_layer["pred_keypoints"])  # (L, B, N, 3, 3), hidden layers autocast
         out: dict = {k: v[-1] for k, v in per_layer.items()}
         if aux:
             out["aux_outputs"] = [{k: v[i] for k, v in per_layer.items()} for i in range(hs.shape[0] - 1)]
+        if self.training and proposals is not None:
+            out["enc_outputs"] = proposals
         return out
 
     def _join_c4(self, c4: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:

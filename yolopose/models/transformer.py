@@ -5,7 +5,8 @@
 * Decoder layer: self-attention among the N object slots with the learnable object queries
   (``query_pos``) added to queries and keys, cross-attention to the encoder memory (queries +
   ``query_pos``, keys + positional encoding), then the feed-forward block. The decoder input is
-  zeros; the object queries enter only through ``query_pos``, in every layer.
+  zeros; the object queries enter only through ``query_pos``, in every layer (with query
+  selection, :mod:`yolopose.models.query_selection`, both come from the selected tokens).
 * The decoder returns the output of every layer after a shared final LayerNorm, stacked, so
   that the heads can be applied to each for the auxiliary losses.
 """
@@ -134,10 +135,15 @@ class Transformer(nn.Module):
         return memory
 
     def decode(self, memory: torch.Tensor, pos: torch.Tensor, query_embed: torch.Tensor,
-               mask: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, HW, d) memory + its positions + (N, d) object queries -> (L, B, N, d) per decoder layer."""
-        query_pos = query_embed.unsqueeze(0).expand(memory.shape[0], -1, -1)  # (B, N, d)
-        tgt = torch.zeros_like(query_pos)
+               mask: torch.Tensor | None = None, tgt: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, HW, d) memory + its positions + object queries -> (L, B, N, d) per decoder layer.
+
+        ``query_embed``: (N, d) learned queries shared by the batch, or (B, N, d) per image (query
+        selection); ``tgt``: the (B, N, d) decoder input (default zeros, DETR).
+        """
+        query_pos = query_embed if query_embed.ndim == 3 else query_embed.unsqueeze(0).expand(memory.shape[0], -1, -1)
+        if tgt is None:
+            tgt = torch.zeros_like(query_pos)
         outputs = []
         for layer in self.decoder:
             tgt = layer(tgt, memory, pos, query_pos, mask)
