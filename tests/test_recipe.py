@@ -145,6 +145,9 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     assert [p["iters"] for p in card["phases"]] == [2, 2] and card["images_seen"] == 8
     steps = list(card["steps"])
     assert steps.index("render_test") > steps.index("convert") and card["test_min"] > 0  # rendered after the clock
+    assert steps.index("backbone") < steps.index("rotest") < steps.index("probe")  # RotEst pretrained on the clock
+    rotest = json.loads((out / "rotest" / "rotest.json").read_text())
+    assert rotest["settings"]["steps"] == 2 and rotest["settings"]["dev"] == "dev"
     assert len(card["curve"]) == 2 and card["curve"][0]["elapsed_s"] < card["curve"][1]["elapsed_s"]
     assert (out / "curve.png").stat().st_size > 0 and (out / "model_card.md").read_text().startswith("# `yolopose recipe`")
     release = load(out / "release" / "yolopose")

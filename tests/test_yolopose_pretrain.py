@@ -67,3 +67,63 @@ def test_cli_errors(tiny, tmp_path, capsys):
     assert main(["pretrain-backbone", "--data", str(tiny / "train"), "--out", str(tmp_path / "w.pth"),
                  "--iters", "1", "--no-progress"]) == 2
     assert "must name a .safetensors file" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- yolopose pretrain-rotest
+
+
+def test_rotest_pretraining_learns_rotations_from_the_annotations(tiny, tmp_path):
+    from yolopose import get_config
+    from yolopose.engine.options import RotEstPretrainOptions
+    from yolopose.engine.rotest_pretrain import build_rotest, load_rotest_weights, pretrain_rotest
+
+    config = get_config("small")
+    out = tmp_path / "rotest.safetensors"
+    options = RotEstPretrainOptions(data=[tiny / "train"], out=out, config=config, dev=tiny / "train", steps=300, batch=64,
+                                    lr=1e-3, max_noise=0.0, scale_jitter=0.0, eval_every=150, precision="fp32",
+                                    progress=False)
+    assert pretrain_rotest(options) == out
+    record = json.loads(out.with_suffix(".json").read_text())
+    curve = [p["dev_median_deg"] for p in record["curve"]]
+    assert [p["step"] for p in record["curve"]] == [0, 150, 300] and record["objects"] > 0
+    assert curve[0] > 60 and curve[-1] < 0.5 * curve[0], curve  # fits the annotations' rotations
+    rotest = build_rotest(config)
+    load_rotest_weights(rotest, out)
+    from safetensors.torch import load_file
+    for k, v in load_file(str(out)).items():
+        torch.testing.assert_close(rotest.state_dict()[k], v, msg=k)
+    bigger = get_config("cpu")  # another rotest_hidden
+    with pytest.raises(ValueError, match="is not the RotEst of this config"):
+        load_rotest_weights(build_rotest(bigger), out)
+
+
+def test_perturbation_is_seeded_and_keeps_each_objects_centre():
+    from yolopose.engine.rotest_pretrain import perturb
+
+    kp = torch.rand(50, 32, 2)
+    a = perturb(kp, torch.Generator().manual_seed(3), 0.0, 0.1)
+    torch.testing.assert_close(a.mean(1), kp.mean(1))  # a pure scale about the centre
+    assert not torch.allclose(a, kp)
+    torch.testing.assert_close(perturb(kp, torch.Generator().manual_seed(3), 0.04, 0.1),
+                               perturb(kp, torch.Generator().manual_seed(3), 0.04, 0.1))
+    noisy = perturb(kp, torch.Generator().manual_seed(3), 0.04, 0.0) - kp
+    assert 0.01 < float(noisy.std()) < 0.04  # sigma ~ U(0, 0.04): RMS 0.023
+
+
+def test_train_starts_rotest_from_the_file_and_the_cli_checks_it(tiny, tmp_path, capsys):
+    from yolopose.engine.rotest_pretrain import load_rotest_weights
+
+    weights = tmp_path / "rotest.safetensors"
+    assert main(["pretrain-rotest", "--data", str(tiny / "train"), "--out", str(weights), "--steps", "2",
+                 "--batch", "8", "--no-progress"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(tiny / "train"), "--out", str(run), "--iters", "1", "--batch", "2",
+                 "--workers", "0", "--no-progress", "--precision", "fp32", "--set", "image_size=[72,96]",
+                 "--rotest-weights", str(weights), "--ckpt-every", "1", "--no-augment"]) == 0
+    assert main(["train", "--data", str(tiny / "train"), "--out", str(run), "--iters", "2", "--batch", "2",
+                 "--workers", "0", "--no-progress", "--resume", "--rotest-weights", str(weights)]) == 2
+    assert "a resumed run keeps its own" in capsys.readouterr().err
+    assert main(["train", "--data", str(tiny / "train"), "--out", str(tmp_path / "run2"), "--iters", "1",
+                 "--workers", "0", "--no-progress", "--rotest-weights", str(tmp_path / "none.safetensors")]) == 2
+    assert "pretrain-rotest --out" in capsys.readouterr().err

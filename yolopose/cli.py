@@ -1,5 +1,5 @@
-"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone``, ``plot-losses``, ``convert``,
-``convert-backbone``, ``recipe``, ``calibrate``, ``quantize``.
+"""The ``yolopose`` command line: ``train``, ``eval``, ``pretrain-backbone``, ``pretrain-rotest``, ``plot-losses``,
+``convert``, ``convert-backbone``, ``recipe``, ``calibrate``, ``quantize``.
 
 Each command imports its code when it runs, so ``yolopose --help`` and ``yolopose <command>
 --help`` do not load torch. The flags' defaults are those of the options dataclasses
@@ -16,7 +16,8 @@ from functools import partial
 from pathlib import Path
 
 from yolopose.config import PRESETS, load_config
-from yolopose.engine.options import PRETRAINED_BACKBONE_LR, EvalOptions, PretrainOptions, QuantizeOptions, TrainOptions
+from yolopose.engine.options import (PRETRAINED_BACKBONE_LR, EvalOptions, PretrainOptions, QuantizeOptions,
+                                     RotEstPretrainOptions, TrainOptions)
 from yolopose.engine.runtime import RUNTIMES
 from yolopose.models.backbone_specs import VARIANTS
 from yolopose.paths import check_output_folder
@@ -94,6 +95,8 @@ def _add_train(sub) -> None:
                    help="folder of the cached features (default: <user cache>/yolopose/features, shared by runs)")
     p.add_argument("--init-from", type=Path, default=d("init_from"),
                    help=f"start a new schedule from the weights of {CHECKPOINT_HELP}, e.g. the shipped release file")
+    p.add_argument("--rotest-weights", type=Path, default=d("rotest_weights"),
+                   help="start RotEst from a `yolopose pretrain-rotest` file (a new run only)")
     p.set_defaults(func=_run_train)
 
 
@@ -109,7 +112,8 @@ def _run_train(args: argparse.Namespace) -> int:
         keep_checkpoints=args.keep_checkpoints, resume=args.resume, stop_at=args.stop_at,
         backbone_weights=args.backbone_weights, device=args.device, seed=args.seed, augment=not args.no_augment,
         log_every=args.log_every, progress=not args.no_progress, precision=args.precision,
-        cache_features=args.cache_features, feature_cache_dir=args.feature_cache_dir, init_from=args.init_from)
+        cache_features=args.cache_features, feature_cache_dir=args.feature_cache_dir, init_from=args.init_from,
+        rotest_weights=args.rotest_weights)
     last = train(options)
     if last is not None:
         print(f"checkpoint: {last}")
@@ -187,6 +191,44 @@ def _run_pretrain(args: argparse.Namespace) -> int:
         iters=args.iters, batch=args.batch, lr=args.lr, crop=args.crop, val=args.val or None, workers=args.workers,
         seed=args.seed, device=args.device, progress=not args.no_progress))
     print(report.summary())
+    return 0
+
+
+def _add_pretrain_rotest(sub) -> None:
+    d = partial(_default, RotEstPretrainOptions)
+    p = sub.add_parser("pretrain-rotest", formatter_class=HelpFormatter,
+                       help="train RotEst alone on the annotations' keypoints (for train --rotest-weights)",
+                       description="Train RotEst on the projected IBB keypoints of every annotated object of BOP "
+                                   "splits (perturbed as a keypoint head errs; no image is read) and write its weights "
+                                   "for `yolopose train --rotest-weights` (docs/training.md).")
+    p.add_argument("--data", type=Path, nargs="+", required=True, help="BOP split folders (models/ next to them)")
+    p.add_argument("--out", type=Path, required=True, help=".safetensors file to write (+ .json beside it)")
+    p.add_argument("--config", default=DEFAULT_PRESET,
+                   help=f"preset ({', '.join(PRESETS)}) or config .json: rotest_* and num_keypoints")
+    p.add_argument("--set", dest="overrides", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
+    p.add_argument("--dev", type=Path, default=d("dev"), help="BOP split folder for the curve (median error, degrees)")
+    p.add_argument("--steps", type=int, default=d("steps"), help="AdamW steps")
+    p.add_argument("--batch", type=int, default=d("batch"), help="objects per step")
+    p.add_argument("--lr", type=float, default=d("lr"), help="learning rate")
+    p.add_argument("--max-noise", type=float, default=d("max_noise"),
+                   help="largest per-object keypoint noise sigma, units of the image size")
+    p.add_argument("--scale-jitter", type=float, default=d("scale_jitter"), help="sigma of the keypoints' scale jitter")
+    p.add_argument("--seed", type=int, default=d("seed"), help="seed of the initial weights and the draws")
+    p.add_argument("--precision", choices=PRECISIONS, default=d("precision"), help="bf16 autocast of the hidden layers or fp32")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_pretrain_rotest)
+
+
+def _run_pretrain_rotest(args: argparse.Namespace) -> int:
+    from yolopose.engine.rotest_pretrain import pretrain_rotest
+
+    out = pretrain_rotest(RotEstPretrainOptions(
+        data=args.data, out=args.out, config=load_config(args.config, args.overrides), dev=args.dev, steps=args.steps,
+        batch=args.batch, lr=args.lr, max_noise=args.max_noise, scale_jitter=args.scale_jitter, seed=args.seed,
+        precision=args.precision, progress=not args.no_progress))
+    curve = json.loads(out.with_suffix(".json").read_text())["curve"]
+    print(f"wrote {out}" + (f"; dev median rotation error {curve[0]['dev_median_deg']:.1f} -> "
+                            f"{curve[-1]['dev_median_deg']:.1f} deg" if curve else ""))
     return 0
 
 
@@ -366,6 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_eval(sub)
     _add_pretrain(sub)
+    _add_pretrain_rotest(sub)
     _add_plot(sub)
     _add_convert(sub)
     _add_convert_backbone(sub)

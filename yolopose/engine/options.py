@@ -54,6 +54,8 @@ class TrainOptions:
             ``backbone_weights`` too, the backbone comes from that file (e.g. the exact fp32
             ImageNet weights of a frozen backbone instead of a release file's fp16-rounded copy,
             so the feature cache computed for them is reused).
+        rotest_weights: a ``yolopose pretrain-rotest`` file that RotEst starts from (after
+            ``init_from``: the file wins for RotEst); a new run only, ``--resume`` keeps the run's own.
     """
 
     data: list[Path]
@@ -83,6 +85,7 @@ class TrainOptions:
     cache_features: bool = False
     feature_cache_dir: Path | None = None
     init_from: Path | None = None
+    rotest_weights: Path | None = None
 
     def validate(self) -> None:
         for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
@@ -105,6 +108,8 @@ class TrainOptions:
             raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
         if self.init_from is not None and self.resume:
             raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
+        if self.rotest_weights is not None and self.resume:
+            raise ValueError("--rotest-weights starts a new run's RotEst; a resumed run keeps its own: drop one of them")
 
     @property
     def backbone_lr(self) -> float:
@@ -171,6 +176,50 @@ class PretrainOptions:
     seed: int = 0
     device: str = "cpu"
     progress: bool = True
+
+
+@dataclass
+class RotEstPretrainOptions:
+    """Settings of :func:`yolopose.engine.rotest_pretrain.pretrain_rotest` (``yolopose pretrain-rotest``).
+
+    Attributes:
+        data: BOP split folders whose annotations train RotEst (no image is read).
+        out: the .safetensors file written (and its .json record beside it).
+        config: the network config whose RotEst sizes are trained (``rotest_*``, ``num_keypoints``).
+        dev: a BOP split folder whose annotations give the curve (None: no curve).
+        steps, batch, lr, weight_decay: AdamW steps of ``batch`` objects.
+        max_noise, scale_jitter: the keypoint perturbation, units of the image size (module docstring).
+        model_points: model points per object in the PLoss / SLoss.
+        eval_every: steps between curve points.
+        precision: ``auto``/``fp32``/``bf16`` (the hidden layers under bf16 autocast, as in training).
+    """
+
+    data: list[Path]
+    out: Path
+    config: YOLOPoseConfig
+    dev: Path | None = None
+    steps: int = 600
+    batch: int = 512
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    max_noise: float = 0.04
+    scale_jitter: float = 0.1
+    model_points: int = 300
+    eval_every: int = 100
+    seed: int = 0
+    precision: str = "auto"
+    progress: bool = True
+
+    def validate(self) -> None:
+        for name in ("steps", "batch", "model_points", "eval_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"--lr must be > 0, got {self.lr}")
+        if self.max_noise < 0 or self.scale_jitter < 0:
+            raise ValueError(f"--max-noise and --scale-jitter must be >= 0, got {self.max_noise}, {self.scale_jitter}")
+        if not self.data:
+            raise ValueError("give at least one BOP split folder (--data)")
 
 
 @dataclass

@@ -14,7 +14,7 @@ weights with its own loss settings and learning rate. Keys::
                            "test_clutter": int (optional), "test_shift": int (optional)},
               "shards": int, "format": "jpg" | "png"},
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
-     "max_iters": int | null,
+     "max_iters": int | null, "rotest_steps": int (optional, default 0),
      "phases": [{"name": str, "fraction": float, "lr": float, "lr_drop": float, "adam_eps": float,
                  "warmup": float, "set": {KEY: VALUE}}]}
 
@@ -22,7 +22,9 @@ weights with its own loss settings and learning rate. Keys::
 phase's ``set`` applies on top of the model's. ``lr_drop`` is the fraction of the phase after which
 its learning rate drops 10x (1 = never); ``warmup`` the fraction over which it ramps up linearly
 first (0 = none: each phase starts a fresh AdamW, whose first steps move every weight by about
-the learning rate).
+the learning rate). ``rotest_steps`` > 0 trains RotEst alone on the training splits' annotations
+for that many steps (:mod:`yolopose.engine.rotest_pretrain`, on the clock) and starts phase 1's
+RotEst from it.
 """
 
 from __future__ import annotations
@@ -97,6 +99,7 @@ class RecipeConfig:
     dev_eval_images: int = 100
     reserve_minutes: float = 3.0
     max_iters: int | None = None
+    rotest_steps: int = 0  # steps of `yolopose pretrain-rotest` on the training splits before phase 1 (0 = none)
 
     def model_config(self, phase: PhaseSpec | None = None) -> YOLOPoseConfig:
         """The network and loss config of ``phase`` (the model's own without one)."""
@@ -111,7 +114,7 @@ class RecipeConfig:
                          "objects": list(self.objects) if self.objects else None},
                 "probe_iters": self.probe_iters, "curve_points": self.curve_points,
                 "dev_eval_images": self.dev_eval_images, "reserve_minutes": self.reserve_minutes,
-                "max_iters": self.max_iters,
+                "max_iters": self.max_iters, **({"rotest_steps": self.rotest_steps} if self.rotest_steps else {}),
                 "phases": [{k: v for k, v in p.__dict__.items() if k != "warmup" or v} for p in self.phases]}  # as before warm-ups
 
 
@@ -139,7 +142,7 @@ def parse_recipe(data: dict, source: str = "recipe") -> RecipeConfig:
         train = data_section["train"]
         train_data = TrainDataSpec(**train)
         known = {"name", "model", "data", "phases", "backbone", "batch", "seed", "probe_iters", "curve_points",
-                 "dev_eval_images", "reserve_minutes", "max_iters"}
+                 "dev_eval_images", "reserve_minutes", "max_iters", "rotest_steps"}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"{source}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
@@ -147,7 +150,7 @@ def parse_recipe(data: dict, source: str = "recipe") -> RecipeConfig:
             name=data["name"], preset=model["preset"], model_set=dict(model.get("set", {})), train_data=train_data,
             held_out={k: int(v) for k, v in data_section["held_out"].items()}, phases=phases,
             **{k: data[k] for k in ("backbone", "batch", "seed", "probe_iters", "curve_points", "dev_eval_images",
-                                    "reserve_minutes", "max_iters") if k in data},
+                                    "reserve_minutes", "max_iters", "rotest_steps") if k in data},
             shards=int(data_section.get("shards", 2)), image_format=data_section.get("format", "jpg"),
             objects=tuple(data_section["objects"]) if data_section.get("objects") else None)
     except KeyError as err:
@@ -177,6 +180,8 @@ def _check(recipe: RecipeConfig, source: str) -> None:
     for name in ("batch", "probe_iters", "curve_points", "dev_eval_images", "shards"):
         if getattr(recipe, name) < 1:
             raise ValueError(f"{source}: {name} must be >= 1, got {getattr(recipe, name)}")
+    if recipe.rotest_steps < 0:
+        raise ValueError(f"{source}: rotest_steps must be >= 0 (0 = no RotEst pretraining), got {recipe.rotest_steps}")
     if recipe.image_format not in ("jpg", "png"):
         raise ValueError(f"{source}: data.format must be jpg or png, got {recipe.image_format!r}")
     t = recipe.train_data

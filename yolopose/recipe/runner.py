@@ -63,6 +63,7 @@ class Recipe:
         self.data = self.out / "data"
         self.release_prefix = self.out / "release" / "yolopose"
         self.weights = self.out / "backbone" / f"{self.recipe.backbone}_imagenet.safetensors"
+        self.rotest_weights = self.out / "rotest" / "rotest.safetensors"
 
     def _say(self, text: str) -> None:
         if self.options.progress:
@@ -94,18 +95,35 @@ class Recipe:
         with StepTimer(self.state, "backbone"):
             convert_efficientnet_lite(self.recipe.backbone, self.weights)
 
+    def rotest(self) -> None:
+        """Train RotEst alone on the training splits' annotations (``rotest_steps`` > 0)."""
+        r = self.recipe
+        if not r.rotest_steps or self.state.done("rotest"):
+            return
+        from yolopose.engine.options import RotEstPretrainOptions
+        from yolopose.engine.rotest_pretrain import pretrain_rotest
+
+        self._say(f"pretrain RotEst: {r.rotest_steps} steps on the training annotations")
+        with StepTimer(self.state, "rotest"):
+            pretrain_rotest(RotEstPretrainOptions(
+                data=[self.data / name for name in r.train_data.mix], out=self.rotest_weights,
+                config=r.model_config(r.phases[0]), dev=self.data / "dev", steps=r.rotest_steps, seed=r.seed,
+                progress=self.options.progress))
+
     def _train_options(self, phase: PhaseSpec, out: Path, iters: int, stop_at: int, init_from: Path | None):
         from yolopose.engine.options import TrainOptions
 
         r = self.recipe
         resume = latest_checkpoint(out) is not None
+        first = phase is r.phases[0] and self.init_from is None  # a fine-tune keeps its checkpoint's RotEst
         return TrainOptions(
             data=[self.data / name for name in r.train_data.mix], out=out, config=r.model_config(phase), iters=iters,
             batch=r.batch, lr=phase.lr, adam_eps=phase.adam_eps, lr_drop_fraction=phase.lr_drop, lr_warmup_iters=phase.warmup_iters(iters), workers=0,
             ckpt_every=min(CKPT_EVERY, iters), keep_checkpoints=2, resume=resume, stop_at=stop_at,
             backbone_weights=self.weights, device=self.options.device, seed=r.seed, augment=False,
             log_every=min(LOG_EVERY, iters), progress=self.options.progress, cache_features=True,
-            feature_cache_dir=self.out / "features", init_from=None if resume else init_from)
+            feature_cache_dir=self.out / "features", init_from=None if resume else init_from,
+            rotest_weights=self.rotest_weights if r.rotest_steps and first and not resume else None)
 
     def _evaluate(self, checkpoint: Path, split_name: str, out: Path, max_images: int | None = None,
                   progress: bool = False) -> dict:
@@ -251,6 +269,7 @@ class Recipe:
         """Every step not yet done; returns the model card."""
         self.render()
         self.backbone()
+        self.rotest()
         plan = self.probe()
         last = self.train(plan)
         release = self.release(last)
