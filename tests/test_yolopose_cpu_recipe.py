@@ -437,7 +437,7 @@ def test_init_from_a_checkpoint_without_the_keypoint_options(tiny, tmp_path, cap
     args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt),
                  "--lr", "0", "--lr-backbone", "0")  # one step that changes nothing: the loaded weights are saved
     assert main(with_head(args, "box", "true")) == 0
-    assert "keypoint head options ['keypoint_anchor', 'keypoint_box_features'] are new" in capsys.readouterr().out
+    assert "options ['keypoint_anchor', 'keypoint_box_features'] differ from the checkpoint's" in capsys.readouterr().out
     first = load_file(str(first_ckpt / "yolopose.safetensors"))
     second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))
     fresh = {k for k in second if k.startswith("heads.box_features.") or k.startswith("heads.keypoint_head.layers.2.")}
@@ -445,3 +445,22 @@ def test_init_from_a_checkpoint_without_the_keypoint_options(tiny, tmp_path, cap
     for k in set(first) - fresh:
         torch.testing.assert_close(second[k], first[k])
     assert all(second[k].abs().max() == 0 for k in fresh if k.endswith(("out.weight", "layers.2.weight")))
+
+
+def test_init_from_a_checkpoint_without_query_selection(tiny, tmp_path, capsys):
+    """Learned queries -> query selection: shared parameters load, the selection and the box head's last layer start fresh."""
+    assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
+    first_ckpt = latest_checkpoint(tmp_path / "first")
+    args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt), "--lr", "0",
+                 "--lr-backbone", "0")
+    at = args.index("--set") + 1
+    assert main(args[:at] + ["query_selection=true"] + args[at:]) == 0
+    assert "options ['query_selection'] differ from the checkpoint's" in capsys.readouterr().out
+    first = load_file(str(first_ckpt / "yolopose.safetensors"))
+    second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))
+    assert {k.split(".")[0] for k in set(second) - set(first)} == {"query_selection"}
+    assert set(first) - set(second) == {"query_embed.weight"}
+    box_last = {k for k in second if k.startswith("heads.bbox_head.layers.2.")}
+    assert box_last and all(not torch.equal(second[k], first[k]) for k in box_last)
+    for k in set(first) & set(second) - box_last:
+        torch.testing.assert_close(second[k], first[k])

@@ -59,7 +59,8 @@ from yolopose.precision import autocast, resolve_precision
 LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "loss_cross_ratio",
                 "loss_rotation", "loss_translation", "loss_ce_enc", "loss_bbox_enc", "loss_giou_enc")  # _enc: with query selection
 WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest priority (init_worker)
-KEYPOINT_HEAD_OPTIONS = ("keypoint_anchor", "keypoint_box_features")  # may differ under --init-from
+#: Config fields that may differ under --init-from (Trainer._init_from): parts the checkpoint lacks start fresh.
+INIT_FROM_OPTIONS = ("keypoint_anchor", "keypoint_box_features", "query_selection")
 
 
 class _NotRecorded:
@@ -241,25 +242,28 @@ class Trainer:
     def _init_from(self, path: Path) -> None:
         """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ).
 
-        The keypoint-head options may differ (:data:`KEYPOINT_HEAD_OPTIONS`): parameters the checkpoint
-        lacks (``keypoint_box_features``) keep this run's initialisation, and with another
-        ``keypoint_anchor`` the head's output means something else, so its last layer does too
-        (zeros for ``"box"``: every keypoint at the box centre).
+        The options of :data:`INIT_FROM_OPTIONS` may differ: parameters the checkpoint lacks
+        (``keypoint_box_features``, ``query_selection``'s heads) keep this run's initialisation, and
+        a layer whose output means something else keeps it too: the keypoint head's last layer
+        under another ``keypoint_anchor`` (zeros for ``"box"``: every keypoint at the box centre),
+        the box head's last layer when ``query_selection`` changes (it then refines a proposal).
         """
         ckpt = load_model_checkpoint(path)
         theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
         theirs["loss"], ours["loss"] = theirs["loss"]["class_loss"], ours["loss"]["class_loss"]  # it sizes the class head
-        changed = {k for k in KEYPOINT_HEAD_OPTIONS if theirs.pop(k) != ours.pop(k)}
+        changed = {k for k in INIT_FROM_OPTIONS if theirs.pop(k) != ours.pop(k)}
         if theirs != ours:
             diff = "; ".join(f"{k}: {a!r} there, {b!r} here" for k, a, b in setting_changes(theirs, ours))
             raise ValueError(f"--init-from {path}: its network config differs from this run's ({diff})")
+        heads = self.model.heads
+        fresh = (([f"heads.keypoint_head.layers.{len(heads.keypoint_head.layers) - 1}."] if "keypoint_anchor" in changed else [])
+                 + ([f"heads.bbox_head.layers.{len(heads.bbox_head.layers) - 1}."] if "query_selection" in changed else []))
         weights = self.model.state_dict()
-        keep = f"heads.keypoint_head.layers.{len(self.model.heads.keypoint_head.layers) - 1}."
         weights.update({k: v.float() for k, v in ckpt.model.state_dict().items()
-                        if k in weights and not ("keypoint_anchor" in changed and k.startswith(keep))})
+                        if k in weights and not k.startswith(tuple(fresh))})
         self.model.load_state_dict(weights)
         if changed:
-            print(f"--init-from {path}: keypoint head options {sorted(changed)} are new; their parameters start fresh")
+            print(f"--init-from {path}: options {sorted(changed)} differ from the checkpoint's; their parameters start fresh")
 
     def _run_key(self) -> dict:
         """Settings a resumed run must share with this one: options, world size, dataset size."""
