@@ -16,7 +16,9 @@ Usage::
     MUJOCO_GL=egl python examples/train_ppo.py --timesteps 6000 --out runs/ppo            # one policy
     MUJOCO_GL=egl python examples/train_ppo.py --compare --timesteps 6000 --out runs/ppo  # oracle vs --estimator
 
-``--estimator`` defaults to ``yolopose`` when the shipped checkpoint exists and to ``noisy``
+``--envs N`` trains on N spawned workers (``SubprocVecEnv``); with ``--batched-estimates`` the workers run
+without their estimator and one estimator in this process estimates all their frames in one call per step
+(:class:`ycb_grasp.vector.BatchedEstimateVecEnv`). ``--estimator`` defaults to ``yolopose`` when the shipped checkpoint exists and to ``noisy``
 otherwise (said on stdout). ``--compare`` trains one policy on ``oracle`` estimates and one on
 ``--estimator`` estimates and evaluates both policies with both estimators on the same seeded
 episodes. Writes into ``--out``: per policy ``<estimator>/model.zip`` and ``<estimator>/progress.csv``
@@ -27,6 +29,7 @@ episodes. Writes into ``--out``: per policy ``<estimator>/model.zip`` and ``<est
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -36,7 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 import ycb_grasp
-from ycb_grasp.estimators import estimator_names
+from ycb_grasp.estimators import PoseEstimator, estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
 from ycb_grasp.policies.target_grasp import TargetGraspWrapper
 
@@ -53,13 +56,14 @@ def estimator_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:
     return {}
 
 
-def make_env(estimator: str, args: argparse.Namespace) -> gym.Env:
-    """One wrapped training/evaluation env with the given estimator."""
+def make_env(estimator: str | PoseEstimator, args: argparse.Namespace) -> gym.Env:
+    """One wrapped training/evaluation env with the given estimator (a name, or an instance to use as it is)."""
     from stable_baselines3.common.monitor import Monitor
 
+    kwargs = estimator_kwargs(estimator, args) if isinstance(estimator, str) else None
     env = gym.make(ycb_grasp.ENV_ID, objects=list(args.objects), num_objects=tuple(args.num_objects),
                    obs_mode="pose", control_mode="grasp", reward_mode="sparse", camera_size=tuple(args.camera_size),
-                   estimator=estimator, estimator_kwargs=estimator_kwargs(estimator, args))
+                   estimator=estimator, estimator_kwargs=kwargs)
     return Monitor(TargetGraspWrapper(env), info_keywords=("success",))
 
 
@@ -100,8 +104,14 @@ def train(estimator: str, args: argparse.Namespace, out: Path):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    fns = [_env_factory(estimator, args) for _ in range(args.envs)]
-    venv = SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
+    if args.batched_estimates:  # workers: physics and rendering; one estimator here, one batch call per step
+        from ycb_grasp.vector import BatchedEstimateVecEnv
+
+        venv = BatchedEstimateVecEnv([functools.partial(make_env, args=args)] * args.envs, estimator,
+                                     estimator_kwargs(estimator, args))
+    else:
+        fns = [_env_factory(estimator, args) for _ in range(args.envs)]
+        venv = SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
     log = SuccessLog()
     try:
         model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,
@@ -181,6 +191,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--ent-coef", type=float, default=0.0)
     p.add_argument("--envs", type=int, default=1, help="parallel envs (SubprocVecEnv, spawn) (default 1)")
+    p.add_argument("--batched-estimates", action="store_true",
+                   help="run the --envs envs in spawned workers without their estimator: one estimator in this process "
+                        "estimates all their frames in one call per step (ycb_grasp.vector.BatchedEstimateVecEnv)")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--window", type=int, default=200, help="episodes in the learning curve's rolling mean")
     p.add_argument("--seed", type=int, default=0)

@@ -11,7 +11,7 @@ from ycb_grasp.estimators.base import check_inputs  # noqa: E402
 from ycb_grasp.vector import BatchedEstimateVecEnv, batchable, pose_env_factory  # noqa: E402
 
 OBJECTS = ["004_sugar_box", "005_tomato_soup_can", "061_foam_brick"]
-SEED, STEPS = 7, 3
+SEED, STEPS, STEPS_ALL = 7, 4, 2  # STEPS_ALL steps with batch='all', the rest with 'ready'
 
 
 class PixelEstimator(PoseEstimator):
@@ -83,17 +83,20 @@ def test_batched_estimates_give_the_plain_envs_observations_rewards_and_infos(yc
     actions = rng.uniform(-1, 1, (STEPS, 2, 4)).astype(np.float32)
     venv = BatchedEstimateVecEnv([make, make], PixelEstimator())
     try:
-        assert venv.batched and venv.num_envs == 2
+        assert venv.batched and venv.num_envs == 2 and venv.batch == "all"
         venv.seed(SEED)
         vec_obs = [venv.reset()]
         vec_reset_infos = [venv.reset_infos]
         vec_steps = []
-        for a in actions:
+        for step, a in enumerate(actions):
+            if step == STEPS_ALL:
+                # grasp mode: every step ends the episode, so each step asks one frame per worker; "all": in one call
+                assert venv.estimate_times.calls == 1 + STEPS_ALL and venv.estimate_times.frames == 2 * (1 + STEPS_ALL)
+                venv.batch = "ready"  # the rest: the frames there whenever the estimator is free
             obs, rewards, dones, infos = venv.step(a)
             vec_obs.append(obs)
             vec_steps.append((rewards, dones, infos, venv.reset_infos))
-        # grasp mode: every step ends the episode, so each round asks one frame per worker, in one call
-        assert venv.estimate_times.calls == 1 + STEPS and venv.estimate_times.frames == 2 * (1 + STEPS)
+        assert venv.estimate_times.frames == 2 * (1 + STEPS)
         assert all(info["estimator_latency"] > 0 for info in vec_reset_infos[0])
     finally:
         venv.close()
@@ -139,6 +142,8 @@ def test_bad_arguments_and_factories_raise_clear_errors(ycb_root):
     assert batchable(PixelEstimator()) and not batchable(make_estimator("oracle"))
     with pytest.raises(ValueError, match="non-empty list of env factories"):
         BatchedEstimateVecEnv([], PixelEstimator())
+    with pytest.raises(ValueError, match="batch must be"):
+        BatchedEstimateVecEnv([_make()], PixelEstimator(), batch="some")
     with pytest.raises(ValueError, match="start_method"):
         BatchedEstimateVecEnv([_make()], PixelEstimator(), start_method="fork")
     with pytest.raises(ValueError, match="cannot serve every worker"):

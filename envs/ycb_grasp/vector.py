@@ -79,11 +79,18 @@ class WorkerError(RuntimeError):
 
 @dataclass
 class EstimateTimes:
-    """What the main process's estimator did: ``calls`` batch calls over ``frames`` frames in ``seconds`` (wall)."""
+    """Where the main process's time in the workers' commands went (wall-clock seconds).
+
+    Attributes:
+        calls, frames: batch calls of the estimator and the frames they estimated.
+        seconds: in those calls.
+        wait_seconds: waiting for the workers (their physics, rendering, observations, and the pipes).
+    """
 
     calls: int = 0
     frames: int = 0
     seconds: float = 0.0
+    wait_seconds: float = 0.0
 
 
 class BatchedEstimateVecEnv(VecEnv):
@@ -99,12 +106,19 @@ class BatchedEstimateVecEnv(VecEnv):
             a forked worker cannot open a GL context once this process has one).
         worker_threads: thread counts of each worker (OpenMP, BLAS and Mesa llvmpipe's render
             threads, ``LP_NUM_THREADS``); None leaves the libraries' defaults (one per core each).
+        batch: ``"all"`` (default): each round of a step estimates one frame of every worker that asks,
+            in one call, once all have asked; ``"ready"``: the frames that have arrived whenever the
+            estimator is free (a worker still in its physics does not hold up the others' estimates,
+            but a call may hold fewer frames). The attribute :attr:`batch` may be changed between steps.
     """
 
     def __init__(self, env_fns: Sequence[EnvFactory], estimator: str | PoseEstimator = "yolopose",
                  estimator_kwargs: dict[str, Any] | None = None, start_method: str = "spawn",
-                 worker_threads: int | None = 1) -> None:
+                 worker_threads: int | None = 1, batch: str = "all") -> None:
         env_fns = list(env_fns)
+        if batch not in ("all", "ready"):
+            raise ValueError(f"batch must be 'all' or 'ready', got {batch!r}")
+        self.batch = batch
         if not env_fns or not all(callable(f) for f in env_fns):
             raise ValueError("BatchedEstimateVecEnv needs a non-empty list of env factories (callables taking the estimator)")
         if start_method not in ("spawn", "forkserver"):
@@ -128,7 +142,7 @@ class BatchedEstimateVecEnv(VecEnv):
             raise ValueError(f"estimator must be a name or a PoseEstimator instance, got {type(estimator).__name__}")
         #: True: one estimator in this process serves all workers; False: each worker runs its own.
         self.batched = self.estimator is not None
-        #: The batch calls of this process's estimator (none when not :attr:`batched`).
+        #: The batch calls of this process's estimator (none when not :attr:`batched`) and the waits for the workers.
         self.estimate_times = EstimateTimes()
         in_worker = None if self.batched else (estimator, dict(estimator_kwargs or {}))
         self.waiting, self.closed = False, False
@@ -156,14 +170,21 @@ class BatchedEstimateVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ the estimate round trips
     def _gather(self, remotes: list[Any]) -> list[Any]:
-        """The result of each remote's command; meanwhile the frames they send are estimated, all the
-        frames of a round (one per waiting worker) in one batch call."""
+        """The result of each remote's command; meanwhile the frames they send are estimated: with
+        ``batch="all"`` one frame of every worker still busy in one call per round, with ``"ready"``
+        the frames that have arrived whenever the estimator is free."""
         results: list[Any] = [None] * len(remotes)
         errors: list[str] = []
-        pending = list(range(len(remotes)))
+        pending = list(range(len(remotes)))  # the remotes whose next message is awaited
         while pending:
             frames: list[tuple[int, Frame]] = []
-            for i in pending:
+            start = time.perf_counter()
+            if self.batch == "all":
+                ready = pending
+            else:
+                arrived = mp.connection.wait([remotes[i] for i in pending])
+                ready = [i for i in pending if remotes[i] in arrived]
+            for i in ready:
                 try:
                     kind, payload = remotes[i].recv()
                 except EOFError:
@@ -174,10 +195,12 @@ class BatchedEstimateVecEnv(VecEnv):
                     results[i] = payload
                 else:
                     errors.append(f"worker {i}: {payload}")
+            self.estimate_times.wait_seconds += time.perf_counter() - start
             if frames:
                 for (i, _), reply in zip(frames, self._estimate(frames)):
                     remotes[i].send(reply)
-            pending = [i for i, _ in frames]
+            done = {i for i in ready if i not in {j for j, _ in frames}}
+            pending = [i for i in pending if i not in done]
         if errors:
             raise WorkerError("\n".join(errors))
         return results
