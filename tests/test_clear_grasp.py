@@ -138,7 +138,7 @@ def train_ppo_clear():
     return module
 
 
-def test_two_step_training_writes_model_curve_and_evaluates_both_policies(ycb_root, train_ppo_clear, tmp_path):
+def test_two_step_training_writes_model_curve_and_evaluates_the_policy(ycb_root, train_ppo_clear, tmp_path):
     from ycb_grasp.tasks.clear_scenes import load_scenes, scenes_to_json
 
     scenes = tmp_path / "scenes.json"
