@@ -30,7 +30,9 @@ Usage::
 otherwise (said on stdout). ``--envs N`` trains on N envs in spawned processes, each with its own
 estimator (``--vec subproc``) or with one estimator in the main process that estimates every env's
 frame in one batch call (``--vec batched``, :class:`ycb_grasp.vector.BatchedEstimateVecEnv`).
-``--max-minutes`` stops training at a wall-clock limit (the results say so). Writes into ``--out``: ``model.zip``, ``progress.csv`` (per finished
+``--max-minutes`` stops training at a wall-clock limit (the results say so).
+
+Writes into ``--out``: ``model.zip``, ``progress.csv`` (per finished
 training episode: timestep, placed, attempts, no_target, scene), ``learning_curve.png`` (objects
 placed per episode against env steps), ``eval_episodes.jsonl`` (one record per policy and scene)
 and ``results.json`` / ``results.md`` (objects placed by each policy, 95 % Wilson intervals).
@@ -346,7 +348,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.threads = max(1, (os.cpu_count() or 1) // args.envs)
     if args.estimator is None:
         args.estimator = "yolopose" if DEFAULT_CHECKPOINT.is_file() else "noisy"
-        print(f"estimator: {args.estimator} ({'shipped checkpoint found' if args.estimator == 'yolopose' else f'no checkpoint at {DEFAULT_CHECKPOINT}'})")
+        why = "shipped checkpoint found" if args.estimator == "yolopose" else f"no checkpoint at {DEFAULT_CHECKPOINT}"
+        print(f"estimator: {args.estimator} ({why})")
     return args
 
 
@@ -385,6 +388,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
              "| wasted attempts (no_target) |", "|---|---:|---:|---:|"]
     for policy, s in results["evaluation"].items():
         lines.append(f"| {policy} | {_cell(s)} | {s['grasped']} | {s['failures'].get('no_target', 0)} |")
+    if not results["evaluation"]:
+        lines = ["no evaluation (--eval-scenes 0)"]
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return results
