@@ -598,3 +598,17 @@ def test_query_selection_needs_the_hybrid_encoder():
     cfg.query_selection = True
     with pytest.raises(ValueError, match="query_selection=true needs hybrid_encoder=true"):
         YOLOPose(cfg)
+
+
+def test_box_anchored_translation_starts_at_the_box_centre_and_follows_it():
+    heads = PredictionHeads(d_model=16, hidden=8, num_layers=3, num_logits=5, num_keypoints=32, translation_anchor="box")
+    hs = torch.randn(2, 3, 16)
+    out = heads(hs)
+    torch.testing.assert_close(out["pred_translation"][..., :2], out["pred_boxes"][..., :2])
+    with torch.no_grad():
+        heads.translation_head.layers[-1].bias[:2] = torch.tensor([0.5, -0.25])
+        out = heads(hs)
+    box = out["pred_boxes"]
+    torch.testing.assert_close(out["pred_translation"][..., :2], box[..., :2] + box[..., 2:] * torch.tensor([0.5, -0.25]))
+    with pytest.raises(ValueError, match="translation_anchor must be one of"):
+        PredictionHeads(16, 8, 3, 5, 32, translation_anchor="corner")

@@ -98,6 +98,10 @@ class YOLOPoseConfig:
     # Where the keypoint head's output is placed: "image" = the paper, (x/W, y/H) = 0.5 + a;
     # "box" = (cx, cy) + (w, h) * a around the query's predicted box (yolopose.models.heads).
     keypoint_anchor: str = "image"
+    # Where the translation head's projected centre (u/W, v/H) is placed: "image" = the paper, 0.5 + a;
+    # "box" = (cx, cy) + (w, h) * a around the query's predicted box (detached), as keypoint_anchor="box"
+    # does for the keypoints. The depth code is the paper's either way.
+    translation_anchor: str = "image"
     # True: the keypoint head also reads the decoder's memory pooled under the query's predicted
     # box (7 x 7 bilinear samples, yolopose.models.roi_features; needs hybrid_encoder). Not the paper's.
     keypoint_box_features: bool = False
@@ -145,8 +149,9 @@ class YOLOPoseConfig:
         if self.loss.sloss_points is not None and not 1 <= self.loss.sloss_points <= self.loss.n_model_points:
             raise ValueError(f"loss.sloss_points must be null (all points) or in 1..n_model_points="
                              f"{self.loss.n_model_points}, got {self.loss.sloss_points!r}")
-        if self.keypoint_anchor not in KEYPOINT_ANCHORS:
-            raise ValueError(f"keypoint_anchor must be one of {KEYPOINT_ANCHORS}, got {self.keypoint_anchor!r}")
+        for name in ("keypoint_anchor", "translation_anchor"):
+            if getattr(self, name) not in KEYPOINT_ANCHORS:
+                raise ValueError(f"{name} must be one of {KEYPOINT_ANCHORS}, got {getattr(self, name)!r}")
         if self.keypoint_box_features and not self.hybrid_encoder:
             raise ValueError("keypoint_box_features=true needs hybrid_encoder=true (it pools the stride-16 memory map)")
         if self.query_selection and not self.hybrid_encoder:

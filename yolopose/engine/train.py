@@ -60,7 +60,7 @@ LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "
                 "loss_rotation", "loss_translation", "loss_ce_enc", "loss_bbox_enc", "loss_giou_enc")  # _enc: with query selection
 WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest priority (init_worker)
 #: Config fields that may differ under --init-from (Trainer._init_from): parts the checkpoint lacks start fresh.
-INIT_FROM_OPTIONS = ("keypoint_anchor", "keypoint_box_features", "query_selection")
+INIT_FROM_OPTIONS = ("keypoint_anchor", "keypoint_box_features", "query_selection", "translation_anchor")
 
 
 class _NotRecorded:
@@ -246,7 +246,8 @@ class Trainer:
         (``keypoint_box_features``, ``query_selection``'s heads) keep this run's initialisation, and
         a layer whose output means something else keeps it too: the keypoint head's last layer
         under another ``keypoint_anchor`` (zeros for ``"box"``: every keypoint at the box centre),
-        the box head's last layer when ``query_selection`` changes (it then refines a proposal).
+        the box head's last layer when ``query_selection`` changes (it then refines a proposal), the
+        translation head's last layer under another ``translation_anchor``.
         """
         ckpt = load_model_checkpoint(path)
         theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
@@ -257,7 +258,9 @@ class Trainer:
             raise ValueError(f"--init-from {path}: its network config differs from this run's ({diff})")
         heads = self.model.heads
         fresh = (([f"heads.keypoint_head.layers.{len(heads.keypoint_head.layers) - 1}."] if "keypoint_anchor" in changed else [])
-                 + ([f"heads.bbox_head.layers.{len(heads.bbox_head.layers) - 1}."] if "query_selection" in changed else []))
+                 + ([f"heads.bbox_head.layers.{len(heads.bbox_head.layers) - 1}."] if "query_selection" in changed else [])
+                 + ([f"heads.translation_head.layers.{len(heads.translation_head.layers) - 1}."]
+                    if "translation_anchor" in changed else []))
         weights = self.model.state_dict()
         weights.update({k: v.float() for k, v in ckpt.model.state_dict().items()
                         if k in weights and not k.startswith(tuple(fresh))})

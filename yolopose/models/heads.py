@@ -10,7 +10,9 @@ decoder embedding to:
   the image, so [0, 1] is their true range); with query selection, as a refinement of each
   query's reference box in logit space;
 * translation code ``(u/W, v/H, z)`` of :mod:`yolopose.pose_coding`: ``u/W, v/H = 0.5 + a``
-  (linear, because the projected centre of a truncated object can leave the image) and
+  (linear, because the projected centre of a truncated object can leave the image), or with
+  ``translation_anchor="box"`` ``(cx, cy) + (w, h) * a`` around the query's predicted box
+  (detached; starts at the box centre), and
   ``z = softplus(a)`` metres (positive, about linear for z above ~1 m; 0.69 m at a = 0);
 * keypoints ``(..., K, 2)`` as ``(x/W, y/H) = 0.5 + a``, linear and unbounded, because IBB
   corners of objects near the border or close to the camera project outside the image, which
@@ -56,12 +58,13 @@ class PredictionHeads(nn.Module):
 
     def __init__(self, d_model: int, hidden: int, num_layers: int, num_logits: int, num_keypoints: int,
                  class_prior: float | None = None, keypoint_anchor: str = "image",
-                 box_features: BoxPooledFeatures | None = None):
+                 box_features: BoxPooledFeatures | None = None, translation_anchor: str = "image"):
         super().__init__()
-        if keypoint_anchor not in KEYPOINT_ANCHORS:
-            raise ValueError(f"keypoint_anchor must be one of {KEYPOINT_ANCHORS}, got {keypoint_anchor!r}")
+        for name, anchor in (("keypoint_anchor", keypoint_anchor), ("translation_anchor", translation_anchor)):
+            if anchor not in KEYPOINT_ANCHORS:
+                raise ValueError(f"{name} must be one of {KEYPOINT_ANCHORS}, got {anchor!r}")
         self.num_keypoints = num_keypoints
-        self.keypoint_anchor = keypoint_anchor
+        self.keypoint_anchor, self.translation_anchor = keypoint_anchor, translation_anchor
         self.box_features = box_features
         self.class_head = MLP(d_model, hidden, num_logits, num_layers)
         if class_prior is not None:
@@ -72,6 +75,9 @@ class PredictionHeads(nn.Module):
         if keypoint_anchor == "box":
             nn.init.zeros_(self.keypoint_head.layers[-1].weight)
             nn.init.zeros_(self.keypoint_head.layers[-1].bias)
+        if translation_anchor == "box":  # the centre starts at the box centre
+            nn.init.zeros_(self.translation_head.layers[-1].weight.data[:2])
+            nn.init.zeros_(self.translation_head.layers[-1].bias.data[:2])
 
     def forward(self, hs: torch.Tensor, pose_grad: float = 1.0, memory: torch.Tensor | None = None,
                 box_features_dtype: torch.dtype | None = None,
@@ -104,10 +110,15 @@ class PredictionHeads(nn.Module):
             keypoints = anchor[..., :2] + anchor[..., 2:] * offsets
         else:
             keypoints = 0.5 + offsets
+        if self.translation_anchor == "box":
+            box = boxes.detach()
+            centre = box[..., :2] + box[..., 2:] * t[..., :2]
+        else:
+            centre = 0.5 + t[..., :2]
         return {
             "pred_logits": self.class_head(hs),  # (..., C + 1) softmax or (..., C) focal
             "pred_boxes": boxes,
-            "pred_translation": torch.cat([0.5 + t[..., :2], F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
+            "pred_translation": torch.cat([centre, F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
             "pred_keypoints": keypoints,  # (..., K, 2) normalised (x/W, y/H)
         }
 
