@@ -116,8 +116,6 @@ class BatchedEstimateVecEnv(VecEnv):
                  estimator_kwargs: dict[str, Any] | None = None, start_method: str = "spawn",
                  worker_threads: int | None = 1, batch: str = "all") -> None:
         env_fns = list(env_fns)
-        if batch not in ("all", "ready"):
-            raise ValueError(f"batch must be 'all' or 'ready', got {batch!r}")
         self.batch = batch
         if not env_fns or not all(callable(f) for f in env_fns):
             raise ValueError("BatchedEstimateVecEnv needs a non-empty list of env factories (callables taking the estimator)")
@@ -167,6 +165,17 @@ class BatchedEstimateVecEnv(VecEnv):
         if self.estimator is not None:
             self.estimator.bind(_Calibration(T_world_cam, table_height))
         super().__init__(len(env_fns), observation_space, action_space)
+
+    @property
+    def batch(self) -> str:
+        """``"all"`` or ``"ready"``: which frames each estimate call takes (the class docstring)."""
+        return self._batch
+
+    @batch.setter
+    def batch(self, value: str) -> None:
+        if value not in ("all", "ready"):
+            raise ValueError(f"batch must be 'all' or 'ready', got {value!r}")
+        self._batch = value
 
     # ------------------------------------------------------------------ the estimate round trips
     def _gather(self, remotes: list[Any]) -> list[Any]:
