@@ -54,7 +54,7 @@ def test_spaces_pass_sb3_check_env_and_other_envs_are_refused(oracle_env, monkey
 
 
 def test_the_slot_action_picks_that_slots_object_around_its_estimated_centre(oracle_env):
-    from ycb_grasp.clear_env import policy_slot
+    from ycb_grasp.control.grasp import policy_slot
     from ycb_grasp.control.grasp import GraspCommand
     from ycb_grasp.policies.clear_grasp import clear_env_action
     from ycb_grasp.policies.target_grasp import OFFSET

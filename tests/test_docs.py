@@ -288,6 +288,8 @@ def command_errors(path: Path, programs: dict[str, argparse.ArgumentParser]) -> 
                 continue
             for words in commands:
                 for i, word in enumerate(words):
+                    if word in PROGRAMS and i > 0 and words[i - 1].startswith("--"):
+                        continue  # an option's value (`--estimator yolopose`), not the program
                     if word in PROGRAMS:
                         program = PROGRAMS[word]
                     elif word in MODULES and i > 0 and words[i - 1] == "-m":

@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ycb_grasp.choices import CLEAR_ORDERINGS
+from ycb_grasp.control.grasp import policy_slot
 from ycb_grasp.control.place import execute_place
 from ycb_grasp.env import YCBGraspEnv
 from ycb_grasp.observations import observe
@@ -45,12 +46,6 @@ from ycb_grasp.tasks.clear_scenes import ClearScene, generate_scenes, load_scene
 
 def _finite(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
-
-
-def policy_slot(a: float, num_slots: int) -> int:
-    """The slot that ``ordering="policy"``'s fifth action component ``a`` in [-1, 1] chooses:
-    floor((a + 1) / 2 * num_slots), clipped to 0..num_slots - 1."""
-    return int(np.clip(np.floor((float(a) + 1) / 2 * num_slots), 0, num_slots - 1))
 
 
 class YCBClearEnv(YCBGraspEnv):

@@ -45,6 +45,12 @@ GRASP_LIFT = 0.20  # m: how far the primitive lifts
 CHUNK = 10  # physics steps per servo-target update (20 ms at the 2 ms timestep)
 
 
+def policy_slot(a: float, num_slots: int) -> int:
+    """The slot that ``ordering="policy"``'s fifth action component ``a`` in [-1, 1] chooses:
+    floor((a + 1) / 2 * num_slots), clipped to 0..num_slots - 1."""
+    return int(np.clip(np.floor((float(a) + 1) / 2 * num_slots), 0, num_slots - 1))
+
+
 @dataclass(frozen=True)
 class GraspCommand:
     """A top-down grasp: TCP at (x, y) m (table frame), hand yaw rad, TCP ``height`` m above the table."""

@@ -20,7 +20,7 @@ The placed and attempt counts come from the env's own record of the attempts (``
 ``info["picks"][k]["object"]``): the outcome of the policy's actions, which a robot observes.
 
 Action (5,) in [-1, 1]: slot (the env's fifth component: slot = floor((a0 + 1) / 2 * S),
-:func:`ycb_grasp.clear_env.policy_slot`), then the target-centric action of
+:func:`ycb_grasp.control.grasp.policy_slot`), then the target-centric action of
 :func:`~ycb_grasp.policies.target_grasp.env_action` around that slot's estimated centre: dx, dy
 (x :data:`~ycb_grasp.policies.target_grasp.OFFSET` m, table frame), yaw (x pi/2 rad), TCP height
 (-1..1 -> the grasp mode's height range). An empty slot, or one whose object is placed or out of
@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ycb_grasp.clear_env import policy_slot
+from ycb_grasp.control.grasp import policy_slot
 from ycb_grasp.policies.target_grasp import FEATURES, check_pose_grasp_env, env_action, estimate_features
 
 #: Values per slot: :data:`~ycb_grasp.policies.target_grasp.FEATURES` + score, placed, attempts spent.
@@ -46,10 +46,8 @@ EPISODE_FEATURES = 2
 
 def check_clear_policy_env(env: gym.Env) -> None:
     """ValueError unless ``env`` is ``YCBClear-v0`` with ``ordering="policy"`` and ``obs_mode="pose"``."""
-    from ycb_grasp.clear_env import YCBClearEnv
-
     u = env.unwrapped
-    if not isinstance(u, YCBClearEnv):
+    if not hasattr(u, "ordering"):  # duck-typed: policies sit below the env rooms and do not import them
         raise ValueError(f"the clear grasp interface needs a YCBClear-v0 env, got {type(u).__name__}")
     check_pose_grasp_env(env)
     if u.ordering != "policy":
