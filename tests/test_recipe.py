@@ -41,6 +41,8 @@ def test_built_in_recipes_parse_and_round_trip():
     assert sum(cpu.train_data.split_images(120).values()) == 12000
     last = cpu.model_config(cpu.phases[-1]).loss
     assert last.cross_ratio > 0 and last.keypoint_l1 > 0 and last.pose > 0  # every term of the paper at the end
+    model = cpu.model_config()
+    assert model.query_selection and model.translation_anchor == "box" and cpu.rotest_steps == 300
     data = _toy()
     assert "warmup" not in data["phases"][0] and "warmup" not in parse_recipe(data).to_dict()["phases"][0]
     data["phases"][1]["warmup"] = 0.1  # a phase's warm-up: a share of its iterations
