@@ -116,16 +116,7 @@ class YOLOPose(nn.Module):
         reference = proposals = None  # query selection's reference boxes and proposals
         src = self.input_proj(features[-1])  # (B, d, h32, w32)
         if self.input_proj_c4 is not None and self.config.hybrid_encoder:
-            # RT-DETR's efficient hybrid encoder: attention within the stride-32 tokens only,
-            # then the stride-16 tokens join them for the decoder
-            memory = self._join_c4(features[0], self._encode(src, mask))  # (B, d, h16, w16)
-            pos, key_padding_mask = self._positions(memory, mask)
-            tokens = memory.flatten(2).transpose(1, 2)  # (B, HW, d)
-            if self.config.query_selection:
-                tgt, query_pos, reference, proposals = self.query_selection(tokens, memory.shape[-2:], key_padding_mask)
-                hs = self.transformer.decode(tokens, pos, query_pos, key_padding_mask, tgt=tgt)
-            else:
-                hs = self.transformer.decode(tokens, pos, self.query_embed.weight, key_padding_mask)
+            hs, memory, reference, proposals = self._hybrid(features[0], src, mask)
         else:
             memory = None
             if self.input_proj_c4 is not None:
@@ -149,6 +140,21 @@ class YOLOPose(nn.Module):
         if self.training and proposals is not None:
             out["enc_outputs"] = proposals
         return out
+
+    def _hybrid(self, c4: torch.Tensor, src: torch.Tensor, mask: torch.Tensor | None) -> tuple:
+        """RT-DETR's efficient hybrid encoder: attention within the (B, d, h32, w32) tokens ``src`` only,
+        then the stride-16 ``c4`` map joins them as the decoder's memory.
+
+        Returns (L, B, N, d) decoder outputs, the (B, d, h16, w16) memory map, and with query
+        selection the (B, N, 4) reference boxes and the proposals (else None, None).
+        """
+        memory = self._join_c4(c4, self._encode(src, mask))  # (B, d, h16, w16)
+        pos, key_padding_mask = self._positions(memory, mask)
+        tokens = memory.flatten(2).transpose(1, 2)  # (B, HW, d)
+        if not self.config.query_selection:
+            return self.transformer.decode(tokens, pos, self.query_embed.weight, key_padding_mask), memory, None, None
+        tgt, query_pos, reference, proposals = self.query_selection(tokens, memory.shape[-2:], key_padding_mask)
+        return self.transformer.decode(tokens, pos, query_pos, key_padding_mask, tgt=tgt), memory, reference, proposals
 
     def _join_c4(self, c4: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:
         """proj(C4) + the (B, d, h32, w32) map upsampled 2x (nearest) -> (B, d, h16, w16)."""
