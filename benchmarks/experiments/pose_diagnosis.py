@@ -37,16 +37,16 @@ def diagnose(checkpoint: Path, split: Path, images: int, rotest_file: Path | Non
     model = YOLOPose.from_pretrained(checkpoint).eval()
     data = open_datasets([split], model.config)
     index = list(range(0, len(data), max(1, len(data) // images)))[:images]
-    targets = [data.target(i)[0] for i in index]
+    targets, metas = zip(*(data.target(i) for i in index))
     with torch.no_grad():
         out = model(normalise(torch.stack([data.image(i) for i in index])))
-    matches = HungarianMatcher(model.config.loss)(out, targets)
+    matches = HungarianMatcher(model.config.loss)(out, list(targets))
     H, W = model.config.image_size
     symmetric = data.objects.symmetric_mask(model.config.num_classes)
     rows = {"top_is_matched": [], "keypoint_px": [], "t_code": []}
     kp, R_true, R_rotest, R_epnp = [], [], [], []
     for b, (queries, objects) in enumerate(matches):
-        t, meta = targets[b], data.target(index[b])[1]
+        t, meta = targets[b], metas[b]
         K = meta["K"].copy()
         K[:2] *= np.array([[W / meta["image_hw"][1]], [H / meta["image_hw"][0]]])  # at the network's size
         scores = out["pred_logits"][b].float().sigmoid() if model.config.loss.class_loss == "focal" else \

@@ -208,8 +208,8 @@ class BatchedEstimateVecEnv(VecEnv):
             if frames:
                 for (i, _), reply in zip(frames, self._estimate(frames)):
                     remotes[i].send(reply)
-            done = {i for i in ready if i not in {j for j, _ in frames}}
-            pending = [i for i in pending if i not in done]
+            asked = {i for i, _ in frames}  # they await their estimates' answer; the others are done
+            pending = [i for i in pending if i not in ready or i in asked]
         if errors:
             raise WorkerError("\n".join(errors))
         return results

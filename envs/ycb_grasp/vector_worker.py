@@ -114,6 +114,10 @@ def _is_wrapped(env: gym.Env, wrapper_class: type) -> bool:
     return False
 
 
+#: The commands of :func:`worker`'s loop (SubprocVecEnv's).
+WORKER_COMMANDS = ("step", "reset", "render", "close", "env_method", "get_attr", "has_attr", "set_attr", "is_wrapped")
+
+
 def worker(remote: Any, parent_remote: Any, factory: bytes, in_worker: tuple[str, dict] | None,
            threads: int | None) -> None:
     """A worker's loop (the process target): SubprocVecEnv's commands and results; ``("frame", Frame)`` requests go out from
@@ -170,7 +174,7 @@ def worker(remote: Any, parent_remote: Any, factory: bytes, in_worker: tuple[str
             elif cmd == "is_wrapped":
                 out = _is_wrapped(env, data)
             else:
-                raise NotImplementedError(f"command {cmd!r} is not implemented in the worker")
+                raise ValueError(f"unknown worker command {cmd!r}; the worker takes {WORKER_COMMANDS}")
             remote.send(("result", out))
         except Exception:
             remote.send(("error", traceback.format_exc()))
