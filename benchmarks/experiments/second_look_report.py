@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import binomtest
+
+from ycb_grasp.tools.report import success_interval
 
 #: Bins of the target's visible fraction in the fixed camera's image: [lo, hi). Clutter's piles keep the
 #: target's top uncovered, so most targets are fully seen (visib_fract 1) and few below 0.9.
@@ -36,10 +37,10 @@ def load(run: Path) -> list[dict[str, Any]]:
 
 
 def wilson(k: int, n: int) -> list[float]:
+    """95 % Wilson interval of k / n in percent, one decimal (NaN for n = 0)."""
     if n == 0:
         return [float("nan"), float("nan")]
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return [round(100 * ci.low, 1), round(100 * ci.high, 1)]
+    return [round(100 * bound, 1) for bound in success_interval(k, n)]
 
 
 def _mean_mm(values: list[float | None]) -> float | None:

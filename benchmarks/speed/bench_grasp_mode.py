@@ -86,14 +86,9 @@ def scripted(tree: Path, episodes: int, out: Path) -> dict:
             "success_by_seed": {r["seed"]: bool(r["success"]) for r in records}}
 
 
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate k / n (the evaluation's own, scipy's binomtest)."""
-    from ycb_grasp.tools.report import success_interval
-
-    return success_interval(k, n)
-
-
 def main() -> None:
+    from ycb_grasp.tools.report import success_interval  # the evaluation's own 95 % Wilson interval
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--baseline-commit", default="5e85d17")
     parser.add_argument("--random-steps", type=int, default=120, help="random-action env steps per tree")
@@ -129,7 +124,7 @@ def main() -> None:
     cells = []
     for name in trees:
         k, n = script[name]["successes"], script[name]["episodes"]
-        lo, hi = wilson(k, n)
+        lo, hi = success_interval(k, n)
         cells.append(f"{k}/{n} = {100 * k / n:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})")
     lines.append(f"| scripted on ground truth: success (95 % CI) | {cells[0]} | {cells[1]} | {flips} episodes differ |")
     lines.append(f"| random actions: successes | {random[base_name]['successes']}/{random[base_name]['steps']} | "
