@@ -343,6 +343,47 @@ def test_resume_continues_exactly(tiny, tmp_path):
                                                                           rel=1e-5)
 
 
+def test_ema_decay_ramps_up_and_the_average_lerps_towards_the_weights():
+    from yolopose.engine.ema import build_ema, ema_decay_at
+
+    assert ema_decay_at(0.999, 0) == pytest.approx(0.1) and ema_decay_at(0.999, 10) == pytest.approx(11 / 20)
+    assert ema_decay_at(0.999, 10**6) == 0.999
+    layer = torch.nn.Linear(2, 1, bias=False)
+    ema = build_ema(layer, 0.5)
+    for value in (1.0, 3.0, 5.0):
+        with torch.no_grad():
+            layer.weight.fill_(value)
+        ema.update_parameters(layer)
+    # copy 1, then decay min(0.5, 2/11) and min(0.5, 3/12): 1 -> 1 + (9/11) * 2 -> that + 0.75 * (5 - that)
+    second = 1.0 + (1 - 2 / 11) * 2.0
+    torch.testing.assert_close(ema.module.weight, torch.full((1, 2), second + 0.75 * (5.0 - second)))
+    with pytest.raises(ValueError, match="--ema decay must be in \\(0, 1\\)"):
+        build_ema(layer, 1.0)
+
+
+def test_ema_run_checkpoints_the_average_trains_as_without_it_and_resumes_exactly(tiny, tmp_path, capsys):
+    args = ("--ckpt-every", "2", "--workers", "0", "--log-every", "1", "--no-augment")
+    assert main(_train_args(tiny, tmp_path / "plain", 4, *args)) == 0
+    assert main(_train_args(tiny, tmp_path / "ema", 4, *args, "--ema", "0.9")) == 0
+    assert main(_train_args(tiny, tmp_path / "split", 4, *args, "--ema", "0.9", "--stop-at", "2")) == 0
+    assert main(_train_args(tiny, tmp_path / "split", 4, *args, "--ema", "0.9", "--resume")) == 0
+    plain, average = _weights(tmp_path / "plain"), _weights(tmp_path / "ema")
+    state = load_train_state(latest_checkpoint(tmp_path / "ema"))
+    assert state.ema["updates"] == 4 and state.run["ema_decay"] == 0.9
+    trained_weights = state.ema["training_weights"]
+    for k in plain:  # the average does not change what is trained
+        torch.testing.assert_close(trained_weights[k], plain[k], rtol=1e-5, atol=1e-7, msg=k)
+    moved = [k for k in plain if not torch.equal(average[k], plain[k])]
+    assert any(k.startswith("heads.") for k in moved), "the checkpoint's model is not the average"
+    resumed = _weights(tmp_path / "split")
+    for k in average:
+        torch.testing.assert_close(resumed[k], average[k], rtol=1e-5, atol=1e-7, msg=k)
+    capsys.readouterr()
+    assert main(_train_args(tiny, tmp_path / "ema", 4, *args, "--resume")) == 2  # without --ema: refused
+    assert "keeps a weight average (--ema 0.9); resume with the same --ema" in capsys.readouterr().err
+    assert main(_train_args(tiny, tmp_path / "ema", 4, *args, "--ema", "1.5")) == 2
+
+
 def test_resume_accepts_run_folders_older_than_a_config_field(tiny, trained, tmp_path):
     """A run saved before a config field existed (its stored config lacks it) resumes when the
     field keeps its default; the defaults are what the older code did."""

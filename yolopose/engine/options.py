@@ -56,6 +56,9 @@ class TrainOptions:
             so the feature cache computed for them is reused).
         rotest_weights: a ``yolopose pretrain-rotest`` file that RotEst starts from (after
             ``init_from``: the file wins for RotEst); a new run only, ``--resume`` keeps the run's own.
+        ema_decay: keep an exponential moving average of the weights with this decay (ramped up
+            over the first steps, :mod:`yolopose.engine.ema`) and write it as the checkpoints'
+            model; 0 = none (the paper).
     """
 
     data: list[Path]
@@ -86,6 +89,7 @@ class TrainOptions:
     feature_cache_dir: Path | None = None
     init_from: Path | None = None
     rotest_weights: Path | None = None
+    ema_decay: float = 0.0
 
     def validate(self) -> None:
         for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
@@ -108,6 +112,8 @@ class TrainOptions:
             raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
         if self.init_from is not None and self.resume:
             raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
+        if not (self.ema_decay == 0.0 or 0.0 < self.ema_decay < 1.0):
+            raise ValueError(f"--ema must be in (0, 1) (e.g. 0.999), or 0 for none; got {self.ema_decay}")
         if self.rotest_weights is not None and self.resume:
             raise ValueError("--rotest-weights starts a new run's RotEst; a resumed run keeps its own: drop one of them")
 
@@ -129,6 +135,7 @@ class TrainOptions:
                 "weight_decay": self.weight_decay, "lr_drop_fraction": self.lr_drop_fraction,
                 **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
                 **({"lr_warmup_iters": self.lr_warmup_iters} if self.lr_warmup_iters else {}),  # and this
+                **({"ema_decay": self.ema_decay} if self.ema_decay else {}),  # and this
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
                 "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}

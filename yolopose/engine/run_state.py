@@ -5,6 +5,7 @@ A run folder looks like::
     RUN/checkpoints/iter_0001000/yolopose.safetensors   model weights   (yolopose.engine.checkpoint)
     RUN/checkpoints/iter_0001000/yolopose.json          config, classes, models hash
     RUN/checkpoints/iter_0001000/train_state.pt         optimiser, per-rank RNG, iteration
+                                                        (with --ema: the trained weights; the model file holds their average)
     RUN/checkpoints/latest.txt                          name of the newest complete checkpoint
 
 Writes are atomic: a checkpoint is assembled in a temporary folder that is renamed into place,
@@ -41,6 +42,8 @@ class TrainState:
         rng_cpu: (world, L) uint8, ``torch.get_rng_state()`` of every rank.
         rng_cuda: (world, L') uint8 CUDA generator states, or None on CPU runs.
         run: the settings that must match on resume (seed, batch, world size, iterations, ...).
+        ema: with weight averaging (``--ema``), whose average is the checkpoint's model:
+            ``{"training_weights": state dict of the trained weights, "updates": int}``; else None.
     """
 
     iteration: int
@@ -48,10 +51,11 @@ class TrainState:
     rng_cpu: torch.Tensor
     rng_cuda: torch.Tensor | None
     run: dict
+    ema: dict | None = None
 
     def to_dict(self) -> dict:
         return {"iteration": self.iteration, "optimizer": self.optimizer, "rng_cpu": self.rng_cpu,
-                "rng_cuda": self.rng_cuda, "run": self.run}
+                "rng_cuda": self.rng_cuda, "run": self.run, **({"ema": self.ema} if self.ema is not None else {})}
 
 
 def checkpoint_name(iteration: int) -> str:

@@ -45,6 +45,7 @@ from yolopose.data.feature_cache import CachedFeatureDataset, collate_features, 
 from yolopose.data.sampling import DrawSampler
 from yolopose.data.workers import worker_context
 from yolopose.engine.checkpoint import load as load_model_checkpoint
+from yolopose.engine.ema import build_ema
 from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
 from yolopose.engine.loss_plot import plot_losses
 from yolopose.engine.options import ADAM_EPS, TrainOptions
@@ -202,6 +203,7 @@ class Trainer:
                                         progress=world.is_main and options.progress, workers=options.workers)
             self.inputs = CachedFeatureDataset(self.dataset, levels)
         self._trainable = [p for p in self.model.parameters() if p.requires_grad]
+        self.ema = build_ema(self.model, options.ema_decay) if options.ema_decay else None
         self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
                                            weight_decay=options.weight_decay, eps=options.adam_eps, fused=True)
         self.start_iteration = 0
@@ -230,7 +232,17 @@ class Trainer:
         changed = setting_changes(stored, expected)
         if changed:
             raise ValueError(resume_refusal(folder, self.out, changed))
-        self.model.load_state_dict(load_model_checkpoint(folder).model.state_dict())
+        if state.ema is not None and self.ema is None:
+            raise ValueError(f"--resume from {folder}: the run keeps a weight average (--ema {state.run['ema_decay']}); "
+                             "resume with the same --ema")
+        saved = load_model_checkpoint(folder).model.state_dict()
+        if self.ema is not None:  # the checkpoint's model is the average; the trained weights are in the state
+            if state.ema is None:
+                raise ValueError(f"--resume from {folder}: the run has no weight average (--ema) in its state")
+            self.ema.module.load_state_dict(saved)
+            self.ema.n_averaged.fill_(int(state.ema["updates"]))
+            saved = state.ema["training_weights"]
+        self.model.load_state_dict(saved)
         self.optimizer.load_state_dict(state.optimizer)
         match_state_layout(self.optimizer)
         # clone(): set_rng_state reads a row view's storage from its start, not from the row
@@ -290,9 +302,11 @@ class Trainer:
         rng_cuda = all_gather_tensor(self.world, torch.cuda.get_rng_state().to(self.world.device)).cpu() if cuda else None
         path = None
         if self.world.is_main:
+            ema = None if self.ema is None else {"training_weights": self.model.state_dict(),
+                                                 "updates": int(self.ema.n_averaged)}
             state = TrainState(iteration, self.optimizer.state_dict(), rng_cpu, rng_cuda,
-                               self._run_key())
-            path = save_train_checkpoint(self.out, self.model, self.options.config, self.dataset.class_names,
+                               self._run_key(), ema)
+            path = save_train_checkpoint(self.out, self.model if self.ema is None else self.ema.module, self.options.config, self.dataset.class_names,
                                    self.dataset.objects.models_hash, state, {"iteration": iteration},
                                    self.options.keep_checkpoints)
             if (self.out / "log.jsonl").is_file():
@@ -332,6 +346,8 @@ class Trainer:
         clock.lap("backward")
         torch.nn.utils.clip_grad_norm_(self._trainable, o.clip_max_norm, foreach=True)  # one fused norm
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.model)
         clock.lap("optimizer")
         self.phase_s = clock.laps
         return {k: v.detach() for k, v in losses.items() if k in LOGGED_TERMS}

@@ -16,15 +16,16 @@ weights with its own loss settings and learning rate. Keys::
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null, "rotest_steps": int (optional, default 0),
      "phases": [{"name": str, "fraction": float, "lr": float, "lr_drop": float, "adam_eps": float,
-                 "warmup": float, "set": {KEY: VALUE}}]}
+                 "warmup": float, "ema": float, "set": {KEY: VALUE}}]}
 
 ``set`` entries are :func:`yolopose.config.load_config` overrides (dotted keys for the loss); a
 phase's ``set`` applies on top of the model's. ``lr_drop`` is the fraction of the phase after which
 its learning rate drops 10x (1 = never); ``warmup`` the fraction over which it ramps up linearly
 first (0 = none: each phase starts a fresh AdamW, whose first steps move every weight by about
-the learning rate). ``rotest_steps`` > 0 trains RotEst alone on the training splits' annotations
-for that many steps (:mod:`yolopose.engine.rotest_pretrain`, on the clock) and starts phase 1's
-RotEst from it.
+the learning rate); ``ema`` > 0 keeps a moving average of the phase's weights with that decay
+(:mod:`yolopose.engine.ema`), which its checkpoints, and so the next phase, take.
+``rotest_steps`` > 0 trains RotEst alone on the training splits' annotations for that many steps
+(:mod:`yolopose.engine.rotest_pretrain`, on the clock) and starts phase 1's RotEst from it.
 """
 
 from __future__ import annotations
@@ -41,6 +42,10 @@ from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TRAIN
 BUILT_IN = ("cpu", "finetune", "toy")
 
 
+#: Phase keys left out of a recorded recipe while off, so folders recorded before them still resume.
+OPTIONAL_PHASE_KEYS = ("warmup", "ema")
+
+
 @dataclass(frozen=True)
 class PhaseSpec:
     """One phase: a share of the planned iterations with its own loss settings and learning rate."""
@@ -51,6 +56,7 @@ class PhaseSpec:
     lr_drop: float = 1.0
     adam_eps: float = ADAM_EPS
     warmup: float = 0.0  # the fraction of the phase over which its learning rate ramps up (TrainOptions.lr_warmup_iters)
+    ema: float = 0.0  # decay of the phase's weight average (TrainOptions.ema_decay; 0 = none)
     set: dict = field(default_factory=dict)
 
     def warmup_iters(self, iters: int) -> int:
@@ -115,7 +121,8 @@ class RecipeConfig:
                 "probe_iters": self.probe_iters, "curve_points": self.curve_points,
                 "dev_eval_images": self.dev_eval_images, "reserve_minutes": self.reserve_minutes,
                 "max_iters": self.max_iters, **({"rotest_steps": self.rotest_steps} if self.rotest_steps else {}),
-                "phases": [{k: v for k, v in p.__dict__.items() if k != "warmup" or v} for p in self.phases]}  # as before warm-ups
+                "phases": [{k: v for k, v in p.__dict__.items() if k not in OPTIONAL_PHASE_KEYS or v}
+                           for p in self.phases]}
 
 
 def _phase(entry: dict, where: str) -> PhaseSpec:
@@ -129,6 +136,8 @@ def _phase(entry: dict, where: str) -> PhaseSpec:
         raise ValueError(f"{where}: lr_drop must be in (0, 1], got {phase.lr_drop}")
     if not 0.0 <= phase.warmup < phase.lr_drop:
         raise ValueError(f"{where}: warmup must be in [0, lr_drop), got {phase.warmup}")
+    if not (phase.ema == 0.0 or 0.0 < phase.ema < 1.0):
+        raise ValueError(f"{where}: ema must be in (0, 1) (e.g. 0.999), or 0 for none; got {phase.ema}")
     if not phase.lr > 0 or not phase.adam_eps > 0:
         raise ValueError(f"{where}: lr and adam_eps must be > 0")
     return phase

@@ -118,7 +118,8 @@ class Recipe:
         first = phase is r.phases[0] and self.init_from is None  # a fine-tune keeps its checkpoint's RotEst
         return TrainOptions(
             data=[self.data / name for name in r.train_data.mix], out=out, config=r.model_config(phase), iters=iters,
-            batch=r.batch, lr=phase.lr, adam_eps=phase.adam_eps, lr_drop_fraction=phase.lr_drop, lr_warmup_iters=phase.warmup_iters(iters), workers=0,
+            batch=r.batch, lr=phase.lr, adam_eps=phase.adam_eps, lr_drop_fraction=phase.lr_drop, lr_warmup_iters=phase.warmup_iters(iters),
+            ema_decay=phase.ema, workers=0,
             ckpt_every=min(CKPT_EVERY, iters), keep_checkpoints=2, resume=resume, stop_at=stop_at,
             backbone_weights=self.weights, device=self.options.device, seed=r.seed, augment=False,
             log_every=min(LOG_EVERY, iters), progress=self.options.progress, cache_features=True,
