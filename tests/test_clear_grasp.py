@@ -68,16 +68,16 @@ def test_the_slot_action_picks_that_slots_object_around_its_estimated_centre(ora
         row = feats[slot * 40:(slot + 1) * 40]
         assert row[0] == 1.0 and row[16:37].argmax() == ids[slot] - 1
         a = _slot_action(slot, (0.5, -0.5, 0.0, -0.6))
-        cmd = GraspCommand.from_action(clear_env_action(a, env._centres)[:4])
+        cmd = GraspCommand.from_action(clear_env_action(a, env.view)[:4])
         assert np.allclose([cmd.x, cmd.y], row[1:3] + OFFSET * np.array([0.5, -0.5]), atol=1e-5)
         _, _, _, _, info = env.step(a)
         assert info["picks"][-1]["object"] == names[ids[slot]]
     with pytest.raises(ValueError, match="5 values"):
-        clear_env_action(np.zeros(4), env._centres)
+        clear_env_action(np.zeros(4), env.view)
 
 
 def test_observations_are_the_estimates_and_the_attempt_record_not_the_simulator(ycb_root):
-    from ycb_grasp.policies.clear_grasp import clear_features
+    from ycb_grasp.policies.clear_grasp import clear_view
 
     env = _clear_env("noisy", estimator_kwargs={"sigma_t": 0.03, "sigma_r": 10.0, "miss_rate": 0.0})
     try:
@@ -102,7 +102,7 @@ def test_observations_are_the_estimates_and_the_attempt_record_not_the_simulator
         poses = type(u).object_pose_world
         try:
             type(u).object_pose_world = lambda self, i: (_ for _ in ()).throw(AssertionError("ground truth read"))
-            again, _ = clear_features(env, twin, info)
+            again = clear_view(env, twin, info).features
         finally:
             type(u).object_pose_world = poses
         assert np.array_equal(again, feats)
@@ -116,6 +116,29 @@ def test_observations_are_the_estimates_and_the_attempt_record_not_the_simulator
         assert feats[200] == pytest.approx(4 / 5) and feats[201] == pytest.approx(len(info["placed"]) / 5)
     finally:
         env.close()
+
+
+def test_open_objects_come_first_and_a_choice_past_them_picks_the_last_open_one(oracle_env):
+    from ycb_grasp.policies.clear_grasp import chosen_row, clear_env_action, clear_view
+    from ycb_grasp.control.grasp import policy_slot
+
+    env, u = oracle_env, oracle_env.unwrapped
+    feats, info = env.reset(seed=5, options={"scene": 2})
+    obs = u._last_obs
+    names = {m.obj_id: m.name for m in u.object_models}
+    ids = [int(i) for i in obs["obj_ids"][:5]]
+    assert env.view.open_rows == 5 and list(env.view.env_slots) == [0, 1, 2, 3, 4]
+    # as if the objects of env slots 1 and 3 were done: 1 placed, 3 out of attempts (retries 0)
+    done = dict(info, placed=[names[ids[1]]], picks=[{"object": names[ids[1]]}, {"object": names[ids[3]]}])
+    view = clear_view(env, obs, done)
+    assert view.open_rows == 3 and list(view.env_slots) == [0, 2, 4, 1, 3]
+    rows = view.features[:200].reshape(5, 40)
+    assert [int(r[16:37].argmax()) + 1 for r in rows] == [ids[s] for s in (0, 2, 4, 1, 3)]
+    assert rows[3, 38] == 1.0 and rows[4, 38] == 0.0 and rows[4, 39] == 1.0 and not rows[:3, 38:].any()
+    for a, row in ((-0.9, 0), (0.1, 2), (0.5, 2), (0.99, 2)):  # bins 0, 2, 3, 4: past the open rows -> row 2
+        assert chosen_row(a, view) == row
+        action = clear_env_action(np.array([a, 0.0, 0.0, 0.0, -0.6], np.float32), view)
+        assert policy_slot(action[4], 5) == view.env_slots[row]
 
 
 def test_nothing_estimated_gives_no_object_features_and_wastes_the_attempt(oracle_env, monkeypatch):

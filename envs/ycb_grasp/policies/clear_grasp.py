@@ -5,30 +5,35 @@ The policy sees what the estimator reported on the last image and what its own a
 achieved; never the simulator's state, and never the ordering's default target (in ``policy``
 ordering that is the object nearest to home by its *true* position).
 
-Observation (S * 40 + 2,) float32 in [-5, 5], S = ``env.unwrapped.num_slots`` (5), slots in the
-env's order (best estimate per obj_id, sorted by obj_id):
+Observation (S * 40 + 2,) float32 in [-5, 5], S = ``env.unwrapped.num_slots`` (5), one row per
+estimate of the env's pose slots (the best estimate per obj_id): first the *open* objects (not
+placed, attempts left), then those that are done, each group by obj_id; empty rows last
+(:func:`clear_view`):
 
-* per slot, 40 values: the 37 of :func:`~ycb_grasp.policies.target_grasp.estimate_features`
+* per row, 40 values: the 37 of :func:`~ycb_grasp.policies.target_grasp.estimate_features`
   (detected, estimated position in the table frame (m, via ``T_world_cam``), R_world_obj
   row-major, the class's model bounding-box size (m), one-hot obj_id), then the estimate's score
   (0..1), whether an earlier attempt of the episode placed that obj_id (0/1) and the attempts
-  already spent on it / ``1 + retries``. An empty slot is all zeros.
+  already spent on it / ``1 + retries``. An empty row is all zeros.
 * 2 episode values: attempts left / the episode's budget (``objects * (1 + retries)``) and
   objects placed / objects of the scene.
 
 The placed and attempt counts come from the env's own record of the attempts (``info["placed"]``,
 ``info["picks"][k]["object"]``): the outcome of the policy's actions, which a robot observes.
 
-Action (5,) in [-1, 1]: slot (the env's fifth component: slot = floor((a0 + 1) / 2 * S),
-:func:`ycb_grasp.control.grasp.policy_slot`), then the target-centric action of
-:func:`~ycb_grasp.policies.target_grasp.env_action` around that slot's estimated centre: dx, dy
+Action (5,) in [-1, 1]: the row (floor((a0 + 1) / 2 * S), as
+:func:`ycb_grasp.control.grasp.policy_slot`; a row past the open ones picks the last open row, so
+no attempt is wasted while an object is open; :func:`chosen_row`), then the target-centric action
+of :func:`~ycb_grasp.policies.target_grasp.env_action` around that row's estimated centre: dx, dy
 (x :data:`~ycb_grasp.policies.target_grasp.OFFSET` m, table frame), yaw (x pi/2 rad), TCP height
-(-1..1 -> the grasp mode's height range). An empty slot, or one whose object is placed or out of
-attempts, wastes the attempt (``failure="no_target"``).
+(-1..1 -> the grasp mode's height range). The wrapper passes the row's env slot as the env's fifth
+component. Only when no object is open (none estimated, or all done) is the attempt wasted
+(``failure="no_target"``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -59,9 +64,30 @@ def observation_size(num_slots: int) -> int:
     return num_slots * SLOT_FEATURES + EPISODE_FEATURES
 
 
-def clear_features(env: gym.Env, obs: dict[str, Any], info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """The flat observation (S * 40 + 2,) float32 of a pose observation ``obs`` and the env's ``info``
-    after it, and the (S, 2) estimated centres (x, y, table frame, m; zeros for empty slots)."""
+@dataclass(frozen=True)
+class ClearView:
+    """What the wrapper tells the policy after an env step, and how its next action is read.
+
+    Attributes:
+        features: (S * 40 + 2,) float32, the observation (rows in the order below).
+        centres: (S, 2) estimated centre of each row's object (x, y, table frame, m; zeros: empty).
+        env_slots: (S,) int, the env's pose slot each row holds (-1: an empty row).
+        open_rows: rows whose object may still be picked (estimated, not placed, attempts left):
+            rows 0 .. open_rows - 1.
+    """
+
+    features: np.ndarray
+    centres: np.ndarray
+    env_slots: np.ndarray
+    open_rows: int
+
+
+def clear_view(env: gym.Env, obs: dict[str, Any], info: dict[str, Any]) -> ClearView:
+    """The policy's view of a pose observation ``obs`` and the env's ``info`` after it.
+
+    Rows: first the open objects, then the estimates of objects that are done (placed or out of
+    attempts), each group by obj_id as the env orders its slots; empty rows last.
+    """
     u = env.unwrapped
     S = u.num_slots
     by_name = {m.name: m for m in u.object_models}
@@ -73,33 +99,48 @@ def clear_features(env: gym.Env, obs: dict[str, Any], info: dict[str, Any]) -> t
             k = by_name[pick["object"]].obj_id
             spent[k] = spent.get(k, 0) + 1
     per_object = 1 + u.retries
+    estimated = [slot for slot in range(S) if obs["obj_mask"][slot] and int(obs["obj_ids"][slot]) != 0]
+    is_open = {slot: int(obs["obj_ids"][slot]) not in placed and spent.get(int(obs["obj_ids"][slot]), 0) < per_object
+               for slot in estimated}
+    order = [slot for slot in estimated if is_open[slot]] + [slot for slot in estimated if not is_open[slot]]
     f = np.zeros(observation_size(S), np.float32)
     centres = np.zeros((S, 2))
+    env_slots = np.full(S, -1, dtype=int)
     T = u.T_world_cam
-    for slot in range(S):
+    for row_index, slot in enumerate(order):
         obj_id = int(obs["obj_ids"][slot])
-        if not obs["obj_mask"][slot] or obj_id == 0:
-            continue
-        row = f[slot * SLOT_FEATURES:(slot + 1) * SLOT_FEATURES]
-        row[:FEATURES], centres[slot] = estimate_features(obs, slot, obj_id, T, extents.get(obj_id, np.zeros(3)))
+        row = f[row_index * SLOT_FEATURES:(row_index + 1) * SLOT_FEATURES]
+        row[:FEATURES], centres[row_index] = estimate_features(obs, slot, obj_id, T, extents.get(obj_id, np.zeros(3)))
         row[FEATURES] = float(obs["obj_score"][slot])
         row[FEATURES + 1] = float(obj_id in placed)
         row[FEATURES + 2] = spent.get(obj_id, 0) / per_object
+        env_slots[row_index] = slot
     n_objects = len(u.clear.state.objects)
     budget = n_objects * per_object
     f[S * SLOT_FEATURES] = (budget - len(info["picks"])) / budget
     f[S * SLOT_FEATURES + 1] = len(info["placed"]) / n_objects
-    return np.clip(f, -5.0, 5.0), centres
+    return ClearView(np.clip(f, -5.0, 5.0), centres, env_slots, sum(is_open.values()))
 
 
-def clear_env_action(action: np.ndarray, centres: np.ndarray) -> np.ndarray:
+def chosen_row(a: float, view: ClearView) -> int:
+    """The row that the slot component ``a`` in [-1, 1] picks: floor((a + 1) / 2 * S), and the last
+    open row for a choice past the open ones (none wasted while an object is open)."""
+    row = policy_slot(a, len(view.env_slots))
+    return min(row, view.open_rows - 1) if view.open_rows else row
+
+
+def clear_env_action(action: np.ndarray, view: ClearView) -> np.ndarray:
     """The env's ``ordering="policy"`` action (5,) for a policy ``action`` (5,) = (slot, dx, dy, yaw,
-    height) around the chosen slot's centre (``centres`` (S, 2), m)."""
+    height): the row :func:`chosen_row` picks, as the env's slot, and the grasp around that row's
+    estimated centre. With no open row the env gets an empty or finished slot (a wasted attempt)."""
     a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
     if a.shape != (5,):
         raise ValueError(f"the clear grasp action is (slot, dx, dy, yaw, height), 5 values; got shape {a.shape}")
-    slot = policy_slot(a[0], len(centres))
-    return np.concatenate([env_action(a[1:], centres[slot]), a[:1]]).astype(np.float32)
+    row = chosen_row(a[0], view)
+    S = len(view.env_slots)
+    slot = view.env_slots[row] if view.env_slots[row] >= 0 else row  # an empty row: the env finds no estimate
+    slot_value = -1.0 + (2 * slot + 1) / S  # the middle of the env slot's interval (policy_slot)
+    return np.concatenate([env_action(a[1:], view.centres[row]), [slot_value]]).astype(np.float32)
 
 
 class ClearGraspWrapper(gym.Wrapper):
@@ -113,14 +154,16 @@ class ClearGraspWrapper(gym.Wrapper):
         S = env.unwrapped.num_slots
         self.observation_space = spaces.Box(-5.0, 5.0, (observation_size(S),), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (5,), np.float32)
-        self._centres = np.zeros((S, 2))
+        self.view: ClearView | None = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        features, self._centres = clear_features(self.env, obs, info)
-        return features, info
+        self.view = clear_view(self.env, obs, info)
+        return self.view.features, info
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(clear_env_action(action, self._centres))
-        features, self._centres = clear_features(self.env, obs, info)
-        return features, reward, terminated, truncated, info
+        if self.view is None:
+            raise RuntimeError("call reset() before step()")
+        obs, reward, terminated, truncated, info = self.env.step(clear_env_action(action, self.view))
+        self.view = clear_view(self.env, obs, info)
+        return self.view.features, reward, terminated, truncated, info
