@@ -45,8 +45,8 @@ from yolopose.data.feature_cache import CachedFeatureDataset, collate_features, 
 from yolopose.data.sampling import DrawSampler
 from yolopose.data.workers import worker_context
 from yolopose.engine.checkpoint import load as load_model_checkpoint
-from yolopose.engine.ema import build_ema
 from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mean, barrier, init_world, shutdown
+from yolopose.engine.ema import build_ema
 from yolopose.engine.loss_plot import plot_losses
 from yolopose.engine.options import ADAM_EPS, TrainOptions
 from yolopose.engine.run_state import TrainState, load_train_state, save_train_checkpoint
@@ -237,8 +237,6 @@ class Trainer:
                              "resume with the same --ema")
         saved = load_model_checkpoint(folder).model.state_dict()
         if self.ema is not None:  # the checkpoint's model is the average; the trained weights are in the state
-            if state.ema is None:
-                raise ValueError(f"--resume from {folder}: the run has no weight average (--ema) in its state")
             self.ema.module.load_state_dict(saved)
             self.ema.n_averaged.fill_(int(state.ema["updates"]))
             saved = state.ema["training_weights"]
@@ -306,9 +304,10 @@ class Trainer:
                                                  "updates": int(self.ema.n_averaged)}
             state = TrainState(iteration, self.optimizer.state_dict(), rng_cpu, rng_cuda,
                                self._run_key(), ema)
-            path = save_train_checkpoint(self.out, self.model if self.ema is None else self.ema.module, self.options.config, self.dataset.class_names,
-                                   self.dataset.objects.models_hash, state, {"iteration": iteration},
-                                   self.options.keep_checkpoints)
+            model = self.model if self.ema is None else self.ema.module  # the average is the checkpoint's model
+            path = save_train_checkpoint(self.out, model, self.options.config, self.dataset.class_names,
+                                         self.dataset.objects.models_hash, state, {"iteration": iteration},
+                                         self.options.keep_checkpoints)
             if (self.out / "log.jsonl").is_file():
                 plot_losses({self.out.name: self.out}, self.out / "loss.png")
         barrier(self.world)
