@@ -7,6 +7,7 @@ Runs the ``small`` preset at a 72 x 96 input on a tiny BOP set rendered by the e
 from __future__ import annotations
 
 import copy
+import importlib.util
 import json
 import os
 import shutil
@@ -378,6 +379,18 @@ def test_ema_run_checkpoints_the_average_trains_as_without_it_and_resumes_exactl
     resumed = _weights(tmp_path / "split")
     for k in average:
         torch.testing.assert_close(resumed[k], average[k], rtol=1e-5, atol=1e-7, msg=k)
+    # benchmarks/experiments/ema_vs_trained.py scores both weights of each kept checkpoint
+    spec = importlib.util.spec_from_file_location("ema_vs_trained", REPO / "benchmarks/experiments/ema_vs_trained.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["--run", str(tmp_path / "ema"), "--data", str(tiny), "--split", "test", "--images", "2",
+                        "--out", str(tmp_path / "ab.md")]) == 0
+    table = (tmp_path / "ab.md").read_text().splitlines()
+    assert table[0] == "`--ema 0.9` run, first 2 `test` images"
+    assert [line.split(" | ")[:2] for line in table[4:]] == [["| 2", "average"], ["| 2", "trained"],
+                                                             ["| 4", "average"], ["| 4", "trained"]]
+    with pytest.raises(SystemExit, match="holds no weight average"):
+        script.trained_copy(latest_checkpoint(tmp_path / "plain"), tmp_path / "copy")
     capsys.readouterr()
     assert main(_train_args(tiny, tmp_path / "ema", 4, *args, "--resume")) == 2  # without --ema: refused
     assert "keeps a weight average (--ema 0.9); resume with the same --ema" in capsys.readouterr().err
