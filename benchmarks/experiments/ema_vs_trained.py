@@ -14,6 +14,7 @@ Writes a markdown table (iteration, AUC ADD-S / ADD(-S) / 0.1d of each) to ``--o
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             for name, checkpoint in (("average", folder), ("trained", trained)):
                 s = score(checkpoint, args.data, args.split, args.images, Path(tmp) / f"eval_{folder.name}_{name}")
                 rows.append(f"| {iteration} | {name} | " + " | ".join(f"{s[key]:.1f}" for key, _ in COLUMNS) + " |")
-    decay = load_train_state(folders[-1]).run["ema_decay"]
+    decay = json.loads((args.run / "run.json").read_text())["ema_decay"]  # the run's options, not a second state load
     text = "\n".join([f"`--ema {decay}` run, first {args.images} `{args.split}` images", "", *rows]) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)

@@ -22,6 +22,12 @@ PRETRAINED_BACKBONE_LR = 1e-5  # DETR's backbone lr, for a pretrained backbone
 EVAL_SCORE_THRESHOLD = 0.0
 
 
+def check_ema_decay(decay: float, name: str) -> None:
+    """ValueError naming ``name`` unless ``decay`` is a weight-average decay in (0, 1) or 0 (none)."""
+    if not (decay == 0.0 or 0.0 < decay < 1.0):
+        raise ValueError(f"{name} must be in (0, 1) (e.g. 0.999), or 0 for none; got {decay}")
+
+
 @dataclass
 class TrainOptions:
     """Settings of one training run (the ``yolopose train`` flags).
@@ -112,8 +118,7 @@ class TrainOptions:
             raise ValueError("--cache-features needs a frozen backbone: --set freeze_backbone=true (or the cpu preset)")
         if self.init_from is not None and self.resume:
             raise ValueError("--init-from starts a new run from a checkpoint's weights; --resume continues a run: give one")
-        if not (self.ema_decay == 0.0 or 0.0 < self.ema_decay < 1.0):
-            raise ValueError(f"--ema must be in (0, 1) (e.g. 0.999), or 0 for none; got {self.ema_decay}")
+        check_ema_decay(self.ema_decay, "--ema")
         if self.rotest_weights is not None and self.resume:
             raise ValueError("--rotest-weights starts a new run's RotEst; a resumed run keeps its own: drop one of them")
 

@@ -36,7 +36,7 @@ from importlib import resources
 from pathlib import Path
 
 from yolopose.config import YOLOPoseConfig, load_config
-from yolopose.engine.options import ADAM_EPS
+from yolopose.engine.options import ADAM_EPS, check_ema_decay
 from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TRAIN
 
 BUILT_IN = ("cpu", "finetune", "toy")
@@ -136,8 +136,7 @@ def _phase(entry: dict, where: str) -> PhaseSpec:
         raise ValueError(f"{where}: lr_drop must be in (0, 1], got {phase.lr_drop}")
     if not 0.0 <= phase.warmup < phase.lr_drop:
         raise ValueError(f"{where}: warmup must be in [0, lr_drop), got {phase.warmup}")
-    if not (phase.ema == 0.0 or 0.0 < phase.ema < 1.0):
-        raise ValueError(f"{where}: ema must be in (0, 1) (e.g. 0.999), or 0 for none; got {phase.ema}")
+    check_ema_decay(phase.ema, f"{where}: ema")
     if not phase.lr > 0 or not phase.adam_eps > 0:
         raise ValueError(f"{where}: lr and adam_eps must be > 0")
     return phase

@@ -99,16 +99,15 @@ def clear_view(env: gym.Env, obs: dict[str, Any], info: dict[str, Any]) -> Clear
             k = by_name[pick["object"]].obj_id
             spent[k] = spent.get(k, 0) + 1
     per_object = 1 + u.retries
-    estimated = [slot for slot in range(S) if obs["obj_mask"][slot] and int(obs["obj_ids"][slot]) != 0]
-    is_open = {slot: int(obs["obj_ids"][slot]) not in placed and spent.get(int(obs["obj_ids"][slot]), 0) < per_object
-               for slot in estimated}
-    order = [slot for slot in estimated if is_open[slot]] + [slot for slot in estimated if not is_open[slot]]
+    ids = {slot: int(obs["obj_ids"][slot]) for slot in range(S) if obs["obj_mask"][slot] and int(obs["obj_ids"][slot])}
+    is_open = {slot: k not in placed and spent.get(k, 0) < per_object for slot, k in ids.items()}
+    order = [slot for slot in ids if is_open[slot]] + [slot for slot in ids if not is_open[slot]]
     f = np.zeros(observation_size(S), np.float32)
     centres = np.zeros((S, 2))
     env_slots = np.full(S, -1, dtype=int)
     T = u.T_world_cam
     for row_index, slot in enumerate(order):
-        obj_id = int(obs["obj_ids"][slot])
+        obj_id = ids[slot]
         row = f[row_index * SLOT_FEATURES:(row_index + 1) * SLOT_FEATURES]
         row[:FEATURES], centres[row_index] = estimate_features(obs, slot, obj_id, T, extents.get(obj_id, np.zeros(3)))
         row[FEATURES] = float(obs["obj_score"][slot])
