@@ -464,3 +464,21 @@ def test_init_from_a_checkpoint_without_query_selection(tiny, tmp_path, capsys):
     assert box_last and all(not torch.equal(second[k], first[k]) for k in box_last)
     for k in set(first) & set(second) - box_last:
         torch.testing.assert_close(second[k], first[k])
+
+
+def test_init_from_a_checkpoint_without_the_translation_box_input(tiny, tmp_path, capsys):
+    """Every checkpoint parameter loads; the box embedding is new, its last layer zero (the translations unchanged)."""
+    assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
+    first_ckpt = latest_checkpoint(tmp_path / "first")
+    args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt), "--lr", "0",
+                 "--lr-backbone", "0")
+    at = args.index("--set") + 1
+    assert main(args[:at] + ["translation_box_input=true"] + args[at:]) == 0
+    assert "options ['translation_box_input'] differ from the checkpoint's" in capsys.readouterr().out
+    first = load_file(str(first_ckpt / "yolopose.safetensors"))
+    second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))
+    new = set(second) - set(first)
+    assert new and all(k.startswith("heads.translation_box_embed.") for k in new) and not set(first) - set(second)
+    assert all(second[k].abs().max() == 0 for k in new if ".layers.1." in k)
+    for k in first:
+        torch.testing.assert_close(second[k], first[k])

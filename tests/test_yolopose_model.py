@@ -612,3 +612,23 @@ def test_box_anchored_translation_starts_at_the_box_centre_and_follows_it():
     torch.testing.assert_close(out["pred_translation"][..., :2], box[..., :2] + box[..., 2:] * torch.tensor([0.5, -0.25]))
     with pytest.raises(ValueError, match="translation_anchor must be one of"):
         PredictionHeads(16, 8, 3, 5, 32, translation_anchor="corner")
+
+
+def test_translation_box_input_starts_as_the_plain_head_and_reads_the_detached_box_and_classes():
+    torch.manual_seed(0)
+    plain = PredictionHeads(16, 8, 3, 5, 32, class_prior=0.01, translation_anchor="box")
+    heads = PredictionHeads(16, 8, 3, 5, 32, class_prior=0.01, translation_anchor="box",
+                            translation_box_input=True, class_loss="focal")
+    heads.load_state_dict(plain.state_dict(), strict=False)
+    hs = torch.randn(2, 3, 16, requires_grad=True)
+    torch.testing.assert_close(heads(hs)["pred_translation"], plain(hs)["pred_translation"])  # zero last layer
+    with torch.no_grad():
+        heads.translation_box_embed.layers[-1].weight.normal_()
+    out = heads(hs)
+    assert not torch.allclose(out["pred_translation"], plain(hs)["pred_translation"])
+    # the translation term reaches the embedding but neither the box head nor the class head
+    out["pred_translation"][..., 2].sum().backward()
+    assert heads.translation_box_embed.layers[0].weight.grad.abs().sum() > 0
+    assert heads.bbox_head.layers[0].weight.grad is None and heads.class_head.layers[0].weight.grad is None
+    softmax = PredictionHeads(16, 8, 3, 6, 32, translation_box_input=True, class_loss="softmax")
+    assert softmax.translation_box_embed.layers[0].in_features == 4 + 5  # the no-object entry dropped

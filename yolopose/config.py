@@ -102,6 +102,10 @@ class YOLOPoseConfig:
     # "box" = (cx, cy) + (w, h) * a around the query's predicted box (detached), as keypoint_anchor="box"
     # does for the keypoints. The depth code is the paper's either way.
     translation_anchor: str = "image"
+    # True: the translation head also reads an embedding of the query's predicted box and class
+    # probabilities (detached), the apparent size and image position its depth follows from
+    # (yolopose.models.heads). Not the paper's.
+    translation_box_input: bool = False
     # True: the keypoint head also reads the decoder's memory pooled under the query's predicted
     # box (7 x 7 bilinear samples, yolopose.models.roi_features; needs hybrid_encoder). Not the paper's.
     keypoint_box_features: bool = False

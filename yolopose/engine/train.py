@@ -61,7 +61,8 @@ LOGGED_TERMS = ("loss", "loss_ce", "loss_bbox", "loss_giou", "loss_keypoints", "
                 "loss_rotation", "loss_translation", "loss_ce_enc", "loss_bbox_enc", "loss_giou_enc")  # _enc: with query selection
 WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest priority (init_worker)
 #: Config fields that may differ under --init-from (Trainer._init_from): parts the checkpoint lacks start fresh.
-INIT_FROM_OPTIONS = ("keypoint_anchor", "keypoint_box_features", "query_selection", "translation_anchor")
+INIT_FROM_OPTIONS = ("keypoint_anchor", "keypoint_box_features", "query_selection", "translation_anchor",
+                     "translation_box_input")
 
 
 class _NotRecorded:
@@ -253,7 +254,9 @@ class Trainer:
         """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ).
 
         The options of :data:`INIT_FROM_OPTIONS` may differ: parameters the checkpoint lacks
-        (``keypoint_box_features``, ``query_selection``'s heads) keep this run's initialisation, and
+        (``keypoint_box_features``, ``query_selection``'s heads, ``translation_box_input``'s
+        embedding, whose zero last layer leaves the checkpoint's translations as they were) keep
+        this run's initialisation, and
         a layer whose output means something else keeps it too: the keypoint head's last layer
         under another ``keypoint_anchor`` (zeros for ``"box"``: every keypoint at the box centre),
         the box head's last layer when ``query_selection`` changes (it then refines a proposal), the

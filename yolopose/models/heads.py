@@ -13,7 +13,10 @@ decoder embedding to:
   (linear, because the projected centre of a truncated object can leave the image), or with
   ``translation_anchor="box"`` ``(cx, cy) + (w, h) * a`` around the query's predicted box
   (detached; starts at the box centre), and
-  ``z = softplus(a)`` metres (positive, about linear for z above ~1 m; 0.69 m at a = 0);
+  ``z = softplus(a)`` metres (positive, about linear for z above ~1 m; 0.69 m at a = 0); with
+  ``translation_box_input`` the translation head reads the decoder embedding plus an embedding of
+  the query's predicted box and class probabilities (both detached; the embedding's last layer
+  starts at zero): the apparent size and image position that the depth follows from;
 * keypoints ``(..., K, 2)`` as ``(x/W, y/H) = 0.5 + a``, linear and unbounded, because IBB
   corners of objects near the border or close to the camera project outside the image, which
   a sigmoid could reach only with infinite logits (``keypoint_anchor="image"``, the paper); or,
@@ -58,7 +61,8 @@ class PredictionHeads(nn.Module):
 
     def __init__(self, d_model: int, hidden: int, num_layers: int, num_logits: int, num_keypoints: int,
                  class_prior: float | None = None, keypoint_anchor: str = "image",
-                 box_features: BoxPooledFeatures | None = None, translation_anchor: str = "image"):
+                 box_features: BoxPooledFeatures | None = None, translation_anchor: str = "image",
+                 translation_box_input: bool = False, class_loss: str = "softmax"):
         super().__init__()
         for name, anchor in (("keypoint_anchor", keypoint_anchor), ("translation_anchor", translation_anchor)):
             if anchor not in KEYPOINT_ANCHORS:
@@ -66,6 +70,13 @@ class PredictionHeads(nn.Module):
         self.num_keypoints = num_keypoints
         self.keypoint_anchor, self.translation_anchor = keypoint_anchor, translation_anchor
         self.box_features = box_features
+        self.class_loss = class_loss
+        self.translation_box_embed = None
+        if translation_box_input:  # (cx, cy, w, h) + the real classes' probabilities -> d
+            real_classes = num_logits - (class_loss == "softmax")
+            self.translation_box_embed = MLP(4 + real_classes, hidden, d_model, 2)
+            nn.init.zeros_(self.translation_box_embed.layers[-1].weight)  # starts as the head without it
+            nn.init.zeros_(self.translation_box_embed.layers[-1].bias)
         self.class_head = MLP(d_model, hidden, num_logits, num_layers)
         if class_prior is not None:
             nn.init.constant_(self.class_head.layers[-1].bias, -math.log((1 - class_prior) / class_prior))
@@ -93,11 +104,16 @@ class PredictionHeads(nn.Module):
         ``reference_logits``: (B, N, 4) logits of each query's reference box (query selection); the
         box head then refines it, box = sigmoid(reference_logits + head(hs))."""
         pose_in = scale_gradient(hs, float(pose_grad))
-        t = self.translation_head(pose_in)  # (..., 3)
+        logits = self.class_head(hs)
         box_logits = self.bbox_head(hs)
         if reference_logits is not None:
             box_logits = box_logits + reference_logits
         boxes = box_logits.sigmoid()  # (..., 4) cx, cy, w, h in [0, 1]
+        translation_in = pose_in
+        if self.translation_box_embed is not None:
+            seen = torch.cat([boxes, class_probabilities(logits, self.class_loss)], -1).detach()
+            translation_in = pose_in + self.translation_box_embed(seen)
+        t = self.translation_head(translation_in)  # (..., 3)
         keypoint_in = pose_in
         if self.box_features is not None:
             if memory is None:
@@ -116,7 +132,7 @@ class PredictionHeads(nn.Module):
         else:
             centre = 0.5 + t[..., :2]
         return {
-            "pred_logits": self.class_head(hs),  # (..., C + 1) softmax or (..., C) focal
+            "pred_logits": logits,  # (..., C + 1) softmax or (..., C) focal
             "pred_boxes": boxes,
             "pred_translation": torch.cat([centre, F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
             "pred_keypoints": keypoints,  # (..., K, 2) normalised (x/W, y/H)

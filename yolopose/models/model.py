@@ -73,6 +73,7 @@ class YOLOPose(nn.Module):
         self.heads = PredictionHeads(d, config.head_hidden, config.head_layers, config.num_logits, config.num_keypoints,
                                      class_prior=class_prior,
                                      keypoint_anchor=config.keypoint_anchor, translation_anchor=config.translation_anchor,
+                                     translation_box_input=config.translation_box_input, class_loss=config.loss.class_loss,
                                      box_features=BoxPooledFeatures(d) if config.keypoint_box_features else None)
         self.rotest = RotEst(config.num_keypoints, config.rotest_hidden, config.rotest_layers, config.rotest_dropout)
 
