@@ -44,13 +44,16 @@ def test_built_in_recipes_parse_and_round_trip():
     model = cpu.model_config()
     assert model.query_selection and model.translation_anchor == "box" and cpu.rotest_steps == 300
     data = _toy()
-    for key in ("warmup", "ema"):  # off: not recorded, so folders recorded before the key still resume
+    for key in ("warmup", "ema", "train_only"):  # off: not recorded, so folders recorded before the key still resume
         assert key not in data["phases"][0] and key not in parse_recipe(data).to_dict()["phases"][0]
     data["phases"][0]["ema"] = 0.99
     assert parse_recipe(data).phases[0].ema == 0.99 and parse_recipe(data).to_dict()["phases"][0]["ema"] == 0.99
     data["phases"][1]["warmup"] = 0.1  # a phase's warm-up: a share of its iterations
     phase = parse_recipe(data).phases[1]
     assert phase.warmup_iters(300) == 30 and phase.warmup_iters(4) == 0
+    data["phases"][1]["train_only"] = ["heads.translation"]  # a phase that fits one head
+    assert parse_recipe(data).phases[1].train_only == ("heads.translation",)
+    assert parse_recipe(data).to_dict()["phases"][1]["train_only"] == ["heads.translation"]
     assert parse_recipe(parse_recipe(data).to_dict()) == parse_recipe(data)
 
 
@@ -65,6 +68,7 @@ def test_built_in_recipes_parse_and_round_trip():
     (lambda d: d["data"]["train"].update(mix={"train_synt": 0.5}), "sum to 1"),
     (lambda d: d["phases"][0].update(warmup=1.0), "warmup must be in \\[0, lr_drop\\)"),
     (lambda d: d["phases"][0].update(ema=1.0), "ema must be in \\(0, 1\\)"),
+    (lambda d: d["phases"][0].update(train_only="heads"), "train_only must be a list of parameter-name prefixes"),
 ])
 def test_bad_recipes_say_what_is_wrong(edit, message):
     data = _toy()

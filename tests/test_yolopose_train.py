@@ -397,6 +397,51 @@ def test_ema_run_checkpoints_the_average_trains_as_without_it_and_resumes_exactl
     assert main(_train_args(tiny, tmp_path / "ema", 4, *args, "--ema", "1.5")) == 2
 
 
+def test_train_only_trains_the_named_parameters_alone_and_resumes_only_with_them(tiny, trained, tmp_path, capsys):
+    args = ("--workers", "0", "--init-from", str(latest_checkpoint(trained)), "--ckpt-every", "1")
+    assert main(_train_args(tiny, tmp_path / "head", 2, *args, "--train-only", "heads.translation_head")) == 0
+    start, after = _weights(trained), _weights(tmp_path / "head")
+    moved = {k for k in start if not torch.equal(start[k], after[k])}
+    assert moved and all(k.startswith("heads.translation_head.") for k in moved)
+    capsys.readouterr()
+    resume = _train_args(tiny, tmp_path / "head", 3, "--workers", "0", "--resume")
+    assert main(resume) == 2  # without --train-only: refused, naming the flag
+    assert "train_only (--train-only): ['heads.translation_head'] in the run, [] now" in capsys.readouterr().err
+    assert main(_train_args(tiny, tmp_path / "typo", 1, *args, "--train-only", "heads.translation_haed")) == 2
+    assert "'heads.translation_haed' names no trainable parameter" in capsys.readouterr().err
+
+
+def test_depth_probe_fits_and_swaps_the_depth_code(tiny, trained, tmp_path):
+    """benchmarks/experiments/depth_probe.py: the table's rows, and its swap really replaces the depth."""
+    spec = importlib.util.spec_from_file_location("depth_probe", REPO / "benchmarks/experiments/depth_probe.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    data = tmp_path / "data"
+    data.mkdir()
+    for name, target in (("models", "models"), ("train_synt", "train"), ("dev", "test")):
+        (data / name).symlink_to(tiny / target)
+    out = tmp_path / "probe"
+    assert script.main(["--checkpoint", str(trained), "--data", str(data), "--train-images", "4", "--dev-images", "2",
+                        "--steps", "5", "--swap-images", "2", "--out", str(out)]) == 0
+    result = json.loads((out / "depth_probe.json").read_text())
+    assert list(result["dev"]) == ["head", "constant", "box", "hs", "hs+box"]
+    assert set(result["swap"]) == {"head", "box probe"} and result["dev_objects"] > 0
+    model = YOLOPose.from_pretrained(latest_checkpoint(trained)).eval()
+    rows = script.matched_queries(model, data / "dev", 2)
+    probe = script.DepthProbe.fit(script.probe_input(rows, "box"), rows["z"], steps=3)
+    image = torch.zeros(1, 3, *model.config.image_size)
+    with torch.no_grad():
+        plain = model(image)
+        with script.depth_from(probe):
+            swapped = model(image)
+        after = model(image)
+    torch.testing.assert_close(swapped["pred_translation"][..., 2], probe(plain["pred_boxes"].float()))
+    torch.testing.assert_close(swapped["pred_translation"][..., :2], plain["pred_translation"][..., :2])
+    torch.testing.assert_close(after["pred_translation"], plain["pred_translation"])  # restored after the block
+    with pytest.raises(SystemExit):
+        script.main(["--checkpoint", str(trained), "--data", str(tiny), "--out", str(out)])  # no train_synt / dev
+
+
 def test_resume_accepts_run_folders_older_than_a_config_field(tiny, trained, tmp_path):
     """A run saved before a config field existed (its stored config lacks it) resumes when the
     field keeps its default; the defaults are what the older code did."""

@@ -76,6 +76,9 @@ def _add_train(sub) -> None:
     p.add_argument("--ema", type=float, default=d("ema_decay"), metavar="DECAY",
                    help="keep an exponential moving average of the weights (e.g. 0.999, ramped up over the first "
                         "steps) and checkpoint it as the model (default 0: none, the paper)")
+    p.add_argument("--train-only", nargs="+", default=list(d("train_only")), metavar="PREFIX",
+                   help="train only the parameters whose names start with one of these prefixes (e.g. "
+                        "heads.translation); the rest keep their weights (default: all train)")
     p.add_argument("--clip", type=float, default=d("clip_max_norm"), help="gradient clipping max-norm")
     p.add_argument("--workers", type=int, default=d("workers"), help="DataLoader worker processes per training process")
     p.add_argument("--ckpt-every", type=int, default=d("ckpt_every"), help="iterations between checkpoints")
@@ -110,7 +113,7 @@ def _run_train(args: argparse.Namespace) -> int:
     options = TrainOptions(
         data=args.data, out=args.out, config=load_config(args.config, args.overrides), iters=args.iters,
         batch=args.batch, lr=args.lr, lr_backbone=args.lr_backbone, weight_decay=args.weight_decay, adam_eps=args.adam_eps,
-        lr_warmup_iters=args.lr_warmup, ema_decay=args.ema,
+        lr_warmup_iters=args.lr_warmup, ema_decay=args.ema, train_only=tuple(args.train_only),
         lr_drop_fraction=args.lr_drop, clip_max_norm=args.clip, workers=args.workers, ckpt_every=args.ckpt_every,
         keep_checkpoints=args.keep_checkpoints, resume=args.resume, stop_at=args.stop_at,
         backbone_weights=args.backbone_weights, device=args.device, seed=args.seed, augment=not args.no_augment,

@@ -65,6 +65,9 @@ class TrainOptions:
         ema_decay: keep an exponential moving average of the weights with this decay (ramped up
             over the first steps, :mod:`yolopose.engine.ema`) and write it as the checkpoints'
             model; 0 = none (the paper).
+        train_only: parameter-name prefixes (e.g. ``heads.translation``); when given, only the
+            parameters whose names start with one of them train, the rest keep their weights and
+            get no gradients (a phase that fits one head on the trained network). Empty = all.
     """
 
     data: list[Path]
@@ -96,6 +99,7 @@ class TrainOptions:
     init_from: Path | None = None
     rotest_weights: Path | None = None
     ema_decay: float = 0.0
+    train_only: tuple[str, ...] = ()
 
     def validate(self) -> None:
         for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):
@@ -141,6 +145,7 @@ class TrainOptions:
                 **({"adam_eps": self.adam_eps} if self.adam_eps != ADAM_EPS else {}),  # older run folders lack it
                 **({"lr_warmup_iters": self.lr_warmup_iters} if self.lr_warmup_iters else {}),  # and this
                 **({"ema_decay": self.ema_decay} if self.ema_decay else {}),  # and this
+                **({"train_only": list(self.train_only)} if self.train_only else {}),  # and this
                 "clip_max_norm": self.clip_max_norm, "seed": self.seed, "augment": self.augment,
                 "precision": resolve_precision(self.precision, self.device), "cache_features": self.cache_features,
                 "data": [Path(d).name for d in self.data], "config": self.config.to_dict()}

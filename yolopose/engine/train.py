@@ -76,7 +76,8 @@ RESUME_FLAGS = {"iters": "--iters", "batch": "--batch", "lr": "--lr", "lr_backbo
                 "weight_decay": "--weight-decay", "adam_eps": "--adam-eps", "lr_drop_fraction": "--lr-drop",
                 "clip_max_norm": "--clip", "seed": "--seed", "augment": "--no-augment", "precision": "--precision",
                 "cache_features": "--cache-features", "data": "--data", "world_size": "the number of processes",
-                "images": "the images in --data"}
+                "images": "the images in --data", "lr_warmup_iters": "--lr-warmup", "ema_decay": "--ema",
+                "train_only": "--train-only"}
 
 
 def setting_changes(stored: dict, now: dict, prefix: str = "") -> list[tuple[str, object, object]]:
@@ -116,6 +117,33 @@ def param_groups(model: YOLOPose, options: TrainOptions) -> list[dict]:
     rest = [p for n, p in model.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
     return [{"params": rest, "lr": options.lr, "base_lr": options.lr},
             {"params": backbone, "lr": options.backbone_lr, "base_lr": options.backbone_lr}]
+
+
+def train_only(model: YOLOPose, prefixes: tuple[str, ...]) -> None:
+    """Leave only the parameters whose names start with one of ``prefixes`` trainable (in place;
+    :func:`hold_frozen_modules` then keeps the frozen parts in eval mode while training).
+
+    Raises ``ValueError`` for a prefix that names no trainable parameter (a typo would otherwise
+    train nothing), listing the model's top-level parts.
+    """
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    for prefix in prefixes:
+        if not any(n.startswith(prefix) for n, _ in named):
+            parts = sorted({".".join(n.split(".")[:2]) for n, _ in named})
+            raise ValueError(f"--train-only {prefix!r} names no trainable parameter of this model; "
+                             f"its parts: {', '.join(parts)}")
+    for n, p in named:
+        p.requires_grad_(n.startswith(tuple(prefixes)))
+
+
+def hold_frozen_modules(model: torch.nn.Module) -> None:
+    """Every submodule whose parameters are all frozen runs in eval mode (in place): under
+    ``train_only`` the rest keep their BatchNorm statistics too, and the trained parts see the
+    network as it runs at inference (no dropout in the frozen parts)."""
+    for module in model.modules():
+        params = list(module.parameters())
+        if params and not any(p.requires_grad for p in params):
+            module.eval()
 
 
 def match_state_layout(optimizer: torch.optim.Optimizer) -> None:
@@ -203,6 +231,8 @@ class Trainer:
             levels, _ = load_or_compute(self.dataset, self.model, self.precision, options.feature_cache_dir,
                                         progress=world.is_main and options.progress, workers=options.workers)
             self.inputs = CachedFeatureDataset(self.dataset, levels)
+        if options.train_only:
+            train_only(self.model, options.train_only)
         self._trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.ema = build_ema(self.model, options.ema_decay) if options.ema_decay else None
         self.optimizer = torch.optim.AdamW(param_groups(self.model, options), lr=options.lr,
@@ -228,8 +258,10 @@ class Trainer:
         stored = dict(state.run)
         if isinstance(stored.get("config"), dict):  # config fields added since the run began take their defaults
             stored["config"] = YOLOPoseConfig.from_dict(stored["config"]).to_dict()
-        for run in (stored, expected):  # run folders of the default epsilon do not record it (resume_key)
+        for run in (stored, expected):  # settings at their defaults are not recorded (resume_key)
             run.setdefault("adam_eps", ADAM_EPS)
+            run.setdefault("lr_warmup_iters", 0)
+            run.setdefault("train_only", [])
         changed = setting_changes(stored, expected)
         if changed:
             raise ValueError(resume_refusal(folder, self.out, changed))
@@ -370,6 +402,8 @@ class Trainer:
         bar = tqdm(total=end, initial=self.start_iteration, desc="train", unit="it", dynamic_ncols=True,
                    disable=not (main and o.progress))
         self.model.train()
+        if o.train_only:
+            hold_frozen_modules(self.model)
         batches = iter(self.loader())
         started, seen = time.perf_counter(), 0
         try:

@@ -16,14 +16,16 @@ weights with its own loss settings and learning rate. Keys::
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null, "rotest_steps": int (optional, default 0),
      "phases": [{"name": str, "fraction": float, "lr": float, "lr_drop": float, "adam_eps": float,
-                 "warmup": float, "ema": float, "set": {KEY: VALUE}}]}
+                 "warmup": float, "ema": float, "train_only": [PREFIX], "set": {KEY: VALUE}}]}
 
 ``set`` entries are :func:`yolopose.config.load_config` overrides (dotted keys for the loss); a
 phase's ``set`` applies on top of the model's. ``lr_drop`` is the fraction of the phase after which
 its learning rate drops 10x (1 = never); ``warmup`` the fraction over which it ramps up linearly
 first (0 = none: each phase starts a fresh AdamW, whose first steps move every weight by about
 the learning rate); ``ema`` > 0 keeps a moving average of the phase's weights with that decay
-(:mod:`yolopose.engine.ema`), which its checkpoints, and so the next phase, take.
+(:mod:`yolopose.engine.ema`), which its checkpoints, and so the next phase, take; ``train_only``
+lists the parameter-name prefixes that alone train in the phase (e.g. ``["heads.translation"]``:
+a phase that fits the translation head on the trained network; absent = everything trains).
 ``rotest_steps`` > 0 trains RotEst alone on the training splits' annotations for that many steps
 (:mod:`yolopose.engine.rotest_pretrain`, on the clock) and starts phase 1's RotEst from it.
 """
@@ -43,7 +45,7 @@ BUILT_IN = ("cpu", "finetune", "toy")
 
 
 #: Phase keys left out of a recorded recipe while off, so folders recorded before them still resume.
-OPTIONAL_PHASE_KEYS = ("warmup", "ema")
+OPTIONAL_PHASE_KEYS = ("warmup", "ema", "train_only")
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,7 @@ class PhaseSpec:
     adam_eps: float = ADAM_EPS
     warmup: float = 0.0  # the fraction of the phase over which its learning rate ramps up (TrainOptions.lr_warmup_iters)
     ema: float = 0.0  # decay of the phase's weight average (TrainOptions.ema_decay; 0 = none)
+    train_only: tuple[str, ...] = ()  # parameter-name prefixes that alone train (TrainOptions.train_only; () = all)
     set: dict = field(default_factory=dict)
 
     def warmup_iters(self, iters: int) -> int:
@@ -121,15 +124,18 @@ class RecipeConfig:
                 "probe_iters": self.probe_iters, "curve_points": self.curve_points,
                 "dev_eval_images": self.dev_eval_images, "reserve_minutes": self.reserve_minutes,
                 "max_iters": self.max_iters, **({"rotest_steps": self.rotest_steps} if self.rotest_steps else {}),
-                "phases": [{k: v for k, v in p.__dict__.items() if k not in OPTIONAL_PHASE_KEYS or v}
-                           for p in self.phases]}
+                "phases": [{k: list(v) if isinstance(v, tuple) else v for k, v in p.__dict__.items()
+                            if k not in OPTIONAL_PHASE_KEYS or v} for p in self.phases]}
 
 
 def _phase(entry: dict, where: str) -> PhaseSpec:
     unknown = set(entry) - set(PhaseSpec.__dataclass_fields__)
     if unknown:
         raise ValueError(f"{where}: unknown keys {sorted(unknown)}; a phase has {sorted(PhaseSpec.__dataclass_fields__)}")
-    phase = PhaseSpec(**entry)
+    only = entry.get("train_only", ())
+    if not isinstance(only, (list, tuple)) or not all(isinstance(p, str) and p for p in only):
+        raise ValueError(f"{where}: train_only must be a list of parameter-name prefixes, got {only!r}")
+    phase = PhaseSpec(**{**entry, "train_only": tuple(only)})
     if not 0.0 < phase.fraction <= 1.0:
         raise ValueError(f"{where}: fraction must be in (0, 1], got {phase.fraction}")
     if not 0.0 < phase.lr_drop <= 1.0:

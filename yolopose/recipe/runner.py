@@ -119,7 +119,7 @@ class Recipe:
         return TrainOptions(
             data=[self.data / name for name in r.train_data.mix], out=out, config=r.model_config(phase), iters=iters,
             batch=r.batch, lr=phase.lr, adam_eps=phase.adam_eps, lr_drop_fraction=phase.lr_drop, lr_warmup_iters=phase.warmup_iters(iters),
-            ema_decay=phase.ema, workers=0,
+            ema_decay=phase.ema, train_only=phase.train_only, workers=0,
             ckpt_every=min(CKPT_EVERY, iters), keep_checkpoints=2, resume=resume, stop_at=stop_at,
             backbone_weights=self.weights, device=self.options.device, seed=r.seed, augment=False,
             log_every=min(LOG_EVERY, iters), progress=self.options.progress, cache_features=True,
