@@ -106,7 +106,7 @@ def test_plan_fits_the_budget_and_refuses_one_too_small():
     assert plan.total_iters == int(train_s * 32 / recipe.batch)
     assert plan.curve_at[-1] == plan.total_iters and len(plan.curve_at) == recipe.curve_points
     assert plan.train_s <= train_s
-    with pytest.raises(ValueError, match="too little for 3 phases"):
+    with pytest.raises(ValueError, match=f"too little for {len(recipe.phases)} phases"):
         make_plan(recipe, budget_s=600, elapsed_s=590, images_per_s=32.0, eval_s=10.0)
 
 
@@ -120,11 +120,12 @@ def test_replan_keeps_the_phases_begun_and_resizes_the_rest():
     assert faster.phase_iters[0] == done and list(faster.curve_at[:len(kept_points)]) == kept_points
     left = 3600 - 900 - recipe.reserve_minutes * 60 - (recipe.curve_points - len(kept_points)) * 10
     assert sum(faster.phase_iters[1:]) == int(left * 32 / recipe.batch)
-    assert faster.phase_iters[1] / faster.phase_iters[2] == pytest.approx(0.52 / 0.40, rel=0.01)
+    pose, all_terms = (recipe.phases[k].fraction for k in (1, 2))
+    assert faster.phase_iters[1] / faster.phase_iters[2] == pytest.approx(pose / all_terms, rel=0.01)
     assert faster.curve_at[-1] == faster.total_iters and len(faster.curve_at) == recipe.curve_points
     late = make_plan(recipe, budget_s=3600, elapsed_s=3590, images_per_s=32.0, eval_s=10.0, previous=first,
                      from_phase=1)  # out of time: the remaining phases still run, one iteration each
-    assert late.phase_iters == (done, 1, 1)
+    assert late.phase_iters == (done,) + (1,) * (len(recipe.phases) - 1)
 
 
 def test_state_refuses_other_settings_and_sums_the_clock(tmp_path):
