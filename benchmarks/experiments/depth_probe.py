@@ -98,9 +98,11 @@ class DepthProbe(nn.Module):
 
 
 def scores(prediction: torch.Tensor, z: torch.Tensor) -> dict[str, float]:
+    """Median absolute error and the correlation with the truth (None for a constant prediction)."""
     error = (prediction - z).abs()
+    constant = bool((prediction == prediction[0]).all())
     return {"median_abs_error": float(error.median()),
-            "correlation": float(np.corrcoef(prediction.numpy(), z.numpy())[0, 1]) if prediction.std() > 0 else 0.0}
+            "correlation": None if constant else float(np.corrcoef(prediction.numpy(), z.numpy())[0, 1])}
 
 
 @contextlib.contextmanager
@@ -158,7 +160,8 @@ def markdown(result: dict, data_name: str) -> str:
     for name, row in result["dev"].items():
         label = {"head": "the checkpoint's head", "constant": "a constant (training median)"}.get(name, f"a probe on `{name}`")
         train = f"{row['train_median_abs_error']:.4f}" if "train_median_abs_error" in row else ""
-        lines.append(f"| {label} | {row['median_abs_error']:.4f} | {row['correlation']:.2f} | {train} |")
+        correlation = "-" if row["correlation"] is None else f"{row['correlation']:.2f}"
+        lines.append(f"| {label} | {row['median_abs_error']:.4f} | {correlation} | {train} |")
     if "swap" in result:
         lines += ["", f"`yolopose eval` on `{data_name}/dev` (AUC ADD-S / ADD(-S) / ADD(-S) 0.1d):", ""]
         lines += [f"* depth from {label}: {v['auc_add_s']:.1f} / {v['auc_add_or_s']:.1f} / {v['add_or_s_01d']:.1f}"
