@@ -76,7 +76,7 @@ def _add_train(sub) -> None:
     p.add_argument("--ema", type=float, default=d("ema_decay"), metavar="DECAY",
                    help="keep an exponential moving average of the weights (e.g. 0.999, ramped up over the first "
                         "steps) and checkpoint it as the model (default 0: none, the paper)")
-    p.add_argument("--train-only", nargs="+", default=list(d("train_only")), metavar="PREFIX",
+    p.add_argument("--train-only", nargs="+", default=d("train_only"), metavar="PREFIX",
                    help="train only the parameters whose names start with one of these prefixes (e.g. "
                         "heads.translation); the rest keep their weights (default: all train)")
     p.add_argument("--clip", type=float, default=d("clip_max_norm"), help="gradient clipping max-norm")
