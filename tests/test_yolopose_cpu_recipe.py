@@ -447,17 +447,22 @@ def test_init_from_a_checkpoint_without_the_keypoint_options(tiny, tmp_path, cap
     assert all(second[k].abs().max() == 0 for k in fresh if k.endswith(("out.weight", "layers.2.weight")))
 
 
-def test_init_from_a_checkpoint_without_query_selection(tiny, tmp_path, capsys):
-    """Learned queries -> query selection: shared parameters load, the selection and the box head's last layer start fresh."""
+def _init_from_with(tiny, tmp_path, capsys, setting: str) -> tuple[dict, dict]:
+    """A one-step run, then a zero-lr run ``--init-from`` it with ``--set setting=true``: both runs' weights."""
     assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
     first_ckpt = latest_checkpoint(tmp_path / "first")
     args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt), "--lr", "0",
                  "--lr-backbone", "0")
     at = args.index("--set") + 1
-    assert main(args[:at] + ["query_selection=true"] + args[at:]) == 0
-    assert "options ['query_selection'] differ from the checkpoint's" in capsys.readouterr().out
-    first = load_file(str(first_ckpt / "yolopose.safetensors"))
-    second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))
+    assert main(args[:at] + [f"{setting}=true"] + args[at:]) == 0
+    assert f"options ['{setting}'] differ from the checkpoint's" in capsys.readouterr().out
+    return (load_file(str(first_ckpt / "yolopose.safetensors")),
+            load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors")))
+
+
+def test_init_from_a_checkpoint_without_query_selection(tiny, tmp_path, capsys):
+    """Learned queries -> query selection: shared parameters load, the selection and the box head's last layer start fresh."""
+    first, second = _init_from_with(tiny, tmp_path, capsys, "query_selection")
     assert {k.split(".")[0] for k in set(second) - set(first)} == {"query_selection"}
     assert set(first) - set(second) == {"query_embed.weight"}
     box_last = {k for k in second if k.startswith("heads.bbox_head.layers.2.")}
@@ -468,15 +473,7 @@ def test_init_from_a_checkpoint_without_query_selection(tiny, tmp_path, capsys):
 
 def test_init_from_a_checkpoint_without_the_translation_box_input(tiny, tmp_path, capsys):
     """Every checkpoint parameter loads; the box embedding is new, its last layer zero (the translations unchanged)."""
-    assert main(_args(tiny, tmp_path / "first", 1, "--precision", "fp32")) == 0
-    first_ckpt = latest_checkpoint(tmp_path / "first")
-    args = _args(tiny, tmp_path / "second", 1, "--precision", "fp32", "--init-from", str(first_ckpt), "--lr", "0",
-                 "--lr-backbone", "0")
-    at = args.index("--set") + 1
-    assert main(args[:at] + ["translation_box_input=true"] + args[at:]) == 0
-    assert "options ['translation_box_input'] differ from the checkpoint's" in capsys.readouterr().out
-    first = load_file(str(first_ckpt / "yolopose.safetensors"))
-    second = load_file(str(latest_checkpoint(tmp_path / "second") / "yolopose.safetensors"))
+    first, second = _init_from_with(tiny, tmp_path, capsys, "translation_box_input")
     new = set(second) - set(first)
     assert new and all(k.startswith("heads.translation_box_embed.") for k in new) and not set(first) - set(second)
     assert all(second[k].abs().max() == 0 for k in new if ".layers.1." in k)
