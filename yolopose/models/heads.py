@@ -104,19 +104,14 @@ class PredictionHeads(nn.Module):
         ``reference_logits``: (B, N, 4) logits of each query's reference box (query selection); the
         box head then refines it, box = sigmoid(reference_logits + head(hs))."""
         pose_in = scale_gradient(hs, float(pose_grad))
-        # without the box input the heads run in the paper's order (the same floating-point sums in the
-        # backward pass as before the option existed: a seeded run repeats bit for bit)
-        logits = None
-        if self.translation_box_embed is None:
-            t = self.translation_head(pose_in)  # (..., 3)
+        # The heads read hs in the paper's order, translation, box, keypoints, class (the order of the
+        # backward pass's sums into hs: a seeded run without the box input repeats bit for bit); with
+        # the box input the translation head reads hs last, once the box and class exist.
+        t = self.translation_head(pose_in) if self.translation_box_embed is None else None  # (..., 3)
         box_logits = self.bbox_head(hs)
         if reference_logits is not None:
             box_logits = box_logits + reference_logits
         boxes = box_logits.sigmoid()  # (..., 4) cx, cy, w, h in [0, 1]
-        if self.translation_box_embed is not None:  # reads the detached box and class probabilities
-            logits = self.class_head(hs)
-            seen = torch.cat([boxes, class_probabilities(logits, self.class_loss)], -1).detach()
-            t = self.translation_head(pose_in + self.translation_box_embed(seen))
         keypoint_in = pose_in
         if self.box_features is not None:
             if memory is None:
@@ -129,13 +124,17 @@ class PredictionHeads(nn.Module):
             keypoints = anchor[..., :2] + anchor[..., 2:] * offsets
         else:
             keypoints = 0.5 + offsets
+        logits = self.class_head(hs)  # (..., C + 1) softmax or (..., C) focal
+        if t is None:  # the box input: the detached box and class probabilities
+            seen = torch.cat([boxes, class_probabilities(logits, self.class_loss)], -1).detach()
+            t = self.translation_head(pose_in + self.translation_box_embed(seen))
         if self.translation_anchor == "box":
             box = boxes.detach()
             centre = box[..., :2] + box[..., 2:] * t[..., :2]
         else:
             centre = 0.5 + t[..., :2]
         return {
-            "pred_logits": self.class_head(hs) if logits is None else logits,  # (..., C + 1) softmax or (..., C) focal
+            "pred_logits": logits,
             "pred_boxes": boxes,
             "pred_translation": torch.cat([centre, F.softplus(t[..., 2:])], dim=-1),  # (..., 3)
             "pred_keypoints": keypoints,  # (..., K, 2) normalised (x/W, y/H)
