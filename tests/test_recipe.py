@@ -110,6 +110,24 @@ def test_plan_fits_the_budget_and_refuses_one_too_small():
         make_plan(recipe, budget_s=600, elapsed_s=590, images_per_s=32.0, eval_s=10.0)
 
 
+def test_plan_gives_a_faster_phase_its_share_of_iterations_and_fills_the_time():
+    recipe = load_recipe("cpu")
+    speeds = (1.0,) * (len(recipe.phases) - 1) + (2.0,)  # the head-only phase steps twice as fast
+    even = make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=32.0, eval_s=10.0)
+    fast = make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=32.0, eval_s=10.0, speeds=speeds)
+    train_s = 3600 - 600 - recipe.reserve_minutes * 60 - recipe.curve_points * 10
+    assert fast.total_iters > even.total_iters and fast.speeds == speeds
+    assert train_s - 2 * recipe.batch / 32.0 < fast.train_s <= train_s  # filled to within an iteration or two
+    fractions = [p.fraction for p in recipe.phases]
+    assert [n / fast.total_iters for n in fast.phase_iters] == pytest.approx(fractions, abs=0.002)
+    seconds = sum(n * recipe.batch / (32.0 * v) for n, v in zip(fast.phase_iters, speeds))
+    assert fast.whole_network_rate(len(speeds), seconds, recipe.batch) == pytest.approx(32.0)
+    legacy = {k: v for k, v in even.to_dict().items() if k != "speeds"}  # a folder planned before phase speeds
+    assert type(even).from_dict(legacy).speeds == (1.0,) * len(recipe.phases)
+    with pytest.raises(ValueError, match="2 phase speeds for the 4 phases"):
+        make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=32.0, eval_s=10.0, speeds=(1.0, 2.0))
+
+
 def test_replan_keeps_the_phases_begun_and_resizes_the_rest():
     recipe = load_recipe("cpu")
     first = make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=16.0, eval_s=10.0)
@@ -153,7 +171,11 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     card = json.loads((out / "model_card.json").read_text())
     assert set(card["test"]) == set(protocol.HELD_OUT)
     assert all(0.0 <= v <= 100.0 for row in card["test"].values() for v in row.values() if v is not None)
-    assert [p["iters"] for p in card["phases"]] == [2, 2] and card["images_seen"] == 8
+    assert [p["iters"] for p in card["phases"]] == [2, 1, 1] and card["images_seen"] == 8
+    plan = json.loads((out / "recipe.json").read_text())["plan"]  # the head-only phase timed on its own
+    rates = [json.loads((run / "log.jsonl").read_text().splitlines()[-1])["images_per_s"]
+             for run in (out / "probe", out / "probe" / "only_translation")]
+    assert plan["speeds"][:2] == [1.0, 1.0] and plan["speeds"][2] == pytest.approx(rates[1] / rates[0])
     steps = list(card["steps"])
     assert steps.index("render_test") > steps.index("convert") and card["test_min"] > 0  # rendered after the clock
     assert steps.index("backbone") < steps.index("rotest") < steps.index("probe")  # RotEst pretrained on the clock

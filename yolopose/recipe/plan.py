@@ -2,10 +2,13 @@
 
 After rendering and the probe (a few timed iterations and one timed dev evaluation), the rest of
 the budget, less ``reserve_minutes`` for calibration, conversion and the test evaluation and less
-the dev evaluations of the curve, is spent training at the probe's rate. At each later phase's
-start the phases not yet begun are sized again from the time left and the rate the training steps
-so far reached (the probe's few iterations misjudge it: warm-up, other load). Each plan is written
-to the recipe folder when made, so a resumed recipe trains the schedule it started.
+the dev evaluations of the curve, is spent training at the probe's rate. A phase that trains only
+part of the network (``train_only``) steps faster: the probe times it too, and the plan gives each
+phase its ``speed`` (its rate over the whole network's), so the phases' iteration shares fill the
+time. At each later phase's start the phases not yet begun are sized again from the time left and
+the rate the training steps so far reached, in whole-network images/s (the probe's few iterations
+misjudge it: warm-up, other load). Each plan is written to the recipe folder when made, so a
+resumed recipe trains the schedule it started.
 """
 
 from __future__ import annotations
@@ -23,8 +26,10 @@ class Plan:
     Attributes:
         phase_iters: iterations per phase, in the recipe's order (each >= 1).
         curve_at: global iteration counts (1..total) after which a dev evaluation runs.
-        images_per_s: the probe's training rate; eval_s: its seconds per dev evaluation.
+        images_per_s: the whole network's training rate the plan assumes; eval_s: seconds per dev
+            evaluation.
         train_s: seconds of training planned.
+        speeds: each phase's training rate over ``images_per_s`` (1 for a phase that trains it all).
     """
 
     phase_iters: tuple[int, ...]
@@ -32,6 +37,13 @@ class Plan:
     images_per_s: float
     eval_s: float
     train_s: float
+    speeds: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.speeds:  # plans recorded before phase speeds: every phase at the whole network's rate
+            object.__setattr__(self, "speeds", (1.0,) * len(self.phase_iters))
+        if len(self.speeds) != len(self.phase_iters) or min(self.speeds) <= 0:
+            raise ValueError(f"a plan needs one speed > 0 per phase, got {self.speeds} for {len(self.phase_iters)} phases")
 
     @property
     def total_iters(self) -> int:
@@ -43,7 +55,12 @@ class Plan:
     @classmethod
     def from_dict(cls, data: dict) -> "Plan":
         return cls(tuple(data["phase_iters"]), tuple(data["curve_at"]), data["images_per_s"], data["eval_s"],
-                   data["train_s"])
+                   data["train_s"], tuple(data.get("speeds", ())))
+
+    def whole_network_rate(self, phases: int, seconds: float, batch: int) -> float:
+        """The whole network's images/s implied by the first ``phases`` phases having taken ``seconds``
+        (each phase's images weighed by its speed: what a re-plan measures)."""
+        return sum(n / s for n, s in zip(self.phase_iters[:phases], self.speeds[:phases])) * batch / seconds
 
 
 def split_iterations(total: int, fractions: list[float]) -> tuple[int, ...]:
@@ -63,24 +80,32 @@ def split_iterations(total: int, fractions: list[float]) -> tuple[int, ...]:
 
 
 def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_per_s: float, eval_s: float,
-              previous: Plan | None = None, from_phase: int = 0) -> Plan:
+              previous: Plan | None = None, from_phase: int = 0, speeds: tuple[float, ...] | None = None) -> Plan:
     """The plan for the time left: ``budget_s - elapsed_s - reserve``, less the curve's evaluations.
 
-    With ``previous`` and ``from_phase`` k, phases before k keep ``previous``'s iterations and curve
-    points, and phases k.. share the time left at ``images_per_s`` (the rate measured so far): a
+    ``images_per_s`` is the whole network's training rate and ``speeds`` each phase's rate over it
+    (default: ``previous``'s, else 1 for every phase); the phases' iterations keep the shares of
+    their ``fraction`` and together fill the time. With ``previous`` and ``from_phase`` k, phases
+    before k keep ``previous``'s iterations and curve points, and phases k.. share the time left: a
     re-plan at a phase boundary. The first plan raises a ValueError when rendering and the probe
     have used the budget; a re-plan then gives each remaining phase one iteration (the recipe ends
     late rather than without its phases).
     """
     if images_per_s <= 0:
         raise ValueError(f"the measured training rate is {images_per_s} images/s; cannot plan a schedule")
+    if speeds is None:
+        speeds = previous.speeds if previous is not None else (1.0,) * len(recipe.phases)
+    if len(speeds) != len(recipe.phases):
+        raise ValueError(f"{len(speeds)} phase speeds for the {len(recipe.phases)} phases of recipe {recipe.name}")
     kept = previous.phase_iters[:from_phase] if previous is not None else ()
     offset = sum(kept)
     kept_points = tuple(c for c in previous.curve_at if c <= offset) if previous is not None else ()
-    phases = recipe.phases[from_phase:]
+    phases, rest_speeds = recipe.phases[from_phase:], tuple(speeds[from_phase:])
     points = max(1, recipe.curve_points - len(kept_points))
     left = budget_s - elapsed_s - recipe.reserve_minutes * 60 - points * eval_s
-    iters = math.floor(left * images_per_s / recipe.batch) if left > 0 else 0
+    fractions = [p.fraction / sum(q.fraction for q in phases) for p in phases]
+    seconds_per_iter = sum(f * recipe.batch / (images_per_s * v) for f, v in zip(fractions, rest_speeds))
+    iters = math.floor(left / seconds_per_iter) if left > 0 else 0
     if recipe.max_iters is not None:
         iters = min(iters, recipe.max_iters - offset)
     if iters < len(phases):
@@ -89,9 +114,9 @@ def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_pe
                              f"min of rendering and probing: too little for {len(phases)} phases at "
                              f"{images_per_s:.1f} images/s; give more --minutes or a recipe with fewer images")
         iters = len(phases)
-    fractions = [p.fraction for p in phases]
-    new = split_iterations(iters, [f / sum(fractions) for f in fractions])
+    new = split_iterations(iters, fractions)
     total = sum(new)
     points = min(points, total)
     curve_new = tuple(sorted({offset + max(1, round(total * (k + 1) / points)) for k in range(points)}))
-    return Plan(tuple(kept) + new, kept_points + curve_new, images_per_s, eval_s, total * recipe.batch / images_per_s)
+    train_s = sum(n * recipe.batch / (images_per_s * v) for n, v in zip(new, rest_speeds))
+    return Plan(tuple(kept) + new, kept_points + curve_new, images_per_s, eval_s, train_s, tuple(speeds))

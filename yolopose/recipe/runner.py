@@ -9,7 +9,8 @@ Folder layout::
     DIR/data/{train_*,dev,val,test,test_randomized}/, models/      the BOP dataset (protocol splits)
     DIR/backbone/<arch>_imagenet.safetensors                        the converted ImageNet weights
     DIR/features/                       cached backbone maps of the training images
-    DIR/probe/                          the timed iterations the plan is made from
+    DIR/probe/[only_<phase>/]           the timed iterations the plan is made from (only_<phase>: a
+                                        phase that trains part of the network)
     DIR/train/<k>_<phase>/              one run folder per phase (checkpoints, log.jsonl, loss.png)
     DIR/dev/iter_<N>/                   dev evaluations of the curve
     DIR/release/yolopose.{safetensors,json}   the fp16 release file with the calibrated threshold
@@ -141,8 +142,9 @@ class Recipe:
                               self.recipe.dev_eval_images)
 
     def probe(self) -> Plan:
-        """Time ``probe_iters`` iterations of the first phase (caching the features) and one dev
-        evaluation, then plan the rest of the budget."""
+        """Time ``probe_iters`` iterations of the first phase (caching the features), as many of each
+        phase that trains other parameters (``train_only``), and one dev evaluation, then plan the
+        rest of the budget."""
         if self.state.data["plan"] is not None:
             return Plan.from_dict(self.state.data["plan"])
         from yolopose.engine.train import train
@@ -155,11 +157,19 @@ class Recipe:
             self._dev_eval(last, 0)
             eval_s = time.monotonic() - tic
             rate = _logged_rate(out)
-        plan = make_plan(r, self.options.minutes * 60, self.state.elapsed_s, rate, eval_s)
+            rates = {r.phases[0].train_only: rate}
+            for phase in r.phases:
+                if phase.train_only not in rates:
+                    part = out / f"only_{phase.name}"
+                    train(self._train_options(phase, part, r.probe_iters, r.probe_iters, last))
+                    rates[phase.train_only] = _logged_rate(part)
+        speeds = tuple(rates[p.train_only] / rate for p in r.phases)
+        plan = make_plan(r, self.options.minutes * 60, self.state.elapsed_s, rate, eval_s, speeds=speeds)
         self.state.data["plan"] = plan.to_dict()
         self.state.save()
         self._say(f"plan: {plan.total_iters} iterations ({', '.join(map(str, plan.phase_iters))}) at {rate:.1f} "
-                  f"images/s, dev points after {list(plan.curve_at)}")
+                  f"images/s (phase speeds {', '.join(f'{v:.2f}' for v in speeds)}), dev points after "
+                  f"{list(plan.curve_at)}")
         return plan
 
     def train(self, plan: Plan) -> Path:
@@ -186,13 +196,14 @@ class Recipe:
         return previous
 
     def _replan(self, plan: Plan, k: int) -> Plan:
-        """Size phases k.. again from the time left and the training rate so far (once, when phase k starts)."""
+        """Size phases k.. again from the time left and the whole network's training rate so far (once,
+        when phase k starts)."""
         replans = self.state.data.setdefault("replans", [])
         if any(entry["phase"] == k for entry in replans):
             return plan
-        offset, steps = sum(plan.phase_iters[:k]), self.state.data["steps"]
+        steps = self.state.data["steps"]
         seconds = sum(v for name, v in steps.items() if name.startswith("train_"))
-        rate = offset * self.recipe.batch / seconds if seconds > 0 else plan.images_per_s
+        rate = plan.whole_network_rate(k, seconds, self.recipe.batch) if seconds > 0 else plan.images_per_s
         plan = make_plan(self.recipe, self.options.minutes * 60, self.state.elapsed_s, rate, plan.eval_s, plan, k)
         replans.append({"phase": k, "images_per_s": round(rate, 2), "elapsed_s": round(self.state.elapsed_s, 1),
                         "phase_iters": list(plan.phase_iters)})
