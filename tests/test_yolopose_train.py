@@ -442,6 +442,34 @@ def test_depth_probe_fits_and_swaps_the_depth_code(tiny, trained, tmp_path):
         script.main(["--checkpoint", str(trained), "--data", str(tiny), "--out", str(out)])  # no train_synt / dev
 
 
+def test_matched_batches_match_every_annotation_and_pose_diagnosis_scores_them(tiny, trained, tmp_path):
+    """yolopose.engine.matched (one query per annotated object), and the diagnosis script built on it."""
+    from yolopose.data.dataset import open_datasets
+    from yolopose.engine.matched import matched_batches, spread_indices
+
+    assert spread_indices(10, 4) == [0, 2, 4, 6] and spread_indices(3, 5) == [0, 1, 2]
+    with pytest.raises(ValueError, match="at least one image"):
+        spread_indices(3, 0)
+    model = YOLOPose.from_pretrained(latest_checkpoint(trained)).eval()
+    data = open_datasets([tiny / "test"], model.config)
+    batches = list(matched_batches(model, data, 3, batch=2, progress=False))
+    assert [len(b.targets) for b in batches] == [2, 1]
+    annotated = sum(len(t["labels"]) for b in batches for t in b.targets)
+    pairs = [(k, *p) for k, b in enumerate(batches) for p in b.pairs()]  # (batch, image, query, object)
+    assert len(pairs) == annotated > 0
+    assert len({p[:3] for p in pairs}) == len({(k, b, j) for k, b, _, j in pairs}) == annotated  # one query an object
+    spec = importlib.util.spec_from_file_location("pose_diagnosis", REPO / "benchmarks/experiments/pose_diagnosis.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    out = tmp_path / "diagnosis"
+    assert script.main(["--checkpoint", str(latest_checkpoint(trained)), "--data", str(tiny / "test"), "--images", "3",
+                        "--out", str(out)]) == 0
+    result = json.loads((out / "pose_diagnosis.json").read_text())[0]
+    assert result["images"] == 3 and result["objects"] == annotated
+    assert 0.0 <= result["top_is_matched"] <= 1.0 and result["keypoint_px"] > 0 and len(result["t_code"]) == 3
+    assert "| checkpoint |" in (out / "pose_diagnosis.md").read_text()
+
+
 def test_resume_accepts_run_folders_older_than_a_config_field(tiny, trained, tmp_path):
     """A run saved before a config field existed (its stored config lacks it) resumes when the
     field keeps its default; the defaults are what the older code did."""

@@ -33,8 +33,7 @@ from yolopose import YOLOPose
 from yolopose.data.dataset import open_datasets
 from yolopose.engine.evaluate import evaluate
 from yolopose.engine.options import EvalOptions
-from yolopose.imaging import normalise
-from yolopose.losses.matcher import HungarianMatcher
+from yolopose.engine.matched import matched_batches
 from yolopose.models import model as model_module
 
 PROBE_INPUTS = ("box", "hs", "hs+box")
@@ -43,24 +42,18 @@ PROBE_INPUTS = ("box", "hs", "hs+box")
 def matched_queries(model: YOLOPose, split: Path, images: int, batch: int = 16) -> dict[str, torch.Tensor]:
     """Images spread evenly over ``split`` -> (M, d) last decoder embeddings ``hs``, (M, 4) boxes,
     (M,) the head's depth code ``head`` and the annotated one ``z`` of the matched queries."""
-    data = open_datasets([split], model.config)
-    index = list(range(0, len(data), max(1, len(data) // images)))[:images]
     captured: dict[str, torch.Tensor] = {}
     hook = model.heads.register_forward_hook(lambda _m, args, kwargs, _o: captured.update(hs=(args or (kwargs["hs"],))[0]),
                                              with_kwargs=True)
     rows: dict[str, list[torch.Tensor]] = {"hs": [], "box": [], "head": [], "z": []}
     try:
-        for start in tqdm(range(0, len(index), batch), desc=split.name, unit="batch", leave=False):
-            chunk = index[start:start + batch]
-            targets = [data.target(i)[0] for i in chunk]
-            with torch.no_grad():
-                out = model(normalise(torch.stack([data.image(i) for i in chunk])))
-            hs = captured["hs"][-1].float()  # (B, N, d) of the last decoder layer
-            for b, (queries, objects) in enumerate(HungarianMatcher(model.config.loss)(out, targets)):
+        for matched in matched_batches(model, open_datasets([split], model.config), images, batch):
+            hs, out = captured["hs"][-1].float(), matched.outputs  # hs: (B, N, d) of the last decoder layer
+            for b, (queries, objects) in enumerate(matched.matches):
                 rows["hs"].append(hs[b, queries])
                 rows["box"].append(out["pred_boxes"][b, queries].float())
                 rows["head"].append(out["pred_translation"][b, queries, 2].float())
-                rows["z"].append(targets[b]["translation"][objects, 2].float())
+                rows["z"].append(matched.targets[b]["translation"][objects, 2].float())
     finally:
         hook.remove()
     return {k: torch.cat(v) for k, v in rows.items()}

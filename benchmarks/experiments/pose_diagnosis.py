@@ -29,35 +29,30 @@ from yolopose import YOLOPose
 from yolopose.data.dataset import open_datasets
 from yolopose.engine.rotest_pretrain import build_rotest, geodesic_degrees, load_rotest_weights
 from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
-from yolopose.imaging import normalise
-from yolopose.losses.matcher import HungarianMatcher
+from yolopose.engine.matched import matched_batches
 
 
 def diagnose(checkpoint: Path, split: Path, images: int, rotest_file: Path | None = None) -> dict:
     model = YOLOPose.from_pretrained(checkpoint).eval()
     data = open_datasets([split], model.config)
-    index = list(range(0, len(data), max(1, len(data) // images)))[:images]
-    targets, metas = zip(*(data.target(i) for i in index))
-    with torch.no_grad():
-        out = model(normalise(torch.stack([data.image(i) for i in index])))
-    matches = HungarianMatcher(model.config.loss)(out, list(targets))
     H, W = model.config.image_size
     symmetric = data.objects.symmetric_mask(model.config.num_classes)
     rows = {"top_is_matched": [], "keypoint_px": [], "t_code": []}
     kp, R_true, R_rotest, R_epnp = [], [], [], []
-    for b, (queries, objects) in enumerate(matches):
-        t, meta = targets[b], metas[b]
-        K = meta["K"].copy()
-        K[:2] *= np.array([[W / meta["image_hw"][1]], [H / meta["image_hw"][0]]])  # at the network's size
-        scores = out["pred_logits"][b].float().sigmoid() if model.config.loss.class_loss == "focal" else \
-            out["pred_logits"][b].float().softmax(-1)
-        for q, j in zip(queries.tolist(), objects.tolist()):
+    for matched in matched_batches(model, data, images):
+        out = matched.outputs
+        scores = out["pred_logits"].float().sigmoid() if model.config.loss.class_loss == "focal" else \
+            out["pred_logits"].float().softmax(-1)
+        for b, q, j in matched.pairs():
+            t, meta = matched.targets[b], matched.metas[b]
             label = int(t["labels"][j])
-            rows["top_is_matched"].append(int(scores[:, label].argmax()) == q)
+            rows["top_is_matched"].append(int(scores[b, :, label].argmax()) == q)
             rows["keypoint_px"].append(float((out["pred_keypoints"][b, q] - t["keypoints"][j]).abs().mean() * W))
             rows["t_code"].append((out["pred_translation"][b, q] - t["translation"][j]).abs().numpy())
             if symmetric[label]:
                 continue
+            K = meta["K"].copy()
+            K[:2] *= np.array([[W / meta["image_hw"][1]], [H / meta["image_hw"][0]]])  # at the network's size
             kp.append(out["pred_keypoints"][b, q])
             R_true.append(t["rotation"][j])
             R_rotest.append(out["pred_rotation"][b, q])
@@ -68,7 +63,7 @@ def diagnose(checkpoint: Path, split: Path, images: int, rotest_file: Path | Non
                 R_epnp.append(None)
     R_true_t = torch.stack(R_true)
     epnp = [float(geodesic_degrees(r, g)) for r, g in zip(R_epnp, R_true) if r is not None]
-    result = {"checkpoint": str(checkpoint), "split": split.name, "images": len(index), "objects": len(rows["keypoint_px"]),
+    result = {"checkpoint": str(checkpoint), "split": split.name, "images": min(images, len(data)), "objects": len(rows["keypoint_px"]),
               "asymmetric_objects": len(R_true), "top_is_matched": float(np.mean(rows["top_is_matched"])),
               "keypoint_px": float(np.median(rows["keypoint_px"])),
               "t_code": np.median(np.stack(rows["t_code"]), 0).round(4).tolist(),
@@ -83,14 +78,14 @@ def diagnose(checkpoint: Path, split: Path, images: int, rotest_file: Path | Non
     return result
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", type=Path, nargs="+", required=True, help="checkpoints or run folders")
     parser.add_argument("--data", type=Path, required=True, help="a BOP split folder, e.g. DATA/dev")
     parser.add_argument("--images", type=int, default=48, help="images, spread evenly over the split")
     parser.add_argument("--rotest", type=Path, default=None, help="a yolopose pretrain-rotest file to score too")
     parser.add_argument("--out", type=Path, required=True, help="folder of pose_diagnosis.{json,md}")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.manual_seed(0)
     results = [diagnose(c, args.data, args.images, args.rotest) for c in args.checkpoint]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -105,7 +100,8 @@ def main() -> None:
                      + f" {' / '.join(f'{v:.3f}' for v in r['t_code'])} |")
     (args.out / "pose_diagnosis.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
