@@ -4,6 +4,7 @@ toy-scale recipe run end to end (render, backbone, probe, phases, calibration, r
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -13,7 +14,9 @@ from yolopose.engine.calibrate import threshold_table
 from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, load
 from yolopose.recipe import protocol
 from yolopose.recipe.config import load_recipe, parse_recipe
-from yolopose.recipe.plan import make_plan, split_iterations
+from yolopose.checkpoint_format import latest_checkpoint
+from yolopose.recipe.plan import Plan, make_plan, split_iterations
+from yolopose.recipe.runner import Recipe, RecipeOptions
 from yolopose.recipe.render import render_command
 from yolopose.recipe.state import RecipeState
 
@@ -171,7 +174,7 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     card = json.loads((out / "model_card.json").read_text())
     assert set(card["test"]) == set(protocol.HELD_OUT)
     assert all(0.0 <= v <= 100.0 for row in card["test"].values() for v in row.values() if v is not None)
-    assert [p["iters"] for p in card["phases"]] == [2, 1, 1] and card["images_seen"] == 8
+    assert [p["iters"] for p in card["phases"]] == [2, 2, 2] and card["images_seen"] == 12
     plan = json.loads((out / "recipe.json").read_text())["plan"]  # the head-only phase timed on its own
     rates = [json.loads((run / "log.jsonl").read_text().splitlines()[-1])["images_per_s"]
              for run in (out / "probe", out / "probe" / "only_translation")]
@@ -192,3 +195,22 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     capsys.readouterr()
     assert main(["recipe", "--out", str(out), "--minutes", "31", "--config", "toy", "--no-progress"]) == 2
     assert "other settings (minutes differ)" in capsys.readouterr().err
+    recipe = Recipe(RecipeOptions(out, 30, "toy"))  # the last phase's deadline: where the budget's clock ends
+    plan = Plan.from_dict(recipe.state.data["plan"])
+    expected = time.time() + 30 * 60 - recipe.state.elapsed_s - plan.eval_s  # the final dev point still to come
+    assert recipe._deadline(plan, plan.total_iters) == pytest.approx(expected, abs=1.0)
+
+
+def test_toy_recipe_stops_its_last_phase_where_the_budget_ends(tmp_path, ycb_root, monkeypatch):
+    """A host slower than planned: the last phase stops at the deadline, is scored there, and a rerun
+    does not train it further."""
+    out = tmp_path / "late"
+    monkeypatch.setattr(Recipe, "_deadline", lambda self, plan, chunk_end: time.time() - 1)  # already past
+    assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    card = json.loads((out / "model_card.json").read_text())
+    assert card["phases"][-1] == {"name": "translation", "iters": 1, "planned": 2}
+    assert card["iterations"] == 5 and card["images_seen"] == 10 and card["curve"][-1]["iteration"] == 5
+    assert latest_checkpoint(out / "train" / "3_translation").name == "iter_0000001"
+    steps = json.loads((out / "recipe.json").read_text())["steps"]
+    assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # the stop is kept: nothing ran again

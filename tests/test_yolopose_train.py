@@ -344,6 +344,27 @@ def test_resume_continues_exactly(tiny, tmp_path):
                                                                           rel=1e-5)
 
 
+def test_a_run_past_its_deadline_stops_checkpointed_and_resumes_exactly(tiny, tmp_path):
+    """``deadline``: the run stops after the iteration that ends past it (checkpointed, logged); the
+    schedule is the planned one, so a resume ends where the run without a deadline does."""
+    import time
+
+    from yolopose.engine.train import train
+
+    def options(out: Path, **extra) -> TrainOptions:
+        return TrainOptions(data=[tiny / "train"], out=out, config=load_config("small", OVERRIDES), iters=3, batch=2,
+                            precision="fp32", progress=False, workers=0, ckpt_every=3, log_every=3, **extra)
+
+    train(options(tmp_path / "straight"))
+    stopped = train(options(tmp_path / "late", deadline=time.time() - 1))  # already past: one iteration
+    assert stopped.name == checkpoint_name(1) and [e["iteration"] for e in _log(tmp_path / "late")] == [1]
+    train(options(tmp_path / "late", resume=True))
+    a, b = _weights(tmp_path / "straight"), _weights(tmp_path / "late")
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-7, msg=k)
+    assert train(options(tmp_path / "ahead", deadline=time.time() + 3600)).name == checkpoint_name(3)
+
+
 def test_ema_decay_ramps_up_and_the_average_lerps_towards_the_weights():
     from yolopose.engine.ema import build_ema, ema_decay_at
 

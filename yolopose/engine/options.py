@@ -68,6 +68,9 @@ class TrainOptions:
         train_only: parameter-name prefixes (e.g. ``heads.translation``); when given, only the
             parameters whose names start with one of them train, the rest keep their weights and
             get no gradients (a phase that fits one head on the trained network). Empty = all.
+        deadline: a ``time.time()`` after which the run stops at the end of the current iteration
+            and checkpoints (e.g. where a recipe's budget ends); the schedule stays that of
+            ``iters``, as with ``stop_at``. None = none.
     """
 
     data: list[Path]
@@ -100,6 +103,7 @@ class TrainOptions:
     rotest_weights: Path | None = None
     ema_decay: float = 0.0
     train_only: tuple[str, ...] = ()
+    deadline: float | None = None
 
     def validate(self) -> None:
         for name in ("iters", "batch", "ckpt_every", "keep_checkpoints", "log_every"):

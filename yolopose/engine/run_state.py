@@ -62,6 +62,11 @@ def checkpoint_name(iteration: int) -> str:
     return f"{PREFIX}{iteration:07d}"
 
 
+def checkpoint_iteration(folder: Path) -> int:
+    """The completed iterations of a checkpoint folder ``iter_NNNNNNN``."""
+    return int(Path(folder).name.removeprefix(PREFIX))
+
+
 def save_train_checkpoint(run_dir: Path, model, config, class_names, models_hash: str, state: TrainState,
                     metadata: dict, keep: int) -> Path:
     """Write checkpoint ``iter_<state.iteration>`` atomically, point ``latest.txt`` at it, prune old ones.

@@ -387,7 +387,8 @@ class Trainer:
         return {k: v.detach() for k, v in losses.items() if k in LOGGED_TERMS}
 
     def run(self) -> Path | None:
-        """Train to ``stop_at`` (or ``iters``); returns the last checkpoint folder (on rank 0)."""
+        """Train to ``stop_at`` (or ``iters``), or to the first iteration that ends past ``deadline``;
+        returns the last checkpoint folder (on rank 0)."""
         o, main = self.options, self.world.is_main
         end = o.stop_at or o.iters
         last = latest_checkpoint(self.out) if o.resume else None
@@ -412,21 +413,31 @@ class Trainer:
                 losses = self.step(iteration, images, targets)
                 seen += len(targets) * self.world.size
                 done = iteration + 1
-                if done % o.log_every == 0 or done == end:
+                past_deadline = self._past_deadline()
+                if done % o.log_every == 0 or done == end or past_deadline:
                     terms = dict(zip(losses, all_reduce_mean(self.world, torch.stack(list(losses.values()))).tolist()))
                     if main:
                         rate = seen / (time.perf_counter() - started)
                         self._log(writer, log, done, terms, rate)
                         bar.set_postfix(loss=f"{terms['loss']:.3f}", img_s=f"{rate:.1f}")
                 bar.update(1)
-                if done % o.ckpt_every == 0 or done == end:
+                if done % o.ckpt_every == 0 or done == end or past_deadline:
                     last = self._save(done)
+                if past_deadline:
+                    break
         finally:
             bar.close()
             if main:
                 writer.close()
                 log.close()
         return last
+
+    def _past_deadline(self) -> bool:
+        """Whether ``deadline`` has passed on any rank (all ranks stop together)."""
+        if self.options.deadline is None:
+            return False
+        late = torch.tensor([float(time.time() >= self.options.deadline)])
+        return bool(all_reduce_mean(self.world, late).item() > 0)
 
     def _truncate_log(self) -> None:
         """Drop ``log.jsonl`` entries past the checkpoint being resumed (left by a crashed session)."""

@@ -111,7 +111,8 @@ class Recipe:
                 config=r.model_config(r.phases[0]), dev=self.data / "dev", steps=r.rotest_steps, seed=r.seed,
                 progress=self.options.progress))
 
-    def _train_options(self, phase: PhaseSpec, out: Path, iters: int, stop_at: int, init_from: Path | None):
+    def _train_options(self, phase: PhaseSpec, out: Path, iters: int, stop_at: int, init_from: Path | None,
+                       deadline: float | None = None):
         from yolopose.engine.options import TrainOptions
 
         r = self.recipe
@@ -120,7 +121,7 @@ class Recipe:
         return TrainOptions(
             data=[self.data / name for name in r.train_data.mix], out=out, config=r.model_config(phase), iters=iters,
             batch=r.batch, lr=phase.lr, adam_eps=phase.adam_eps, lr_drop_fraction=phase.lr_drop, lr_warmup_iters=phase.warmup_iters(iters),
-            ema_decay=phase.ema, train_only=phase.train_only, workers=0,
+            ema_decay=phase.ema, train_only=phase.train_only, deadline=deadline, workers=0,
             ckpt_every=min(CKPT_EVERY, iters), keep_checkpoints=2, resume=resume, stop_at=stop_at,
             backbone_weights=self.weights, device=self.options.device, seed=r.seed, augment=False,
             log_every=min(LOG_EVERY, iters), progress=self.options.progress, cache_features=True,
@@ -173,7 +174,12 @@ class Recipe:
         return plan
 
     def train(self, plan: Plan) -> Path:
-        """Train every phase in chunks that end at the curve's points; returns the last checkpoint."""
+        """Train every phase in chunks that end at the curve's points; returns the last checkpoint.
+
+        The last phase stops where the budget ends (less the reserve and the curve's evaluations
+        left) if a slower host has not left it time for its planned iterations: its learning rate
+        schedule stays the planned one, and the curve gets a point where it stopped."""
+        from yolopose.engine.run_state import checkpoint_iteration
         from yolopose.engine.train import train
 
         r, offset, previous = self.recipe, 0, self.init_from
@@ -181,19 +187,45 @@ class Recipe:
             out = self.out / "train" / f"{k + 1}_{phase.name}"
             if k > 0:
                 plan = self._replan(plan, k)
-            iters = plan.phase_iters[k]
+            iters, last_phase = plan.phase_iters[k], k == len(r.phases) - 1
             stops = sorted({c - offset for c in plan.curve_at if offset < c <= offset + iters} | {iters})
             for stop in stops:
                 step = f"train_{phase.name}_{stop}"
-                if not self.state.done(step):
+                if not self.state.done(step) and "deadline_stop" not in self.state.data:
                     self._say(f"train phase {phase.name}: iterations {stop} of {iters}")
+                    deadline = self._deadline(plan, offset + stop) if last_phase else None
                     with StepTimer(self.state, step):
-                        train(self._train_options(phase, out, iters, stop, previous))
+                        reached = checkpoint_iteration(train(self._train_options(phase, out, iters, stop, previous,
+                                                                                 deadline)))
+                    if reached < stop:
+                        self.state.data["deadline_stop"] = {"phase": phase.name, "iterations": reached, "planned": iters}
+                        self.state.save()
+                        self._say(f"the budget ends: phase {phase.name} stops after {reached} of {iters} iterations")
+                stopped = self.state.data.get("deadline_stop")
+                if stopped is not None and stopped["phase"] == phase.name:
+                    self._curve_point(phase, out, offset + stopped["iterations"])
+                    break
                 if offset + stop in plan.curve_at:
                     self._curve_point(phase, out, offset + stop)
             previous = latest_checkpoint(out)
             offset += iters
         return previous
+
+    def _deadline(self, plan: Plan, chunk_end: int) -> float:
+        """The ``time.time()`` at which the budget ends for a chunk of the last phase that ends at
+        global iteration ``chunk_end``: the recipe clock's time left, less the reserve and the dev
+        evaluations from that chunk's on."""
+        points = sum(1 for c in plan.curve_at if c >= chunk_end)
+        left = self.options.minutes * 60 - self.state.elapsed_s - self.recipe.reserve_minutes * 60 - points * plan.eval_s
+        return time.time() + left
+
+    def trained_iterations(self, plan: Plan) -> list[int]:
+        """Iterations each phase trained: the plan's, but the last phase's where the budget stopped it."""
+        iters = list(plan.phase_iters)
+        stopped = self.state.data.get("deadline_stop")
+        if stopped is not None:
+            iters[[p.name for p in self.recipe.phases].index(stopped["phase"])] = stopped["iterations"]
+        return iters
 
     def _replan(self, plan: Plan, k: int) -> Plan:
         """Size phases k.. again from the time left and the whole network's training rate so far (once,
@@ -264,13 +296,14 @@ class Recipe:
     def card(self, plan: Plan) -> dict:
         from yolopose.precision import resolve_precision
 
-        r = self.recipe
+        r, trained = self.recipe, self.trained_iterations(plan)
         card = {"recipe": r.name, "minutes": self.options.minutes, "elapsed_min": round(self.state.elapsed_s / 60, 2),
                 "test_min": round(self.state.test_s / 60, 2),
                 "machine": machine(), "precision": resolve_precision("auto", self.options.device),
-                "train_images": self.state.data["train_images"], "batch": r.batch, "iterations": plan.total_iters,
-                "images_seen": plan.total_iters * r.batch, "mix": dict(r.train_data.mix),
-                "phases": [{"name": p.name, "iters": n} for p, n in zip(r.phases, plan.phase_iters)],
+                "train_images": self.state.data["train_images"], "batch": r.batch, "iterations": sum(trained),
+                "images_seen": sum(trained) * r.batch, "mix": dict(r.train_data.mix),
+                "phases": [{"name": p.name, "iters": n, **({"planned": m} if n != m else {})}
+                           for p, n, m in zip(r.phases, trained, plan.phase_iters)],
                 "calibration": self.state.data["calibration"], "test": self.state.data["test"],
                 "curve": self.state.data["curve"], "steps": self.state.data["steps"],
                 "release": str(self.release_prefix.with_suffix(".safetensors").relative_to(self.out))}
