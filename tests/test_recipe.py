@@ -211,6 +211,7 @@ def test_toy_recipe_stops_its_last_phase_where_the_budget_ends(tmp_path, ycb_roo
     assert card["phases"][-1] == {"name": "translation", "iters": 1, "planned": 2}
     assert card["iterations"] == 5 and card["images_seen"] == 10 and card["curve"][-1]["iteration"] == 5
     assert latest_checkpoint(out / "train" / "3_translation").name == "iter_0000001"
+    assert "| translation | 1 of 2 planned (the budget ended) |" in (out / "model_card.md").read_text()
     steps = json.loads((out / "recipe.json").read_text())["steps"]
     assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
     assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # the stop is kept: nothing ran again

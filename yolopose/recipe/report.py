@@ -77,7 +77,8 @@ def card_markdown(card: dict) -> str:
     lines += ["", f"Score threshold {best['threshold']:.2f}, calibrated on `val` ({card['calibration']['objects']} "
                   f"objects): precision {best['precision']:.3f}, recall {best['recall']:.3f}, F1 {best['f1']:.3f}.", "",
               "| phase | iterations |", "|---|---:|"]
-    lines += [f"| {p['name']} | {p['iters']} |" for p in card["phases"]]
+    lines += [f"| {p['name']} | {p['iters']}" + (f" of {p['planned']} planned (the budget ended)" if "planned" in p else "")
+              + " |" for p in card["phases"]]
     lines += ["", "| step | minutes |", "|---|---:|"]
     lines += [f"| {step} | {seconds / 60:.2f} |" for step, seconds in card["steps"].items()]
     return "\n".join(lines) + "\n"
