@@ -127,7 +127,7 @@ def test_plan_gives_a_faster_phase_its_share_of_iterations_and_fills_the_time():
     assert fast.whole_network_rate(len(speeds), seconds, recipe.batch) == pytest.approx(32.0)
     legacy = {k: v for k, v in even.to_dict().items() if k != "speeds"}  # a folder planned before phase speeds
     assert type(even).from_dict(legacy).speeds == (1.0,) * len(recipe.phases)
-    with pytest.raises(ValueError, match="2 phase speeds for the 4 phases"):
+    with pytest.raises(ValueError, match=f"2 phase speeds for the {len(recipe.phases)} phases"):
         make_plan(recipe, budget_s=3600, elapsed_s=600, images_per_s=32.0, eval_s=10.0, speeds=(1.0, 2.0))
 
 
