@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from yolopose import YOLOPose
 from yolopose.data.dataset import open_datasets

@@ -28,8 +28,9 @@ import torch
 from yolopose import YOLOPose
 from yolopose.data.dataset import open_datasets
 from yolopose.engine.rotest_pretrain import build_rotest, geodesic_degrees, load_rotest_weights
-from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
 from yolopose.engine.matched import matched_batches
+from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
+from yolopose.models.heads import class_probabilities
 
 
 def diagnose(checkpoint: Path, split: Path, images: int, rotest_file: Path | None = None) -> dict:
@@ -41,8 +42,7 @@ def diagnose(checkpoint: Path, split: Path, images: int, rotest_file: Path | Non
     kp, R_true, R_rotest, R_epnp = [], [], [], []
     for matched in matched_batches(model, data, images):
         out = matched.outputs
-        scores = out["pred_logits"].float().sigmoid() if model.config.loss.class_loss == "focal" else \
-            out["pred_logits"].float().softmax(-1)
+        scores = class_probabilities(out["pred_logits"].float(), model.config.loss.class_loss)  # (B, N, C)
         for b, q, j in matched.pairs():
             t, meta = matched.targets[b], matched.metas[b]
             label = int(t["labels"][j])

@@ -14,6 +14,7 @@ resumed recipe trains the schedule it started.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 from yolopose.recipe.config import RecipeConfig
@@ -60,7 +61,12 @@ class Plan:
     def whole_network_rate(self, phases: int, seconds: float, batch: int) -> float:
         """The whole network's images/s implied by the first ``phases`` phases having taken ``seconds``
         (each phase's images weighed by its speed: what a re-plan measures)."""
-        return sum(n / s for n, s in zip(self.phase_iters[:phases], self.speeds[:phases])) * batch / seconds
+        return train_seconds(self.phase_iters[:phases], self.speeds[:phases], 1.0, batch) / seconds
+
+
+def train_seconds(iters: Sequence[float], speeds: Sequence[float], images_per_s: float, batch: int) -> float:
+    """Seconds to train ``iters[i]`` iterations of each phase at ``images_per_s * speeds[i]``."""
+    return sum(n * batch / (images_per_s * v) for n, v in zip(iters, speeds))
 
 
 def split_iterations(total: int, fractions: list[float]) -> tuple[int, ...]:
@@ -104,7 +110,7 @@ def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_pe
     points = max(1, recipe.curve_points - len(kept_points))
     left = budget_s - elapsed_s - recipe.reserve_minutes * 60 - points * eval_s
     fractions = [p.fraction / sum(q.fraction for q in phases) for p in phases]
-    seconds_per_iter = sum(f * recipe.batch / (images_per_s * v) for f, v in zip(fractions, rest_speeds))
+    seconds_per_iter = train_seconds(fractions, rest_speeds, images_per_s, recipe.batch)  # of the phases' mix
     iters = math.floor(left / seconds_per_iter) if left > 0 else 0
     if recipe.max_iters is not None:
         iters = min(iters, recipe.max_iters - offset)
@@ -118,5 +124,5 @@ def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_pe
     total = sum(new)
     points = min(points, total)
     curve_new = tuple(sorted({offset + max(1, round(total * (k + 1) / points)) for k in range(points)}))
-    train_s = sum(n * recipe.batch / (images_per_s * v) for n, v in zip(new, rest_speeds))
+    train_s = train_seconds(new, rest_speeds, images_per_s, recipe.batch)
     return Plan(tuple(kept) + new, kept_points + curve_new, images_per_s, eval_s, train_s, tuple(speeds))
