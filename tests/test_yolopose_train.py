@@ -28,6 +28,8 @@ from yolopose.data.augment import AugmentConfig, PhotometricAugment
 from yolopose.data.dataset import collate, open_datasets
 from yolopose.engine.checkpoint import load
 from yolopose.engine.distributed import init_world
+from yolopose.engine.evaluate import evaluate
+from yolopose.engine.options import EvalOptions
 from yolopose.geometry.keypoints import ibb_keypoints_3d, project
 from yolopose.models.backbone import ResNet
 from yolopose.checkpoint_format import LATEST, checkpoints_dir, latest_checkpoint
@@ -453,12 +455,18 @@ def test_depth_probe_fits_and_swaps_the_depth_code(tiny, trained, tmp_path):
     image = torch.zeros(1, 3, *model.config.image_size)
     with torch.no_grad():
         plain = model(image)
-        with script.depth_from(probe):
-            swapped = model(image)
-        after = model(image)
+        handle = model.register_forward_hook(script.depth_hook(probe))
+        swapped = model(image)
+        handle.remove()
     torch.testing.assert_close(swapped["pred_translation"][..., 2], probe(plain["pred_boxes"].float()))
     torch.testing.assert_close(swapped["pred_translation"][..., :2], plain["pred_translation"][..., :2])
-    torch.testing.assert_close(after["pred_translation"], plain["pred_translation"])  # restored after the block
+    calls = []
+    evaluate(EvalOptions(data=data, split="dev", checkpoint=trained, max_images=2, out=tmp_path / "hooked", runtime="torch",
+                         progress=False), network_hook=lambda module, inputs, out: calls.append(len(out)))
+    assert calls  # the evaluation's network ran the hook
+    with pytest.raises(ValueError, match="network hook runs on the torch network"):
+        evaluate(EvalOptions(data=data, split="dev", checkpoint=trained, out=tmp_path / "ov", runtime="openvino"),
+                 network_hook=lambda module, inputs, out: None)
     with pytest.raises(SystemExit):
         script.main(["--checkpoint", str(trained), "--data", str(tiny), "--out", str(out)])  # no train_synt / dev
 

@@ -19,9 +19,8 @@ what the AUCs would be if the head output the depth the box already carries.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +32,6 @@ from yolopose.data.dataset import open_datasets
 from yolopose.engine.evaluate import evaluate
 from yolopose.engine.options import EvalOptions
 from yolopose.engine.matched import matched_batches
-from yolopose.models import model as model_module
 
 PROBE_INPUTS = ("box", "hs", "hs+box")
 
@@ -97,23 +95,15 @@ def scores(prediction: torch.Tensor, z: torch.Tensor) -> dict[str, float]:
             "correlation": None if constant else float(np.corrcoef(prediction.numpy(), z.numpy())[0, 1])}
 
 
-@contextlib.contextmanager
-def depth_from(probe: DepthProbe) -> Iterator[None]:
-    """Within the block, every YOLOPose forward outputs ``probe(pred_boxes)`` as its depth code."""
-    original = model_module.YOLOPose.forward_features
+def depth_hook(probe: DepthProbe) -> Callable:
+    """A forward hook for a YOLOPose whose outputs then carry ``probe(pred_boxes)`` as their depth code."""
 
-    def forward_features(self, features, mask=None):
-        out = original(self, features, mask)
+    def hook(module: nn.Module, inputs: tuple, out: dict) -> dict:
         with torch.no_grad():
             z = probe(out["pred_boxes"].float()).to(out["pred_translation"].dtype)
-        out["pred_translation"] = torch.cat([out["pred_translation"][..., :2], z[..., None]], -1)
-        return out
+        return {**out, "pred_translation": torch.cat([out["pred_translation"][..., :2], z[..., None]], -1)}
 
-    model_module.YOLOPose.forward_features = forward_features
-    try:
-        yield
-    finally:
-        model_module.YOLOPose.forward_features = original
+    return hook
 
 
 def run(checkpoint: Path, data: Path, train_splits: list[str], train_images: int, dev_images: int, steps: int,
@@ -135,11 +125,10 @@ def run(checkpoint: Path, data: Path, train_splits: list[str], train_images: int
               "dev_objects": len(dev["z"]), "steps": steps, "dev": rows}
     if swap_images:
         result["swap"] = {}
-        for label, context in (("head", contextlib.nullcontext()), ("box probe", depth_from(probes["box"]))):
-            with context:
-                report = evaluate(EvalOptions(data=data, split="dev", checkpoint=checkpoint, max_images=swap_images,
-                                              out=out / f"eval_{label.replace(' ', '_')}", batch=8, runtime="torch",
-                                              progress=False))
+        for label, hook in (("head", None), ("box probe", depth_hook(probes["box"]))):
+            report = evaluate(EvalOptions(data=data, split="dev", checkpoint=checkpoint, max_images=swap_images,
+                                          out=out / f"eval_{label.replace(' ', '_')}", batch=8, runtime="torch",
+                                          progress=False), network_hook=hook)
             mean = report.table.mean()
             result["swap"][label] = {k: mean[k] for k in ("auc_add_s", "auc_add_or_s", "add_or_s_01d")}
     return result

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -164,8 +165,13 @@ def _markdown(title: str, table: ResultsTable, ablation: dict, inference_s: floa
     return "\n".join(lines) + "\n"
 
 
-def evaluate(options: EvalOptions) -> EvalReport:
-    """Evaluate a checkpoint on ``options.data / options.split`` and write the report (module docstring)."""
+def evaluate(options: EvalOptions, network_hook: Callable | None = None) -> EvalReport:
+    """Evaluate a checkpoint on ``options.data / options.split`` and write the report (module docstring).
+
+    ``network_hook``: a forward hook (``nn.Module.register_forward_hook``'s signature; a returned dict
+    replaces the network's outputs) on the torch network for this call only, for experiments that
+    change an output (``benchmarks/experiments/depth_probe.py``); it needs ``runtime="torch"``.
+    """
     if options.batch < 1:
         raise ValueError(f"--batch must be >= 1, got {options.batch}")
     if options.visualize < 0:
@@ -178,6 +184,11 @@ def evaluate(options: EvalOptions) -> EvalReport:
     runtime = resolve_runtime(options.runtime, options.device)
     precision = resolve_inference_precision(options.precision, runtime, options.device)
     ckpt = load(ckpt_path, device=options.device)
+    if network_hook is not None:
+        if runtime != "torch":
+            raise ValueError(f"a network hook runs on the torch network; this evaluation resolved runtime {runtime!r}: "
+                             "pass runtime='torch'")
+        ckpt.model.register_forward_hook(network_hook)  # the model is this call's own
     model = build_runtime(ckpt.model, runtime, options.precision, checkpoint=ckpt_path)
     if options.max_images is not None:
         samples = samples[: options.max_images]
