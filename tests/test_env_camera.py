@@ -141,6 +141,47 @@ def test_randomization_subsets_vary_only_their_part(ycb_root):
         YCBGraspEnv(**kw, domain_randomization="lighting,shadows")
 
 
+def test_place_zone_part_shows_the_clear_mark_in_about_half_the_scenes(ycb_root):
+    """``place_zone`` toggles the mark per episode (seeded), changes the image there, and leaves the
+    other parts' draws as they were; True does not include it."""
+    from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL
+
+    kw = dict(objects=CONVEX, num_objects=1, obs_mode="rgb", camera_size=(160, 120))
+    look, zone = YCBGraspEnv(**kw, domain_randomization=True), YCBGraspEnv(**kw, domain_randomization="lighting,table,camera,place_zone")
+    try:
+        assert look.randomized_parts == {"lighting", "table", "camera"}
+        shown = []
+        for seed in range(16):
+            obs_l, info_l = look.reset(seed=seed)
+            obs_z, info_z = zone.reset(seed=seed)
+            assert np.array_equal(info_l["T_world_cam"], info_z["T_world_cam"])  # the look's draws come first
+            assert np.array_equal(look.model.light_diffuse, zone.model.light_diffuse)
+            assert look.model.geom_group[look.index.place_zone_geom] == GROUP_HIDDEN
+            group = zone.model.geom_group[zone.index.place_zone_geom]
+            assert group in (GROUP_VISUAL, GROUP_HIDDEN)
+            shown.append(group == GROUP_VISUAL)
+            if shown[-1]:  # the observation shows the mark: hiding it changes the image, bluer where it was
+                zone.model.geom_group[zone.index.place_zone_geom] = GROUP_HIDDEN
+                plain = zone.render_camera().astype(int)
+                zone.model.geom_group[zone.index.place_zone_geom] = GROUP_VISUAL
+                marked = obs_z["image"].astype(int)
+                changed = np.abs(marked - plain).max(-1) > 20
+                assert changed.mean() > 0.01
+                assert (marked[changed][:, 2] - marked[changed][:, 0]).mean() > (plain[changed][:, 2] - plain[changed][:, 0]).mean()
+        assert 4 <= sum(shown) <= 12
+        again = YCBGraspEnv(**kw, domain_randomization="place_zone")
+        try:
+            again.reset(seed=3)
+            first = again.model.geom_group[again.index.place_zone_geom]
+            again.reset(seed=3)
+            assert again.model.geom_group[again.index.place_zone_geom] == first  # seeded
+        finally:
+            again.close()
+    finally:
+        look.close()
+        zone.close()
+
+
 def test_set_camera_pose_moves_the_view_until_reset(ycb_root):
     env = YCBGraspEnv(objects=["061_foam_brick"], num_objects=1, camera_size=(160, 120))
     try:

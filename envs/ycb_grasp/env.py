@@ -146,9 +146,10 @@ class YCBGraspEnv(gym.Env):
         camera_size: (W, H) of the camera image; K is the YCB-V K scaled to it.
         render_mode: None or ``"rgb_array"`` (the camera image).
         render_settings: ``"fast"`` (default), ``"realistic"`` or a :class:`RenderSettings`.
-        domain_randomization: vary the scene's look per episode: True = all of lighting, table look
-            and camera pose (1 cm, 1 deg); a subset of :data:`ycb_grasp.sim.randomization.RANDOMIZABLE`
-            (names or a comma list) = only those parts; False = none.
+        domain_randomization: vary the scene's look per episode: True = lighting, table look and
+            camera pose (1 cm, 1 deg); a subset of :data:`ycb_grasp.sim.randomization.RANDOMIZABLE`
+            (names or a comma list; ``place_zone`` shows the clear task's mark in half of the
+            episodes) = only those parts; False = none.
         models_root: folder of the YCB models (default: ``$YCB_GRASP_MODELS`` or the download cache).
         collision_settings: CoACD settings for the concave objects.
         estimator: ``obs_mode="pose"`` only: a registered estimator name (:func:`ycb_grasp.estimators.estimator_names`)

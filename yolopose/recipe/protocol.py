@@ -22,6 +22,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 RANDOMIZED = "lighting,table,camera"  # the env's domain randomisation, as render-dataset's --randomize
+#: the training splits' randomisation: also the clear task's place-zone mark in half of the scenes, a
+#: background that YCBClear-v0 shows and the held-out pick splits do not
+TRAIN_RANDOMIZED = RANDOMIZED + ",place_zone"
 
 
 @dataclass(frozen=True)
@@ -37,10 +40,10 @@ class SplitSpec:
 
 
 SPLITS: dict[str, SplitSpec] = {s.name: s for s in (
-    SplitSpec("train_synt", 0, RANDOMIZED, "training images"),
-    SplitSpec("train_clutter", 100, RANDOMIZED, "training images of the clutter scenario's piles", "clutter"),
-    SplitSpec("train_shift", 101, RANDOMIZED, "training images of the shift scenario's views and corruptions", "shift"),
-    SplitSpec("train_wrist", 102, RANDOMIZED, "training images of the wrist camera at pre-grasp poses", camera="wrist"),
+    SplitSpec("train_synt", 0, TRAIN_RANDOMIZED, "training images"),
+    SplitSpec("train_clutter", 100, TRAIN_RANDOMIZED, "training images of the clutter scenario's piles", "clutter"),
+    SplitSpec("train_shift", 101, TRAIN_RANDOMIZED, "training images of the shift scenario's views and corruptions", "shift"),
+    SplitSpec("train_wrist", 102, TRAIN_RANDOMIZED, "training images of the wrist camera at pre-grasp poses", camera="wrist"),
     SplitSpec("dev", 3000, RANDOMIZED, "learning curves, probes, ablations"),
     SplitSpec("val", 4000, RANDOMIZED, "calibrating the detection score threshold"),
     SplitSpec("test", 1000, "", "held-out score of a shipped checkpoint (nominal camera)"),

@@ -1,11 +1,16 @@
-"""Domain randomisation of the scene's look: lighting, table look, camera pose.
+"""Domain randomisation of the scene's look: lighting, table look, camera pose, place-zone mark.
 
 :class:`SceneLook` snapshots the compiled model's nominal look once; each episode
 :meth:`SceneLook.restore` puts it back and :meth:`SceneLook.randomize` varies the chosen parts:
 light intensity x[0.6, 1.3], light placement +-0.25 m and direction +-0.2, the table's material
 (one of the scene's textures, random tint), and a camera jitter of up to 1 cm and 1 degree
-(K unchanged). All draws are made whichever parts apply, so a seed gives the same layout for
-every non-empty subset. Frames: world = table frame, metres.
+(K unchanged). The draws of these three are made whichever of them apply, so a seed gives the
+same layout for every non-empty subset of them. Frames: world = table frame, metres.
+
+``place_zone`` (only when named: ``True`` means the three above) shows the clear task's blue
+place-zone mark on the table in half of the episodes and hides it in the others, with one more
+draw after the others: training renders that include it teach an estimator the background that
+``YCBClear-v0`` shows and the pick task does not.
 
 :class:`ViewShift` declares a look *outside* those ranges (the ``shift`` scenario: what a
 deployed camera sees and the training renders did not); :meth:`SceneLook.shift` applies it.
@@ -19,10 +24,13 @@ from collections.abc import Iterable
 import mujoco
 import numpy as np
 
-from ycb_grasp.sim.scene import SceneIndex
+from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL, SceneIndex
 
 #: the parts domain randomisation can vary
-RANDOMIZABLE = ("lighting", "table", "camera")
+RANDOMIZABLE = ("lighting", "table", "camera", "place_zone")
+#: the parts ``domain_randomization=True`` varies: the look of every task's scene
+LOOK_PARTS = ("lighting", "table", "camera")
+PLACE_ZONE_SHOWN = 0.5  # probability of the mark in an episode that randomises ``place_zone``
 DR_CAMERA_POS, DR_CAMERA_ROT = 0.01, np.deg2rad(1.0)  # m, rad: the camera jitter's bounds
 DR_LIGHT_SCALE = (0.6, 1.3)  # the light intensity factor's range
 
@@ -60,14 +68,14 @@ class ViewShift:
 def randomization_parts(value: bool | str | Iterable[str] | None) -> frozenset[str]:
     """The parts of :data:`RANDOMIZABLE` that ``domain_randomization=value`` varies.
 
-    ``True`` = all, ``False``/``None``/``""`` = none, a comma list (``"lighting,table"``) or an
-    iterable of names = those.
+    ``True`` = :data:`LOOK_PARTS`, ``False``/``None``/``""`` = none, a comma list (``"lighting,table"``)
+    or an iterable of names = those.
 
     Raises:
         ValueError: naming an unknown part, listing the valid ones.
     """
     if value is None or isinstance(value, bool):
-        return frozenset(RANDOMIZABLE) if value else frozenset()
+        return frozenset(LOOK_PARTS) if value else frozenset()
     names = [p.strip() for p in (value.split(",") if isinstance(value, str) else value) if p.strip()]
     unknown = sorted(set(names) - set(RANDOMIZABLE))
     if unknown:
@@ -116,6 +124,9 @@ class SceneLook:
             q = np.zeros(4)
             mujoco.mju_mulQuat(q, self.cam_quat, dq)
             m.cam_pos[idx.camera], m.cam_quat[idx.camera] = cam_pos, q
+        if "place_zone" in parts:  # drawn only when asked, so the other parts' seeds keep their layouts
+            shown = rng.random() < PLACE_ZONE_SHOWN
+            m.geom_group[idx.place_zone_geom] = GROUP_VISUAL if shown else GROUP_HIDDEN
 
     def shift(self, rng: np.random.Generator, shift: ViewShift) -> None:
         """Move the camera and change the lights as ``shift`` draws, from the current look (after

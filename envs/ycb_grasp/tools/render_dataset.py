@@ -21,7 +21,7 @@ Scenes and views
 ----------------
 A scene folder is one settled layout: ``env.reset`` picks the object set and count from
 ``objects``/``num_objects``, drops them and lets them settle, and randomises the parts named in
-``randomize`` (the env's domain randomisation: lighting, table look, camera 1 cm / 1 deg).
+``randomize`` (the env's domain randomisation: lighting, table look, camera 1 cm / 1 deg, the place-zone mark).
 Image 0 of a scene is taken from the scene camera; images 1..M-1 (``images_per_scene`` = M)
 from the camera orbited about its look-at point (:func:`ycb_grasp.bop.views.orbit_view`),
 which is cheaper than settling a new layout. The default M = 1 gives every image its own
@@ -112,7 +112,7 @@ class RenderConfig:
             accepted and normalised to names; None = all 21).
         num_objects: objects per scene, inclusive (lo, hi) within 1..10 (None = env default,
             1..min(5, len(objects))).
-        randomize: parts randomised per scene, subset of ``lighting``, ``table``, ``camera``.
+        randomize: parts randomised per scene, subset of ``lighting``, ``table``, ``camera``, ``place_zone``.
         camera_size: (W, H) in pixels; K is the YCB-V K scaled to it.
         image_format: ``png`` or ``jpg`` (quality 95) for ``rgb/``.
         masks: write ``mask/`` and ``mask_visib/``.

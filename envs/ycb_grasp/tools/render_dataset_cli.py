@@ -12,7 +12,8 @@ from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
 from ycb_grasp.choices import CAMERA_WH, RENDER_PRESETS
 
-RANDOMIZE_HELP = "comma list of lighting, table, camera (default: none)"
+RANDOMIZE_HELP = ("comma list of lighting, table, camera, place_zone (the clear task's mark in half of the scenes) "
+                  "(default: none)")
 
 
 def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
