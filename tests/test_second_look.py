@@ -340,3 +340,17 @@ def test_render_dataset_wrist_camera_writes_pre_grasp_views_whose_poses_explain_
     assert seen >= 3  # every view shows the object it was taken above
     with pytest.raises(ValueError, match="camera must be one of"):
         RenderConfig(images=1, camera="side")
+
+
+def test_second_look_report_rebuilds_the_stored_table(tmp_path):
+    """benchmarks/experiments/second_look_report.py on the stored records writes the stored table."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    results = Path(__file__).resolve().parents[1] / "benchmarks/results/second_look"
+    subprocess.run([sys.executable, str(results.parents[2] / "benchmarks/experiments/second_look_report.py"),
+                    str(results / "runs"), str(tmp_path)], check=True, capture_output=True)
+    assert json.loads((tmp_path / "second_look.json").read_text()) == json.loads((results / "second_look.json").read_text())
+    assert (tmp_path / "second_look.md").read_text() == (results / "second_look.md").read_text()

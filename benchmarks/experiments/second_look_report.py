@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from scipy.stats import binomtest
+
 from ycb_grasp.tools.report import success_interval
 
 #: Bins of the target's visible fraction in the fixed camera's image: [lo, hi). Clutter's piles keep the
