@@ -111,7 +111,6 @@ def test_perturbation_is_seeded_and_keeps_each_objects_centre():
 
 
 def test_train_starts_rotest_from_the_file_and_the_cli_checks_it(tiny, tmp_path, capsys):
-    from yolopose.engine.rotest_pretrain import load_rotest_weights
 
     weights = tmp_path / "rotest.safetensors"
     assert main(["pretrain-rotest", "--data", str(tiny / "train"), "--out", str(weights), "--steps", "2",
