@@ -21,7 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from bench_grasp_mode import RESULTS, tree_env, worktree, wilson
+from bench_grasp_mode import RESULTS, tree_env, worktree
 
 TRAIN = r"""
 import json, sys, time
@@ -58,6 +58,8 @@ def run(tree: Path, budget: float, episodes: int, camera: list[str]) -> dict:
 
 
 def main() -> None:
+    from ycb_grasp.tools.report import success_interval  # the evaluation's own 95 % Wilson interval
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--baseline-commit", default="5e85d17")
     parser.add_argument("--budget", type=float, default=180.0, help="training seconds per tree")
@@ -74,7 +76,7 @@ def main() -> None:
     evals = []
     for n in names:
         k, m = results[n]["eval_successes"], results[n]["eval_episodes"]
-        lo, hi = wilson(k, m)
+        lo, hi = success_interval(k, m)
         evals.append(f"{k}/{m} = {100 * k / m:.0f} % ({100 * lo:.0f}-{100 * hi:.0f})")
     lines = [f"PPO in grasp mode on the oracle (`examples/train_ppo.py`'s env and settings of each tree), "
              f"{args.budget:.0f} s of training each, camera {'x'.join(args.camera_size)}. Machine: {os.cpu_count()}-core "
