@@ -39,8 +39,9 @@ def test_built_in_recipes_parse_and_round_trip():
         recipe = load_recipe(name)
         assert parse_recipe(recipe.to_dict()) == recipe
     cpu = load_recipe("cpu")
-    assert cpu.train_data.images_for(120) == 12000 and cpu.train_data.images_for(30) == 3000
-    assert sum(cpu.train_data.split_images(120).values()) == 12000
+    assert cpu.train_data.images_for(120) == 18000 and cpu.train_data.images_for(30) == 4500
+    assert cpu.train_data.images_for(480) == 72000 and cpu.train_data.images_for(600) == 80000  # clamped
+    assert sum(cpu.train_data.split_images(120).values()) == 18000
     last = cpu.model_config(cpu.phases[-1]).loss
     assert last.cross_ratio > 0 and last.keypoint_l1 > 0 and last.pose > 0  # every term of the paper at the end
     model = cpu.model_config()
