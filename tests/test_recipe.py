@@ -161,6 +161,16 @@ def test_state_refuses_other_settings_and_sums_the_clock(tmp_path):
         RecipeState.open(tmp_path, {"minutes": 120})
 
 
+def test_mean_training_loss_reads_the_rows_between_two_points(tmp_path):
+    from yolopose.recipe.report import mean_training_loss
+
+    log = tmp_path / "log.jsonl"
+    log.write_text("\n".join(json.dumps(r) for r in ({"iteration": 25, "loss": 4.0}, {"iteration": 50, "loss": 2.0},
+                                                      {"iteration": 50, "eval": 1}, {"iteration": 75, "loss": 1.0})) + "\n")
+    assert mean_training_loss(log, 0, 50) == 3.0 and mean_training_loss(log, 25, 75) == 1.5
+    assert mean_training_loss(log, 75, 100) is None and mean_training_loss(tmp_path / "none.jsonl", 0, 50) is None
+
+
 def test_threshold_table_picks_the_best_f1():
     scored = [(0.9, True), (0.8, True), (0.3, False), (0.2, True), (0.1, False)]
     table = threshold_table(scored, objects=4)
@@ -185,6 +195,10 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     rotest = json.loads((out / "rotest" / "rotest.json").read_text())
     assert rotest["settings"]["steps"] == 2 and rotest["settings"]["dev"] == "dev"
     assert len(card["curve"]) == 2 and card["curve"][0]["elapsed_s"] < card["curve"][1]["elapsed_s"]
+    for k, entry in zip((2, 3), card["curve"]):  # one point per phase: the mean loss of its logged iterations
+        rows = [json.loads(line) for line in (out / "train" / f"{k}_{entry['phase']}" / "log.jsonl").read_text().splitlines()]
+        losses = [r["loss"] for r in rows if "loss" in r]
+        assert losses and entry["train_loss"] == pytest.approx(sum(losses) / len(losses), rel=1e-3)
     assert (out / "curve.png").stat().st_size > 0 and (out / "model_card.md").read_text().startswith("# `yolopose recipe`")
     release = load(out / "release" / "yolopose")
     assert release.metadata[SCORE_THRESHOLD_KEY] == card["calibration"]["best"]["threshold"]

@@ -1,7 +1,10 @@
 """What a recipe folder reports: the dev learning curve against wall-clock time and the model card numbers.
 
 ``DIR/curve.json`` + ``DIR/curve.png``: AUC ADD-S and AUC ADD(-S) on the first ``dev_eval_images``
-``dev`` images at each planned point, against the recipe clock (minutes, rendering included).
+``dev`` images at each planned point, against the recipe clock (minutes, rendering included), and
+below them the phase's mean training loss since its previous point (``train_loss``; each phase
+weighs its own terms, so only points of one phase compare): a training loss that falls while the
+``dev`` AUCs stay flat is a network fitting its images rather than the task.
 ``DIR/model_card.json`` + ``DIR/model_card.md``: the held-out (``test``) numbers of the released
 file, the calibrated threshold, the time of every step, the data and the machine.
 """
@@ -39,20 +42,39 @@ def machine() -> str:
     return f"{name}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads){gpu}"
 
 
+def mean_training_loss(log: Path, after: int, upto: int) -> float | None:
+    """Mean ``loss`` of a training run's ``log.jsonl`` rows with ``after < iteration <= upto``
+    (None without such rows)."""
+    if not Path(log).is_file():
+        return None
+    rows = [json.loads(line) for line in Path(log).read_text().splitlines() if line.strip()]
+    losses = [r["loss"] for r in rows if "loss" in r and after < r["iteration"] <= upto]
+    return round(sum(losses) / len(losses), 4) if losses else None
+
+
 def write_curve(folder: Path, curve: list[dict], title: str) -> Path:
     """``curve.json`` and ``curve.png`` in ``folder``; returns the PNG."""
     folder = Path(folder)
     (folder / "curve.json").write_text(json.dumps(curve, indent=1))
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, (ax, loss_ax) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True, height_ratios=(3, 2))
     minutes = [e["elapsed_s"] / 60 for e in curve]
     for key, label in METRICS[:2]:
         ax.plot(minutes, [e[key] for e in curve], "-o", markersize=4, label=f"{label} (dev)")
     for i, e in enumerate(curve):
         if i == 0 or e["phase"] != curve[i - 1]["phase"]:  # where each phase's points begin
             ax.annotate(e["phase"], (e["elapsed_s"] / 60, 2), fontsize=7, rotation=90, va="bottom")
-    ax.set(xlabel="recipe wall-clock (min, rendering included)", ylabel="%", ylim=(0, 100), title=title)
+    ax.set(ylabel="%", ylim=(0, 100), title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
+    for name in dict.fromkeys(e["phase"] for e in curve):  # one line per phase: its own loss terms
+        points = [(e["elapsed_s"] / 60, e["train_loss"]) for e in curve if e["phase"] == name and "train_loss" in e]
+        if points:
+            loss_ax.plot(*zip(*points), "-s", markersize=3, label=name)
+    if loss_ax.lines:
+        loss_ax.set_yscale("log")
+        loss_ax.legend(loc="upper right", fontsize=7)
+    loss_ax.set(xlabel="recipe wall-clock (min, rendering included)", ylabel="training loss (phase's terms)")
+    loss_ax.grid(alpha=0.3)
     fig.tight_layout()
     path = folder / "curve.png"
     fig.savefig(path, dpi=110)

@@ -30,7 +30,7 @@ from yolopose.recipe.config import PhaseSpec, RecipeConfig, load_recipe
 from yolopose.recipe.plan import Plan, make_plan
 from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TESTS, split
 from yolopose.recipe.render import render_split
-from yolopose.recipe.report import machine, write_card, write_curve
+from yolopose.recipe.report import machine, mean_training_loss, write_card, write_curve
 from yolopose.recipe.state import RecipeState, StepTimer
 
 CKPT_EVERY = 200  # iterations between training checkpoints (what an interruption can lose)
@@ -203,10 +203,10 @@ class Recipe:
                         self._say(f"the budget ends: phase {phase.name} stops after {reached} of {iters} iterations")
                 stopped = self.state.data.get("deadline_stop")
                 if stopped is not None and stopped["phase"] == phase.name:
-                    self._curve_point(phase, out, offset + stopped["iterations"])
+                    self._curve_point(phase, out, offset + stopped["iterations"], offset)
                     break
                 if offset + stop in plan.curve_at:
-                    self._curve_point(phase, out, offset + stop)
+                    self._curve_point(phase, out, offset + stop, offset)
             previous = latest_checkpoint(out)
             offset += iters
         return previous
@@ -245,15 +245,20 @@ class Recipe:
                   f"{', '.join(map(str, plan.phase_iters))}")
         return plan
 
-    def _curve_point(self, phase: PhaseSpec, run: Path, iteration: int) -> None:
+    def _curve_point(self, phase: PhaseSpec, run: Path, iteration: int, offset: int) -> None:
+        """Score the phase's checkpoint at global ``iteration`` on dev (the phase began after ``offset``),
+        with the phase's mean training loss since its previous point."""
         step = f"dev_{iteration}"
         if self.state.done(step):
             return
         clock = self.state.elapsed_s
+        curve = self.state.data["curve"]
+        since = max([e["iteration"] for e in curve if e["phase"] == phase.name], default=offset)
         with StepTimer(self.state, step):
             scores = self._dev_eval(latest_checkpoint(run), iteration)
-            self.state.data["curve"].append({"iteration": iteration, "images": iteration * self.recipe.batch,
-                                             "phase": phase.name, "elapsed_s": round(clock, 1), **scores})
+            loss = mean_training_loss(run / "log.jsonl", since - offset, iteration - offset)
+            curve.append({"iteration": iteration, "images": iteration * self.recipe.batch, "phase": phase.name,
+                          "elapsed_s": round(clock, 1), **scores, **({} if loss is None else {"train_loss": loss})})
         write_curve(self.out, self.state.data["curve"], f"recipe {self.recipe.name}, {self.options.minutes:g} min")
         self._say(f"dev after {iteration} iterations: AUC ADD-S {scores['auc_add_s']:.1f}, "
                   f"ADD(-S) {scores['auc_add_or_s']:.1f}")
