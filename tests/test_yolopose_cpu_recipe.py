@@ -210,6 +210,55 @@ def test_cached_features_give_the_same_outputs_as_images(cpu_model):
         torch.testing.assert_close(cached[k], direct[k])
 
 
+@pytest.mark.parametrize("name", ["efficientnet_lite0", "resnet18"])
+def test_train_c5_stages_trains_the_stride_32_stages_on_the_stride_16_map(name):
+    """train_c5_stages: only the modules after C4 train in the backbone, the cacheable map is C4, and
+    the network's outputs are those of the whole backbone run on the image."""
+    torch.manual_seed(0)
+    cfg = get_config("cpu")
+    cfg.backbone, cfg.train_c5_stages, cfg.image_size = name, True, (96, 128)
+    model = YOLOPose(cfg).eval()
+    trunk = model.backbone
+    trained = {id(p) for m in trunk.c5_modules() for p in m.parameters()}
+    assert trained and all(p.requires_grad == (id(p) in trained) for p in trunk.parameters())
+    x = torch.randn(1, 3, 96, 128)
+    with torch.no_grad():
+        (c4,) = model.backbone_features(x)
+        assert c4.shape[1:] == (trunk.channels[0], 6, 8)
+        direct, cached = model(x), model([c4])
+        levels = trunk.trunk_levels(x)
+    torch.testing.assert_close(levels[0], c4)
+    for k in ("pred_logits", "pred_boxes", "pred_keypoints"):
+        torch.testing.assert_close(cached[k], direct[k])
+    model.train()
+    model([c4])["pred_boxes"].sum().backward()
+    assert all(p.grad is not None for m in trunk.c5_modules() for p in m.parameters())
+    plain = YOLOPose(get_config("cpu"))  # the frozen backbone: nothing of it trains
+    assert not any(p.requires_grad for p in plain.backbone.parameters())
+    cfg = get_config("cpu")
+    cfg.freeze_backbone, cfg.backbone_norm, cfg.train_c5_stages = False, "frozen", True
+    with pytest.raises(ValueError, match="train_c5_stages=true needs freeze_backbone=true"):
+        YOLOPose(cfg)
+
+
+def test_feature_cache_key_of_train_c5_stages_ignores_the_trained_stages(tiny):
+    from yolopose.data.bop import BopDataset
+    from yolopose.data.feature_cache import cache_key
+
+    samples = list(BopDataset(tiny, "train"))[:2]
+    cfg = get_config("cpu")
+    cfg.train_c5_stages = True
+    model, plain = YOLOPose(cfg), YOLOPose(get_config("cpu"))
+    plain.backbone.load_state_dict(model.backbone.state_dict())
+    key = cache_key(samples, model, "bf16")
+    assert key != cache_key(samples, plain, "bf16")  # other maps: C4 alone
+    with torch.no_grad():
+        model.backbone.conv_head.weight.add_(1.0)  # a trained stage changes: the C4 maps do not
+        assert cache_key(samples, model, "bf16") == key
+        model.backbone.conv_stem.weight.add_(1.0)  # the frozen part changes: new maps
+    assert cache_key(samples, model, "bf16") != key
+
+
 # ------------------------------------------------------------------ training with the cache
 
 
@@ -243,6 +292,26 @@ def test_feature_cache_trains_like_images_and_is_reused(tiny, tmp_path):
     assert cache[0].stat().st_mtime_ns == stamp  # the resumed run read the file instead of recomputing
     # the cache stores bf16 maps, so the losses agree closely but not bit for bit
     np.testing.assert_allclose(_losses(tmp_path / "cached"), _losses(tmp_path / "images"), rtol=0.02)
+
+
+def test_train_c5_stages_trains_them_from_a_cache_of_stride_16_maps(tiny, tmp_path):
+    from yolopose.engine.checkpoint import load as load_model_checkpoint
+
+    run = tmp_path / "c5"
+    assert main(_args(tiny, run, 2, "--precision", "fp32", "--cache-features", "--feature-cache-dir",
+                      str(tmp_path / "features"), "--lr-backbone", "1e-3", "--set", "train_c5_stages=true")) == 0
+    (cache,) = (tmp_path / "features").glob("*.safetensors")
+    maps = load_file(str(cache))
+    assert len(maps) == 1 and next(iter(maps.values())).shape[1] == 112  # the stride-16 map alone
+    frozen = tmp_path / "frozen"  # the same seed without the option: its backbone stays the initial one
+    assert main(_args(tiny, frozen, 1, "--precision", "fp32", "--cache-features", "--feature-cache-dir",
+                      str(tmp_path / "features"))) == 0
+    trained = load_model_checkpoint(latest_checkpoint(run)).model.backbone.state_dict()
+    start = load_model_checkpoint(latest_checkpoint(frozen)).model.backbone.state_dict()
+    changed = {k for k in start if not torch.equal(start[k], trained[k])}
+    stage6 = [f"blocks.{i}." for i in range(11, 16)]  # efficientnet_lite0: stages 6-7 are blocks 11-15
+    assert changed and all(k.startswith((*stage6, "conv_head.")) for k in changed)
+    assert any(k.startswith("conv_head.") for k in changed) and any(k.startswith("blocks.15.") for k in changed)
 
 
 def test_cache_and_init_from_refuse_what_cannot_work(tiny, tmp_path, capsys):

@@ -75,6 +75,12 @@ class YOLOPoseConfig:
     # True: the whole backbone is fixed (frozen BN, no gradients), so its features depend on the
     # image alone and training may cache them (``yolopose train --cache-features``).
     freeze_backbone: bool = False
+    # With freeze_backbone: the backbone's stages after the stride-16 level (ResNet layer4;
+    # EfficientNet-Lite stages 6-7 and the head conv) train again, at the backbone's learning rate
+    # (their BatchNorm statistics stay fixed); the rest stays fixed, so a feature cache holds the
+    # stride-16 map and each step runs the stride-32 stages. An option past the paper's frozen-BN
+    # ResNet for the cached-feature CPU recipe: it adapts the last ImageNet stages to the renders.
+    train_c5_stages: bool = False
     # Backbone strides fed to the transformer: (32,) = the paper's C5; (16, 32) adds C4, and the
     # tokens are proj(C4) + 2x-upsampled proj(C5) on the stride-16 grid (4x the tokens).
     feature_strides: tuple[int, ...] = (32,)
@@ -162,6 +168,9 @@ class YOLOPoseConfig:
             raise ValueError("query_selection=true needs hybrid_encoder=true (it selects tokens of the stride-16 memory map)")
         if self.freeze_backbone and self.backbone_norm != "frozen":
             raise ValueError("freeze_backbone=true needs backbone_norm=frozen (fixed BatchNorm statistics)")
+        if self.train_c5_stages and not self.freeze_backbone:
+            raise ValueError("train_c5_stages=true needs freeze_backbone=true (it trains the stages after the "
+                             "stride-16 level of a frozen backbone; without freeze_backbone every stage trains)")
 
     @property
     def num_logits(self) -> int:

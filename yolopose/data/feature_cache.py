@@ -50,16 +50,23 @@ def cache_key(samples, model, precision: str) -> str:
 
     Also of the image decode (``decode=at-least``: JPEGs decoded at a reduced scale, see
     :meth:`yolopose.data.bop.BopSample.load_image`), so maps computed from full decodes are recomputed.
+    With ``train_c5_stages`` the maps are the stride-16 ones: the key leaves out the weights of the
+    stages that train (the maps do not depend on them) and says so.
     """
     h = hashlib.sha256()
     for s in samples:
         path = Path(s.image_path)
         h.update(f"{path.parent.parent.name}/{path.name}:{path.stat().st_size};".encode())
-    for name, tensor in sorted(model.backbone.state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().float().cpu().numpy().tobytes())
     cfg = model.config
+    trained = ({id(t) for m in model.backbone.c5_modules() for t in m.state_dict(keep_vars=True).values()}
+               if cfg.train_c5_stages else set())
+    for name, tensor in sorted(model.backbone.state_dict(keep_vars=True).items()):
+        if id(tensor) not in trained:
+            h.update(name.encode())
+            h.update(tensor.detach().float().cpu().numpy().tobytes())
     h.update(f"{cfg.backbone}|{cfg.image_size}|{cfg.feature_strides}|{precision}|decode=at-least".encode())
+    if cfg.train_c5_stages:
+        h.update(b"|maps=c4")
     return h.hexdigest()[:16]
 
 

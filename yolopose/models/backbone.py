@@ -144,13 +144,25 @@ class ResNet(nn.Module):
 
     def forward_levels(self, x: torch.Tensor) -> list[torch.Tensor]:
         """(B, 3, H, W) -> [``layer3`` (B, C/2, H/16, W/16), ``layer4`` (B, C, H/32, W/32)]."""
+        c4 = self.c4_map(x)
+        return [c4, self.c5_from_c4(c4)]
+
+    trunk_levels = forward_levels  # the ResNet's maps are already compact
+
+    def c4_map(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> the ``layer3`` map (B, C/2, H/16, W/16)."""
         # ReLU after the max-pool: the same values and gradients as torchvision's conv-bn-relu-pool (max
         # commutes with a monotone map), with the ReLU's two passes on 1/4 of the elements
         x = self.relu(self.maxpool(self.bn1(self.conv1(x))))  # (B, 64, H/4, W/4)
-        c4 = self.layer3(self.layer2(self.layer1(x)))
-        return [c4, self.layer4(c4)]
+        return self.layer3(self.layer2(self.layer1(x)))
 
-    trunk_levels = forward_levels  # the ResNet's maps are already compact
+    def c5_from_c4(self, c4: torch.Tensor) -> torch.Tensor:
+        """The ``layer3`` map -> the ``layer4`` map (B, C, H/32, W/32)."""
+        return self.layer4(c4)
+
+    def c5_modules(self) -> list[nn.Module]:
+        """What runs after the stride-16 level: ``layer4``."""
+        return [self.layer4]
 
     def neck(self, levels: list[torch.Tensor]) -> list[torch.Tensor]:
         """Identity (the EfficientNet-Lite trunk applies its head conv here)."""
@@ -175,12 +187,14 @@ class ResNet(nn.Module):
         self.load_state_dict(state)
 
 
-def build_backbone(name: str, norm: str = "frozen", freeze: bool = False) -> nn.Module:
+def build_backbone(name: str, norm: str = "frozen", freeze: bool = False, train_c5: bool = False) -> nn.Module:
     """The trunk ``name`` (:data:`BACKBONES`) with ``norm`` ("frozen" or "batch") normalisation.
 
     Every trunk has ``forward(x)`` -> the stride-32 map, ``forward_levels(x)`` -> [stride 16,
-    stride 32] maps, their compact form ``trunk_levels(x)`` completed by ``neck(levels)``, and
-    ``channels`` (C4, C5). ``freeze`` fixes every parameter (needs "frozen").
+    stride 32] maps, their compact form ``trunk_levels(x)`` completed by ``neck(levels)``, the
+    split at the stride-16 level ``c4_map(x)`` / ``c5_from_c4(c4)`` / ``c5_modules()``, and
+    ``channels`` (C4, C5). ``freeze`` fixes every parameter (needs "frozen"); ``train_c5`` (with
+    ``freeze``) then lets the modules after the stride-16 level train again.
     """
     if name not in BACKBONES:
         raise ValueError(f"unknown backbone {name!r}; choose one of {list(BACKBONES)}")
@@ -193,8 +207,13 @@ def build_backbone(name: str, norm: str = "frozen", freeze: bool = False) -> nn.
     else:
         trunk = EfficientNetLite(name, FrozenBatchNorm2d if norm == "frozen" else nn.BatchNorm2d)
         trunk.norm = norm
+    if train_c5 and not freeze:
+        raise ValueError("train_c5 trains the stages after the stride-16 level of a frozen backbone; it needs freeze")
     if freeze:
         trunk.requires_grad_(False)
+    if train_c5:
+        for module in trunk.c5_modules():
+            module.requires_grad_(True)
     return trunk
 
 

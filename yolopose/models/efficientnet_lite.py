@@ -149,13 +149,26 @@ class EfficientNetLite(nn.Module):
         The compact form of the maps (320 channels at stride 32 instead of the head's 1280),
         e.g. for a feature cache; :meth:`neck` completes them.
         """
+        c4 = self.c4_map(x)
+        return [c4, self.c5_from_c4(c4)]
+
+    def c4_map(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> the end of stage 5 (B, C4, H/16, W/16): the trunk up to the stride-16 level."""
         x = F.relu6(conv_bn(self.conv_stem, self.bn0, x * self.input_scale + self.input_shift))  # (B, 32, H/2, W/2)
-        c4 = None
-        for i, block in enumerate(self.blocks):
+        for block in self.blocks[: self.stage_ends[C4_STAGE] + 1]:
             x = block(x)
-            if i == self.stage_ends[C4_STAGE]:
-                c4 = x  # (B, C4, H/16, W/16)
-        return [c4, x]
+        return x
+
+    def c5_from_c4(self, c4: torch.Tensor) -> torch.Tensor:
+        """The stride-16 map -> the end of stage 7 (B, C7, H/32, W/32): stages 6 and 7."""
+        x = c4
+        for block in self.blocks[self.stage_ends[C4_STAGE] + 1:]:
+            x = block(x)
+        return x
+
+    def c5_modules(self) -> list[nn.Module]:
+        """What runs after the stride-16 level: stages 6 and 7 and the head conv of :meth:`neck`."""
+        return [*self.blocks[self.stage_ends[C4_STAGE] + 1:], self.conv_head, self.bn1]
 
     def neck(self, levels: list[torch.Tensor]) -> list[torch.Tensor]:
         """:meth:`trunk_levels` output (or its last map alone) -> the same with the head conv applied to the last."""

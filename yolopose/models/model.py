@@ -58,7 +58,8 @@ class YOLOPose(nn.Module):
         self.config = config
         self.class_names = tuple(class_names) if class_names is not None else None
         d = config.d_model
-        self.backbone = build_backbone(config.backbone, config.backbone_norm, config.freeze_backbone)
+        self.backbone = build_backbone(config.backbone, config.backbone_norm, config.freeze_backbone,
+                                       config.train_c5_stages)
         c4, c5 = self.backbone.channels
         self.input_proj = nn.Conv2d(c5, d, kernel_size=1)  # stride-32 map -> d
         self.input_proj_c4 = nn.Conv2d(c4, d, kernel_size=1) if 16 in config.feature_strides else None
@@ -78,7 +79,8 @@ class YOLOPose(nn.Module):
         self.rotest = RotEst(config.num_keypoints, config.rotest_hidden, config.rotest_layers, config.rotest_dropout)
 
     def train(self, mode: bool = True) -> "YOLOPose":
-        """As ``nn.Module.train``; a frozen backbone stays in eval mode."""
+        """As ``nn.Module.train``; a frozen backbone stays in eval mode (its frozen BatchNorm and
+        stages have no training behaviour, the stages ``train_c5_stages`` trains included)."""
         super().train(mode)
         if self.config.freeze_backbone:
             self.backbone.eval()
@@ -88,10 +90,13 @@ class YOLOPose(nn.Module):
         """(B, 3, H, W) normalised images -> the backbone maps that :meth:`forward_features` takes.
 
         The trunk's compact maps (``trunk_levels``): ``[C5]`` for ``feature_strides=(32,)``,
-        ``[C4, C5]`` for ``(16, 32)``; with a frozen backbone they depend on the image alone
-        (cacheable).
+        ``[C4, C5]`` for ``(16, 32)``; with ``train_c5_stages`` the stride-16 map ``[C4]`` alone
+        (:meth:`forward_features` runs the stages after it). With a frozen backbone they depend on
+        the image alone (cacheable).
         """
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.freeze_backbone):
+            if self.config.train_c5_stages:
+                return [self.backbone.c4_map(images)]
             levels = self.backbone.trunk_levels(images)
         return levels if self.input_proj_c4 is not None else levels[-1:]
 
@@ -113,6 +118,9 @@ class YOLOPose(nn.Module):
         """Backbone maps of :meth:`backbone_features` (+ optional image mask) -> outputs dict."""
         if not torch.is_autocast_enabled(features[-1].device.type):  # e.g. bf16 cached maps in an fp32 run
             features = [f.to(self.input_proj.weight.dtype) for f in features]
+        if self.config.train_c5_stages:  # [C4] -> the trunk's compact [C4, C5] (or [C5])
+            c5 = self.backbone.c5_from_c4(features[0])
+            features = [features[0], c5] if self.input_proj_c4 is not None else [c5]
         features = self.backbone.neck(features)
         reference = proposals = None  # query selection's reference boxes and proposals
         src = self.input_proj(features[-1])  # (B, d, h32, w32)
