@@ -167,3 +167,30 @@ def test_env_checker_passes_with_the_wrist_camera(ycb_root):
 def test_bad_wrist_arguments_are_clear_errors(kwargs, error, match):
     with pytest.raises(error, match=match):
         YCBGraspEnv(objects=["061_foam_brick"], **kwargs)
+
+
+def test_wrist_views_rise_where_the_camera_would_touch_an_object(ycb_root):
+    """ycb_grasp.bop.views.place_hand_clear: a hand pose whose camera is nearer an object than the masks'
+    projection allows rises to WRIST_NEAREST; every other pose is place_hand's."""
+    from ycb_grasp.bop import views
+    from ycb_grasp.bop.gt_info import MIN_DEPTH
+
+    env = YCBGraspEnv(objects=["021_bleach_cleanser"], num_objects=1, camera_size=(160, 120), wrist_camera=True)
+    try:
+        env.reset(seed=0)
+        i = int(env.active[0])
+        T = env.object_pose_world(i)
+        top = float((env.object_models[i].vertices @ T[:3, :3].T + T[:3, 3])[:, 2].max())
+        high = np.array([T[0, 3], T[1, 3], top + 0.05])
+        views.place_hand(env, high, 0.3, 0.18)
+        plain = env.T_world_wrist.copy()
+        views.place_hand_clear(env, high, 0.3, 0.18)
+        assert np.array_equal(env.T_world_wrist, plain) and views.nearest_depth(env) > MIN_DEPTH
+        low = np.array([T[0, 3], T[1, 3], top - 0.03])
+        views.place_hand(env, low, 0.3, 0.18)
+        assert views.nearest_depth(env) < MIN_DEPTH  # its masks could not be projected
+        views.place_hand_clear(env, low, 0.3, 0.18)
+        assert views.nearest_depth(env) == pytest.approx(views.WRIST_NEAREST, abs=1e-6)
+        np.testing.assert_allclose(env.T_world_wrist[:2, 3], plain[:2, 3], atol=1e-9)  # raised, not moved sideways
+    finally:
+        env.close()

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from ycb_grasp.bop.gt_info import MIN_DEPTH
 from ycb_grasp.env import YCBGraspEnv
 
 #: Extra views of one layout: the camera orbits its look-at point on the table by up to these.
@@ -29,6 +30,7 @@ WRIST_HEIGHT = (0.22, 0.36)  # m: TCP above the table (0.36: the travel height o
 WRIST_OFFSET = 0.03  # m: the TCP up to this far (per table axis) from the object's centre
 WRIST_OPENING = (0.12, 0.18)  # m: jaw opening (0.18: fully open, as the policy looks)
 WRIST_CLEARANCE = 0.07  # m: the TCP at least this far above the object's top (the fingertips 5 cm above it)
+WRIST_NEAREST = 0.10  # m: a view with a vertex nearer the wrist camera than MIN_DEPTH is raised to this depth
 
 
 def orbit_view(T_world_cam: np.ndarray, rng: np.random.Generator, table_height: float) -> np.ndarray:
@@ -82,6 +84,37 @@ def place_hand(env: YCBGraspEnv, pos: np.ndarray, yaw: float, opening: float) ->
     without simulating: the objects stay where they settled."""
     env.gripper.teleport(env.data, np.asarray(pos, dtype=np.float64), yaw, opening)
     mujoco.mj_forward(env.model, env.data)
+
+
+def nearest_depth(env: YCBGraspEnv) -> float:
+    """The smallest depth (m, OpenCV z) of any active object's mesh vertex in the wrist camera's frame."""
+    T_cam_world = np.linalg.inv(env.T_world_wrist)
+    depths = []
+    for i in env.active:
+        T = T_cam_world @ env.object_pose_world(int(i))
+        depths.append(float((env.object_models[int(i)].vertices @ T[2, :3] + T[2, 3]).min()))
+    return min(depths)
+
+
+def place_hand_clear(env: YCBGraspEnv, pos: np.ndarray, yaw: float, opening: float) -> None:
+    """:func:`place_hand`, raised where the wrist camera would be nearer an object than the masks'
+    projection allows (:data:`ycb_grasp.bop.gt_info.MIN_DEPTH`: a taller neighbour of the object the
+    hand is above): then the hand rises until that object is :data:`WRIST_NEAREST` from the camera.
+    Every other view is :func:`place_hand`'s, unchanged.
+
+    Raises:
+        ValueError: when the workspace's height limit keeps the camera too near.
+    """
+    pos = np.asarray(pos, dtype=np.float64).copy()
+    place_hand(env, pos, yaw, opening)
+    for _ in range(4):
+        depth = nearest_depth(env)
+        if depth >= MIN_DEPTH:
+            return
+        pos[2] += WRIST_NEAREST - depth
+        place_hand(env, pos, yaw, opening)
+    raise ValueError(f"the wrist camera stays {nearest_depth(env):.3f} m from an object (< {MIN_DEPTH} m) at the "
+                     f"workspace's highest hand pose above {pos[:2].round(3).tolist()}; this scene has no wrist view there")
 
 
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:

@@ -31,7 +31,9 @@ layout. ``images`` = N gives ceil(N / M) scenes; the last one holds the remainde
 its K, ``camera_size``, is in ``scene_camera.json``): every image of a scene, image 0 included, puts
 the hand at a seeded pre-grasp pose above a random object of the scene
 (:func:`ycb_grasp.bop.views.wrist_view`: the TCP 0.22-0.36 m above the table, within 3 cm of the
-object's centre, any yaw, the jaw 0.12-0.18 m open) without simulating, so the objects stay settled.
+object's centre, any yaw, the jaw 0.12-0.18 m open) without simulating, so the objects stay settled;
+where that puts the camera within 5 cm of a taller neighbour, the hand rises until it is 10 cm away
+(:func:`ycb_grasp.bop.views.place_hand_clear`).
 The fingers are part of the image and occlude like any object (they lower ``visib_fract``). These are
 the views of the scripted policy's second look, for training an estimator on them.
 
@@ -431,7 +433,7 @@ class SceneRenderer:
         cams, gts, infos = {}, {}, {}
         for im_id in range(n_images):
             if self.wrist:
-                scene_views.place_hand(env, *wrist_view(env, view_rng(c.seed, scene_id, im_id)))
+                scene_views.place_hand_clear(env, *wrist_view(env, view_rng(c.seed, scene_id, im_id)))
             elif im_id > 0:
                 env.set_camera_pose(orbit_view(base, view_rng(c.seed, scene_id, im_id), env.table_height))
             cams[im_id], gts[im_id], infos[im_id] = self._render_image(folder, im_id)
