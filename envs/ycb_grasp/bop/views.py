@@ -20,6 +20,7 @@ import numpy as np
 
 from ycb_grasp.bop.gt_info import MIN_DEPTH
 from ycb_grasp.env import YCBGraspEnv
+from ycb_grasp.sim import camera
 
 #: Extra views of one layout: the camera orbits its look-at point on the table by up to these.
 VIEW_AZIMUTH_DEG = 15.0  # about the vertical through the look-at point
@@ -88,7 +89,7 @@ def place_hand(env: YCBGraspEnv, pos: np.ndarray, yaw: float, opening: float) ->
 
 def nearest_depth(env: YCBGraspEnv) -> float:
     """The smallest depth (m, OpenCV z) of any active object's mesh vertex in the wrist camera's frame."""
-    T_cam_world = np.linalg.inv(env.T_world_wrist)
+    T_cam_world = camera.invert(env.T_world_wrist)
     depths = []
     for i in env.active:
         T = T_cam_world @ env.object_pose_world(int(i))
