@@ -167,8 +167,8 @@ def test_mean_training_loss_reads_the_rows_between_two_points(tmp_path):
     log = tmp_path / "log.jsonl"
     log.write_text("\n".join(json.dumps(r) for r in ({"iteration": 25, "loss": 4.0}, {"iteration": 50, "loss": 2.0},
                                                       {"iteration": 50, "eval": 1}, {"iteration": 75, "loss": 1.0})) + "\n")
-    assert mean_training_loss(log, 0, 50) == 3.0 and mean_training_loss(log, 25, 75) == 1.5
-    assert mean_training_loss(log, 75, 100) is None and mean_training_loss(tmp_path / "none.jsonl", 0, 50) is None
+    assert mean_training_loss(tmp_path, 0, 50) == 3.0 and mean_training_loss(tmp_path, 25, 75) == 1.5
+    assert mean_training_loss(tmp_path, 75, 100) is None and mean_training_loss(tmp_path / "none", 0, 50) is None
 
 
 def test_threshold_table_picks_the_best_f1():

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from scipy.stats import binomtest
 
 from ycb_grasp.tools.report import success_interval

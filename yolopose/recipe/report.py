@@ -21,6 +21,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from yolopose.engine.loss_plot import read_log  # noqa: E402
+
 METRICS = (("auc_add_s", "AUC ADD-S"), ("auc_add_or_s", "AUC ADD(-S)"), ("add_or_s_01d", "ADD(-S) 0.1d"))
 
 
@@ -42,13 +44,12 @@ def machine() -> str:
     return f"{name}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads){gpu}"
 
 
-def mean_training_loss(log: Path, after: int, upto: int) -> float | None:
-    """Mean ``loss`` of a training run's ``log.jsonl`` rows with ``after < iteration <= upto``
-    (None without such rows)."""
-    if not Path(log).is_file():
+def mean_training_loss(run: Path, after: int, upto: int) -> float | None:
+    """Mean ``loss`` of the training run folder's ``log.jsonl`` rows with ``after < iteration <= upto``
+    (None without such rows or without the log)."""
+    if not (Path(run) / "log.jsonl").is_file():
         return None
-    rows = [json.loads(line) for line in Path(log).read_text().splitlines() if line.strip()]
-    losses = [r["loss"] for r in rows if "loss" in r and after < r["iteration"] <= upto]
+    losses = [r["loss"] for r in read_log(run) if "loss" in r and after < r["iteration"] <= upto]
     return round(sum(losses) / len(losses), 4) if losses else None
 
 

@@ -256,7 +256,7 @@ class Recipe:
         since = max([e["iteration"] for e in curve if e["phase"] == phase.name], default=offset)
         with StepTimer(self.state, step):
             scores = self._dev_eval(latest_checkpoint(run), iteration)
-            loss = mean_training_loss(run / "log.jsonl", since - offset, iteration - offset)
+            loss = mean_training_loss(run, since - offset, iteration - offset)
             curve.append({"iteration": iteration, "images": iteration * self.recipe.batch, "phase": phase.name,
                           "elapsed_s": round(clock, 1), **scores, **({} if loss is None else {"train_loss": loss})})
         write_curve(self.out, self.state.data["curve"], f"recipe {self.recipe.name}, {self.options.minutes:g} min")
