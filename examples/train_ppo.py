@@ -41,6 +41,7 @@ import numpy as np
 import ycb_grasp
 from ycb_grasp.estimators import PoseEstimator, estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
+from ycb_grasp.policies.episode_log import EpisodeLog
 from ycb_grasp.policies.target_grasp import TargetGraspWrapper
 
 DEFAULT_OBJECTS = ("004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle", "008_pudding_box", "009_gelatin_box",
@@ -73,34 +74,14 @@ def _env_factory(estimator: str, args: argparse.Namespace):
     return build
 
 
-class SuccessLog:
-    """SB3 callback state: (timestep, success) of every finished training episode."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[int, bool]] = []
-
-    def callback(self):
-        from stable_baselines3.common.callbacks import BaseCallback
-
-        log = self
-
-        class _Callback(BaseCallback):
-            def _on_step(self) -> bool:
-                for done, info in zip(self.locals["dones"], self.locals["infos"]):
-                    if done:
-                        log.rows.append((self.num_timesteps, bool(info["success"])))
-                if log.rows:
-                    self.logger.record("rollout/success_rate_last100", float(np.mean([s for _, s in log.rows[-100:]])))
-                return True
-
-        return _Callback()
-
-    def write_csv(self, path: Path) -> None:
-        path.write_text("timestep,success\n" + "".join(f"{t},{int(s)}\n" for t, s in self.rows))
+def success_log() -> EpisodeLog:
+    """The training log: (timestep, success) of every finished episode; logs the last 100 episodes' rate."""
+    return EpisodeLog(("timestep", "success"), lambda t, info: (t, bool(info["success"])),
+                      metric=("rollout/success_rate_last100", "success"), window=100)
 
 
 def train(estimator: str, args: argparse.Namespace, out: Path):
-    """Train one PPO policy on ``estimator`` estimates; returns (model, SuccessLog)."""
+    """Train one PPO policy on ``estimator`` estimates; returns (model, EpisodeLog)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -112,7 +93,7 @@ def train(estimator: str, args: argparse.Namespace, out: Path):
     else:
         fns = [_env_factory(estimator, args) for _ in range(args.envs)]
         venv = SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
-    log = SuccessLog()
+    log = success_log()
     try:
         model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,
                     learning_rate=args.lr, gamma=0.0, gae_lambda=0.0, ent_coef=args.ent_coef, seed=args.seed,
@@ -146,7 +127,7 @@ def evaluate_policy(model, estimator: str, args: argparse.Namespace) -> dict[str
             "success_rate": 100.0 * float(np.mean(successes))}
 
 
-def plot_curves(logs: dict[str, SuccessLog], path: Path, window: int) -> None:
+def plot_curves(logs: dict[str, EpisodeLog], path: Path, window: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -156,8 +137,7 @@ def plot_curves(logs: dict[str, SuccessLog], path: Path, window: int) -> None:
     for name, log in logs.items():
         if not log.rows:
             continue
-        t = np.array([r[0] for r in log.rows])
-        s = np.array([r[1] for r in log.rows], dtype=float)
+        t, s = log.column("timestep"), log.column("success")
         w = max(1, min(window, len(s)))
         rolling = np.convolve(s, np.ones(w) / w, mode="valid")
         ax.plot(t[w - 1:], 100.0 * rolling, label=f"trained on {name} estimates")
@@ -219,7 +199,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         models[name], logs[name] = train(name, args, args.out)
     plot_curves(logs, args.out / "learning_curve.png", args.window)
     results = {"args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-               "training_success_rate": {n: 100.0 * float(np.mean([s for _, s in logs[n].rows])) if logs[n].rows else None
+               "training_success_rate": {n: 100.0 * float(np.mean(logs[n].column("success"))) if logs[n].rows else None
                                          for n in trained},
                "evaluation": {f"trained on {t}": {f"evaluated on {e}": evaluate_policy(models[t], e, args)
                                                   for e in evaluated} for t in trained}}

@@ -55,6 +55,7 @@ import ycb_grasp
 from ycb_grasp.estimators import estimator_names
 from ycb_grasp.estimators.learned import DEFAULT_CHECKPOINT
 from ycb_grasp.policies.clear_grasp import ClearGraspWrapper
+from ycb_grasp.policies.episode_log import EpisodeLog
 
 EVAL_SEED = 0  # env seeds of the evaluation episodes (as ycb-grasp evaluate --scenario clear's default)
 
@@ -131,55 +132,25 @@ def make_vec_env(args: argparse.Namespace, scenes: Path):
     return SubprocVecEnv(fns, start_method="spawn") if args.envs > 1 else DummyVecEnv(fns)
 
 
-class CurveLog:
-    """SB3 callback state: per finished training episode (timestep, placed, attempts, no_target, scene),
-    and the 1-minute load average sampled at every rollout's end (when ``csv`` is given, the rows so far
-    are written there too, so a long run's curve can be read while it trains)."""
+def _episode_row(timestep: int, info: dict[str, Any]) -> tuple[int, int, int, int, int]:
+    picks = info["picks"]
+    return (timestep, len(info["placed"]), len(picks), sum(p["failure"] == "no_target" for p in picks), int(info["scene"]))
 
-    def __init__(self, max_seconds: float | None = None, csv: Path | None = None) -> None:
-        self.rows: list[tuple[int, int, int, int, int]] = []
-        self.load: list[float] = []
-        self.max_seconds, self.stopped_early, self.csv = max_seconds, False, csv
-        self._start = time.perf_counter()
 
-    def callback(self):
-        from stable_baselines3.common.callbacks import BaseCallback
-
-        log = self
-
-        class _Callback(BaseCallback):
-            def _on_step(self) -> bool:
-                for done, info in zip(self.locals["dones"], self.locals["infos"]):
-                    if done:
-                        picks = info["picks"]
-                        log.rows.append((self.num_timesteps, len(info["placed"]), len(picks),
-                                         sum(p["failure"] == "no_target" for p in picks), int(info["scene"])))
-                if log.rows:
-                    self.logger.record("rollout/placed_last50", float(np.mean([r[1] for r in log.rows[-50:]])))
-                if log.max_seconds is not None and time.perf_counter() - log._start > log.max_seconds:
-                    log.stopped_early = True
-                    return False  # --max-minutes: stop learning here
-                return True
-
-            def _on_rollout_end(self) -> None:
-                log.load.append(os.getloadavg()[0])
-                if log.csv is not None:
-                    log.write_csv(log.csv)
-
-        return _Callback()
-
-    def write_csv(self, path: Path) -> None:
-        path.write_text("timestep,placed,attempts,no_target,scene\n" + "".join(",".join(map(str, r)) + "\n"
-                                                                              for r in self.rows))
+def curve_log(max_seconds: float | None, csv: Path) -> EpisodeLog:
+    """The training log: per finished episode (timestep, placed, attempts, no_target, scene); logs the
+    last 50 episodes' mean placed, stops after ``max_seconds`` and rewrites ``csv`` at every rollout's end."""
+    return EpisodeLog(("timestep", "placed", "attempts", "no_target", "scene"), _episode_row,
+                      metric=("rollout/placed_last50", "placed"), window=50, max_seconds=max_seconds, csv=csv)
 
 
 def train(args: argparse.Namespace, out: Path):
-    """Train PPO on the training scenes; writes ``model.zip`` and ``progress.csv``; returns (model, CurveLog, seconds)."""
+    """Train PPO on the training scenes; writes ``model.zip`` and ``progress.csv``; returns (model, EpisodeLog, seconds)."""
     from stable_baselines3 import PPO
 
     scenes = training_scenes(args, out)
     venv = make_vec_env(args, scenes)
-    log = CurveLog(None if args.max_minutes is None else 60.0 * args.max_minutes, out / "progress.csv")
+    log = curve_log(None if args.max_minutes is None else 60.0 * args.max_minutes, out / "progress.csv")
     start = time.perf_counter()
     try:
         model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,
@@ -266,7 +237,7 @@ def summarise(records: list[dict[str, Any]], objects_per_scene: int = 5) -> dict
     return out
 
 
-def plot_curve(log: CurveLog, path: Path, window: int, title: str) -> None:
+def plot_curve(log: EpisodeLog, path: Path, window: int, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -274,9 +245,7 @@ def plot_curve(log: CurveLog, path: Path, window: int, title: str) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4.0))
     if log.rows:
-        t = np.array([r[0] for r in log.rows])
-        placed = np.array([r[1] for r in log.rows], dtype=float)
-        wasted = np.array([r[3] for r in log.rows], dtype=float)
+        t, placed, wasted = log.column("timestep"), log.column("placed"), log.column("no_target")
         w = max(1, min(window, len(placed)))
         kernel = np.ones(w) / w
         ax.plot(t[w - 1:], np.convolve(placed, kernel, mode="valid"), label="objects placed")
@@ -369,8 +338,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "training": {"timesteps": int(model.num_timesteps), "episodes": len(log.rows), "seconds": round(seconds, 1),
                      "stopped_by_max_minutes": log.stopped_early,
-                     "placed_per_episode_first50": float(np.mean([r[1] for r in log.rows[:50]])) if log.rows else None,
-                     "placed_per_episode_last50": float(np.mean([r[1] for r in log.rows[-50:]])) if log.rows else None,
+                     "placed_per_episode_first50": float(np.mean(log.column("placed")[:50])) if log.rows else None,
+                     "placed_per_episode_last50": log.recent_mean("placed", 50),
                      "load_average_1min": {"start": load_start,
                                            "mean": float(np.mean(log.load)) if log.load else None,
                                            "max": max(log.load) if log.load else None}},
