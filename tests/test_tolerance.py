@@ -219,7 +219,7 @@ def test_held_out_errors_from_a_bop_csv_are_in_the_table_and_object_frames(ycb_r
     """A rendered dataset and a results CSV of known errors: the CSV route recovers them, best score first."""
     from yolopose.data.bop import BopDataset
     from yolopose.data.bop_results import PoseEstimate, write_bop_csv
-    from ycb_grasp.tools.tolerance_predict import csv_errors
+    from ycb_grasp.tools.heldout_errors import csv_errors
 
     data = tmp_path / "data"
     assert main(["render-dataset", "--out", str(data), "--images", "2", "--split", "test", "--seed", "3",

@@ -12,7 +12,9 @@ Use of each split (docs/training.md#the-data-protocol):
   (the pick scenario's scenes, the clutter scenario's piles, the shift scenario's views and
   corruptions, the wrist camera's views at pre-grasp poses).
 * ``dev``: learning curves, probes, ablations, every choice made while developing.
-* ``val``: calibration only (the detection score threshold), by the recipe itself.
+* ``val``: calibration only (the detection score threshold, by the recipe itself; the fixed camera's
+  translation sigmas for the second look's fusion, ``ycb-grasp calibrate-fusion``); ``val_wrist``:
+  the wrist camera's sigmas.
 * ``test``, ``test_randomized`` (and ``test_clutter``, ``test_shift``, ``test_wrist``, the harder views'):
   scored once per shipped checkpoint, never looked at to choose anything.
 """
@@ -46,6 +48,8 @@ SPLITS: dict[str, SplitSpec] = {s.name: s for s in (
     SplitSpec("train_wrist", 102, TRAIN_RANDOMIZED, "training images of the wrist camera at pre-grasp poses", camera="wrist"),
     SplitSpec("dev", 3000, RANDOMIZED, "learning curves, probes, ablations"),
     SplitSpec("val", 4000, RANDOMIZED, "calibrating the detection score threshold"),
+    SplitSpec("val_wrist", 4102, RANDOMIZED, "calibrating the second look's fusion on wrist-camera views",
+              camera="wrist"),
     SplitSpec("test", 1000, "", "held-out score of a shipped checkpoint (nominal camera)"),
     SplitSpec("test_randomized", 2000, RANDOMIZED, "held-out score of a shipped checkpoint (randomised look)"),
     SplitSpec("test_clutter", 1100, RANDOMIZED, "held-out score on the clutter scenario's piles", "clutter"),

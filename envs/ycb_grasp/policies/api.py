@@ -61,6 +61,13 @@ class Policy(Protocol):
     def act(self, obs: dict[str, Any]) -> np.ndarray: ...
 
 
+def _label_part(key: str, value: Any) -> str:
+    """A run label's part for a non-default policy argument; a sigmas file is named by its stem."""
+    if key == "fusion_sigmas":
+        return f"sigmas-{Path(value).stem}" if isinstance(value, (str, os.PathLike)) else "sigmas"
+    return f"{key}{value}"
+
+
 class ScriptedPolicy:
     """The scripted grasp policy on the target's estimate; the other estimates are obstacles.
 
@@ -74,6 +81,8 @@ class ScriptedPolicy:
             transit goes (``move_hand_to``).
         fusion, min_score, max_looks, relook_height, defer, max_disagreement:
             :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
+        fusion_sigmas: the ``covariance`` rule's per-camera translation sigmas (``SecondLookConfig.sigmas``):
+            the JSON file `ycb-grasp calibrate-fusion` wrote, or a mapping camera -> (lateral, depth) metres.
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
     env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
@@ -83,7 +92,7 @@ class ScriptedPolicy:
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
                  max_looks: int = 2, relook_height: float = 0.22, defer: bool = True,
-                 max_disagreement: float | None = 0.10) -> None:
+                 max_disagreement: float | None = 0.10, fusion_sigmas: Any = None) -> None:
         from ycb_grasp.policies.second_look import SecondLookConfig
 
         self._policy, self._env = None, None
@@ -93,7 +102,8 @@ class ScriptedPolicy:
             raise TypeError(f"second_look must be True or False, got {second_look!r}")
         self.second_look = second_look
         self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer),
-                                            max_disagreement=None if max_disagreement is None else float(max_disagreement))
+                                            max_disagreement=None if max_disagreement is None else float(max_disagreement),
+                                            sigmas=fusion_sigmas)
         self.look_report: dict[str, Any] | None = None
         self._views = None
 
@@ -105,7 +115,7 @@ class ScriptedPolicy:
         if not kwargs.get("second_look"):
             return "scripted"
         defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()}
-        parts = [f"{v}" if k == "fusion" else f"{k}{v}" for k, v in sorted(kwargs.items())
+        parts = [f"{v}" if k == "fusion" else _label_part(k, v) for k, v in sorted(kwargs.items())
                  if k != "second_look" and v != defaults.get(k)]
         return "-".join(["second_look", *parts])
 
@@ -165,7 +175,8 @@ class ScriptedPolicy:
             raise ValueError("second_look=True needs an env built with wrist_camera=True (and obs_mode='pose'); "
                              "ycb-grasp evaluate --second-look builds it so")
         T = u.T_world_cam
-        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T) for e in u.pose_estimates])
+        sigma = self.look_config.sigma("scene")
+        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, sigma) for e in u.pose_estimates])
 
     def _pregrasp(self) -> np.ndarray:
         """The pre-grasp pose: above the planned grasp at the travel height (TCP, world frame, m)."""
@@ -177,7 +188,8 @@ class ScriptedPolicy:
         from ycb_grasp.policies.fusion import to_world
 
         look = self._env.look_wrist()
-        self._views.add(look.index, [to_world(e, look.T_world_cam) for e in look.estimates])
+        sigma = self.look_config.sigma(look.camera)
+        self._views.add(look.index, [to_world(e, look.T_world_cam, sigma) for e in look.estimates])
 
     def _next_look_pose(self) -> np.ndarray | None:
         """Where to look again (None: enough looks)."""

@@ -11,6 +11,15 @@ world (= table) frame with the pose of the camera that took its image (:func:`to
   ``1 / sqrt(2)`` as large.
 * ``best``: the best-scored view's pose (ties: the later view).
 * ``last``: the latest view that saw the object.
+* ``covariance``: the translations' inverse-covariance (information-weighted) mean, with the rotation
+  of the best-scored view. A monocular estimate is far less sure of its depth along the camera's ray
+  than across it (the shipped-style network on ``dev``: median depth error 23 mm, lateral 8.5 mm), so
+  each view's translation covariance is ``sigma_lateral^2 I + (sigma_depth^2 - sigma_lateral^2) r r^T``
+  with ``r`` the unit ray from that camera to the estimate (:func:`to_world` with ``sigma``; the
+  per-camera values are calibrated on held-out images by :mod:`ycb_grasp.tools.fusion_calibration`).
+  Two cameras that look from different directions then take each other's precise directions: the fused
+  position is better than either view's, not a compromise between them. Every fused view needs a
+  covariance.
 
 The fused score is the best view's score. Units: metres; ``T_world_obj`` (4, 4) maps the object's
 model frame to the world frame.
@@ -18,15 +27,18 @@ model frame to the world frame.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ycb_grasp.estimators.base import Estimate
 from ycb_grasp.sim.camera import invert
 
-FUSION_RULES = ("weighted", "best", "last")
+FUSION_RULES = ("weighted", "best", "last", "covariance")
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,11 +49,14 @@ class WorldEstimate:
         obj_id: YCB-V obj_id, 1..21.
         score: the estimator's confidence in [0, 1].
         T_world_obj: (4, 4) model frame -> world (table) frame, metres.
+        cov: (3, 3) covariance of the translation in the world frame, m^2; None = unknown (the
+            ``covariance`` rule refuses such a view).
     """
 
     obj_id: int
     score: float
     T_world_obj: np.ndarray
+    cov: np.ndarray | None = None
 
     def in_camera(self, T_world_cam: np.ndarray) -> Estimate:
         """This pose as an :class:`Estimate` in the frame of the camera at ``T_world_cam`` ((4, 4) camera -> world)."""
@@ -49,11 +64,30 @@ class WorldEstimate:
         return Estimate(self.obj_id, self.score, T[:3, :3], T[:3, 3])
 
 
-def to_world(estimate: Estimate, T_world_cam: np.ndarray) -> WorldEstimate:
-    """``estimate`` (camera frame) in the world frame, for the camera at ``T_world_cam`` ((4, 4) camera -> world, m)."""
+def ray_covariance(t_cam: np.ndarray, sigma_lateral: float, sigma_depth: float) -> np.ndarray:
+    """(3, 3) covariance (m^2, camera frame) of a translation estimate at ``t_cam`` ((3,), m): ``sigma_depth``
+    along the ray from the camera centre to it, ``sigma_lateral`` across it (metres, both > 0)."""
+    if not (sigma_lateral > 0.0 and sigma_depth > 0.0):
+        raise ValueError(f"translation sigmas are metres > 0, got lateral {sigma_lateral} and depth {sigma_depth}")
+    t = np.asarray(t_cam, dtype=np.float64)
+    norm = np.linalg.norm(t)
+    if not norm > 0.0:
+        raise ValueError(f"a translation at the camera centre has no ray: {t_cam}")
+    r = t / norm
+    return sigma_lateral ** 2 * np.eye(3) + (sigma_depth ** 2 - sigma_lateral ** 2) * np.outer(r, r)
+
+
+def to_world(estimate: Estimate, T_world_cam: np.ndarray, sigma: tuple[float, float] | None = None) -> WorldEstimate:
+    """``estimate`` (camera frame) in the world frame, for the camera at ``T_world_cam`` ((4, 4) camera -> world, m);
+    ``sigma`` = (lateral, depth) metres gives it the :func:`ray_covariance` of that camera, rotated to the world."""
+    T_wc = np.asarray(T_world_cam, dtype=np.float64)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = estimate.R, estimate.t
-    return WorldEstimate(estimate.obj_id, estimate.score, np.asarray(T_world_cam, dtype=np.float64) @ T)
+    cov = None
+    if sigma is not None:
+        R = T_wc[:3, :3]
+        cov = R @ ray_covariance(estimate.t, *sigma) @ R.T
+    return WorldEstimate(estimate.obj_id, estimate.score, T_wc @ T, cov)
 
 
 def check_rule(rule: str) -> str:
@@ -80,11 +114,20 @@ def fuse(views: Sequence[WorldEstimate | None], rule: str = "weighted") -> World
     best = max(reversed(seen), key=lambda v: v.score)  # reversed: a tie goes to the later view
     if rule == "best" or len(seen) == 1:
         return best
+    T = best.T_world_obj.copy()
+    positions = np.array([v.T_world_obj[:3, 3] for v in seen])
+    if rule == "covariance":
+        if any(v.cov is None for v in seen):
+            raise ValueError("the covariance rule needs every view's translation covariance: build the views with "
+                             "to_world(..., sigma=(lateral, depth)), e.g. from `ycb-grasp calibrate-fusion`")
+        information = [np.linalg.inv(v.cov) for v in seen]
+        cov = np.linalg.inv(sum(information))
+        T[:3, 3] = cov @ sum(info @ p for info, p in zip(information, positions))
+        return WorldEstimate(best.obj_id, best.score, T, cov)
     weights = np.array([v.score for v in seen], dtype=np.float64)
     if weights.sum() <= 0.0:
         weights = np.ones(len(seen))
-    T = best.T_world_obj.copy()
-    T[:3, 3] = (weights[:, None] * np.array([v.T_world_obj[:3, 3] for v in seen])).sum(0) / weights.sum()
+    T[:3, 3] = (weights[:, None] * positions).sum(0) / weights.sum()
     return WorldEstimate(best.obj_id, best.score, T)
 
 
@@ -94,3 +137,26 @@ def fuse_views(views: Sequence[Sequence[WorldEstimate]], rule: str = "weighted")
     ids = sorted({e.obj_id for view in views for e in view})
     by_view = [{e.obj_id: e for e in view} for view in views]
     return {i: fuse([v.get(i) for v in by_view], rule) for i in ids}
+
+
+
+def load_sigmas(source: str | os.PathLike | Mapping[str, Sequence[float]]) -> dict[str, tuple[float, float]]:
+    """Per-camera (lateral, depth) translation sigmas, metres: a mapping camera -> (lateral, depth), or the
+    JSON file `ycb-grasp calibrate-fusion` writes (its ``"sigmas"`` entry holds that mapping)."""
+    if isinstance(source, Mapping):
+        table = source
+    else:
+        path = Path(source)
+        if not path.is_file():
+            raise FileNotFoundError(f"fusion sigmas file {path} does not exist; write it with `ycb-grasp calibrate-fusion`")
+        data = json.loads(path.read_text())
+        if not isinstance(data, dict) or "sigmas" not in data:
+            raise ValueError(f"{path} has no 'sigmas' entry; is it a file that `ycb-grasp calibrate-fusion` wrote?")
+        table = data["sigmas"]
+    sigmas = {}
+    for camera, pair in dict(table).items():
+        values = np.asarray(pair, dtype=np.float64).ravel()
+        if values.shape != (2,) or not (values > 0.0).all():
+            raise ValueError(f"fusion sigmas map a camera to (lateral, depth) metres > 0; {camera!r} has {pair}")
+        sigmas[str(camera)] = (float(values[0]), float(values[1]))
+    return sigmas

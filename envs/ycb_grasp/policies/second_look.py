@@ -26,12 +26,13 @@ look missed the target (``noisy`` with ``miss_rate`` > 0), and never defers. Uni
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ycb_grasp.policies.fusion import WorldEstimate, check_rule, fuse_views
+from ycb_grasp.policies.fusion import WorldEstimate, check_rule, fuse_views, load_sigmas
 from ycb_grasp.sim.objects import ObjectModel
 
 RELOOK_REACH = 0.15  # m: objects whose centre lies this close (table plane) to the look point count for its height
@@ -53,6 +54,10 @@ class SecondLookConfig:
         max_disagreement: a wrist look's estimate farther than this (metres, model origins in the
             world frame) from the fixed camera's estimate of the same object is not fused; None = fuse
             every view.
+        sigmas: camera name (``"scene"``: the fixed camera; ``"wrist"``) -> (lateral, depth) translation
+            sigmas in metres, the ``covariance`` rule's per-camera uncertainty
+            (:func:`~ycb_grasp.policies.fusion.to_world`), or the file `ycb-grasp calibrate-fusion`
+            wrote (:func:`~ycb_grasp.policies.fusion.load_sigmas`); needed by that rule, unused by the others.
     """
 
     fusion: str = "weighted"
@@ -62,11 +67,18 @@ class SecondLookConfig:
     clearance: float = 0.05
     defer: bool = True
     max_disagreement: float | None = 0.10
+    sigmas: Mapping[str, tuple[float, float]] | str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
         check_rule(self.fusion)
-        if not 0.0 <= self.min_score <= 1.0:
-            raise ValueError(f"min_score must be a score in [0, 1], got {self.min_score}")
+        if self.fusion == "covariance" and self.sigmas is None:
+            raise ValueError("fusion='covariance' needs per-camera translation sigmas: --policy-arg "
+                             "fusion_sigmas=FILE.json (written by `ycb-grasp calibrate-fusion`)")
+        if self.sigmas is not None:  # a mapping or a calibration file: kept as camera -> (lateral, depth)
+            object.__setattr__(self, "sigmas", load_sigmas(self.sigmas))
+            missing = sorted({"scene", "wrist"} - set(self.sigmas))
+            if missing:
+                raise ValueError(f"the fusion sigmas need the cameras 'scene' and 'wrist'; missing {missing}")
         if int(self.max_looks) != self.max_looks or self.max_looks < 1:
             raise ValueError(f"max_looks must be an integer >= 1 (wrist looks per attempt), got {self.max_looks}")
         if self.max_disagreement is not None and not 0.0 < self.max_disagreement < 1.0:
@@ -74,6 +86,14 @@ class SecondLookConfig:
         if not (0.0 < self.relook_height < 1.0 and 0.0 <= self.clearance < 0.5):
             raise ValueError(f"relook_height (m above the table, in (0, 1)) and clearance (m, in [0, 0.5)) are metres; "
                              f"got {self.relook_height} and {self.clearance}")
+
+    def sigma(self, camera: str) -> tuple[float, float] | None:
+        """(lateral, depth) metres of ``camera``'s estimates; None when the rule does not use them."""
+        if self.sigmas is None or self.fusion != "covariance":
+            return None
+        if camera not in self.sigmas:
+            raise ValueError(f"no translation sigmas for camera {camera!r}; the calibration has {sorted(self.sigmas)}")
+        return self.sigmas[camera]
 
 
 class AttemptViews:

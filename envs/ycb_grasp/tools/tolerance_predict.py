@@ -29,14 +29,11 @@ Where the errors come from:
 * ``replay``: for records without those fields, the episodes' resets are replayed from the run's
   ``run.json`` (same seed, target and estimator: the same estimate) and the errors measured; a replay
   whose ADD differs from the record's is refused (the env or estimator changed since the run);
-* ``csv``: held-out errors, the BOP results CSV of ``yolopose eval`` (``scene_id,im_id,obj_id,score,R,t,time``:
-  estimates only) joined with the ground truth of the dataset it ran on (``scene_gt.json``, objects
-  visible >= 10 %, as ``yolopose eval`` scores them) and its camera poses (``cam_R_w2c`` of
-  ``scene_camera.json``, which ``ycb-grasp render-dataset`` writes; a dataset without them, such as
-  the real YCB-Video, has no table frame and is refused). The best-scoring estimate of each
-  annotated object's class is used (among those scoring >= ``score_threshold``: pass the threshold
-  the estimator runs with in the loop, 0.40 for the shipped checkpoint, since ``yolopose eval`` keeps
-  every detection), none is a miss; images absent from the CSV (no estimate at all) are not counted. The measured success still comes from the records.
+* ``csv``: held-out errors, the BOP results CSV of ``yolopose eval`` on a dataset that
+  ``ycb-grasp render-dataset`` wrote (:func:`ycb_grasp.tools.heldout_errors.csv_errors`: the best-scoring
+  estimate of each annotated object's class above ``score_threshold``; pass the threshold the estimator runs
+  with in the loop, 0.40 for the shipped checkpoint, since ``yolopose eval`` keeps every detection).
+  The measured success still comes from the records.
 
 Output (``out``): ``prediction.json`` (per run and object: episodes, measured and predicted success;
 overall: the mean over episodes, the prediction weighted by the records' episodes per object),
@@ -56,7 +53,8 @@ from tqdm import tqdm
 
 from ycbv import CLASS_NAMES, SYMMETRIC_IDS
 from ycb_grasp.estimators.offset import AXES
-from ycb_grasp.tools.pose_errors import pose_errors, reduce_symmetric_rotation
+from ycb_grasp.tools.heldout_errors import csv_errors
+from ycb_grasp.tools.pose_errors import reduce_symmetric_rotation
 from ycb_grasp.tools.records import RECORDS, RUN_FILE, load_records
 from ycb_grasp.tools.report import pyplot
 from ycb_grasp.tools.tolerance_report import load_map
@@ -175,48 +173,6 @@ def replay_errors(records: list[dict[str, Any]], run_file: Path, workers: int = 
                              "rerun it with `ycb-grasp evaluate` instead")
         rec.update(err_t_table=got["err_t_table"], err_r_obj=got["err_r_obj"])
     return [by_key[k] for k in items]
-
-
-def csv_errors(csv_path: str | os.PathLike, dataset: str | os.PathLike, split: str = "test",
-               score_threshold: float = 0.0) -> list[dict[str, Any]]:
-    """Per annotated object of the images in a ``yolopose eval`` CSV: ``object``, ``obj_id`` and the error fields
-    of its class's best-scoring estimate above ``score_threshold`` (null: missed); see the module docstring."""
-    from yolopose.data.bop import BopDataset
-    from yolopose.data.bop_results import read_bop_csv
-
-    best: dict[tuple[int, int, int], Any] = {}
-    rows = read_bop_csv(csv_path)
-    for e in rows:
-        if e.score < score_threshold:
-            continue
-        key = (e.scene_id, e.im_id, e.obj_id)
-        if key not in best or e.score > best[key].score:
-            best[key] = e
-    images = {(e.scene_id, e.im_id) for e in rows}
-    cams: dict[int, dict[str, Any]] = {}
-    out = []
-    for sample in BopDataset(dataset, split):
-        if (sample.scene_id, sample.im_id) not in images:
-            continue
-        if sample.scene_id not in cams:
-            cams[sample.scene_id] = json.loads((Path(dataset) / split / f"{sample.scene_id:06d}" / "scene_camera.json")
-                                               .read_text())
-        cam = cams[sample.scene_id].get(str(sample.im_id), {})
-        if "cam_R_w2c" not in cam:
-            raise ValueError(f"{dataset}/{split}/{sample.scene_id:06d}/scene_camera.json: image {sample.im_id} has no "
-                             "cam_R_w2c, so the table frame is unknown; predictions from held-out errors need a "
-                             "dataset rendered by `ycb-grasp render-dataset`")
-        R_world_cam = np.asarray(cam["cam_R_w2c"], dtype=np.float64).reshape(3, 3).T
-        for obj in sample.objects:
-            est = best.get((sample.scene_id, sample.im_id, obj.obj_id))
-            rec = {"object": CLASS_NAMES[obj.obj_id - 1], "obj_id": obj.obj_id, "err_t_table": None, "err_r_obj": None}
-            if est is not None:
-                dt, dr = pose_errors(obj.R, obj.t, est.R, est.t, R_world_cam)
-                rec.update(err_t_table=dt.tolist(), err_r_obj=dr.tolist())
-            out.append(rec)
-    if not out:
-        raise ValueError(f"no annotated object of {dataset}/{split} is in an image of {csv_path}")
-    return out
 
 
 # ---------------------------------------------------------------------- prediction

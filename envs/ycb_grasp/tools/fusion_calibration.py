@@ -1,0 +1,123 @@
+"""``ycb-grasp calibrate-fusion``: per-camera translation sigmas for the second look's ``covariance`` fusion.
+
+A monocular pose estimate errs mostly along the camera's ray (its depth) and little across it. The
+``covariance`` rule (:mod:`ycb_grasp.policies.fusion`) weights each view by that anisotropic
+uncertainty; this module measures it, per camera, from an estimator's held-out estimates: for each
+annotated object's best estimate (:func:`ycb_grasp.tools.heldout_errors.csv_errors`), the error in
+the camera frame is split into its component along the unit ray ``r = t_true / |t_true|`` (``depth``,
+signed) and the rest (``lateral``, a 2-D vector across the ray). Robust sigmas about zero, so that a
+bias counts as error (the fusion assumes none):
+
+* ``depth`` = 1.4826 median |depth error| (the standard deviation of a zero-mean normal);
+* ``lateral`` = median |lateral error| / 1.1774 (per axis: the median of a 2-D normal's radius is
+  ``sigma sqrt(2 ln 2)``).
+
+Misses are counted, not used. Calibrate on splits nothing was tuned on and that are not scored:
+the protocol's ``val`` (fixed camera) and ``val_wrist`` (wrist camera; :mod:`yolopose.recipe.protocol`).
+
+Output: a JSON file whose ``"sigmas"`` entry maps each camera to ``[lateral, depth]`` metres (what
+``--policy-arg fusion_sigmas=FILE`` reads, :func:`ycb_grasp.policies.fusion.load_sigmas`), with the
+details per camera (estimates used, misses, median errors, depth bias).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CAMERAS = ("scene", "wrist")
+NORMAL_MAD = 1.4826  # sigma / median |x| of a zero-mean normal
+RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))  # median radius / sigma of a 2-D normal
+
+
+def ray_errors(records: Sequence[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """(depth (N,), lateral (N,)) metres of the records' estimates (misses left out): the signed error along
+    the ray to the true position and the length of the error across it."""
+    depth, lateral = [], []
+    for rec in records:
+        if rec["err_t_cam"] is None:
+            continue
+        t, e = np.asarray(rec["t_cam"], dtype=np.float64), np.asarray(rec["err_t_cam"], dtype=np.float64)
+        ray = t / np.linalg.norm(t)
+        d = float(e @ ray)
+        depth.append(d)
+        lateral.append(float(np.linalg.norm(e - d * ray)))
+    return np.array(depth), np.array(lateral)
+
+
+def translation_sigmas(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The robust (lateral, depth) sigmas of the module docstring and their evidence, metres.
+
+    Raises:
+        ValueError: no record has an estimate.
+    """
+    depth, lateral = ray_errors(records)
+    if not len(depth):
+        raise ValueError(f"none of the {len(records)} annotated objects has an estimate to calibrate on")
+    return {"lateral": float(np.median(lateral)) / RAYLEIGH_MEDIAN,
+            "depth": NORMAL_MAD * float(np.median(np.abs(depth))),
+            "estimates": int(len(depth)), "missed": int(len(records) - len(depth)),
+            "median_abs_depth_error": float(np.median(np.abs(depth))),
+            "median_lateral_error": float(np.median(lateral)), "depth_bias": float(np.median(depth))}
+
+
+def calibrate(cameras: dict[str, tuple[str | os.PathLike, str]], dataset: str | os.PathLike,
+              score_threshold: float = 0.0) -> dict[str, Any]:
+    """``cameras``: camera name -> (results CSV, split of ``dataset`` it ran on). Returns the output file's dict."""
+    from ycb_grasp.tools.heldout_errors import csv_errors
+
+    details = {}
+    for camera, (csv, split) in cameras.items():
+        details[camera] = {"csv": Path(csv).name, "split": split,
+                           **translation_sigmas(csv_errors(csv, dataset, split, score_threshold))}
+    return {"sigmas": {c: [d["lateral"], d["depth"]] for c, d in details.items()},
+            "score_threshold": score_threshold, "cameras": details}
+
+
+def markdown(result: dict[str, Any]) -> str:
+    lines = ["| camera | split | estimates | missed | lateral sigma (mm) | depth sigma (mm) | depth bias (mm) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for camera, d in result["cameras"].items():
+        lines.append(f"| {camera} | {d['split']} | {d['estimates']} | {d['missed']} | {1000 * d['lateral']:.1f} | "
+                     f"{1000 * d['depth']:.1f} | {1000 * d['depth_bias']:+.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``ycb-grasp calibrate-fusion``."""
+    p = subparsers.add_parser(
+        "calibrate-fusion", help="per-camera translation sigmas for the second look's covariance fusion",
+        description="Measures an estimator's translation error along and across the camera ray on held-out "
+                    "renders, per camera, from `yolopose eval` results CSVs; writes the JSON that "
+                    "`evaluate --second-look --policy-arg fusion=covariance --policy-arg fusion_sigmas=FILE` reads "
+                    "(and a markdown table beside it).")
+    p.add_argument("--data", type=Path, required=True, metavar="DIR", help="the BOP dataset folder the CSVs ran on")
+    p.add_argument("--camera", nargs=3, action="append", required=True, metavar=("NAME", "SPLIT", "CSV"),
+                   help=f"a camera ({', '.join(CAMERAS)}), the split of --data its images are in and the results "
+                        "CSV of the estimator on it; once per camera")
+    p.add_argument("--score-threshold", type=float, default=0.0, metavar="P",
+                   help="use estimates scoring at least P, the threshold the estimator runs with in the loop "
+                        "(default: 0)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.json", help="the sigmas file to write")
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    names = [c[0] for c in args.camera]
+    unknown = sorted(set(names) - set(CAMERAS))
+    if unknown or len(set(names)) != len(names):
+        raise ValueError(f"--camera names each of {list(CAMERAS)} at most once; got {names}")
+    result = calibrate({name: (csv, split) for name, split, csv in args.camera}, args.data, args.score_threshold)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    table = markdown(result)
+    args.out.with_suffix(".md").write_text(table)
+    print(table, end="")
+    print(f"wrote {args.out}")
+    return 0
