@@ -23,7 +23,7 @@ from yolopose.recipe.state import RecipeState
 def test_protocol_splits_have_distinct_seeds_and_names():
     specs = list(protocol.SPLITS.values())
     assert len({s.seed for s in specs}) == len(specs) and len({s.name for s in specs}) == len(specs)
-    assert {*protocol.TRAIN, "dev", "val", *protocol.HELD_OUT, *protocol.SCENARIO_HELD_OUT} == set(protocol.SPLITS)
+    assert {*protocol.TRAIN, "dev", "val", "val_wrist", *protocol.HELD_OUT, *protocol.SCENARIO_HELD_OUT} == set(protocol.SPLITS)
     with pytest.raises(ValueError, match="distinct seeds; repeated: \\[3000\\]"):
         protocol.check_disjoint([protocol.split("dev"), protocol.SplitSpec("more", 3000, "", "x")])
     with pytest.raises(ValueError, match="unknown data split 'train'"):
