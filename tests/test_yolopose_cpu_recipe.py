@@ -333,6 +333,9 @@ def test_init_from_starts_a_new_run_from_committed_weights(tiny, tmp_path, capsy
     assert latest_checkpoint(tmp_path / "second").name == "iter_0000001"
     assert main(_args(tiny, tmp_path / "third", 1, "--init-from", str(release), "--set", "d_model=64")) == 2
     assert "config differs" in capsys.readouterr().err
+    args = _args(tiny, tmp_path / "fourth", 1, "--precision", "fp32", "--init-from", str(release))
+    at = args.index("--set") + 1  # which parameters train may differ from the checkpoint's run
+    assert main(args[:at] + ["train_c5_stages=true"] + args[at:]) == 0
 
 
 def test_backbone_weights_override_the_init_checkpoints_backbone(tiny, tmp_path):

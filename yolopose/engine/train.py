@@ -63,6 +63,8 @@ WORKER_NICE_CPU = 19  # DataLoader workers of a CPU training run: the lowest pri
 #: Config fields that may differ under --init-from (Trainer._init_from): parts the checkpoint lacks start fresh.
 INIT_FROM_OPTIONS = ("keypoint_anchor", "keypoint_box_features", "query_selection", "translation_anchor",
                      "translation_box_input")
+#: config fields that choose which parameters train, not what the network computes: free under --init-from
+TRAINING_CHOICES = ("freeze_backbone", "train_c5_stages")
 
 
 class _NotRecorded:
@@ -283,7 +285,8 @@ class Trainer:
         self.start_iteration = state.iteration
 
     def _init_from(self, path: Path) -> None:
-        """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses may differ).
+        """Start from the weights of checkpoint ``path`` (its network config must equal this run's; the losses and
+        :data:`TRAINING_CHOICES` may differ).
 
         The options of :data:`INIT_FROM_OPTIONS` may differ: parameters the checkpoint lacks
         (``keypoint_box_features``, ``query_selection``'s heads, ``translation_box_input``'s
@@ -298,6 +301,8 @@ class Trainer:
         theirs, ours = ckpt.config.to_dict(), self.options.config.to_dict()
         theirs["loss"], ours["loss"] = theirs["loss"]["class_loss"], ours["loss"]["class_loss"]  # it sizes the class head
         changed = {k for k in INIT_FROM_OPTIONS if theirs.pop(k) != ours.pop(k)}
+        for k in TRAINING_CHOICES:
+            theirs.pop(k, None), ours.pop(k, None)
         if theirs != ours:
             diff = "; ".join(f"{k}: {a!r} there, {b!r} here" for k, a, b in setting_changes(theirs, ours))
             raise ValueError(f"--init-from {path}: its network config differs from this run's ({diff})")
