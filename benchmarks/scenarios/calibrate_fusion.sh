@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The second look's covariance fusion for a yolopose checkpoint: render the protocol's val_wrist split into DATA
 # (what is missing of it; val is the recipe's), score the checkpoint on val and val_wrist with `yolopose eval`, and
-# calibrate the per-camera translation sigmas (estimates above the checkpoint's calibrated score threshold) into
-# OUT/fusion_sigmas.json (+ .md). Resumable: finished steps are skipped.
+# calibrate the per-camera pose errors (estimates above the checkpoint's calibrated score threshold) into
+# OUT/fusion_calibration.json (+ .md). Resumable: finished steps are skipped.
 # Usage: benchmarks/scenarios/calibrate_fusion.sh CHECKPOINT DATA OUT   (DATA: a recipe's DIR/data)
 set -euo pipefail
 ckpt=${1:?usage: calibrate_fusion.sh CHECKPOINT DATA OUT}
@@ -20,4 +20,4 @@ done
 threshold=$(python -c "from yolopose.engine.checkpoint import load; print(load('$ckpt').score_threshold)")
 csv() { ls "$out/eval_$1"/*.csv | head -1; }
 ycb-grasp calibrate-fusion --data "$data" --camera scene val "$(csv val)" --camera wrist val_wrist "$(csv val_wrist)" \
-  --score-threshold "$threshold" --out "$out/fusion_sigmas.json"
+  --score-threshold "$threshold" --out "$out/fusion_calibration.json"

@@ -62,9 +62,9 @@ class Policy(Protocol):
 
 
 def _label_part(key: str, value: Any) -> str:
-    """A run label's part for a non-default policy argument; a sigmas file is named by its stem."""
-    if key == "fusion_sigmas":
-        return f"sigmas-{Path(value).stem}" if isinstance(value, (str, os.PathLike)) else "sigmas"
+    """A run label's part for a non-default policy argument; a calibration file is named by its stem."""
+    if key == "fusion_calibration":
+        return f"calibration-{Path(value).stem}" if isinstance(value, (str, os.PathLike)) else "calibration"
     return f"{key}{value}"
 
 
@@ -81,8 +81,8 @@ class ScriptedPolicy:
             transit goes (``move_hand_to``).
         fusion, min_score, max_looks, relook_height, defer, max_disagreement:
             :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
-        fusion_sigmas: the ``covariance`` rule's per-camera translation sigmas (``SecondLookConfig.sigmas``):
-            the JSON file `ycb-grasp calibrate-fusion` wrote, or a mapping camera -> (lateral, depth) metres.
+        fusion_calibration: the ``covariance`` rule's per-camera errors (``SecondLookConfig.uncertainty``):
+            the JSON file `ycb-grasp calibrate-fusion` wrote, or a mapping camera -> ViewUncertainty.
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
     env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
@@ -92,7 +92,7 @@ class ScriptedPolicy:
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
                  max_looks: int = 2, relook_height: float = 0.22, defer: bool = True,
-                 max_disagreement: float | None = 0.10, fusion_sigmas: Any = None) -> None:
+                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None) -> None:
         from ycb_grasp.policies.second_look import SecondLookConfig
 
         self._policy, self._env = None, None
@@ -103,7 +103,7 @@ class ScriptedPolicy:
         self.second_look = second_look
         self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer),
                                             max_disagreement=None if max_disagreement is None else float(max_disagreement),
-                                            sigmas=fusion_sigmas)
+                                            uncertainty=fusion_calibration)
         self.look_report: dict[str, Any] | None = None
         self._views = None
 
@@ -175,8 +175,8 @@ class ScriptedPolicy:
             raise ValueError("second_look=True needs an env built with wrist_camera=True (and obs_mode='pose'); "
                              "ycb-grasp evaluate --second-look builds it so")
         T = u.T_world_cam
-        sigma = self.look_config.sigma("scene")
-        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, sigma) for e in u.pose_estimates])
+        errors = self.look_config.view_uncertainty("scene")
+        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, errors) for e in u.pose_estimates])
 
     def _pregrasp(self) -> np.ndarray:
         """The pre-grasp pose: above the planned grasp at the travel height (TCP, world frame, m)."""
@@ -188,8 +188,8 @@ class ScriptedPolicy:
         from ycb_grasp.policies.fusion import to_world
 
         look = self._env.look_wrist()
-        sigma = self.look_config.sigma(look.camera)
-        self._views.add(look.index, [to_world(e, look.T_world_cam, sigma) for e in look.estimates])
+        errors = self.look_config.view_uncertainty(look.camera)
+        self._views.add(look.index, [to_world(e, look.T_world_cam, errors) for e in look.estimates])
 
     def _next_look_pose(self) -> np.ndarray | None:
         """Where to look again (None: enough looks)."""

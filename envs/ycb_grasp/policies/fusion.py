@@ -11,15 +11,17 @@ world (= table) frame with the pose of the camera that took its image (:func:`to
   ``1 / sqrt(2)`` as large.
 * ``best``: the best-scored view's pose (ties: the later view).
 * ``last``: the latest view that saw the object.
-* ``covariance``: the translations' inverse-covariance (information-weighted) mean, with the rotation
-  of the best-scored view. A monocular estimate is far less sure of its depth along the camera's ray
-  than across it (the shipped-style network on ``dev``: median depth error 23 mm, lateral 8.5 mm), so
-  each view's translation covariance is ``sigma_lateral^2 I + (sigma_depth^2 - sigma_lateral^2) r r^T``
-  with ``r`` the unit ray from that camera to the estimate (:func:`to_world` with ``sigma``; the
-  per-camera values are calibrated on held-out images by :mod:`ycb_grasp.tools.fusion_calibration`).
-  Two cameras that look from different directions then take each other's precise directions: the fused
-  position is better than either view's, not a compromise between them. Every fused view needs a
-  covariance.
+* ``covariance``: each camera's calibrated uncertainty (:class:`ViewUncertainty`, measured on
+  held-out images by :mod:`ycb_grasp.tools.fusion_calibration`) decides. Translations: their
+  inverse-covariance (information-weighted) mean. A monocular estimate is far less sure of its depth
+  along the camera's ray than across it (the 120-minute recipe's network on ``val``: depth sigma 34 mm,
+  lateral 7 mm), so each view's covariance is ``lateral^2 I + (depth^2 - lateral^2) r r^T`` with ``r``
+  the unit ray from that camera to the estimate (:func:`ray_covariance`); two cameras that look from
+  different directions take each other's precise directions, and the fused position is better than
+  either view's, not a compromise between them. Rotation: the view whose camera has the smallest
+  median rotation error (ties: the best score, then the later view), since a view's score says it
+  found the object, not how well it reads the object's orientation. Every fused view needs an
+  uncertainty (:func:`to_world` with ``uncertainty``).
 
 The fused score is the best view's score. Units: metres; ``T_world_obj`` (4, 4) maps the object's
 model frame to the world frame.
@@ -32,6 +34,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +42,26 @@ from ycb_grasp.estimators.base import Estimate
 from ycb_grasp.sim.camera import invert
 
 FUSION_RULES = ("weighted", "best", "last", "covariance")
+
+
+@dataclass(frozen=True)
+class ViewUncertainty:
+    """One camera's calibrated pose error (:mod:`ycb_grasp.tools.fusion_calibration`).
+
+    Attributes:
+        lateral: translation sigma across the camera ray, per axis, metres.
+        depth: translation sigma along the ray, metres.
+        rotation: median rotation error (symmetries reduced), radians.
+    """
+
+    lateral: float
+    depth: float
+    rotation: float
+
+    def __post_init__(self) -> None:
+        if not (self.lateral > 0.0 and self.depth > 0.0 and self.rotation >= 0.0):
+            raise ValueError(f"a view's uncertainty needs lateral and depth sigmas > 0 (m) and a rotation error >= 0 "
+                             f"(rad); got {self}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,12 +74,14 @@ class WorldEstimate:
         T_world_obj: (4, 4) model frame -> world (table) frame, metres.
         cov: (3, 3) covariance of the translation in the world frame, m^2; None = unknown (the
             ``covariance`` rule refuses such a view).
+        rotation_error: the camera's median rotation error, radians (None: unknown).
     """
 
     obj_id: int
     score: float
     T_world_obj: np.ndarray
     cov: np.ndarray | None = None
+    rotation_error: float | None = None
 
     def in_camera(self, T_world_cam: np.ndarray) -> Estimate:
         """This pose as an :class:`Estimate` in the frame of the camera at ``T_world_cam`` ((4, 4) camera -> world)."""
@@ -77,17 +102,17 @@ def ray_covariance(t_cam: np.ndarray, sigma_lateral: float, sigma_depth: float) 
     return sigma_lateral ** 2 * np.eye(3) + (sigma_depth ** 2 - sigma_lateral ** 2) * np.outer(r, r)
 
 
-def to_world(estimate: Estimate, T_world_cam: np.ndarray, sigma: tuple[float, float] | None = None) -> WorldEstimate:
+def to_world(estimate: Estimate, T_world_cam: np.ndarray, uncertainty: ViewUncertainty | None = None) -> WorldEstimate:
     """``estimate`` (camera frame) in the world frame, for the camera at ``T_world_cam`` ((4, 4) camera -> world, m);
-    ``sigma`` = (lateral, depth) metres gives it the :func:`ray_covariance` of that camera, rotated to the world."""
+    ``uncertainty`` (that camera's) gives it the :func:`ray_covariance`, rotated to the world, and the rotation error."""
     T_wc = np.asarray(T_world_cam, dtype=np.float64)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = estimate.R, estimate.t
-    cov = None
-    if sigma is not None:
-        R = T_wc[:3, :3]
-        cov = R @ ray_covariance(estimate.t, *sigma) @ R.T
-    return WorldEstimate(estimate.obj_id, estimate.score, T_wc @ T, cov)
+    if uncertainty is None:
+        return WorldEstimate(estimate.obj_id, estimate.score, T_wc @ T)
+    R = T_wc[:3, :3]
+    cov = R @ ray_covariance(estimate.t, uncertainty.lateral, uncertainty.depth) @ R.T
+    return WorldEstimate(estimate.obj_id, estimate.score, T_wc @ T, cov, uncertainty.rotation)
 
 
 def check_rule(rule: str) -> str:
@@ -114,16 +139,19 @@ def fuse(views: Sequence[WorldEstimate | None], rule: str = "weighted") -> World
     best = max(reversed(seen), key=lambda v: v.score)  # reversed: a tie goes to the later view
     if rule == "best" or len(seen) == 1:
         return best
-    T = best.T_world_obj.copy()
     positions = np.array([v.T_world_obj[:3, 3] for v in seen])
     if rule == "covariance":
-        if any(v.cov is None for v in seen):
-            raise ValueError("the covariance rule needs every view's translation covariance: build the views with "
-                             "to_world(..., sigma=(lateral, depth)), e.g. from `ycb-grasp calibrate-fusion`")
+        if any(v.cov is None or v.rotation_error is None for v in seen):
+            raise ValueError("the covariance rule needs every view's uncertainty: build the views with "
+                             "to_world(..., uncertainty=ViewUncertainty(...)), e.g. from `ycb-grasp calibrate-fusion`")
         information = [np.linalg.inv(v.cov) for v in seen]
         cov = np.linalg.inv(sum(information))
+        # reversed: a tie goes to the later view
+        oriented = min(reversed(seen), key=lambda v: (v.rotation_error, -v.score))
+        T = oriented.T_world_obj.copy()
         T[:3, 3] = cov @ sum(info @ p for info, p in zip(information, positions))
-        return WorldEstimate(best.obj_id, best.score, T, cov)
+        return WorldEstimate(best.obj_id, best.score, T, cov, oriented.rotation_error)
+    T = best.T_world_obj.copy()
     weights = np.array([v.score for v in seen], dtype=np.float64)
     if weights.sum() <= 0.0:
         weights = np.ones(len(seen))
@@ -140,23 +168,29 @@ def fuse_views(views: Sequence[Sequence[WorldEstimate]], rule: str = "weighted")
 
 
 
-def load_sigmas(source: str | os.PathLike | Mapping[str, Sequence[float]]) -> dict[str, tuple[float, float]]:
-    """Per-camera (lateral, depth) translation sigmas, metres: a mapping camera -> (lateral, depth), or the
-    JSON file `ycb-grasp calibrate-fusion` writes (its ``"sigmas"`` entry holds that mapping)."""
+
+def load_uncertainties(source: str | os.PathLike | Mapping[str, Any]) -> dict[str, ViewUncertainty]:
+    """Per-camera :class:`ViewUncertainty`: a mapping camera -> ViewUncertainty (or its fields as a dict), or
+    the JSON file `ycb-grasp calibrate-fusion` writes (its ``"uncertainty"`` entry holds that mapping)."""
     if isinstance(source, Mapping):
         table = source
     else:
         path = Path(source)
         if not path.is_file():
-            raise FileNotFoundError(f"fusion sigmas file {path} does not exist; write it with `ycb-grasp calibrate-fusion`")
+            raise FileNotFoundError(f"fusion calibration file {path} does not exist; write it with "
+                                    "`ycb-grasp calibrate-fusion`")
         data = json.loads(path.read_text())
-        if not isinstance(data, dict) or "sigmas" not in data:
-            raise ValueError(f"{path} has no 'sigmas' entry; is it a file that `ycb-grasp calibrate-fusion` wrote?")
-        table = data["sigmas"]
-    sigmas = {}
-    for camera, pair in dict(table).items():
-        values = np.asarray(pair, dtype=np.float64).ravel()
-        if values.shape != (2,) or not (values > 0.0).all():
-            raise ValueError(f"fusion sigmas map a camera to (lateral, depth) metres > 0; {camera!r} has {pair}")
-        sigmas[str(camera)] = (float(values[0]), float(values[1]))
-    return sigmas
+        if not isinstance(data, dict) or "uncertainty" not in data:
+            raise ValueError(f"{path} has no 'uncertainty' entry; is it a file that `ycb-grasp calibrate-fusion` wrote?")
+        table = data["uncertainty"]
+    out = {}
+    for camera, value in dict(table).items():
+        if isinstance(value, ViewUncertainty):
+            out[str(camera)] = value
+            continue
+        try:
+            out[str(camera)] = ViewUncertainty(float(value["lateral"]), float(value["depth"]), float(value["rotation"]))
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"camera {camera!r}: an uncertainty has the fields lateral, depth (m) and rotation (rad); "
+                             f"got {value!r}") from err
+    return out

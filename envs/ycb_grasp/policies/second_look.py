@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ycb_grasp.policies.fusion import WorldEstimate, check_rule, fuse_views, load_sigmas
+from ycb_grasp.policies.fusion import ViewUncertainty, WorldEstimate, check_rule, fuse_views, load_uncertainties
 from ycb_grasp.sim.objects import ObjectModel
 
 RELOOK_REACH = 0.15  # m: objects whose centre lies this close (table plane) to the look point count for its height
@@ -54,10 +54,10 @@ class SecondLookConfig:
         max_disagreement: a wrist look's estimate farther than this (metres, model origins in the
             world frame) from the fixed camera's estimate of the same object is not fused; None = fuse
             every view.
-        sigmas: camera name (``"scene"``: the fixed camera; ``"wrist"``) -> (lateral, depth) translation
-            sigmas in metres, the ``covariance`` rule's per-camera uncertainty
-            (:func:`~ycb_grasp.policies.fusion.to_world`), or the file `ycb-grasp calibrate-fusion`
-            wrote (:func:`~ycb_grasp.policies.fusion.load_sigmas`); needed by that rule, unused by the others.
+        uncertainty: camera name (``"scene"``: the fixed camera; ``"wrist"``) ->
+            :class:`~ycb_grasp.policies.fusion.ViewUncertainty`, the ``covariance`` rule's per-camera errors,
+            or the file `ycb-grasp calibrate-fusion` wrote
+            (:func:`~ycb_grasp.policies.fusion.load_uncertainties`); needed by that rule, unused by the others.
     """
 
     fusion: str = "weighted"
@@ -67,18 +67,18 @@ class SecondLookConfig:
     clearance: float = 0.05
     defer: bool = True
     max_disagreement: float | None = 0.10
-    sigmas: Mapping[str, tuple[float, float]] | str | os.PathLike | None = None
+    uncertainty: Mapping[str, ViewUncertainty] | str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
         check_rule(self.fusion)
-        if self.fusion == "covariance" and self.sigmas is None:
-            raise ValueError("fusion='covariance' needs per-camera translation sigmas: --policy-arg "
-                             "fusion_sigmas=FILE.json (written by `ycb-grasp calibrate-fusion`)")
-        if self.sigmas is not None:  # a mapping or a calibration file: kept as camera -> (lateral, depth)
-            object.__setattr__(self, "sigmas", load_sigmas(self.sigmas))
-            missing = sorted({"scene", "wrist"} - set(self.sigmas))
+        if self.fusion == "covariance" and self.uncertainty is None:
+            raise ValueError("fusion='covariance' needs each camera's calibrated uncertainty: --policy-arg "
+                             "fusion_calibration=FILE.json (written by `ycb-grasp calibrate-fusion`)")
+        if self.uncertainty is not None:  # a mapping or a calibration file: kept as camera -> ViewUncertainty
+            object.__setattr__(self, "uncertainty", load_uncertainties(self.uncertainty))
+            missing = sorted({"scene", "wrist"} - set(self.uncertainty))
             if missing:
-                raise ValueError(f"the fusion sigmas need the cameras 'scene' and 'wrist'; missing {missing}")
+                raise ValueError(f"the fusion calibration needs the cameras 'scene' and 'wrist'; missing {missing}")
         if int(self.max_looks) != self.max_looks or self.max_looks < 1:
             raise ValueError(f"max_looks must be an integer >= 1 (wrist looks per attempt), got {self.max_looks}")
         if self.max_disagreement is not None and not 0.0 < self.max_disagreement < 1.0:
@@ -87,13 +87,14 @@ class SecondLookConfig:
             raise ValueError(f"relook_height (m above the table, in (0, 1)) and clearance (m, in [0, 0.5)) are metres; "
                              f"got {self.relook_height} and {self.clearance}")
 
-    def sigma(self, camera: str) -> tuple[float, float] | None:
-        """(lateral, depth) metres of ``camera``'s estimates; None when the rule does not use them."""
-        if self.sigmas is None or self.fusion != "covariance":
+    def view_uncertainty(self, camera: str) -> ViewUncertainty | None:
+        """``camera``'s calibrated errors; None when the rule does not use them."""
+        if self.uncertainty is None or self.fusion != "covariance":
             return None
-        if camera not in self.sigmas:
-            raise ValueError(f"no translation sigmas for camera {camera!r}; the calibration has {sorted(self.sigmas)}")
-        return self.sigmas[camera]
+        if camera not in self.uncertainty:
+            raise ValueError(f"no calibrated uncertainty for camera {camera!r}; the calibration has "
+                             f"{sorted(self.uncertainty)}")
+        return self.uncertainty[camera]
 
 
 class AttemptViews:

@@ -1,8 +1,10 @@
-"""``ycb-grasp calibrate-fusion``: per-camera translation sigmas for the second look's ``covariance`` fusion.
+"""``ycb-grasp calibrate-fusion``: per-camera pose errors for the second look's ``covariance`` fusion.
 
-A monocular pose estimate errs mostly along the camera's ray (its depth) and little across it. The
-``covariance`` rule (:mod:`ycb_grasp.policies.fusion`) weights each view by that anisotropic
-uncertainty; this module measures it, per camera, from an estimator's held-out estimates: for each
+A monocular pose estimate errs mostly along the camera's ray (its depth) and little across it, and
+one camera may read orientations better than another. The ``covariance`` rule
+(:mod:`ycb_grasp.policies.fusion`) weights each view's translation by that anisotropic uncertainty
+and takes the rotation of the camera with the smaller rotation error; this module measures both,
+per camera, from an estimator's held-out estimates. Translation: for each
 annotated object's best estimate (:func:`ycb_grasp.tools.heldout_errors.csv_errors`), the error in
 the camera frame is split into its component along the unit ray ``r = t_true / |t_true|`` (``depth``,
 signed) and the rest (``lateral``, a 2-D vector across the ray). Robust sigmas about zero, so that a
@@ -12,12 +14,17 @@ bias counts as error (the fusion assumes none):
 * ``lateral`` = median |lateral error| / 1.1774 (per axis: the median of a 2-D normal's radius is
   ``sigma sqrt(2 ln 2)``).
 
+Rotation: ``rotation`` = the median angle of the rotation error, reduced to the nearest symmetric
+equivalent of the truth for the symmetric objects (as the tolerance maps' predictions reduce it,
+:func:`ycb_grasp.tools.tolerance_predict.reduced`), radians.
+
 Misses are counted, not used. Calibrate on splits nothing was tuned on and that are not scored:
 the protocol's ``val`` (fixed camera) and ``val_wrist`` (wrist camera; :mod:`yolopose.recipe.protocol`).
 
-Output: a JSON file whose ``"sigmas"`` entry maps each camera to ``[lateral, depth]`` metres (what
-``--policy-arg fusion_sigmas=FILE`` reads, :func:`ycb_grasp.policies.fusion.load_sigmas`), with the
-details per camera (estimates used, misses, median errors, depth bias).
+Output: a JSON file whose ``"uncertainty"`` entry maps each camera to ``{"lateral", "depth"}`` (m) and
+``"rotation"`` (rad) (what ``--policy-arg fusion_calibration=FILE`` reads,
+:func:`ycb_grasp.policies.fusion.load_uncertainties`), with the details per camera (estimates used,
+misses, median errors, depth bias).
 """
 
 from __future__ import annotations
@@ -51,8 +58,17 @@ def ray_errors(records: Sequence[dict[str, Any]]) -> tuple[np.ndarray, np.ndarra
     return np.array(depth), np.array(lateral)
 
 
-def translation_sigmas(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The robust (lateral, depth) sigmas of the module docstring and their evidence, metres.
+def rotation_errors(records: Sequence[dict[str, Any]]) -> np.ndarray:
+    """(N,) radians: the angle of each estimate's rotation error, symmetries reduced (misses left out)."""
+    from ycb_grasp.tools.tolerance_predict import reduced, symmetries
+
+    seen = [r for r in records if r["err_r_obj"] is not None]
+    syms = symmetries({r["obj_id"] for r in seen})
+    return np.array([float(np.linalg.norm(reduced(r["err_r_obj"], r["obj_id"], syms))) for r in seen])
+
+
+def view_errors(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The robust sigmas and rotation error of the module docstring and their evidence (metres, radians).
 
     Raises:
         ValueError: no record has an estimate.
@@ -60,7 +76,7 @@ def translation_sigmas(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     depth, lateral = ray_errors(records)
     if not len(depth):
         raise ValueError(f"none of the {len(records)} annotated objects has an estimate to calibrate on")
-    return {"lateral": float(np.median(lateral)) / RAYLEIGH_MEDIAN,
+    return {"lateral": float(np.median(lateral)) / RAYLEIGH_MEDIAN, "rotation": float(np.median(rotation_errors(records))),
             "depth": NORMAL_MAD * float(np.median(np.abs(depth))),
             "estimates": int(len(depth)), "missed": int(len(records) - len(depth)),
             "median_abs_depth_error": float(np.median(np.abs(depth))),
@@ -75,28 +91,28 @@ def calibrate(cameras: dict[str, tuple[str | os.PathLike, str]], dataset: str | 
     details = {}
     for camera, (csv, split) in cameras.items():
         details[camera] = {"csv": Path(csv).name, "split": split,
-                           **translation_sigmas(csv_errors(csv, dataset, split, score_threshold))}
-    return {"sigmas": {c: [d["lateral"], d["depth"]] for c, d in details.items()},
+                           **view_errors(csv_errors(csv, dataset, split, score_threshold))}
+    return {"uncertainty": {c: {k: d[k] for k in ("lateral", "depth", "rotation")} for c, d in details.items()},
             "score_threshold": score_threshold, "cameras": details}
 
 
 def markdown(result: dict[str, Any]) -> str:
-    lines = ["| camera | split | estimates | missed | lateral sigma (mm) | depth sigma (mm) | depth bias (mm) |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+    lines = ["| camera | split | estimates | missed | lateral sigma (mm) | depth sigma (mm) | depth bias (mm) | "
+             "median rotation error (deg) |", "|---|---|---:|---:|---:|---:|---:|---:|"]
     for camera, d in result["cameras"].items():
         lines.append(f"| {camera} | {d['split']} | {d['estimates']} | {d['missed']} | {1000 * d['lateral']:.1f} | "
-                     f"{1000 * d['depth']:.1f} | {1000 * d['depth_bias']:+.1f} |")
+                     f"{1000 * d['depth']:.1f} | {1000 * d['depth_bias']:+.1f} | {np.degrees(d['rotation']):.1f} |")
     return "\n".join(lines) + "\n"
 
 
 def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     """Register ``ycb-grasp calibrate-fusion``."""
     p = subparsers.add_parser(
-        "calibrate-fusion", help="per-camera translation sigmas for the second look's covariance fusion",
-        description="Measures an estimator's translation error along and across the camera ray on held-out "
-                    "renders, per camera, from `yolopose eval` results CSVs; writes the JSON that "
-                    "`evaluate --second-look --policy-arg fusion=covariance --policy-arg fusion_sigmas=FILE` reads "
-                    "(and a markdown table beside it).")
+        "calibrate-fusion", help="per-camera pose errors for the second look's covariance fusion",
+        description="Measures an estimator's translation error along and across the camera ray and its rotation "
+                    "error on held-out renders, per camera, from `yolopose eval` results CSVs; writes the JSON that "
+                    "`evaluate --second-look --policy-arg fusion=covariance --policy-arg fusion_calibration=FILE` "
+                    "reads (and a markdown table beside it).")
     p.add_argument("--data", type=Path, required=True, metavar="DIR", help="the BOP dataset folder the CSVs ran on")
     p.add_argument("--camera", nargs=3, action="append", required=True, metavar=("NAME", "SPLIT", "CSV"),
                    help=f"a camera ({', '.join(CAMERAS)}), the split of --data its images are in and the results "
@@ -104,7 +120,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--score-threshold", type=float, default=0.0, metavar="P",
                    help="use estimates scoring at least P, the threshold the estimator runs with in the loop "
                         "(default: 0)")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.json", help="the sigmas file to write")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.json", help="the calibration file to write")
     p.set_defaults(handler=_run)
 
 
