@@ -79,7 +79,8 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--second-look", action="store_true",
                    help="the scripted policy looks again with a wrist camera at the pre-grasp pose, fuses that "
                         "estimate with the first one and re-plans (its settings: --policy-arg fusion=weighted|best|"
-                        "last, min_score=P, max_looks=N, defer=false; the run is labelled <estimator>+second_look...)")
+                        "last|covariance, fusion_calibration=FILE (from calibrate-fusion; covariance needs it), "
+                        "min_score=P, max_looks=N, defer=false; the run is labelled <estimator>+second_look...)")
     p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
                    help=f"camera image the estimator sees (default: {CAMERA_WH[0]} {CAMERA_WH[1]})")
     p.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast",
