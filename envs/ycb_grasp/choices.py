@@ -25,5 +25,7 @@ SPAWN_ORIENTATIONS: tuple[str, ...] = ("resting", "random")
 SCENARIOS: tuple[str, ...] = ("pick", "clutter", "shift")
 #: ``ordering`` of ``YCBClear-v0`` (:mod:`ycb_grasp.tasks.clear`): which object each attempt targets.
 CLEAR_ORDERINGS: tuple[str, ...] = ("nearest_first", "random", "policy")
+#: The env's cameras: the fixed one that ``obs_mode`` reads (``"scene"``) and the hand's (``"wrist"``).
+CAMERAS: tuple[str, ...] = ("scene", "wrist")
 #: Default camera image (W, H), pixels: the YCB-Video camera's.
 CAMERA_WH: tuple[int, int] = YCBV_WH

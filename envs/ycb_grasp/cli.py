@@ -17,7 +17,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from ycb_grasp import __version__
-from ycb_grasp.tools import (bench_cli, demo_cli, download, evaluate_cli, fusion_calibration, leaderboard_cli,
+from ycb_grasp.tools import (bench_cli, demo_cli, download, evaluate_cli, fusion_calibration_cli, leaderboard_cli,
                              render_dataset_cli, tolerance_cli)
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
@@ -28,7 +28,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     evaluate_cli.add_subcommand,
     leaderboard_cli.add_subcommand,
     tolerance_cli.add_subcommand,
-    fusion_calibration.add_subcommand,
+    fusion_calibration_cli.add_subcommand,
 )
 USER_ERROR_EXIT = 2
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ycb_grasp.choices import CAMERAS
 from ycb_grasp.policies.fusion import ViewUncertainty, WorldEstimate, check_rule, fuse_views, load_uncertainties
 from ycb_grasp.sim.objects import ObjectModel
 
@@ -76,7 +77,7 @@ class SecondLookConfig:
                              "fusion_calibration=FILE.json (written by `ycb-grasp calibrate-fusion`)")
         if self.uncertainty is not None:  # a mapping or a calibration file: kept as camera -> ViewUncertainty
             object.__setattr__(self, "uncertainty", load_uncertainties(self.uncertainty))
-            missing = sorted({"scene", "wrist"} - set(self.uncertainty))
+            missing = sorted(set(CAMERAS) - set(self.uncertainty))
             if missing:
                 raise ValueError(f"the fusion calibration needs the cameras 'scene' and 'wrist'; missing {missing}")
         if int(self.max_looks) != self.max_looks or self.max_looks < 1:

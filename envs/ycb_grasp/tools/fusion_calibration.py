@@ -1,10 +1,11 @@
-"""``ycb-grasp calibrate-fusion``: per-camera pose errors for the second look's ``covariance`` fusion.
+"""Per-camera pose errors for the second look's ``covariance`` fusion.
 
 A monocular pose estimate errs mostly along the camera's ray (its depth) and little across it, and
 one camera may read orientations better than another. The ``covariance`` rule
 (:mod:`ycb_grasp.policies.fusion`) weights each view's translation by that anisotropic uncertainty
 and takes the rotation of the camera with the smaller rotation error; this module measures both,
-per camera, from an estimator's held-out estimates. Translation: for each
+per camera, from an estimator's held-out estimates (``ycb-grasp calibrate-fusion``,
+:mod:`ycb_grasp.tools.fusion_calibration_cli`). Translation: for each
 annotated object's best estimate (:func:`ycb_grasp.tools.heldout_errors.csv_errors`), the error in
 the camera frame is split into its component along the unit ray ``r = t_true / |t_true|`` (``depth``,
 signed) and the rest (``lateral``, a 2-D vector across the ray). Robust sigmas about zero, so that a
@@ -29,8 +30,6 @@ misses, median errors, depth bias).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -38,7 +37,6 @@ from typing import Any
 
 import numpy as np
 
-CAMERAS = ("scene", "wrist")
 NORMAL_MAD = 1.4826  # sigma / median |x| of a zero-mean normal
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))  # median radius / sigma of a 2-D normal
 
@@ -103,37 +101,3 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append(f"| {camera} | {d['split']} | {d['estimates']} | {d['missed']} | {1000 * d['lateral']:.1f} | "
                      f"{1000 * d['depth']:.1f} | {1000 * d['depth_bias']:+.1f} | {np.degrees(d['rotation']):.1f} |")
     return "\n".join(lines) + "\n"
-
-
-def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``ycb-grasp calibrate-fusion``."""
-    p = subparsers.add_parser(
-        "calibrate-fusion", help="per-camera pose errors for the second look's covariance fusion",
-        description="Measures an estimator's translation error along and across the camera ray and its rotation "
-                    "error on held-out renders, per camera, from `yolopose eval` results CSVs; writes the JSON that "
-                    "`evaluate --second-look --policy-arg fusion=covariance --policy-arg fusion_calibration=FILE` "
-                    "reads (and a markdown table beside it).")
-    p.add_argument("--data", type=Path, required=True, metavar="DIR", help="the BOP dataset folder the CSVs ran on")
-    p.add_argument("--camera", nargs=3, action="append", required=True, metavar=("NAME", "SPLIT", "CSV"),
-                   help=f"a camera ({', '.join(CAMERAS)}), the split of --data its images are in and the results "
-                        "CSV of the estimator on it; once per camera")
-    p.add_argument("--score-threshold", type=float, default=0.0, metavar="P",
-                   help="use estimates scoring at least P, the threshold the estimator runs with in the loop "
-                        "(default: 0)")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.json", help="the calibration file to write")
-    p.set_defaults(handler=_run)
-
-
-def _run(args: argparse.Namespace) -> int:
-    names = [c[0] for c in args.camera]
-    unknown = sorted(set(names) - set(CAMERAS))
-    if unknown or len(set(names)) != len(names):
-        raise ValueError(f"--camera names each of {list(CAMERAS)} at most once; got {names}")
-    result = calibrate({name: (csv, split) for name, split, csv in args.camera}, args.data, args.score_threshold)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    table = markdown(result)
-    args.out.with_suffix(".md").write_text(table)
-    print(table, end="")
-    print(f"wrote {args.out}")
-    return 0

@@ -86,7 +86,7 @@ from ycb_grasp.tasks.scenarios import make_scenario
 from ycb_grasp.sim.randomization import randomization_parts
 from ycb_grasp.bop.views import orbit_view, silhouettes, wrist_view
 from ycb_grasp.tools.backends import check_backend, map_workers
-from ycb_grasp.choices import RENDER_PRESETS
+from ycb_grasp.choices import CAMERAS, RENDER_PRESETS
 
 DEFAULT_SPLIT = "train_synt"
 DEPTH_SCALE = 0.1  # mm per depth PNG unit (as YCB-V); 16 bits cover 0..6.55 m
@@ -94,7 +94,6 @@ JPEG_QUALITY = 95
 PNG_COMPRESSION = 3  # zlib level of the RGB PNGs (masks use the same)
 IMAGE_FORMATS = ("png", "jpg")
 RENDER_QUALITIES = RENDER_PRESETS
-CAMERAS = ("scene", "wrist")  # the env's fixed camera, or the wrist camera at pre-grasp poses
 #: Modules whose source decides what is rendered (hashed into dataset_info.json).
 #: The sources that decide a rendered dataset's content (hashed into its ``code_version``): the env, its
 #: simulation, tasks and controllers, the BOP helpers and this module, as paths inside the package.

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ycb_grasp.tools.backends import add_backend_arguments, backend_session
 from yolopose.paths import check_output_folder
-from ycb_grasp.choices import CAMERA_WH, RENDER_PRESETS
+from ycb_grasp.choices import CAMERA_WH, CAMERAS, RENDER_PRESETS
 
 RANDOMIZE_HELP = ("comma list of lighting, table, camera, place_zone (the clear task's mark in half of the scenes) "
                   "(default: none)")
@@ -39,7 +39,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default="pick", metavar="NAME",
                    help="render the scenes of a scenario (pick, clutter, shift or a plugin's; default: pick); "
                         "--num-objects overrides its object count")
-    p.add_argument("--camera", choices=("scene", "wrist"), default="scene",
+    p.add_argument("--camera", choices=CAMERAS, default="scene",
                    help="scene: the fixed camera (views after the first orbit it); wrist: the wrist camera, the hand "
                         "at seeded pre-grasp poses above a random object of each scene (default: scene)")
     p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
