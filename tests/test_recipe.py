@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 
 from yolopose.cli import main
 from yolopose.engine.calibrate import threshold_table
 from yolopose.engine.checkpoint import SCORE_THRESHOLD_KEY, load
+from yolopose.engine.run_state import train_seconds
 from yolopose.recipe import protocol
 from yolopose.recipe.config import load_recipe, parse_recipe
 from yolopose.checkpoint_format import latest_checkpoint
@@ -199,6 +201,10 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
         rows = [json.loads(line) for line in (out / "train" / f"{k}_{entry['phase']}" / "log.jsonl").read_text().splitlines()]
         losses = [r["loss"] for r in rows if "loss" in r]
         assert losses and entry["train_loss"] == pytest.approx(sum(losses) / len(losses), rel=1e-3)
+    for k, phase in enumerate(card["phases"]):  # one chunk per phase: its time is its run's training seconds
+        run_seconds = train_seconds(out / "train" / f"{k + 1}_{phase['name']}")
+        assert run_seconds > 0 and card["steps"][f"train_{phase['name']}_{phase['iters']}"] == pytest.approx(run_seconds, abs=0.01)
+    assert not json.loads((out / "recipe.json").read_text())["chunk_start_s"]
     assert (out / "curve.png").stat().st_size > 0 and (out / "model_card.md").read_text().startswith("# `yolopose recipe`")
     release = load(out / "release" / "yolopose")
     assert release.metadata[SCORE_THRESHOLD_KEY] == card["calibration"]["best"]["threshold"]
@@ -213,6 +219,35 @@ def test_toy_recipe_runs_end_to_end_and_resumes(tmp_path, ycb_root, capsys):
     plan = Plan.from_dict(recipe.state.data["plan"])
     expected = time.time() + 30 * 60 - recipe.state.elapsed_s - plan.eval_s  # the final dev point still to come
     assert recipe._deadline(plan, plan.total_iters) == pytest.approx(expected, abs=1.0)
+
+
+def test_an_interrupted_training_chunk_keeps_its_time_up_to_its_checkpoint(tmp_path, ycb_root, monkeypatch):
+    """The first process trains one iteration of the second phase's chunk, checkpoints and dies; the rerun
+    resumes there, and the chunk's time on the clock includes the first process's."""
+    import dataclasses
+
+    import yolopose.engine.train as engine_train
+
+    real_train, calls = engine_train.train, []
+
+    def dying_train(options):
+        calls.append(options.out)
+        if Path(options.out).name == "2_all_terms" and calls.count(options.out) == 1:
+            real_train(dataclasses.replace(options, stop_at=1))
+            raise RuntimeError("the process died")
+        return real_train(options)
+
+    out = tmp_path / "recipe"
+    monkeypatch.setattr(engine_train, "train", dying_train)
+    with pytest.raises(RuntimeError, match="the process died"):
+        main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"])
+    run = out / "train" / "2_all_terms"
+    first = train_seconds(run)
+    assert latest_checkpoint(run).name == "iter_0000001" and first > 0
+    assert json.loads((out / "recipe.json").read_text())["chunk_start_s"] == {"train_all_terms_2": 0.0}
+    assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    steps = json.loads((out / "recipe.json").read_text())["steps"]
+    assert steps["train_all_terms_2"] == pytest.approx(train_seconds(run), abs=0.01) and steps["train_all_terms_2"] > first
 
 
 def test_toy_recipe_stops_its_last_phase_where_the_budget_ends(tmp_path, ycb_root, monkeypatch):

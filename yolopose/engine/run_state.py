@@ -18,6 +18,7 @@ and is read with ``torch.load(weights_only=True)``: nothing is unpickled.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from dataclasses import dataclass
@@ -25,11 +26,13 @@ from pathlib import Path
 
 import torch
 
-from yolopose.checkpoint_format import LATEST, checkpoints_dir
+from yolopose.checkpoint_format import LATEST, checkpoint_paths, checkpoints_dir, latest_checkpoint
 from yolopose.engine import checkpoint as model_checkpoint
 
 STATE_FILE = "train_state.pt"
 PREFIX = "iter_"
+#: checkpoint metadata: the run's wall seconds of training up to that checkpoint (``Trainer.train_seconds``)
+TRAIN_SECONDS_KEY = "train_seconds"
 
 
 @dataclass
@@ -98,6 +101,16 @@ def save_train_checkpoint(run_dir: Path, model, config, class_names, models_hash
     for old in sorted(p for p in root.glob(f"{PREFIX}*") if p.is_dir())[:-keep]:
         shutil.rmtree(old)
     return final
+
+
+def train_seconds(run_dir: str | os.PathLike) -> float:
+    """The training seconds recorded by the run's newest checkpoint (metadata :data:`TRAIN_SECONDS_KEY`);
+    0 without a checkpoint, or for a checkpoint written before runs recorded them."""
+    folder = latest_checkpoint(run_dir)
+    if folder is None:
+        return 0.0
+    header = json.loads(checkpoint_paths(folder)[1].read_text())
+    return float(header.get("metadata", {}).get(TRAIN_SECONDS_KEY, 0.0))
 
 
 def load_train_state(folder: Path) -> TrainState:

@@ -49,7 +49,7 @@ from yolopose.engine.distributed import World, all_gather_tensor, all_reduce_mea
 from yolopose.engine.ema import build_ema
 from yolopose.engine.loss_plot import plot_losses
 from yolopose.engine.options import ADAM_EPS, TrainOptions
-from yolopose.engine.run_state import TrainState, load_train_state, save_train_checkpoint
+from yolopose.engine.run_state import TRAIN_SECONDS_KEY, TrainState, load_train_state, save_train_checkpoint
 from yolopose.imaging import normalise
 from yolopose.losses.criterion import SetCriterion, pose_loss_scale
 from yolopose.engine.rotest_pretrain import load_rotest_weights
@@ -210,6 +210,8 @@ class Trainer:
     """One process of a training run; :meth:`run` trains from the start or the last checkpoint."""
 
     def __init__(self, options: TrainOptions, world: World) -> None:
+        self._started = time.monotonic()  # this process's part of the run's training seconds starts here
+        self._seconds_before = 0.0  # the resumed checkpoint's training seconds
         options.validate()
         self.options, self.world = options, world
         self.out = Path(options.out)
@@ -270,7 +272,9 @@ class Trainer:
         if state.ema is not None and self.ema is None:
             raise ValueError(f"--resume from {folder}: the run keeps a weight average (--ema {state.run['ema_decay']}); "
                              "resume with the same --ema")
-        saved = load_model_checkpoint(folder).model.state_dict()
+        resumed = load_model_checkpoint(folder)
+        self._seconds_before = float(resumed.metadata.get(TRAIN_SECONDS_KEY, 0.0))
+        saved = resumed.model.state_dict()
         if self.ema is not None:  # the checkpoint's model is the average; the trained weights are in the state
             self.ema.module.load_state_dict(saved)
             self.ema.n_averaged.fill_(int(state.ema["updates"]))
@@ -333,6 +337,12 @@ class Trainer:
                           pin_memory=self.world.device.type == "cuda", generator=torch.Generator().manual_seed(o.seed),
                           worker_init_fn=partial(init_worker, nice=WORKER_NICE_CPU if self.world.device.type == "cpu" else 0))
 
+    def train_seconds(self) -> float:
+        """Wall seconds this run has trained: the resumed checkpoint's, plus this process's since it began
+        (setup and feature loading included); a checkpoint records it as ``train_seconds``, so the time an
+        interrupted process spent up to its last checkpoint stays counted, and only the time after it is lost."""
+        return self._seconds_before + time.monotonic() - self._started
+
     def _save(self, iteration: int) -> Path | None:
         """Checkpoint after ``iteration`` completed iterations (all ranks take part, rank 0 writes)."""
         cuda = self.world.device.type == "cuda"
@@ -346,7 +356,8 @@ class Trainer:
                                self._run_key(), ema)
             model = self.model if self.ema is None else self.ema.module  # the average is the checkpoint's model
             path = save_train_checkpoint(self.out, model, self.options.config, self.dataset.class_names,
-                                         self.dataset.objects.models_hash, state, {"iteration": iteration},
+                                         self.dataset.objects.models_hash, state,
+                                         {"iteration": iteration, TRAIN_SECONDS_KEY: round(self.train_seconds(), 2)},
                                          self.options.keep_checkpoints)
             if (self.out / "log.jsonl").is_file():
                 plot_losses({self.out.name: self.out}, self.out / "loss.png")

@@ -179,7 +179,7 @@ class Recipe:
         The last phase stops where the budget ends (less the reserve and the curve's evaluations
         left) if a slower host has not left it time for its planned iterations: its learning rate
         schedule stays the planned one, and the curve gets a point where it stopped."""
-        from yolopose.engine.run_state import checkpoint_iteration
+        from yolopose.engine.run_state import checkpoint_iteration, train_seconds
         from yolopose.engine.train import train
 
         r, offset, previous = self.recipe, 0, self.init_from
@@ -194,9 +194,15 @@ class Recipe:
                 if not self.state.done(step) and "deadline_stop" not in self.state.data:
                     self._say(f"train phase {phase.name}: iterations {stop} of {iters}")
                     deadline = self._deadline(plan, offset + stop) if last_phase else None
-                    with StepTimer(self.state, step):
-                        reached = checkpoint_iteration(train(self._train_options(phase, out, iters, stop, previous,
-                                                                                 deadline)))
+                    # the chunk's time is its run's training seconds: interrupted processes' included up to
+                    # their last checkpoint (a rerun resumes there), only the time after it lost
+                    starts = self.state.data.setdefault("chunk_start_s", {})
+                    if step not in starts:
+                        starts[step] = train_seconds(out)
+                        self.state.save()
+                    reached = checkpoint_iteration(train(self._train_options(phase, out, iters, stop, previous,
+                                                                             deadline)))
+                    self.state.finish(step, train_seconds(out) - starts.pop(step))
                     if reached < stop:
                         self.state.data["deadline_stop"] = {"phase": phase.name, "iterations": reached, "planned": iters}
                         self.state.save()

@@ -1,8 +1,11 @@
 """``DIR/recipe.json``: what a recipe folder has done, how long each step took, and its plan.
 
 The recipe clock is the sum of the seconds its steps ran, across reruns: a step's time is added
-when it finishes (an interrupted step's time up to its last checkpoint is lost from the clock,
-not its work). It counts every step that builds the release file, rendering the training, ``dev``
+when it finishes. A training chunk's time is its run's training seconds (each checkpoint records
+them, :func:`yolopose.engine.run_state.train_seconds`), so a process interrupted mid-chunk keeps
+its time up to its last checkpoint on the clock, as it keeps its work; the time after that
+checkpoint is lost with the iterations it ran. Other interrupted steps (a render, an evaluation)
+count their successful rerun. It counts every step that builds the release file, rendering the training, ``dev``
 and ``val`` images included; rendering and scoring the test splits come after it and are timed on
 their own (:data:`TEST_STEPS`), as a time-to-accuracy benchmark stops its clock at the model.
 Writes are atomic (temporary file + rename).
