@@ -70,6 +70,8 @@ def test_the_covariance_rule_needs_sigmas_everywhere():
         ViewUncertainty(0.01, 0.02, -1.0)
     with pytest.raises(ValueError, match="fusion_calibration=FILE.json"):
         SecondLookConfig(fusion="covariance")
+    with pytest.raises(ValueError, match="min_score must be a score in \\[0, 1\\]"):
+        SecondLookConfig(min_score=1.5)
     wrist = ViewUncertainty(0.005, 0.02, 0.3)
     with pytest.raises(ValueError, match="missing \\['wrist'\\]"):
         SecondLookConfig(fusion="covariance", uncertainty={"scene": wrist})

@@ -167,8 +167,6 @@ def fuse_views(views: Sequence[Sequence[WorldEstimate]], rule: str = "weighted")
     return {i: fuse([v.get(i) for v in by_view], rule) for i in ids}
 
 
-
-
 def load_uncertainties(source: str | os.PathLike | Mapping[str, Any]) -> dict[str, ViewUncertainty]:
     """Per-camera :class:`ViewUncertainty`: a mapping camera -> ViewUncertainty (or its fields as a dict), or
     the JSON file `ycb-grasp calibrate-fusion` writes (its ``"uncertainty"`` entry holds that mapping)."""

@@ -79,7 +79,9 @@ class SecondLookConfig:
             object.__setattr__(self, "uncertainty", load_uncertainties(self.uncertainty))
             missing = sorted(set(CAMERAS) - set(self.uncertainty))
             if missing:
-                raise ValueError(f"the fusion calibration needs the cameras 'scene' and 'wrist'; missing {missing}")
+                raise ValueError(f"the fusion calibration needs the cameras {list(CAMERAS)}; missing {missing}")
+        if not 0.0 <= self.min_score <= 1.0:
+            raise ValueError(f"min_score must be a score in [0, 1], got {self.min_score}")
         if int(self.max_looks) != self.max_looks or self.max_looks < 1:
             raise ValueError(f"max_looks must be an integer >= 1 (wrist looks per attempt), got {self.max_looks}")
         if self.max_disagreement is not None and not 0.0 < self.max_disagreement < 1.0:
