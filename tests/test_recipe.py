@@ -173,6 +173,18 @@ def test_mean_training_loss_reads_the_rows_between_two_points(tmp_path):
     assert mean_training_loss(tmp_path, 75, 100) is None and mean_training_loss(tmp_path / "none", 0, 50) is None
 
 
+def test_the_model_card_lists_clock_corrections():
+    from yolopose.recipe.report import card_markdown
+
+    card = {"recipe": "cpu", "minutes": 480, "elapsed_min": 470.0, "machine": "a CPU", "train_images": {"train_synt": 4},
+            "images_seen": 64, "iterations": 2, "batch": 32, "precision": "bf16", "test": {},
+            "calibration": {"best": {"threshold": 0.4, "precision": 0.9, "recall": 0.8, "f1": 0.85}, "objects": 10},
+            "phases": [{"name": "pose", "iters": 2}], "steps": {"train_pose_2": 180.0}}
+    assert "Clock corrections" not in card_markdown(card)
+    card["clock_corrections"] = [{"step": "train_pose_2", "added_s": 120.0, "why": "an interrupted process"}]
+    assert "* `train_pose_2`: +2.0 min, an interrupted process" in card_markdown(card)
+
+
 def test_threshold_table_picks_the_best_f1():
     scored = [(0.9, True), (0.8, True), (0.3, False), (0.2, True), (0.1, False)]
     table = threshold_table(scored, objects=4)

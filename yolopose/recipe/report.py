@@ -104,6 +104,9 @@ def card_markdown(card: dict) -> str:
               + " |" for p in card["phases"]]
     lines += ["", "| step | minutes |", "|---|---:|"]
     lines += [f"| {step} | {seconds / 60:.2f} |" for step, seconds in card["steps"].items()]
+    if card.get("clock_corrections"):
+        lines += ["", "Clock corrections made by hand in `recipe.json` (the steps' minutes above include them):", ""]
+        lines += [f"* `{c['step']}`: +{c['added_s'] / 60:.1f} min, {c['why']}" for c in card["clock_corrections"]]
     return "\n".join(lines) + "\n"
 
 

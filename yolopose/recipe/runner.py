@@ -317,6 +317,8 @@ class Recipe:
                            for p, n, m in zip(r.phases, trained, plan.phase_iters)],
                 "calibration": self.state.data["calibration"], "test": self.state.data["test"],
                 "curve": self.state.data["curve"], "steps": self.state.data["steps"],
+                **({"clock_corrections": self.state.data["clock_corrections"]}
+                   if self.state.data.get("clock_corrections") else {}),
                 "release": str(self.release_prefix.with_suffix(".safetensors").relative_to(self.out))}
         write_card(self.out, card)
         return card

@@ -5,7 +5,9 @@ when it finishes. A training chunk's time is its run's training seconds (each ch
 them, :func:`yolopose.engine.run_state.train_seconds`), so a process interrupted mid-chunk keeps
 its time up to its last checkpoint on the clock, as it keeps its work; the time after that
 checkpoint is lost with the iterations it ran. Other interrupted steps (a render, an evaluation)
-count their successful rerun. It counts every step that builds the release file, rendering the training, ``dev``
+count their successful rerun. A ``clock_corrections`` list (``step``, ``added_s``, ``why``) records
+seconds added to a step by hand, e.g. for a run begun before chunks counted their training
+seconds; the model card lists it. It counts every step that builds the release file, rendering the training, ``dev``
 and ``val`` images included; rendering and scoring the test splits come after it and are timed on
 their own (:data:`TEST_STEPS`), as a time-to-accuracy benchmark stops its clock at the model.
 Writes are atomic (temporary file + rename).
