@@ -212,7 +212,7 @@ class _WorkerSettings(torch.utils.data.Dataset):
 def test_cpu_training_workers_run_niced_with_one_opencv_thread(tiny, tmp_path):
     import os
 
-    threads = cv2.getNumThreads()
+    threads, own_nice = cv2.getNumThreads(), os.nice(0)
     cv2.setNumThreads(2)  # a parallel OpenCV call first: a forked worker would inherit its pool and hang
     cv2.GaussianBlur(np.zeros((1000, 1000, 3), np.uint8), (31, 31), 0)
     cv2.setNumThreads(threads)
@@ -223,8 +223,8 @@ def test_cpu_training_workers_run_niced_with_one_opencv_thread(tiny, tmp_path):
     settings = torch.utils.data.DataLoader(_WorkerSettings(), batch_size=2, num_workers=1, worker_init_fn=loader.worker_init_fn,
                                            multiprocessing_context=loader.multiprocessing_context)
     nice, threads = next(iter(settings))[0].tolist()
-    assert nice == min(os.nice(0) + 19, 19) and threads == 1  # the training process itself is untouched
-    assert os.nice(0) < 19
+    assert nice == 19 and threads == 1
+    assert os.nice(0) == own_nice  # the training process itself is untouched
 
 def test_dataset_refuses_objects_without_models(tiny, tmp_path):
     root = tmp_path / "partial"
