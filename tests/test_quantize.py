@@ -146,6 +146,17 @@ def test_a_missing_int8_ir_says_how_to_make_it(tmp_path, capsys):
         OpenVINOYOLOPose(load(ckpt).model, precision="int8")
 
 
+def test_quantize_without_nncf_says_how_to_install_it(tiny, tmp_path, monkeypatch, capsys):
+    import sys
+
+    ckpt = _checkpoint(tmp_path, seed=0)
+    monkeypatch.setitem(sys.modules, "nncf", None)  # `import nncf` raises ModuleNotFoundError
+    assert main(["quantize", "--checkpoint", str(ckpt), "--data", str(tiny), "--split", "test", "--images", "2",
+                 "--no-progress"]) == 2
+    assert "needs NNCF, which is not installed: pip install -e '.[int8]'" in capsys.readouterr().err
+    assert not files_beside(ckpt).xml.exists()
+
+
 def test_an_int8_ir_of_other_weights_is_refused(quantized, tmp_path):
     other = _checkpoint(tmp_path, seed=1)  # same config and name, other weights
     for src, dst in zip(vars(files_beside(quantized)).values(), vars(files_beside(other)).values()):

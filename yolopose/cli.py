@@ -396,12 +396,15 @@ def _add_quantize(sub) -> None:
 
 
 def _run_quantize(args: argparse.Namespace) -> int:
-    from yolopose.engine.quantize import quantize
+    from yolopose.engine.quantize import MissingNNCF, quantize
 
-    result = quantize(QuantizeOptions(
-        checkpoint=args.checkpoint, data=args.data, split=args.split, images=args.images, out=args.out,
-        float_modules=tuple(args.float_modules), float_depthwise=not args.int8_depthwise,
-        progress=not args.no_progress))
+    try:
+        result = quantize(QuantizeOptions(
+            checkpoint=args.checkpoint, data=args.data, split=args.split, images=args.images, out=args.out,
+            float_modules=tuple(args.float_modules), float_depthwise=not args.int8_depthwise,
+            progress=not args.no_progress))
+    except MissingNNCF as err:
+        raise ValueError(str(err)) from err
     for path in (result.files.xml, result.files.bin, result.files.json):
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     print(f"{result.provenance['images']} calibration images of {args.split}, nncf {result.seconds:.0f} s")

@@ -85,6 +85,20 @@ def module_patterns(model) -> dict[str, str]:
     return {name: "^/model/(?:" + "|".join(scopes) + r")(?:\.\d+)?/" for name, scopes in names.items()}
 
 
+class MissingNNCF(ModuleNotFoundError):
+    """NNCF is not installed; the message says how to install it."""
+
+
+def import_nncf():
+    """The ``nncf`` module, or :class:`MissingNNCF` (it is the ``int8`` extra)."""
+    try:
+        import nncf
+    except ModuleNotFoundError as err:
+        raise MissingNNCF("yolopose quantize needs NNCF, which is not installed: pip install -e '.[int8]' "
+                                  "in a checkout (or pip install 'nncf>=3.4')") from err
+    return nncf
+
+
 def ignored_scope(float_modules: tuple[str, ...], patterns: dict[str, str], op_names: list[str],
                   float_depthwise: bool = False):
     """The nncf ``IgnoredScope`` of the ops of top-level modules ``float_modules`` and, with
@@ -96,8 +110,7 @@ def ignored_scope(float_modules: tuple[str, ...], patterns: dict[str, str], op_n
     """
     import re
 
-    import nncf
-
+    nncf = import_nncf()
     unknown = sorted(set(float_modules) - set(patterns))
     if unknown:
         raise ValueError(f"--float names no module of this network: {unknown}; its top-level modules are "
@@ -129,8 +142,9 @@ def _write(files: Int8Files, quantized, provenance: dict) -> None:
 
 def quantize(options: QuantizeOptions) -> QuantizeResult:
     """Quantise the checkpoint's IR on the calibration split and write the int8 files (module docstring)."""
-    import nncf
     import openvino as ov
+
+    nncf = import_nncf()
     from nncf.common.logging import nncf_logger
 
     from yolopose.engine.openvino_runtime import cached_ir, model_key
