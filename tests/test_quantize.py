@@ -38,8 +38,8 @@ def tiny(tmp_path_factory, ycb_root) -> Path:
     return tiny_dataset(tmp_path_factory)
 
 
-def _checkpoint(folder: Path, seed: int) -> Path:
-    config = load_config("cpu", CPU_TINY)
+def _checkpoint(folder: Path, seed: int, *overrides: str) -> Path:
+    config = load_config("cpu", [*CPU_TINY, *overrides])
     torch.manual_seed(seed)
     path = folder / "tiny"
     save(path, YOLOPose(config, [f"obj{i}" for i in range(1, 22)]), config,
@@ -144,6 +144,18 @@ def test_a_missing_int8_ir_says_how_to_make_it(tmp_path, capsys):
         make_estimator("yolopose", checkpoint=ckpt, precision="int8", support_plane=False)
     with pytest.raises(ValueError, match="pass the checkpoint"):
         OpenVINOYOLOPose(load(ckpt).model, precision="int8")
+
+
+def test_query_selection_networks_quantise_unless_a_module_sharing_a_scope_stays_float(tiny, tmp_path, capsys):
+    """``query_selection`` and ``heads`` both have a ``class_head``: quantising is fine, but neither can be
+    kept float by name (the recipe's networks have query selection)."""
+    ckpt = _checkpoint(tmp_path, 0, "query_selection=true")
+    common = ["quantize", "--checkpoint", str(ckpt), "--data", str(tiny), "--split", "test", "--images", "2", "--no-progress"]
+    assert main(common) == 0 and files_beside(ckpt).xml.exists()
+    assert main([*common, "--float", "heads", "--out", str(tmp_path / "kept")]) == 2
+    assert ("--float heads: the op names of modules 'query_selection' and 'heads' share the scope 'class_head'"
+            in capsys.readouterr().err)
+    assert main([*common, "--float", "rotest", "--out", str(tmp_path / "kept")]) == 0
 
 
 def test_quantize_without_nncf_says_how_to_install_it(tiny, tmp_path, monkeypatch, capsys):

@@ -66,22 +66,26 @@ def calibration_inputs(data: Path, split: str, images: int | None, image_hw: tup
             for s in tqdm(samples, desc="calibration images", unit="img", disable=not progress)]
 
 
-def module_patterns(model) -> dict[str, str]:
+def module_patterns(model, float_modules: tuple[str, ...] = ()) -> dict[str, str]:
     """Top-level module name -> regex of the IR op names of its ops.
 
     The ONNX export names an op after the modules called on the way to it: ``/model/<module>/...``
     where the network calls the module itself (``heads``, ``rotest``), ``/model/<child>/...`` or
     ``/model/<child>.<i>/...`` where it calls a method of the module that calls its children
     (the backbone's ``blocks.8``, the transformer's ``encoder.0``). A module's pattern takes its
-    own name and its children's.
+    own name and its children's. Two modules may share a child's name (``heads`` and
+    ``query_selection`` both have a ``class_head``); that is an error only for a module of
+    ``float_modules``, whose ops the IR's names then cannot single out.
     """
     names = {name: [name, *(child for child, _ in module.named_children())] for name, module in model.named_children()}
     owners: dict[str, str] = {}
     for name, scopes in names.items():
         for scope in scopes:
-            if owners.setdefault(scope, name) != name:
-                raise ValueError(f"the op names of modules {owners[scope]!r} and {name!r} share the scope {scope!r}; "
-                                 "--float cannot tell them apart")
+            owner = owners.setdefault(scope, name)
+            if owner != name and {owner, name} & set(float_modules):
+                raise ValueError(f"--float {' '.join(sorted({owner, name} & set(float_modules)))}: the op names of "
+                                 f"modules {owner!r} and {name!r} share the scope {scope!r}, so the IR cannot tell "
+                                 "their ops apart")
     return {name: "^/model/(?:" + "|".join(scopes) + r")(?:\.\d+)?/" for name, scopes in names.items()}
 
 
@@ -153,7 +157,8 @@ def quantize(options: QuantizeOptions) -> QuantizeResult:
     ckpt = load(ckpt_path)
     hw = tuple(ckpt.config.image_size)
     graph = ov.Core().read_model(str(cached_ir(ckpt.model, hw)))
-    scope = ignored_scope(tuple(options.float_modules), module_patterns(ckpt.model),
+    float_modules = tuple(options.float_modules)
+    scope = ignored_scope(float_modules, module_patterns(ckpt.model, float_modules),
                           [op.get_friendly_name() for op in graph.get_ops()], options.float_depthwise)
     inputs = calibration_inputs(Path(options.data), options.split, options.images, hw, options.progress)
     tic = time.perf_counter()
