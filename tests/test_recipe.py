@@ -19,7 +19,7 @@ from yolopose.checkpoint_format import latest_checkpoint
 from yolopose.recipe.plan import Plan, make_plan, split_iterations
 from yolopose.recipe.runner import Recipe, RecipeOptions
 from yolopose.recipe.render import render_command
-from yolopose.recipe.state import RecipeState
+from yolopose.recipe.state import RecipeState, StepTimer
 
 
 def test_protocol_splits_have_distinct_seeds_and_names():
@@ -161,6 +161,36 @@ def test_state_refuses_other_settings_and_sums_the_clock(tmp_path):
     assert again.elapsed_s == 3.5 and again.test_s == 5.0 and again.done("a") and not again.done("c")
     with pytest.raises(ValueError, match="other settings \\(minutes differ\\)"):
         RecipeState.open(tmp_path, {"minutes": 120})
+
+
+def test_a_render_killed_midway_keeps_its_seconds_on_the_clock(tmp_path):
+    """A heartbeat step (a render) saves its running seconds; a process killed inside it (no ``__exit__``)
+    loses at most one heartbeat, a failing one none, and the rerun adds its own seconds to them."""
+    import subprocess
+    import sys
+
+    killed = ("import os, signal, time; from yolopose.recipe.state import RecipeState, StepTimer\n"
+              f"state = RecipeState.open({str(tmp_path)!r}, {{'minutes': 30}})\n"
+              "with StepTimer(state, 'render_x', heartbeat_s=0.05):\n"
+              "    time.sleep(0.5); os.kill(os.getpid(), signal.SIGKILL)\n")
+    assert subprocess.run([sys.executable, "-c", killed]).returncode == -9
+    state = RecipeState.open(tmp_path, {"minutes": 30})
+    assert not state.done("render_x") and 0.4 <= state.running_s("render_x") < 2.0 and state.elapsed_s == 0
+    kept = state.running_s("render_x")
+    with pytest.raises(KeyboardInterrupt):
+        with StepTimer(state, "render_x", heartbeat_s=10.0):
+            time.sleep(0.2)
+            raise KeyboardInterrupt
+    assert 0.19 <= state.running_s("render_x") - kept < 1.0  # a failure keeps its exact seconds
+    kept = state.running_s("render_x")
+    with StepTimer(state, "render_x", heartbeat_s=10.0):
+        time.sleep(0.1)
+    again = RecipeState.open(tmp_path, {"minutes": 30})
+    assert 0.09 <= again.elapsed_s - kept < 1.0 and again.running_s("render_x") == 0.0
+    with pytest.raises(KeyboardInterrupt):  # a step without a heartbeat counts only its successful run
+        with StepTimer(again, "dev_1"):
+            raise KeyboardInterrupt
+    assert again.running_s("dev_1") == 0.0 and not again.done("dev_1")
 
 
 def test_mean_training_loss_reads_the_rows_between_two_points(tmp_path):

@@ -31,7 +31,7 @@ from yolopose.recipe.plan import Plan, make_plan
 from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TESTS, split
 from yolopose.recipe.render import render_split
 from yolopose.recipe.report import machine, mean_training_loss, write_card, write_curve
-from yolopose.recipe.state import RecipeState, StepTimer
+from yolopose.recipe.state import HEARTBEAT_S, RecipeState, StepTimer
 
 CKPT_EVERY = 200  # iterations between training checkpoints (what an interruption can lose)
 LOG_EVERY = 25
@@ -84,7 +84,7 @@ class Recipe:
         step = f"render_{name}"
         if not self.state.done(step):
             self._say(f"render {images} {name} images")
-            with StepTimer(self.state, step):
+            with StepTimer(self.state, step, heartbeat_s=HEARTBEAT_S):
                 render_split(self.data, split(name), images, self.recipe, per_scene, self.out / "render.log")
 
     def backbone(self) -> None:
