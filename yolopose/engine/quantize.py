@@ -99,7 +99,7 @@ def import_nncf():
         import nncf
     except ModuleNotFoundError as err:
         raise MissingNNCF("yolopose quantize needs NNCF, which is not installed: pip install -e '.[int8]' "
-                                  "in a checkout (or pip install 'nncf>=3.4')") from err
+                          "in a checkout (or pip install 'nncf>=3.4')") from err
     return nncf
 
 

@@ -6,8 +6,9 @@ them, :func:`yolopose.engine.run_state.train_seconds`), so a process interrupted
 its time up to its last checkpoint on the clock, as it keeps its work; the time after that
 checkpoint is lost with the iterations it ran. A render, which resumes from the images it wrote,
 keeps its seconds under ``running`` every :data:`HEARTBEAT_S` while it runs (and exactly when it
-fails), and its rerun adds to them, so a process killed mid-render loses at most one heartbeat. Other
-interrupted steps (an evaluation, the probe) count their successful rerun. A ``clock_corrections`` list (``step``, ``added_s``, ``why``) records
+fails), and its rerun adds to them, so a process killed mid-render loses at most one heartbeat.
+Other interrupted steps (an evaluation, the probe) count their successful rerun. A
+``clock_corrections`` list (``step``, ``added_s``, ``why``) records
 seconds added to a step by hand, e.g. for a run begun before chunks counted their training
 seconds; the model card lists it. It counts every step that builds the release file, rendering the training, ``dev``
 and ``val`` images included; rendering and scoring the test splits come after it and are timed on
@@ -82,7 +83,7 @@ class RecipeState:
     def save(self) -> None:
         with self._lock:
             self.folder.mkdir(parents=True, exist_ok=True)
-            tmp = self.folder / f".{STATE_FILE}.{os.getpid()}.{threading.get_ident()}"
+            tmp = self.folder / f".{STATE_FILE}.{os.getpid()}"  # the lock keeps one writer per process
             tmp.write_text(json.dumps(self.data, indent=1))
             os.replace(tmp, self.folder / STATE_FILE)
 
