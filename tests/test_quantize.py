@@ -15,8 +15,8 @@ import numpy as np
 import openvino as ov
 import pytest
 import torch
-from yolopose_data import tiny_dataset
 
+from yolopose_data import tiny_dataset
 from yolopose import OUTPUT_KEYS, YOLOPose
 from yolopose.cli import build_parser, load_config, main
 from yolopose.data.bop import BopDataset
