@@ -82,8 +82,9 @@ def module_patterns(model, float_modules: tuple[str, ...] = ()) -> dict[str, str
     for name, scopes in names.items():
         for scope in scopes:
             owner = owners.setdefault(scope, name)
-            if owner != name and {owner, name} & set(float_modules):
-                raise ValueError(f"--float {' '.join(sorted({owner, name} & set(float_modules)))}: the op names of "
+            kept_float = sorted({owner, name} & set(float_modules)) if owner != name else []
+            if kept_float:
+                raise ValueError(f"--float {' '.join(kept_float)}: the op names of "
                                  f"modules {owner!r} and {name!r} share the scope {scope!r}, so the IR cannot tell "
                                  "their ops apart")
     return {name: "^/model/(?:" + "|".join(scopes) + r")(?:\.\d+)?/" for name, scopes in names.items()}
