@@ -38,7 +38,7 @@ class RecipeState:
 
     def __init__(self, folder: Path, data: dict) -> None:
         self.folder, self.data = Path(folder), data
-        self._lock = threading.Lock()  # a heartbeat thread saves too
+        self._lock = threading.RLock()  # a heartbeat thread writes and saves too
 
     @classmethod
     def open(cls, folder: Path, settings: dict) -> "RecipeState":
@@ -67,9 +67,10 @@ class RecipeState:
         return step in self.data["steps"]
 
     def finish(self, step: str, seconds: float) -> None:
-        self.data["steps"][step] = round(seconds, 3)
-        self.data.get("running", {}).pop(step, None)
-        self.save()
+        with self._lock:
+            self.data["steps"][step] = round(seconds, 3)
+            self.data.get("running", {}).pop(step, None)
+            self.save()
 
     def running_s(self, step: str) -> float:
         """Seconds an unfinished step has run so far in earlier processes (0 when none were kept)."""
@@ -77,8 +78,9 @@ class RecipeState:
 
     def keep_running(self, step: str, seconds: float) -> None:
         """Record an unfinished step's seconds so far (a heartbeat, or the step failing)."""
-        self.data.setdefault("running", {})[step] = round(seconds, 3)
-        self.save()
+        with self._lock:
+            self.data.setdefault("running", {})[step] = round(seconds, 3)
+            self.save()
 
     def save(self) -> None:
         with self._lock:
