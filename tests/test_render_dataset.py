@@ -181,6 +181,24 @@ def test_resume_renders_only_missing_scenes_and_refuses_other_settings(tmp_path,
         render_dataset(tmp_path / "other", config, progressbar=False)
 
 
+def test_a_split_grows_with_more_images(tmp_path, ycb_root):
+    """More --images keeps the recorded scenes and renders the rest: the files of a fresh larger render."""
+    grown, fresh = tmp_path / "grown", tmp_path / "fresh"
+    render_dataset(grown, small_config(images=4, images_per_scene=2), progressbar=False)
+    report = render_dataset(grown, small_config(images=6, images_per_scene=2), progressbar=False)
+    assert (report.images_rendered, report.images_skipped, report.scenes_rendered) == (2, 4, 1)
+    render_dataset(fresh, small_config(images=6, images_per_scene=2), progressbar=False)
+    assert tree(grown) == tree(fresh)
+    with pytest.raises(ValueError, match="different: images, scenes"):  # fewer images: not a growth
+        render_dataset(grown, small_config(images=4, images_per_scene=2), progressbar=False)
+    partial, fresh5 = tmp_path / "partial", tmp_path / "fresh5"
+    render_dataset(partial, small_config(images=3, images_per_scene=2), progressbar=False)  # scenes of 2, 1
+    report = render_dataset(partial, small_config(images=5, images_per_scene=2), progressbar=False)
+    assert (report.images_rendered, report.images_skipped) == (3, 2)  # scene 1 again with 2 views, scene 2
+    render_dataset(fresh5, small_config(images=5, images_per_scene=2), progressbar=False)
+    assert tree(partial) == tree(fresh5)
+
+
 def test_cli_two_concurrent_shard_processes(tmp_path, ycb_root):
     """Two `ycb-grasp render-dataset --shard` processes into one folder make one readable dataset."""
     out = tmp_path / "cli"

@@ -339,18 +339,43 @@ def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progr
         else:
             info = {"splits": {}}
         recorded = info["splits"].get(entry["split"])
+        grows = recorded is not None and _grows(recorded, entry)
         diff = [] if recorded is None else \
-            sorted(k for k in set(recorded) | set(entry) if k != "code" and recorded.get(k) != entry.get(k))
+            sorted(k for k in set(recorded) | set(entry)
+                   if k not in ("code", *(GROWING_KEYS if grows else ())) and recorded.get(k) != entry.get(k))
         if diff:
             raise ValueError(f"{info_path} records split {entry['split']!r} with other settings (different: "
-                             f"{', '.join(diff)}); render with the same settings to resume or add shards, or use "
-                             "another --out or --split")
+                             f"{', '.join(diff)}); render with the same settings to resume or add shards, grow it "
+                             "with more --images, or use another --out or --split")
         if not _models_complete(out / "models", obj_ids):
             bop_models.write_bop_models(out, obj_ids, root=models_root, progressbar=progressbar)
-        if recorded is None:
-            info["splits"][entry["split"]] = entry
+        if grows:
+            _reopen_partial_scene(out / entry["split"], recorded)
+        if recorded is None or grows:
+            info["splits"][entry["split"]] = {**entry, "code": recorded["code"]} if grows else entry
             _write_json(info_path, info)
     return None if recorded is None or recorded["code"] == entry["code"] else recorded["code"]
+
+
+#: The settings a split may grow in: more images of the same scenes' kind, the recorded scenes kept.
+GROWING_KEYS = ("images", "scenes")
+
+
+def _grows(recorded: dict, entry: dict) -> bool:
+    """Whether ``entry`` asks for more images of ``recorded``'s split, every other setting equal.
+
+    A scene's content depends only on ``(seed, scene)`` and its view ``k`` on ``(seed, scene, k)``, so
+    the larger split's first scenes are the recorded ones; only a partial last scene gains views.
+    """
+    return (entry.get("images", 0) > recorded.get("images", 0)
+            and recorded.get("images_per_scene") == entry.get("images_per_scene"))
+
+
+def _reopen_partial_scene(split_dir: Path, recorded: dict) -> None:
+    """Mark the recorded split's last scene incomplete when it holds fewer than ``images_per_scene``
+    views, so that the grown split renders it again with all of them (its first views come out the same)."""
+    if recorded["images"] % recorded["images_per_scene"]:
+        (split_dir / f"{recorded['scenes'] - 1:06d}" / "scene_gt_info.json").unlink(missing_ok=True)
 
 
 def _check_reproduces(renderer: "SceneRenderer", split_dir: Path, recorded_code: dict) -> None:
