@@ -45,7 +45,8 @@ nothing else. ``shard = (I, N)`` renders the scenes with ``s % N == I``: separat
 write disjoint scene folders into one ``out`` and together produce exactly the files of the
 unsharded run; no merge step. The shards share ``models/`` and ``dataset_info.json``, which
 are written once under an exclusive lock on ``out`` (``fcntl.flock``); a shard whose settings
-differ from the recorded ones is refused. A shard run with other code (``code`` in
+differ from the recorded ones is refused, except more ``images`` (the split grows: the recorded
+scenes stay, a partial last scene is rendered again with all its views). A shard run with other code (``code`` in
 ``dataset_info.json``: versions and a hash of the sources) is accepted when it reproduces the
 split: its first complete scene is re-rendered in a temporary folder and must match the files on
 disk byte for byte. A scene folder is complete once its
