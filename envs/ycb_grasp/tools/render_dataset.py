@@ -45,11 +45,11 @@ nothing else. ``shard = (I, N)`` renders the scenes with ``s % N == I``: separat
 write disjoint scene folders into one ``out`` and together produce exactly the files of the
 unsharded run; no merge step. The shards share ``models/`` and ``dataset_info.json``, which
 are written once under an exclusive lock on ``out`` (``fcntl.flock``); a shard whose settings
-differ from the recorded ones is refused, except more ``images`` (the split grows: the recorded
-scenes stay, a partial last scene is rendered again with all its views). A shard run with other code (``code`` in
-``dataset_info.json``: versions and a hash of the sources) is accepted when it reproduces the
-split: its first complete scene is re-rendered in a temporary folder and must match the files on
-disk byte for byte. A scene folder is complete once its
+differ from the recorded ones is refused, except more ``images`` (the split grows: the
+recorded scenes stay, a partial last scene is rendered again with all its views). A shard run
+with other code (``code`` in ``dataset_info.json``: versions and a hash of the sources) is
+accepted when it reproduces the split: its first complete scene is re-rendered in a temporary
+folder and must match the files on disk byte for byte. A scene folder is complete once its
 ``scene_gt_info.json`` exists (written last, atomically); a rerun skips complete scenes, so an
 interrupted run resumes. JSON keys are sorted (image ids numerically) and image encoders are
 deterministic, so the same settings and code give byte-identical files.
@@ -352,7 +352,7 @@ def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progr
             bop_models.write_bop_models(out, obj_ids, root=models_root, progressbar=progressbar)
         if grows:
             _reopen_partial_scene(out / entry["split"], recorded)
-        if recorded is None or grows:
+        if recorded is None or grows:  # a grown split keeps the code of its first scenes: other code is checked against them
             info["splits"][entry["split"]] = {**entry, "code": recorded["code"]} if grows else entry
             _write_json(info_path, info)
     return None if recorded is None or recorded["code"] == entry["code"] else recorded["code"]
