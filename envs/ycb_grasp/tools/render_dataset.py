@@ -341,19 +341,21 @@ def _prepare_root(out: Path, entry: dict, obj_ids: list[int], models_root, progr
             info = {"splits": {}}
         recorded = info["splits"].get(entry["split"])
         grows = recorded is not None and _grows(recorded, entry)
+        free = {"code", *GROWING_KEYS} if grows else {"code"}
         diff = [] if recorded is None else \
-            sorted(k for k in set(recorded) | set(entry)
-                   if k not in ("code", *(GROWING_KEYS if grows else ())) and recorded.get(k) != entry.get(k))
+            sorted(k for k in set(recorded) | set(entry) if k not in free and recorded.get(k) != entry.get(k))
         if diff:
             raise ValueError(f"{info_path} records split {entry['split']!r} with other settings (different: "
                              f"{', '.join(diff)}); render with the same settings to resume or add shards, grow it "
                              "with more --images, or use another --out or --split")
         if not _models_complete(out / "models", obj_ids):
             bop_models.write_bop_models(out, obj_ids, root=models_root, progressbar=progressbar)
-        if grows:
+        if grows:  # a grown split keeps the code of its first scenes: other code is checked against them
             _reopen_partial_scene(out / entry["split"], recorded)
-        if recorded is None or grows:  # a grown split keeps the code of its first scenes: other code is checked against them
-            info["splits"][entry["split"]] = {**entry, "code": recorded["code"]} if grows else entry
+            info["splits"][entry["split"]] = {**entry, "code": recorded["code"]}
+            _write_json(info_path, info)
+        elif recorded is None:
+            info["splits"][entry["split"]] = entry
             _write_json(info_path, info)
     return None if recorded is None or recorded["code"] == entry["code"] else recorded["code"]
 
@@ -368,8 +370,7 @@ def _grows(recorded: dict, entry: dict) -> bool:
     A scene's content depends only on ``(seed, scene)`` and its view ``k`` on ``(seed, scene, k)``, so
     the larger split's first scenes are the recorded ones; only a partial last scene gains views.
     """
-    return (entry.get("images", 0) > recorded.get("images", 0)
-            and recorded.get("images_per_scene") == entry.get("images_per_scene"))
+    return entry["images"] > recorded["images"] and entry["images_per_scene"] == recorded["images_per_scene"]
 
 
 def _reopen_partial_scene(split_dir: Path, recorded: dict) -> None:
