@@ -25,7 +25,8 @@ from yolopose.recipe.state import RecipeState, StepTimer
 def test_protocol_splits_have_distinct_seeds_and_names():
     specs = list(protocol.SPLITS.values())
     assert len({s.seed for s in specs}) == len(specs) and len({s.name for s in specs}) == len(specs)
-    assert {*protocol.TRAIN, "dev", "val", "val_wrist", *protocol.HELD_OUT, *protocol.SCENARIO_HELD_OUT} == set(protocol.SPLITS)
+    assert {*protocol.TRAIN, "dev", *protocol.SCENARIO_DEV, "val", "val_wrist", *protocol.HELD_OUT,
+            *protocol.SCENARIO_HELD_OUT} == set(protocol.SPLITS)
     with pytest.raises(ValueError, match="distinct seeds; repeated: \\[3000\\]"):
         protocol.check_disjoint([protocol.split("dev"), protocol.SplitSpec("more", 3000, "", "x")])
     with pytest.raises(ValueError, match="unknown data split 'train'"):
@@ -74,6 +75,11 @@ def test_built_in_recipes_parse_and_round_trip():
     (lambda d: d["phases"][0].update(warmup=1.0), "warmup must be in \\[0, lr_drop\\)"),
     (lambda d: d["phases"][0].update(ema=1.0), "ema must be in \\(0, 1\\)"),
     (lambda d: d["phases"][0].update(train_only="heads"), "train_only must be a list of parameter-name prefixes"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "splits": ["val"]}), "must be development splits"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "splits": ["dev_wrist"]}),
+     "interpolate scores on \\['dev_wrist'\\]: list them in data.held_out"),
+    (lambda d: d.update(interpolate={"weights": [0.0, 0.5]}), "weights must be trained shares in \\(0, 1\\]"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "alpha": 1}), "unknown keys \\['alpha'\\]"),
 ])
 def test_bad_recipes_say_what_is_wrong(edit, message):
     data = _toy()
@@ -113,6 +119,15 @@ def test_plan_fits_the_budget_and_refuses_one_too_small():
     assert plan.train_s <= train_s
     with pytest.raises(ValueError, match=f"too little for {len(recipe.phases)} phases"):
         make_plan(recipe, budget_s=600, elapsed_s=590, images_per_s=32.0, eval_s=10.0)
+
+
+def test_plan_leaves_time_for_the_weight_interpolation():
+    recipe = load_recipe("finetune")
+    spec = recipe.interpolate
+    assert spec.evaluations() == 5 * 4 and recipe.interpolation_s(10.0) == 20 * 10.0 * spec.images / recipe.dev_eval_images
+    without = parse_recipe({k: v for k, v in recipe.to_dict().items() if k != "interpolate"})
+    a, b = (make_plan(r, budget_s=7200, elapsed_s=600, images_per_s=30.0, eval_s=10.0) for r in (recipe, without))
+    assert b.train_s - a.train_s == pytest.approx(200.0, abs=2 * recipe.batch / 30.0)
 
 
 def test_plan_gives_a_faster_phase_its_share_of_iterations_and_fills_the_time():
@@ -306,3 +321,81 @@ def test_toy_recipe_stops_its_last_phase_where_the_budget_ends(tmp_path, ycb_roo
     steps = json.loads((out / "recipe.json").read_text())["steps"]
     assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
     assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # the stop is kept: nothing ran again
+
+
+def _stored(tmp_path, name, tensors, config=None):
+    from yolopose.checkpoint_format import StoredCheckpoint
+    from yolopose.config import load_config
+
+    return StoredCheckpoint(config=config or load_config("cpu", []), class_names=("a",), models_hash="h", metadata={},
+                            dtype="float32", weights_path=tmp_path / f"{name}.safetensors",
+                            json_path=tmp_path / f"{name}.json", tensors=tensors)
+
+
+def test_a_blend_mixes_float_tensors_and_keeps_the_trained_integers(tmp_path):
+    import torch
+
+    from yolopose.checkpoint_format import CheckpointError
+    from yolopose.config import load_config
+    from yolopose.recipe.interpolate import blend
+
+    init = _stored(tmp_path, "init", {"w": torch.zeros(2, 3), "n": torch.tensor([1])})
+    trained = _stored(tmp_path, "trained", {"w": torch.full((2, 3), 4.0), "n": torch.tensor([7])},
+                      load_config("cpu", ["loss.cross_ratio=1.0"]))  # the loss settings may differ
+    half = blend(init, trained, 0.25)
+    assert torch.equal(half["w"], torch.full((2, 3), 1.0)) and half["n"].item() == 7
+    assert torch.equal(blend(init, trained, 0.0)["w"], init.tensors["w"])
+    assert torch.equal(blend(init, trained, 1.0)["w"], trained.tensors["w"])
+    other = _stored(tmp_path, "other", trained.tensors, load_config("cpu", ["d_model=128"]))
+    with pytest.raises(CheckpointError, match="different networks \\(d_model differ\\)"):
+        blend(init, other, 0.5)
+    with pytest.raises(CheckpointError, match="tensor w is \\(2, 3\\)"):
+        blend(init, _stored(tmp_path, "wide", {"w": torch.zeros(2, 4), "n": torch.tensor([1])}), 0.5)
+
+
+def test_the_chosen_blend_is_the_best_mean_that_loses_little_anywhere():
+    from yolopose.recipe.interpolate import choose, eligible
+
+    def row(dev, clutter):
+        return {"dev": dict(zip(("auc_add_s", "auc_add_or_s"), dev)),
+                "dev_clutter": dict(zip(("auc_add_s", "auc_add_or_s"), clutter))}
+
+    scores = {0.0: row((90.0, 79.0), (69.0, 50.0)), 0.5: row((89.9, 79.1), (70.3, 51.6)),
+              0.75: row((89.8, 78.6), (71.0, 52.3)), 1.0: row((89.4, 77.8), (71.8, 52.9))}
+    assert eligible(scores, 0.3) == [0.0, 0.5]  # 0.75 loses 0.4 on dev ADD(-S); 1.0 more
+    assert choose(scores, 0.3) == 0.5 and choose(scores, 0.5) == 0.75 and choose(scores, 2.0) == 1.0
+    assert choose({0.0: row((1, 1), (1, 1)), 0.5: row((1, 1), (1, 1))}, 0.3) == 0.0  # a tie keeps more of the init
+    with pytest.raises(ValueError, match="weights \\[0.5\\] were not scored on the init's splits"):
+        choose({0.0: row((1, 1), (1, 1)), 0.5: {"dev": scores[0.5]["dev"]}}, 0.3)
+
+
+def test_a_toy_fine_tune_releases_the_blend_it_chose_on_dev(tmp_path, ycb_root, capsys):
+    from yolopose.recipe.interpolate import choose
+
+    first = tmp_path / "first"
+    assert main(["recipe", "--out", str(first), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    data = _toy()
+    data["interpolate"] = {"weights": [0.5, 1.0], "splits": ["dev"], "images": 2}
+    config = tmp_path / "toy_finetune.json"
+    config.write_text(json.dumps(data))
+    out = tmp_path / "finetune"
+    assert main(["recipe", "--out", str(out), "--minutes", "30", "--config", str(config), "--no-progress"]) == 2
+    assert "give the checkpoint to fine-tune with --init-from" in capsys.readouterr().err
+    init = first / "release" / "yolopose"
+    args = ["recipe", "--out", str(out), "--minutes", "30", "--config", str(config), "--init-from", str(init),
+            "--no-progress"]
+    assert main(args) == 0
+    record = json.loads((out / "recipe.json").read_text())["interpolation"]
+    assert set(record["scores"]) == {"0", "0.5", "1"} and all(set(r) == {"dev"} for r in record["scores"].values())
+    assert record["chosen"] == choose({float(w): r for w, r in record["scores"].items()}, 0.3)
+    blended = load(out / "interpolate" / "w0.5" / "yolopose")
+    assert blended.metadata["interpolation"]["weight"] == 0.5
+    release = load(out / "release" / "yolopose")
+    source = {0.0: str(init.with_suffix(".safetensors")), 0.5: str(out / "interpolate" / "w0.5" / "yolopose"),
+              1.0: str(latest_checkpoint(out / "train" / "3_translation"))}[record["chosen"]]
+    assert release.metadata["converted_from"] == source
+    card = (out / "model_card.md").read_text()
+    assert f"with w = {record['chosen']:g}, chosen on dev" in card and "| 0 (the init" in card
+    steps = json.loads((out / "recipe.json").read_text())["steps"]
+    assert "interpolate" in steps and main(args) == 0
+    assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # nothing ran again

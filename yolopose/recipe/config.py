@@ -15,6 +15,7 @@ weights with its own loss settings and learning rate. Keys::
               "shards": int, "format": "jpg" | "png"},
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null, "rotest_steps": int (optional, default 0),
+     "interpolate": {"weights": [float], "splits": [DEV_SPLIT], "images": int, "max_drop": float} (optional),
      "phases": [{"name": str, "fraction": float, "lr": float, "lr_drop": float, "adam_eps": float,
                  "warmup": float, "ema": float, "train_only": [PREFIX], "set": {KEY: VALUE}}]}
 
@@ -28,6 +29,10 @@ lists the parameter-name prefixes that alone train in the phase (e.g. ``["heads.
 a phase that fits the translation head on the trained network; absent = everything trains).
 ``rotest_steps`` > 0 trains RotEst alone on the training splits' annotations for that many steps
 (:mod:`yolopose.engine.rotest_pretrain`, on the clock) and starts phase 1's RotEst from it.
+``interpolate`` (a fine-tune's, with ``--init-from``): after training, the release is the blend
+``(1 - w) * init + w * trained`` whose ``w`` (of ``weights``, and 0) scores best on the first ``images``
+images of the ``splits``, among those that lose at most ``max_drop`` AUC points against the init on any
+of them (:mod:`yolopose.recipe.interpolate`).
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from pathlib import Path
 
 from yolopose.config import YOLOPoseConfig, load_config
 from yolopose.engine.options import ADAM_EPS, check_ema_decay
-from yolopose.recipe.protocol import HELD_OUT, SCENARIO_HELD_OUT, TRAIN
+from yolopose.recipe.protocol import HELD_OUT, SCENARIO_DEV, SCENARIO_HELD_OUT, TRAIN
 
 BUILT_IN = ("cpu", "finetune", "toy")
 
@@ -88,6 +93,25 @@ class TrainDataSpec:
 
 
 @dataclass(frozen=True)
+class InterpolationSpec:
+    """The weight interpolation of a fine-tune (module docstring): the trained share ``w`` of each candidate,
+    the dev splits and images that score them, and the most AUC points a chosen blend may lose on one."""
+
+    weights: tuple[float, ...]
+    splits: tuple[str, ...] = ("dev",)
+    images: int = 100
+    max_drop: float = 0.3
+
+    def evaluations(self) -> int:
+        """Evaluations the choice takes: every candidate and the init on every split."""
+        return (len(self.weights) + 1) * len(self.splits)
+
+    def to_dict(self) -> dict:
+        return {"weights": list(self.weights), "splits": list(self.splits), "images": self.images,
+                "max_drop": self.max_drop}
+
+
+@dataclass(frozen=True)
 class RecipeConfig:
     """A parsed recipe (module docstring)."""
 
@@ -109,11 +133,19 @@ class RecipeConfig:
     reserve_minutes: float = 3.0
     max_iters: int | None = None
     rotest_steps: int = 0  # steps of `yolopose pretrain-rotest` on the training splits before phase 1 (0 = none)
+    interpolate: InterpolationSpec | None = None  # a fine-tune's blend with its --init-from weights (None = none)
 
     def model_config(self, phase: PhaseSpec | None = None) -> YOLOPoseConfig:
         """The network and loss config of ``phase`` (the model's own without one)."""
         settings = {**self.model_set, **(phase.set if phase else {})}
         return load_config(self.preset, [f"{k}={json.dumps(v)}" for k, v in settings.items()])
+
+    def interpolation_s(self, eval_s: float) -> float:
+        """Seconds the weight interpolation's evaluations take at ``eval_s`` per dev evaluation of
+        ``dev_eval_images`` images (0 without one)."""
+        if self.interpolate is None:
+            return 0.0
+        return self.interpolate.evaluations() * eval_s * self.interpolate.images / self.dev_eval_images
 
     def to_dict(self) -> dict:
         return {"name": self.name, "model": {"preset": self.preset, "set": self.model_set}, "backbone": self.backbone,
@@ -124,6 +156,7 @@ class RecipeConfig:
                 "probe_iters": self.probe_iters, "curve_points": self.curve_points,
                 "dev_eval_images": self.dev_eval_images, "reserve_minutes": self.reserve_minutes,
                 "max_iters": self.max_iters, **({"rotest_steps": self.rotest_steps} if self.rotest_steps else {}),
+                **({"interpolate": self.interpolate.to_dict()} if self.interpolate else {}),
                 "phases": [{k: list(v) if isinstance(v, tuple) else v for k, v in p.__dict__.items()
                             if k not in OPTIONAL_PHASE_KEYS or v} for p in self.phases]}
 
@@ -148,6 +181,26 @@ def _phase(entry: dict, where: str) -> PhaseSpec:
     return phase
 
 
+def _interpolation(entry: dict, where: str) -> InterpolationSpec:
+    unknown = set(entry) - set(InterpolationSpec.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {sorted(unknown)}; it has {sorted(InterpolationSpec.__dataclass_fields__)}")
+    spec = InterpolationSpec(**{**entry, "weights": tuple(entry.get("weights", ())),
+                                "splits": tuple(entry.get("splits", ("dev",)))})
+    if not spec.weights or not all(isinstance(w, (int, float)) and 0.0 < w <= 1.0 for w in spec.weights):
+        raise ValueError(f"{where}: weights must be trained shares in (0, 1] (0, the init, is always a candidate), "
+                         f"got {list(spec.weights)}")
+    if len(set(spec.weights)) != len(spec.weights):
+        raise ValueError(f"{where}: weights repeat: {list(spec.weights)}")
+    dev = ("dev", *SCENARIO_DEV)
+    if not spec.splits or any(s not in dev for s in spec.splits):
+        raise ValueError(f"{where}: splits must be development splits ({', '.join(dev)}): the choice is made on "
+                         f"dev, never on val or test; got {list(spec.splits)}")
+    if spec.images < 1 or not spec.max_drop >= 0:
+        raise ValueError(f"{where}: images must be >= 1 and max_drop >= 0, got {spec.images}, {spec.max_drop}")
+    return spec
+
+
 def parse_recipe(data: dict, source: str = "recipe") -> RecipeConfig:
     """A :class:`RecipeConfig` from the JSON layout of the module docstring, with every value checked."""
     try:
@@ -156,7 +209,7 @@ def parse_recipe(data: dict, source: str = "recipe") -> RecipeConfig:
         train = data_section["train"]
         train_data = TrainDataSpec(**train)
         known = {"name", "model", "data", "phases", "backbone", "batch", "seed", "probe_iters", "curve_points",
-                 "dev_eval_images", "reserve_minutes", "max_iters", "rotest_steps"}
+                 "dev_eval_images", "reserve_minutes", "max_iters", "rotest_steps", "interpolate"}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"{source}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
@@ -166,7 +219,8 @@ def parse_recipe(data: dict, source: str = "recipe") -> RecipeConfig:
             **{k: data[k] for k in ("backbone", "batch", "seed", "probe_iters", "curve_points", "dev_eval_images",
                                     "reserve_minutes", "max_iters", "rotest_steps") if k in data},
             shards=int(data_section.get("shards", 2)), image_format=data_section.get("format", "jpg"),
-            objects=tuple(data_section["objects"]) if data_section.get("objects") else None)
+            objects=tuple(data_section["objects"]) if data_section.get("objects") else None,
+            interpolate=_interpolation(data["interpolate"], f"{source}: interpolate") if "interpolate" in data else None)
     except KeyError as err:
         raise ValueError(f"{source}: missing key {err}; see yolopose.recipe.config for the layout") from err
     except TypeError as err:
@@ -187,15 +241,19 @@ def _check(recipe: RecipeConfig, source: str) -> None:
     missing = [s for s in ("dev", "val", *HELD_OUT) if recipe.held_out.get(s, 0) < 1]
     if missing:
         raise ValueError(f"{source}: data.held_out needs >= 1 image for each of {missing}")
-    unknown = sorted(set(recipe.held_out) - {"dev", "val", *HELD_OUT, *SCENARIO_HELD_OUT})
+    unknown = sorted(set(recipe.held_out) - {"dev", *SCENARIO_DEV, "val", *HELD_OUT, *SCENARIO_HELD_OUT})
     if unknown:
         raise ValueError(f"{source}: data.held_out names unknown splits {unknown}; held-out splits are "
-                         f"dev, val, {', '.join(HELD_OUT + SCENARIO_HELD_OUT)}")
+                         f"{', '.join(('dev',) + SCENARIO_DEV + ('val',) + HELD_OUT + SCENARIO_HELD_OUT)}")
     for name in ("batch", "probe_iters", "curve_points", "dev_eval_images", "shards"):
         if getattr(recipe, name) < 1:
             raise ValueError(f"{source}: {name} must be >= 1, got {getattr(recipe, name)}")
     if recipe.rotest_steps < 0:
         raise ValueError(f"{source}: rotest_steps must be >= 0 (0 = no RotEst pretraining), got {recipe.rotest_steps}")
+    if recipe.interpolate:
+        missing = [s for s in recipe.interpolate.splits if recipe.held_out.get(s, 0) < 1]
+        if missing:
+            raise ValueError(f"{source}: interpolate scores on {missing}: list them in data.held_out with their images")
     if recipe.image_format not in ("jpg", "png"):
         raise ValueError(f"{source}: data.format must be jpg or png, got {recipe.image_format!r}")
     t = recipe.train_data

@@ -2,7 +2,8 @@
 
 After rendering and the probe (a few timed iterations and one timed dev evaluation), the rest of
 the budget, less ``reserve_minutes`` for calibration, conversion and the test evaluation and less
-the dev evaluations of the curve, is spent training at the probe's rate. A phase that trains only
+the dev evaluations of the curve and of a fine-tune's weight interpolation, is spent training at the
+probe's rate. A phase that trains only
 part of the network (``train_only``) steps faster: the probe times it too, and the plan gives each
 phase its ``speed`` (its rate over the whole network's), so the phases' iteration shares fill the
 time. At each later phase's start the phases not yet begun are sized again from the time left and
@@ -108,7 +109,7 @@ def make_plan(recipe: RecipeConfig, budget_s: float, elapsed_s: float, images_pe
     kept_points = tuple(c for c in previous.curve_at if c <= offset) if previous is not None else ()
     phases, rest_speeds = recipe.phases[from_phase:], tuple(speeds[from_phase:])
     points = max(1, recipe.curve_points - len(kept_points))
-    left = budget_s - elapsed_s - recipe.reserve_minutes * 60 - points * eval_s
+    left = budget_s - elapsed_s - recipe.reserve_minutes * 60 - points * eval_s - recipe.interpolation_s(eval_s)
     fractions = [p.fraction / sum(q.fraction for q in phases) for p in phases]
     seconds_per_iter = train_seconds(fractions, rest_speeds, images_per_s, recipe.batch)  # of the phases' mix
     iters = math.floor(left / seconds_per_iter) if left > 0 else 0

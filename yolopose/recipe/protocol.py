@@ -11,7 +11,9 @@ Use of each split (docs/training.md#the-data-protocol):
 * ``train_synt``, ``train_clutter``, ``train_shift``, ``train_wrist``: what the network learns from
   (the pick scenario's scenes, the clutter scenario's piles, the shift scenario's views and
   corruptions, the wrist camera's views at pre-grasp poses).
-* ``dev``: learning curves, probes, ablations, every choice made while developing.
+* ``dev``: learning curves, probes, ablations, every choice made while developing; ``dev_clutter``,
+  ``dev_shift``, ``dev_wrist``: the same for the harder scenarios' views (e.g. a fine-tune's weight
+  interpolation, :mod:`yolopose.recipe.interpolate`).
 * ``val``: calibration only (the detection score threshold, by the recipe itself; the fixed camera's
   translation sigmas for the second look's fusion, ``ycb-grasp calibrate-fusion``); ``val_wrist``:
   the wrist camera's sigmas.
@@ -47,6 +49,9 @@ SPLITS: dict[str, SplitSpec] = {s.name: s for s in (
     SplitSpec("train_shift", 101, TRAIN_RANDOMIZED, "training images of the shift scenario's views and corruptions", "shift"),
     SplitSpec("train_wrist", 102, TRAIN_RANDOMIZED, "training images of the wrist camera at pre-grasp poses", camera="wrist"),
     SplitSpec("dev", 3000, RANDOMIZED, "learning curves, probes, ablations"),
+    SplitSpec("dev_clutter", 3100, RANDOMIZED, "choices made on the clutter scenario's piles", "clutter"),
+    SplitSpec("dev_shift", 3101, RANDOMIZED, "choices made on the shift scenario's views and corruptions", "shift"),
+    SplitSpec("dev_wrist", 3102, RANDOMIZED, "choices made on wrist-camera views", camera="wrist"),
     SplitSpec("val", 4000, RANDOMIZED, "calibrating the detection score threshold"),
     SplitSpec("val_wrist", 4102, RANDOMIZED, "calibrating the second look's fusion on wrist-camera views",
               camera="wrist"),
@@ -62,6 +67,9 @@ TRAIN = ("train_synt", "train_clutter", "train_shift", "train_wrist")
 HELD_OUT = ("test", "test_randomized")
 #: Held-out splits of the harder scenarios: a recipe scores them when its ``data.held_out`` lists them.
 SCENARIO_HELD_OUT = ("test_clutter", "test_shift", "test_wrist")
+#: Development splits of the harder scenarios (a recipe renders them, on its clock, when ``data.held_out``
+#: lists them; the weight interpolation chooses on them).
+SCENARIO_DEV = ("dev_clutter", "dev_shift", "dev_wrist")
 #: Every test split: rendered and scored once a release file exists, outside the recipe clock.
 TESTS = HELD_OUT + SCENARIO_HELD_OUT
 

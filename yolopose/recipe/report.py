@@ -83,6 +83,21 @@ def write_curve(folder: Path, curve: list[dict], title: str) -> Path:
     return path
 
 
+def interpolation_markdown(record: dict) -> list[str]:
+    """The weight interpolation's table (trained share against each dev split's AUCs) and its choice."""
+    scores, chosen = record["scores"], record["chosen"]
+    splits = list(next(iter(scores.values())))
+    lines = ["", f"Released the blend `(1 - w) * init + w * trained` with w = {chosen:g}, chosen on dev "
+                 "(AUC ADD-S / ADD(-S)):", "",
+             "| w | " + " | ".join(f"`{s}`" for s in splits) + " |", "|---|" + "---:|" * len(splits)]
+    for w, row in sorted(scores.items(), key=lambda item: float(item[0])):
+        marks = [label for label, on in (("the init", float(w) == 0), ("released", float(w) == chosen)) if on]
+        mark = f" ({', '.join(marks)})" if marks else ""
+        lines.append(f"| {w}{mark} | " + " | ".join(f"{row[s]['auc_add_s']:.1f} / {row[s]['auc_add_or_s']:.1f}"
+                                                   for s in splits) + " |")
+    return lines
+
+
 def card_markdown(card: dict) -> str:
     """The model card numbers as Markdown (held-out table, calibration, time per step)."""
     def fmt(v):
@@ -104,6 +119,8 @@ def card_markdown(card: dict) -> str:
               + " |" for p in card["phases"]]
     lines += ["", "| step | minutes |", "|---|---:|"]
     lines += [f"| {step} | {seconds / 60:.2f} |" for step, seconds in card["steps"].items()]
+    if card.get("interpolation"):
+        lines += interpolation_markdown(card["interpolation"])
     if card.get("clock_corrections"):
         lines += ["", "Clock corrections made by hand in `recipe.json` (the steps' minutes above include them):", ""]
         lines += [f"* `{c['step']}`: +{c['added_s'] / 60:.1f} min, {c['why']}" for c in card["clock_corrections"]]

@@ -1,5 +1,5 @@
 """``yolopose recipe --out DIR --minutes M``: render, convert the backbone, probe, train the phases,
-calibrate, convert, evaluate, report. Every step is recorded in ``DIR/recipe.json`` when it ends
+(a fine-tune: blend with the start), calibrate, convert, evaluate, report. Every step is recorded in ``DIR/recipe.json`` when it ends
 (:mod:`yolopose.recipe.state`), and training checkpoints as it goes, so rerunning the command
 resumes where it stopped.
 
@@ -13,6 +13,7 @@ Folder layout::
                                         phase that trains part of the network)
     DIR/train/<k>_<phase>/              one run folder per phase (checkpoints, log.jsonl, loss.png)
     DIR/dev/iter_<N>/                   dev evaluations of the curve
+    DIR/interpolate/w<W>/, eval/        a fine-tune's blends with its start and their dev reports
     DIR/release/yolopose.{safetensors,json}   the fp16 release file with the calibrated threshold
     DIR/eval/<split>/                   its held-out reports (results.md, BOP CSV)
     DIR/curve.{json,png}, DIR/model_card.{json,md}
@@ -58,6 +59,9 @@ class Recipe:
         self.options, self.out = options, Path(options.out)
         self.recipe: RecipeConfig = load_recipe(options.config)
         self.init_from = None if options.init_from is None else resolve_checkpoint(options.init_from).resolve()
+        if self.recipe.interpolate and self.init_from is None:
+            raise ValueError(f"recipe {self.recipe.name} blends its trained weights with the ones it starts from: "
+                             "give the checkpoint to fine-tune with --init-from")
         self.state = RecipeState.open(self.out, {"recipe": self.recipe.to_dict(), "minutes": options.minutes,
                                                  "device": options.device,
                                                  **({"init_from": str(self.init_from)} if self.init_from else {})})
@@ -220,9 +224,10 @@ class Recipe:
     def _deadline(self, plan: Plan, chunk_end: int) -> float:
         """The ``time.time()`` at which the budget ends for a chunk of the last phase that ends at
         global iteration ``chunk_end``: the recipe clock's time left, less the reserve and the dev
-        evaluations from that chunk's on."""
+        evaluations from that chunk's on and the weight interpolation's."""
         points = sum(1 for c in plan.curve_at if c >= chunk_end)
-        left = self.options.minutes * 60 - self.state.elapsed_s - self.recipe.reserve_minutes * 60 - points * plan.eval_s
+        left = (self.options.minutes * 60 - self.state.elapsed_s - self.recipe.reserve_minutes * 60
+                - points * plan.eval_s - self.recipe.interpolation_s(plan.eval_s))
         return time.time() + left
 
     def trained_iterations(self, plan: Plan) -> list[int]:
@@ -268,6 +273,36 @@ class Recipe:
         write_curve(self.out, self.state.data["curve"], f"recipe {self.recipe.name}, {self.options.minutes:g} min")
         self._say(f"dev after {iteration} iterations: AUC ADD-S {scores['auc_add_s']:.1f}, "
                   f"ADD(-S) {scores['auc_add_or_s']:.1f}")
+
+    def interpolate(self, last: Path) -> Path:
+        """The checkpoint to release: ``last``, or with ``interpolate`` the blend with the init chosen on dev
+        (:mod:`yolopose.recipe.interpolate`); the scores and the choice go to ``recipe.json``."""
+        from yolopose.recipe.interpolate import choose, write_blend
+
+        spec = self.recipe.interpolate
+        if spec is None:
+            return last
+        folder = self.out / "interpolate"
+        candidates = {0.0: self.init_from, **{float(w): last if w == 1 else folder / f"w{w:g}" / "yolopose"
+                                               for w in spec.weights}}
+        record = self.state.data.setdefault("interpolation", {"scores": {}})
+        if not self.state.done("interpolate"):
+            self._say(f"interpolate: score the init and {len(spec.weights)} blends on {', '.join(spec.splits)}")
+            with StepTimer(self.state, "interpolate"):
+                for w, path in candidates.items():
+                    if 0 < w < 1 and not path.with_suffix(".json").is_file():
+                        write_blend(self.init_from, last, w, path)
+                    row = record["scores"].setdefault(f"{w:g}", {})
+                    for name in spec.splits:
+                        if name not in row:
+                            row[name] = self._evaluate(path, name, folder / "eval" / f"w{w:g}" / name, spec.images)
+                            self.state.save()
+                record["chosen"] = choose({float(w): row for w, row in record["scores"].items()}, spec.max_drop)
+            chosen = record["chosen"]
+            self._say(f"interpolate: release the blend with trained share {chosen:g}: "
+                      + "; ".join(f"{s} {v['auc_add_s']:.1f} / {v['auc_add_or_s']:.1f}"
+                                  for s, v in record["scores"][f"{chosen:g}"].items()))
+        return candidates[record["chosen"]]
 
     def release(self, last: Path) -> Path:
         """Calibrate the threshold on ``val`` and write the fp16 release file with it."""
@@ -316,6 +351,7 @@ class Recipe:
                 "phases": [{"name": p.name, "iters": n, **({"planned": m} if n != m else {})}
                            for p, n, m in zip(r.phases, trained, plan.phase_iters)],
                 "calibration": self.state.data["calibration"], "test": self.state.data["test"],
+                **({"interpolation": self.state.data["interpolation"]} if "interpolation" in self.state.data else {}),
                 "curve": self.state.data["curve"], "steps": self.state.data["steps"],
                 **({"clock_corrections": self.state.data["clock_corrections"]}
                    if self.state.data.get("clock_corrections") else {}),
@@ -330,7 +366,7 @@ class Recipe:
         self.rotest()
         plan = self.probe()
         last = self.train(plan)
-        release = self.release(last)
+        release = self.release(self.interpolate(last))
         self.test(release)
         card = self.card(Plan.from_dict(self.state.data["plan"]))
         self._say(f"done in {card['elapsed_min']:.1f} min: {self.out / 'model_card.md'}")
