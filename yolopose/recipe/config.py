@@ -11,7 +11,8 @@ weights with its own loss settings and learning rate. Keys::
                         "images_per_scene": int, "mix": {TRAIN_SPLIT: share}},
               "objects": [str] | null,
               "held_out": {"dev": int, "val": int, "test": int, "test_randomized": int,
-                           "test_clutter": int (optional), "test_shift": int (optional)},
+                           "dev_clutter" | "dev_shift" | "dev_wrist" | "test_clutter" | "test_shift" |
+                           "test_wrist": int (optional)},
               "shards": int, "format": "jpg" | "png"},
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null, "rotest_steps": int (optional, default 0),
