@@ -395,7 +395,15 @@ def test_a_toy_fine_tune_releases_the_blend_it_chose_on_dev(tmp_path, ycb_root, 
               1.0: str(latest_checkpoint(out / "train" / "3_translation"))}[record["chosen"]]
     assert release.metadata["converted_from"] == source
     card = (out / "model_card.md").read_text()
-    assert f"with w = {record['chosen']:g}, chosen on dev" in card and "| 0 (the init" in card
+    assert f"with w = {record['chosen']:g}, chosen on dev" in card and "| 0 (the base" in card
     steps = json.loads((out / "recipe.json").read_text())["steps"]
     assert "interpolate" in steps and main(args) == 0
     assert json.loads((out / "recipe.json").read_text())["steps"] == steps  # nothing ran again
+    assert main([*args, "--blend-with", str(first / "train" / "3_translation")]) == 2  # another base: another run
+    assert "other settings (blend_with differ)" in capsys.readouterr().err
+    other = latest_checkpoint(first / "train" / "3_translation")
+    recipe = Recipe(RecipeOptions(tmp_path / "continued", 30, str(config), init_from=init, blend_with=other))
+    assert recipe.blend_base == (other / "yolopose.safetensors").resolve() and recipe.init_from != recipe.blend_base
+    assert main(["recipe", "--out", str(tmp_path / "toy"), "--minutes", "30", "--config", "toy", "--init-from",
+                 str(init), "--blend-with", str(init), "--no-progress"]) == 2
+    assert "recipe toy has none" in capsys.readouterr().err

@@ -316,6 +316,10 @@ def _add_recipe(sub) -> None:
     p.add_argument("--init-from", type=Path, default=None,
                    help=f"start the first phase from the weights of {CHECKPOINT_HELP} (fine-tuning; default: "
                         "ImageNet backbone, the rest fresh)")
+    p.add_argument("--blend-with", type=Path, default=None,
+                   help="the checkpoint a recipe's interpolate step blends the trained weights with and compares "
+                        "them to (default: --init-from); for a fine-tune continued from an earlier fine-tune's "
+                        "release, the checkpoint the first one started from")
     p.add_argument("--no-progress", action="store_true", help="no progress bars or step messages")
     p.set_defaults(func=_run_recipe)
 
@@ -330,7 +334,8 @@ def _run_recipe(args: argparse.Namespace) -> int:
 
     try:
         card = run_recipe(RecipeOptions(out=args.out, minutes=args.minutes, config=args.config, device=args.device,
-                                        progress=not args.no_progress, init_from=args.init_from))
+                                        progress=not args.no_progress, init_from=args.init_from,
+                                        blend_with=args.blend_with))
     except RenderError as err:
         raise ValueError(f"{err}\nrerun the same command once the cause is fixed: it resumes") from err
     for name, row in card["test"].items():

@@ -87,11 +87,12 @@ def interpolation_markdown(record: dict) -> list[str]:
     """The weight interpolation's table (trained share against each dev split's AUCs) and its choice."""
     scores, chosen = record["scores"], record["chosen"]
     splits = list(next(iter(scores.values())))
-    lines = ["", f"Released the blend `(1 - w) * init + w * trained` with w = {chosen:g}, chosen on dev "
-                 "(AUC ADD-S / ADD(-S)):", "",
+    base = f" (`{Path(record['base']).name}`)" if "base" in record else ""
+    lines = ["", f"Released the blend `(1 - w) * base + w * trained` with w = {chosen:g}, chosen on dev; the base{base} "
+                 "is what the fine-tune started from or `--blend-with` named (AUC ADD-S / ADD(-S)):", "",
              "| w | " + " | ".join(f"`{s}`" for s in splits) + " |", "|---|" + "---:|" * len(splits)]
     for w, row in sorted(scores.items(), key=lambda item: float(item[0])):
-        marks = [label for label, on in (("the init", float(w) == 0), ("released", float(w) == chosen)) if on]
+        marks = [label for label, on in (("the base", float(w) == 0), ("released", float(w) == chosen)) if on]
         mark = f" ({', '.join(marks)})" if marks else ""
         lines.append(f"| {w}{mark} | " + " | ".join(f"{row[s]['auc_add_s']:.1f} / {row[s]['auc_add_or_s']:.1f}"
                                                    for s in splits) + " |")

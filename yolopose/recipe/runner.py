@@ -48,6 +48,7 @@ class RecipeOptions:
     device: str = "cpu"
     progress: bool = True
     init_from: Path | None = None  # a checkpoint whose weights start the first phase (fine-tuning)
+    blend_with: Path | None = None  # what the interpolate step blends with and compares to (default: init_from)
 
 
 class Recipe:
@@ -62,9 +63,15 @@ class Recipe:
         if self.recipe.interpolate and self.init_from is None:
             raise ValueError(f"recipe {self.recipe.name} blends its trained weights with the ones it starts from: "
                              "give the checkpoint to fine-tune with --init-from")
+        if options.blend_with is not None and not self.recipe.interpolate:
+            raise ValueError(f"--blend-with names what an interpolate step blends with; recipe {self.recipe.name} "
+                             "has none")
+        self.blend_base = (self.init_from if options.blend_with is None
+                           else resolve_checkpoint(options.blend_with).resolve())
         self.state = RecipeState.open(self.out, {"recipe": self.recipe.to_dict(), "minutes": options.minutes,
                                                  "device": options.device,
-                                                 **({"init_from": str(self.init_from)} if self.init_from else {})})
+                                                 **({"init_from": str(self.init_from)} if self.init_from else {}),
+                                                 **({"blend_with": str(self.blend_base)} if options.blend_with else {})})
         self.data = self.out / "data"
         self.release_prefix = self.out / "release" / "yolopose"
         self.weights = self.out / "backbone" / f"{self.recipe.backbone}_imagenet.safetensors"
@@ -275,23 +282,24 @@ class Recipe:
                   f"ADD(-S) {scores['auc_add_or_s']:.1f}")
 
     def interpolate(self, last: Path) -> Path:
-        """The checkpoint to release: ``last``, or with ``interpolate`` the blend with the init chosen on dev
-        (:mod:`yolopose.recipe.interpolate`); the scores and the choice go to ``recipe.json``."""
+        """The checkpoint to release: ``last``, or with ``interpolate`` its blend with the init (or
+        ``--blend-with``) chosen on dev (:mod:`yolopose.recipe.interpolate`); the scores and the choice go
+        to ``recipe.json``."""
         from yolopose.recipe.interpolate import choose, write_blend
 
         spec = self.recipe.interpolate
         if spec is None:
             return last
         folder = self.out / "interpolate"
-        candidates = {0.0: self.init_from, **{float(w): last if w == 1 else folder / f"w{w:g}" / "yolopose"
+        candidates = {0.0: self.blend_base, **{float(w): last if w == 1 else folder / f"w{w:g}" / "yolopose"
                                                for w in spec.weights}}
-        record = self.state.data.setdefault("interpolation", {"scores": {}})
+        record = self.state.data.setdefault("interpolation", {"base": str(self.blend_base), "scores": {}})
         if not self.state.done("interpolate"):
             self._say(f"interpolate: score the init and {len(spec.weights)} blends on {', '.join(spec.splits)}")
             with StepTimer(self.state, "interpolate"):
                 for w, path in candidates.items():
                     if 0 < w < 1 and not path.with_suffix(".json").is_file():
-                        write_blend(self.init_from, last, w, path)
+                        write_blend(self.blend_base, last, w, path)
                     row = record["scores"].setdefault(f"{w:g}", {})
                     for name in spec.splits:
                         if name not in row:
