@@ -5,8 +5,9 @@ accuracy on the nominal views for gains on the new ones. Interpolating in weight
 start and the fine-tuned weights, ``(1 - w) * init + w * trained`` (WiSE-FT: Wortsman et al.,
 "Robust fine-tuning of zero-shot models", CVPR 2022), keeps most of both where the two networks lie
 in one basin, which a short low-learning-rate fine-tune from the same weights does. The recipe scores
-each candidate ``w`` and the init (``w = 0``) on development splits and keeps the best mean AUC among
-the blends that lose at most ``max_drop`` points against the init on every split and metric, so a
+each candidate ``w`` and the base (``w = 0``: the init, or what ``--blend-with`` names, e.g. the start
+of an earlier fine-tune this one continues) on development splits and keeps the best mean AUC among
+the blends that lose at most ``max_drop`` points against the base on every split and metric, so a
 release never gives up one scenario's accuracy for another's beyond that.
 
 Every floating-point tensor is blended; integer buffers are the trained checkpoint's. The two

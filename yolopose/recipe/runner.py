@@ -1,7 +1,7 @@
 """``yolopose recipe --out DIR --minutes M``: render, convert the backbone, probe, train the phases,
-(a fine-tune: blend with the start), calibrate, convert, evaluate, report. Every step is recorded in ``DIR/recipe.json`` when it ends
-(:mod:`yolopose.recipe.state`), and training checkpoints as it goes, so rerunning the command
-resumes where it stopped.
+(a fine-tune: blend with its start), calibrate, convert, evaluate, report. Every step is recorded in
+``DIR/recipe.json`` when it ends (:mod:`yolopose.recipe.state`), and training checkpoints as it goes,
+so rerunning the command resumes where it stopped.
 
 Folder layout::
 
@@ -295,7 +295,8 @@ class Recipe:
                                                for w in spec.weights}}
         record = self.state.data.setdefault("interpolation", {"base": str(self.blend_base), "scores": {}})
         if not self.state.done("interpolate"):
-            self._say(f"interpolate: score the init and {len(spec.weights)} blends on {', '.join(spec.splits)}")
+            self._say(f"interpolate: score w = {', '.join(f'{w:g}' for w in candidates)} (0: the base) on "
+                      f"{', '.join(spec.splits)}")
             with StepTimer(self.state, "interpolate"):
                 for w, path in candidates.items():
                     if 0 < w < 1 and not path.with_suffix(".json").is_file():
