@@ -79,6 +79,7 @@ def test_built_in_recipes_parse_and_round_trip():
     (lambda d: d.update(interpolate={"weights": [0.5], "splits": ["dev_wrist"]}),
      "interpolate scores on \\['dev_wrist'\\]: list them in data.held_out"),
     (lambda d: d.update(interpolate={"weights": [0.0, 0.5]}), "weights must be trained shares in \\(0, 1\\]"),
+    (lambda d: d.update(interpolate={"weights": [True]}), "weights must be trained shares in \\(0, 1\\]"),
     (lambda d: d.update(interpolate={"weights": [0.5], "alpha": 1}), "unknown keys \\['alpha'\\]"),
 ])
 def test_bad_recipes_say_what_is_wrong(edit, message):

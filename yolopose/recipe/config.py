@@ -188,8 +188,9 @@ def _interpolation(entry: dict, where: str) -> InterpolationSpec:
         raise ValueError(f"{where}: unknown keys {sorted(unknown)}; it has {sorted(InterpolationSpec.__dataclass_fields__)}")
     spec = InterpolationSpec(**{**entry, "weights": tuple(entry.get("weights", ())),
                                 "splits": tuple(entry.get("splits", ("dev",)))})
-    if not spec.weights or not all(isinstance(w, (int, float)) and 0.0 < w <= 1.0 for w in spec.weights):
-        raise ValueError(f"{where}: weights must be trained shares in (0, 1] (0, the init, is always a candidate), "
+    if not spec.weights or not all(isinstance(w, (int, float)) and not isinstance(w, bool) and 0.0 < w <= 1.0
+                                 for w in spec.weights):
+        raise ValueError(f"{where}: weights must be trained shares in (0, 1] (0, the base, is always a candidate), "
                          f"got {list(spec.weights)}")
     if len(set(spec.weights)) != len(spec.weights):
         raise ValueError(f"{where}: weights repeat: {list(spec.weights)}")
