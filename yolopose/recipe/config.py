@@ -31,9 +31,9 @@ a phase that fits the translation head on the trained network; absent = everythi
 ``rotest_steps`` > 0 trains RotEst alone on the training splits' annotations for that many steps
 (:mod:`yolopose.engine.rotest_pretrain`, on the clock) and starts phase 1's RotEst from it.
 ``interpolate`` (a fine-tune's, with ``--init-from``): after training, the release is the blend
-``(1 - w) * init + w * trained`` whose ``w`` (of ``weights``, and 0) scores best on the first ``images``
-images of the ``splits``, among those that lose at most ``max_drop`` AUC points against the init on any
-of them (:mod:`yolopose.recipe.interpolate`).
+``(1 - w) * base + w * trained`` (base: the init, or ``--blend-with``) whose ``w`` (of ``weights``, and 0)
+scores best on the first ``images`` images of the ``splits``, among those that lose at most ``max_drop``
+AUC points against the base on any of them (:mod:`yolopose.recipe.interpolate`).
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ class InterpolationSpec:
     max_drop: float = 0.3
 
     def evaluations(self) -> int:
-        """Evaluations the choice takes: every candidate and the init on every split."""
+        """Evaluations the choice takes: every candidate and the base on every split."""
         return (len(self.weights) + 1) * len(self.splits)
 
     def to_dict(self) -> dict:
@@ -134,7 +134,7 @@ class RecipeConfig:
     reserve_minutes: float = 3.0
     max_iters: int | None = None
     rotest_steps: int = 0  # steps of `yolopose pretrain-rotest` on the training splits before phase 1 (0 = none)
-    interpolate: InterpolationSpec | None = None  # a fine-tune's blend with its --init-from weights (None = none)
+    interpolate: InterpolationSpec | None = None  # a fine-tune's blend with its start or --blend-with (None = none)
 
     def model_config(self, phase: PhaseSpec | None = None) -> YOLOPoseConfig:
         """The network and loss config of ``phase`` (the model's own without one)."""
