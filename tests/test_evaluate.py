@@ -201,4 +201,6 @@ def test_estimator_flags_come_from_the_estimators_own_declarations():
     args = parser.parse_args(["evaluate", "--estimator", "yolopose-epnp", "--no-support-plane", "--score-threshold", "0.3"])
     (spec,) = estimator_specs(args)
     assert spec.kwargs["support_plane"] is False and spec.kwargs["score_threshold"] == 0.3
-    assert spec.kwargs["checkpoint"].endswith("yolopose_cpu.safetensors") and spec.label == "yolopose-epnp-noplane"
+    assert spec.kwargs["checkpoint"].endswith("yolopose_cpu.safetensors") and spec.label == "yolopose-epnp-noplane-thr0.3"
+    (spec,) = estimator_specs(parser.parse_args(["evaluate", "--estimator", "yolopose", "--estimator-arg", "precision=int8"]))
+    assert spec.label == "yolopose-int8"  # runs that differ in their settings get their own folders

@@ -119,8 +119,16 @@ class YOLOPoseEstimator(PoseEstimator):
 
     @classmethod
     def run_label(cls, kwargs: dict) -> str:
-        """Run name for ``ycb-grasp evaluate``: ``-noplane`` marks runs without support-plane refinement."""
-        return cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
+        """Run name for ``ycb-grasp evaluate``: ``-noplane`` marks runs without support-plane refinement,
+        ``-thr<P>`` a score threshold other than the checkpoint's, ``-<runtime>`` / ``-<precision>`` others
+        than ``auto`` (e.g. ``yolopose-thr0.15-int8``)."""
+        label = cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
+        if kwargs.get("score_threshold") is not None:
+            label += f"-thr{float(kwargs['score_threshold']):g}"
+        for key in ("runtime", "precision"):
+            if kwargs.get(key, "auto") != "auto":
+                label += f"-{kwargs[key]}"
+        return label
 
     def bind(self, env) -> None:
         """Keep the env to read its camera calibration and table height (not object state).
