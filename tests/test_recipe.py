@@ -354,6 +354,32 @@ def test_a_blend_mixes_float_tensors_and_keeps_the_trained_integers(tmp_path):
         blend(init, _stored(tmp_path, "wide", {"w": torch.zeros(2, 4), "n": torch.tensor([1])}), 0.5)
 
 
+def test_a_soup_weighs_every_member_and_refuses_bad_weights(tmp_path):
+    import torch
+
+    from yolopose.checkpoint_format import CheckpointError, read_checkpoint, write_checkpoint
+    from yolopose.recipe.interpolate import blend, soup, write_soup
+
+    members = [_stored(tmp_path, f"m{i}", {"w": torch.full((2, 3), float(v)), "n": torch.tensor([i])})
+               for i, v in enumerate((0.0, 4.0, 8.0))]
+    mixed = soup(members, [0.5, 0.25, 0.25])
+    assert torch.equal(mixed["w"], torch.full((2, 3), 3.0)) and mixed["n"].item() == 2  # integers: the last member's
+    assert torch.equal(soup(members[:2], [0.75, 0.25])["w"], blend(members[0], members[1], 0.25)["w"])
+    for weights, match in (([0.5, 0.5], "one weight per member"), ([0.5, 0.6, -0.1], ">= 0 and sum to 1"),
+                           ([0.2, 0.2, 0.2], ">= 0 and sum to 1")):
+        with pytest.raises(ValueError, match=match):
+            soup(members, weights)
+    with pytest.raises(CheckpointError, match="hold different tensors"):
+        soup([members[0], _stored(tmp_path, "x", {"v": torch.zeros(1)})], [0.5, 0.5])
+    names = tuple(f"obj{i}" for i in range(members[0].config.num_classes))
+    for i, m in enumerate(members):
+        write_checkpoint(tmp_path / f"c{i}", m.tensors, m.config, names, m.models_hash, {})
+    prefix = write_soup([tmp_path / f"c{i}" for i in range(3)], [0.5, 0.25, 0.25], tmp_path / "soup" / "yolopose")
+    written = read_checkpoint(prefix)
+    assert torch.equal(written.tensors["w"], torch.full((2, 3), 3.0))
+    assert [m["weight"] for m in written.metadata["soup"]] == [0.5, 0.25, 0.25]
+
+
 def test_the_chosen_blend_is_the_best_mean_that_loses_little_anywhere():
     from yolopose.recipe.interpolate import choose, eligible
 

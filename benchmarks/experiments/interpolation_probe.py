@@ -24,6 +24,19 @@ from yolopose.engine.options import EvalOptions
 from yolopose.recipe.interpolate import write_blend
 
 
+def score(checkpoint: str | Path, splits: list[tuple[str, str]], out: Path, images: int, runtime: str) -> list[dict]:
+    """The class-mean metrics of ``checkpoint`` on the first ``images`` of each (DATA, SPLIT), bf16; reports
+    under ``out/SPLIT`` (an existing report is read, not redone)."""
+    means = []
+    for data, name in splits:
+        report = out / name
+        if not (report / "results.json").is_file():
+            evaluate(EvalOptions(data=Path(data), checkpoint=Path(checkpoint), split=name, out=report,
+                                 max_images=images, runtime=runtime, precision="bf16", progress=False))
+        means.append(json.loads((report / "results.json").read_text())["table1"]["mean"])
+    return means
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--init", required=True, help="the checkpoint the fine-tune started from (w = 0)")
@@ -40,15 +53,8 @@ def main() -> None:
     for w, path in sorted(candidates.items()):
         if 0 < w < 1 and not Path(f"{path}.json").is_file():
             write_blend(args.init, args.trained, w, path)
-        cells = []
-        for data, name in splits:
-            report = args.out / "eval" / f"w{w:g}" / name
-            if not (report / "results.json").is_file():
-                evaluate(EvalOptions(data=Path(data), checkpoint=Path(path), split=name, out=report,
-                                     max_images=args.images, runtime=args.runtime, precision="bf16", progress=False))
-            mean = json.loads((report / "results.json").read_text())["table1"]["mean"]
-            cells.append(f"{mean['auc_add_s']:.1f} / {mean['auc_add_or_s']:.1f}")
-        rows.append(f"| {w:g} | " + " | ".join(cells) + " |")
+        means = score(path, splits, args.out / "eval" / f"w{w:g}", args.images, args.runtime)
+        rows.append(f"| {w:g} | " + " | ".join(f"{m['auc_add_s']:.1f} / {m['auc_add_or_s']:.1f}" for m in means) + " |")
     table = "\n".join([f"First {args.images} images of each split, AUC ADD-S / ADD(-S) (class means), "
                        f"{args.runtime} bf16; w = trained share.", "",
                        "| w | " + " | ".join(f"`{name}`" for _, name in splits) + " |",

@@ -34,32 +34,64 @@ def blend(init: StoredCheckpoint, trained: StoredCheckpoint, weight: float) -> d
     """The state dict ``(1 - weight) * init + weight * trained`` (float32; integer tensors from ``trained``)."""
     if not 0.0 <= weight <= 1.0:
         raise ValueError(f"the trained share of a blend must be in [0, 1], got {weight}")
-    if _architecture(init) != _architecture(trained):
-        changed = sorted(k for k, v in _architecture(trained).items() if _architecture(init).get(k) != v)
-        raise CheckpointError(f"{init.json_path} and {trained.json_path} hold different networks ({', '.join(changed)} "
-                              "differ): only a fine-tune of a checkpoint blends with it")
-    if init.tensors.keys() != trained.tensors.keys():
-        raise CheckpointError(f"{init.weights_path} and {trained.weights_path} hold different tensors")
+    return soup([init, trained], [1.0 - weight, weight])
+
+
+def soup(members: list[StoredCheckpoint], weights: list[float]) -> dict:
+    """The state dict ``sum_i weights[i] * members[i]`` (a weight-space "model soup", Wortsman et al., ICML
+    2022): float32 tensors; integer tensors from the last member. ``weights`` are >= 0 and sum to 1; all
+    members must hold the same network (fine-tunes of one checkpoint)."""
+    if len(members) != len(weights) or not members:
+        raise ValueError(f"a soup needs one weight per member, got {len(weights)} weights for {len(members)} members")
+    if min(weights) < 0 or abs(sum(weights) - 1.0) > 1e-6:
+        raise ValueError(f"soup weights must be >= 0 and sum to 1, got {list(weights)}")
+    last = members[-1]
+    for other in members[:-1]:
+        if _architecture(other) != _architecture(last):
+            changed = sorted(k for k, v in _architecture(last).items() if _architecture(other).get(k) != v)
+            raise CheckpointError(f"{other.json_path} and {last.json_path} hold different networks "
+                                  f"({', '.join(changed)} differ): only fine-tunes of one checkpoint blend")
+        if other.tensors.keys() != last.tensors.keys():
+            raise CheckpointError(f"{other.weights_path} and {last.weights_path} hold different tensors")
     out = {}
-    for name, b in trained.tensors.items():
-        a = init.tensors[name]
-        if a.shape != b.shape:
-            raise CheckpointError(f"tensor {name} is {tuple(a.shape)} in {init.weights_path}, {tuple(b.shape)} in "
-                                  f"{trained.weights_path}")
-        out[name] = a.float() * (1.0 - weight) + b.float() * weight if b.is_floating_point() else b
+    for name, b in last.tensors.items():
+        for other in members[:-1]:
+            if other.tensors[name].shape != b.shape:
+                raise CheckpointError(f"tensor {name} is {tuple(other.tensors[name].shape)} in {other.weights_path}, "
+                                      f"{tuple(b.shape)} in {last.weights_path}")
+        out[name] = sum(m.tensors[name].float() * w for m, w in zip(members, weights)) if b.is_floating_point() else b
     return out
+
+
+def _check_objects(stored: list[StoredCheckpoint]) -> None:
+    """Refuse checkpoints trained for other objects than the last one (class names or models hash)."""
+    last = stored[-1]
+    for other in stored[:-1]:
+        if other.class_names != last.class_names or other.models_hash != last.models_hash:
+            raise CheckpointError(f"{other.json_path} and {last.json_path} are for other objects (class names or "
+                                  "models hash differ)")
 
 
 def write_blend(init: str | os.PathLike, trained: str | os.PathLike, weight: float, prefix: str | os.PathLike) -> Path:
     """Write the blend of two checkpoints to ``prefix``.{safetensors,json} (float32; ``trained``'s config,
     classes and metadata, with ``interpolation`` recording both sources and the weight); returns ``prefix``."""
     a, b = read_checkpoint(init), read_checkpoint(trained)
-    if a.class_names != b.class_names or a.models_hash != b.models_hash:
-        raise CheckpointError(f"{a.json_path} and {b.json_path} are for other objects (class names or models hash "
-                              "differ)")
+    _check_objects([a, b])
     metadata = {**b.metadata, "interpolation": {"init": str(a.weights_path), "trained": str(b.weights_path),
                                                 "weight": weight}}
     write_checkpoint(prefix, blend(a, b, weight), b.config, b.class_names, b.models_hash, metadata)
+    return Path(prefix)
+
+
+def write_soup(members: list[str | os.PathLike], weights: list[float], prefix: str | os.PathLike) -> Path:
+    """Write :func:`soup` of checkpoints to ``prefix``.{safetensors,json} (the last member's config,
+    classes and metadata, with ``soup`` recording the members and weights); returns ``prefix``."""
+    stored = [read_checkpoint(m) for m in members]
+    _check_objects(stored)
+    last = stored[-1]
+    metadata = {**last.metadata, "soup": [{"checkpoint": str(m.weights_path), "weight": w}
+                                           for m, w in zip(stored, weights)]}
+    write_checkpoint(prefix, soup(stored, list(weights)), last.config, last.class_names, last.models_hash, metadata)
     return Path(prefix)
 
 
