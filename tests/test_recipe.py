@@ -81,6 +81,12 @@ def test_built_in_recipes_parse_and_round_trip():
     (lambda d: d.update(interpolate={"weights": [0.0, 0.5]}), "weights must be trained shares in \\(0, 1\\]"),
     (lambda d: d.update(interpolate={"weights": [True]}), "weights must be trained shares in \\(0, 1\\]"),
     (lambda d: d.update(interpolate={"weights": [0.5], "alpha": 1}), "unknown keys \\['alpha'\\]"),
+    (lambda d: d.update(interpolate={"weights": [], "soups": []}), "weights must be trained shares"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "soups": [[0.5, 0.5]]}), "at least 3 weights"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "soups": [[0.5, 0.3, 0.3]]}), "summing to 1"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "soups": [[0.5, 0.5, 0.0], [0.25, 0.25, 0.25, 0.25]]}),
+     "must all have one length"),
+    (lambda d: d.update(interpolate={"weights": [0.5], "soups": [0.5, 0.5]}), "soups must be a list of weight lists"),
 ])
 def test_bad_recipes_say_what_is_wrong(edit, message):
     data = _toy()
@@ -434,3 +440,35 @@ def test_a_toy_fine_tune_releases_the_blend_it_chose_on_dev(tmp_path, ycb_root, 
     assert main(["recipe", "--out", str(tmp_path / "toy"), "--minutes", "30", "--config", "toy", "--init-from",
                  str(init), "--blend-with", str(init), "--no-progress"]) == 2
     assert "recipe toy has none" in capsys.readouterr().err
+    assert main([*args, "--soup-with", str(init)]) == 2 and "has no interpolate.soups" in capsys.readouterr().err
+
+
+def test_a_toy_fine_tune_chain_releases_a_soup_of_its_members(tmp_path, ycb_root, capsys):
+    """A third fine-tune scores soups of the base, an earlier fine-tune and its trained weights."""
+    import torch
+
+    from yolopose.checkpoint_format import read_checkpoint
+
+    first = tmp_path / "first"
+    assert main(["recipe", "--out", str(first), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    init, earlier = first / "release" / "yolopose", latest_checkpoint(first / "train" / "2_all_terms")
+    data = _toy()
+    data["interpolate"] = {"weights": [1.0], "splits": ["dev"], "images": 2, "max_drop": 100.0,
+                           "soups": [[0.4, 0.3, 0.3], [0.0, 0.0, 1.0]]}
+    config = tmp_path / "toy_chain.json"
+    config.write_text(json.dumps(data))
+    out = tmp_path / "chain"
+    args = ["recipe", "--out", str(out), "--minutes", "30", "--config", str(config), "--init-from", str(init),
+            "--no-progress"]
+    assert main(args) == 2 and "soups weigh 1 --soup-with checkpoint(s)" in capsys.readouterr().err
+    assert main([*args, "--soup-with", str(earlier)]) == 0
+    record = json.loads((out / "recipe.json").read_text())["interpolation"]
+    assert set(record["scores"]) == {"0", "1", "soup_0.4_0.3_0.3", "soup_0_0_1"}
+    soup = read_checkpoint(out / "interpolate" / "soup_0.4_0.3_0.3" / "yolopose")
+    assert [m["weight"] for m in soup.metadata["soup"]] == [0.4, 0.3, 0.3]
+    members = [read_checkpoint(p) for p in (init, earlier, latest_checkpoint(out / "train" / "3_translation"))]
+    name = next(k for k, t in soup.tensors.items() if t.is_floating_point())
+    expected = sum(m.tensors[name].float() * w for m, w in zip(members, (0.4, 0.3, 0.3)))
+    assert torch.allclose(soup.tensors[name], expected, atol=1e-6)
+    card = (out / "model_card.md").read_text()
+    assert "| soup_0.4_0.3_0.3" in card and "| 0 (the base" in card

@@ -320,6 +320,9 @@ def _add_recipe(sub) -> None:
                    help="the checkpoint a recipe's interpolate step blends the trained weights with and compares "
                         "them to (default: --init-from); for a fine-tune continued from an earlier fine-tune's "
                         "release, the checkpoint the first one started from")
+    p.add_argument("--soup-with", type=Path, nargs="+", default=[], metavar="CHECKPOINT",
+                   help="further members of the interpolate step's soups (the recipe's interpolate.soups weigh the "
+                        "base, these, then the trained weights): e.g. the earlier fine-tunes of a chain")
     p.add_argument("--no-progress", action="store_true", help="no progress bars or step messages")
     p.set_defaults(func=_run_recipe)
 
@@ -335,7 +338,7 @@ def _run_recipe(args: argparse.Namespace) -> int:
     try:
         card = run_recipe(RecipeOptions(out=args.out, minutes=args.minutes, config=args.config, device=args.device,
                                         progress=not args.no_progress, init_from=args.init_from,
-                                        blend_with=args.blend_with))
+                                        blend_with=args.blend_with, soup_with=tuple(args.soup_with)))
     except RenderError as err:
         raise ValueError(f"{err}\nrerun the same command once the cause is fixed: it resumes") from err
     for name, row in card["test"].items():

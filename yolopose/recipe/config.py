@@ -16,7 +16,8 @@ weights with its own loss settings and learning rate. Keys::
               "shards": int, "format": "jpg" | "png"},
      "probe_iters": int, "curve_points": int, "dev_eval_images": int, "reserve_minutes": float,
      "max_iters": int | null, "rotest_steps": int (optional, default 0),
-     "interpolate": {"weights": [float], "splits": [DEV_SPLIT], "images": int, "max_drop": float} (optional),
+     "interpolate": {"weights": [float], "splits": [DEV_SPLIT], "images": int, "max_drop": float,
+                     "soups": [[float]] (optional)} (optional),
      "phases": [{"name": str, "fraction": float, "lr": float, "lr_drop": float, "adam_eps": float,
                  "warmup": float, "ema": float, "train_only": [PREFIX], "set": {KEY: VALUE}}]}
 
@@ -33,7 +34,9 @@ a phase that fits the translation head on the trained network; absent = everythi
 ``interpolate`` (a fine-tune's, with ``--init-from``): after training, the release is the blend
 ``(1 - w) * base + w * trained`` (base: the init, or ``--blend-with``) whose ``w`` (of ``weights``, and 0)
 scores best on the first ``images`` images of the ``splits``, among those that lose at most ``max_drop``
-AUC points against the base on any of them (:mod:`yolopose.recipe.interpolate`).
+AUC points against the base on any of them (:mod:`yolopose.recipe.interpolate`). ``soups`` adds candidates
+that also weigh earlier fine-tunes of a chain (``--soup-with``): each a weight vector over (base,
+*soup-with, trained) summing to 1.
 """
 
 from __future__ import annotations
@@ -102,14 +105,15 @@ class InterpolationSpec:
     splits: tuple[str, ...] = ("dev",)
     images: int = 100
     max_drop: float = 0.3
+    soups: tuple[tuple[float, ...], ...] = ()  # weight vectors over (base, *--soup-with, trained), each summing to 1
 
     def evaluations(self) -> int:
         """Evaluations the choice takes: every candidate and the base on every split."""
-        return (len(self.weights) + 1) * len(self.splits)
+        return (len(self.weights) + len(self.soups) + 1) * len(self.splits)
 
     def to_dict(self) -> dict:
         return {"weights": list(self.weights), "splits": list(self.splits), "images": self.images,
-                "max_drop": self.max_drop}
+                "max_drop": self.max_drop, **({"soups": [list(v) for v in self.soups]} if self.soups else {})}
 
 
 @dataclass(frozen=True)
@@ -186,12 +190,25 @@ def _interpolation(entry: dict, where: str) -> InterpolationSpec:
     unknown = set(entry) - set(InterpolationSpec.__dataclass_fields__)
     if unknown:
         raise ValueError(f"{where}: unknown keys {sorted(unknown)}; it has {sorted(InterpolationSpec.__dataclass_fields__)}")
+    def number(w: object) -> bool:
+        return isinstance(w, (int, float)) and not isinstance(w, bool)
+
+    soups = entry.get("soups", ())
+    if not isinstance(soups, (list, tuple)) or not all(isinstance(v, (list, tuple)) for v in soups):
+        raise ValueError(f"{where}: soups must be a list of weight lists, got {soups!r}")
     spec = InterpolationSpec(**{**entry, "weights": tuple(entry.get("weights", ())),
-                                "splits": tuple(entry.get("splits", ("dev",)))})
-    if not spec.weights or not all(isinstance(w, (int, float)) and not isinstance(w, bool) and 0.0 < w <= 1.0
-                                 for w in spec.weights):
+                                "splits": tuple(entry.get("splits", ("dev",))),
+                                "soups": tuple(tuple(v) for v in soups)})
+    if not all(number(w) and 0.0 < w <= 1.0 for w in spec.weights) or not (spec.weights or spec.soups):
         raise ValueError(f"{where}: weights must be trained shares in (0, 1] (0, the base, is always a candidate), "
                          f"got {list(spec.weights)}")
+    for v in spec.soups:
+        if len(v) < 3 or not all(number(w) and w >= 0 for w in v) or abs(sum(v) - 1.0) > 1e-6:
+            raise ValueError(f"{where}: each soup weighs the base, the --soup-with checkpoints and the trained weights "
+                             f"(at least 3 weights, each >= 0, summing to 1), got {list(v)}")
+    if len({len(v) for v in spec.soups}) > 1 or len(set(spec.soups)) != len(spec.soups):
+        raise ValueError(f"{where}: soups must all have one length (the same members) and not repeat, got "
+                         f"{[list(v) for v in spec.soups]}")
     if len(set(spec.weights)) != len(spec.weights):
         raise ValueError(f"{where}: weights repeat: {list(spec.weights)}")
     dev = ("dev", *SCENARIO_DEV)

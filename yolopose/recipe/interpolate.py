@@ -95,11 +95,24 @@ def write_soup(members: list[str | os.PathLike], weights: list[float], prefix: s
     return Path(prefix)
 
 
-def eligible(scores: dict[float, dict[str, dict]], max_drop: float) -> list[float]:
-    """The weights whose every split's :data:`METRICS` are at most ``max_drop`` below the init's (weight 0)."""
-    init = scores[0.0]
-    return [w for w in sorted(scores)
-            if all(scores[w][s][m] >= init[s][m] - max_drop for s in init for m in METRICS)]
+def soup_label(weights: list[float] | tuple[float, ...]) -> str:
+    """The candidate name of a soup in scores and folders: ``soup_0.4_0.3_0.3`` (base first, trained last)."""
+    return "soup_" + "_".join(f"{w:g}" for w in weights)
+
+
+def trained_share(label: str | float) -> float:
+    """The trained weights' share of a candidate: a blend's ``w`` (``"0.25"``, or a float), a soup's last weight."""
+    if isinstance(label, str) and label.startswith("soup_"):
+        return float(label.rsplit("_", 1)[1])
+    return float(label)
+
+
+def eligible(scores: dict, max_drop: float, base: str | float = 0.0) -> list:
+    """The candidates whose every split's :data:`METRICS` are at most ``max_drop`` below the base's
+    (``scores[base]``); keys are blend weights or candidate labels (:func:`trained_share`)."""
+    reference = scores[base]
+    return [k for k in sorted(scores, key=trained_share)
+            if all(scores[k][s][m] >= reference[s][m] - max_drop for s in reference for m in METRICS)]
 
 
 def mean_score(row: dict[str, dict]) -> float:
@@ -108,16 +121,17 @@ def mean_score(row: dict[str, dict]) -> float:
     return sum(values) / len(values)
 
 
-def choose(scores: dict[float, dict[str, dict]], max_drop: float) -> float:
-    """The weight to release: the best :func:`mean_score` among :func:`eligible` (the smaller weight on a tie).
+def choose(scores: dict, max_drop: float, base: str | float = 0.0):
+    """The candidate to release: the best :func:`mean_score` among :func:`eligible` (on a tie, the one with
+    the smaller trained share).
 
-    ``scores[w][split]`` holds a candidate's class-mean AUCs on a split; ``scores[0.0]`` is the init's,
-    which is always eligible, so a fine-tune that helps nowhere releases its init.
+    ``scores[key][split]`` holds a candidate's class-mean AUCs on a split; ``scores[base]`` (the weight-0
+    blend: the init or ``--blend-with``) is always eligible, so a fine-tune that helps nowhere releases it.
     """
-    if 0.0 not in scores:
+    if base not in scores:
         raise ValueError("the init's scores (weight 0) are what a blend is compared with; they are missing")
-    splits = set(scores[0.0])
-    uneven = sorted(w for w, row in scores.items() if set(row) != splits)
+    splits = set(scores[base])
+    uneven = sorted((k for k, row in scores.items() if set(row) != splits), key=trained_share)
     if uneven:
         raise ValueError(f"weights {uneven} were not scored on the init's splits {sorted(splits)}")
-    return max(eligible(scores, max_drop), key=lambda w: (round(mean_score(scores[w]), 6), -w))
+    return max(eligible(scores, max_drop, base), key=lambda k: (round(mean_score(scores[k]), 6), -trained_share(k)))

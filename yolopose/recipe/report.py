@@ -84,18 +84,23 @@ def write_curve(folder: Path, curve: list[dict], title: str) -> Path:
 
 
 def interpolation_markdown(record: dict) -> list[str]:
-    """The weight interpolation's table (trained share against each dev split's AUCs) and its choice."""
+    """The weight interpolation's table (each candidate against each dev split's AUCs) and its choice."""
+    from yolopose.recipe.interpolate import trained_share
+
     scores, chosen = record["scores"], record["chosen"]
+    chosen_key = chosen if isinstance(chosen, str) else f"{chosen:g}"
     splits = list(next(iter(scores.values())))
     base = f" (`{Path(record['base']).name}`)" if "base" in record else ""
-    lines = ["", f"Released the blend `(1 - w) * base + w * trained` with w = {chosen:g}, chosen on dev; the base{base} "
-                 "is what the fine-tune started from or `--blend-with` named (AUC ADD-S / ADD(-S)):", "",
+    released = (f"the soup `{chosen}` (weights of the base, the `--soup-with` checkpoints and the trained weights)"
+                if isinstance(chosen, str) else f"the blend `(1 - w) * base + w * trained` with w = {chosen:g}")
+    lines = ["", f"Released {released}, chosen on dev; the base{base} is what the fine-tune started from or "
+                 "`--blend-with` named (AUC ADD-S / ADD(-S)):", "",
              "| w | " + " | ".join(f"`{s}`" for s in splits) + " |", "|---|" + "---:|" * len(splits)]
-    for w, row in sorted(scores.items(), key=lambda item: float(item[0])):
-        marks = [label for label, on in (("the base", float(w) == 0), ("released", float(w) == chosen)) if on]
+    for key, row in sorted(scores.items(), key=lambda item: (item[0].startswith("soup_"), trained_share(item[0]))):
+        marks = [label for label, on in (("the base", key == "0"), ("released", key == chosen_key)) if on]
         mark = f" ({', '.join(marks)})" if marks else ""
-        lines.append(f"| {w}{mark} | " + " | ".join(f"{row[s]['auc_add_s']:.1f} / {row[s]['auc_add_or_s']:.1f}"
-                                                   for s in splits) + " |")
+        lines.append(f"| {key}{mark} | " + " | ".join(f"{row[s]['auc_add_s']:.1f} / {row[s]['auc_add_or_s']:.1f}"
+                                                     for s in splits) + " |")
     return lines
 
 

@@ -49,6 +49,12 @@ class RecipeOptions:
     progress: bool = True
     init_from: Path | None = None  # a checkpoint whose weights start the first phase (fine-tuning)
     blend_with: Path | None = None  # what the interpolate step blends with and compares to (default: init_from)
+    soup_with: tuple[Path, ...] = ()  # further members of the interpolate step's soups (earlier fine-tunes)
+
+
+def chosen_label(chosen: str | float) -> str:
+    """The scores key of ``recipe.json``'s ``interpolation.chosen``: a blend's weight (a number) or a soup's label."""
+    return chosen if isinstance(chosen, str) else f"{chosen:g}"
 
 
 class Recipe:
@@ -68,10 +74,20 @@ class Recipe:
                              "has none")
         self.blend_base = (self.init_from if options.blend_with is None
                            else resolve_checkpoint(options.blend_with).resolve())
+        soups = self.recipe.interpolate.soups if self.recipe.interpolate else ()
+        if options.soup_with and not soups:
+            raise ValueError(f"--soup-with names members of an interpolate step's soups; recipe {self.recipe.name} "
+                             "has no interpolate.soups")
+        if any(len(v) != len(options.soup_with) + 2 for v in soups):
+            raise ValueError(f"recipe {self.recipe.name}'s soups weigh {len(soups[0]) - 2} --soup-with checkpoint(s) "
+                             f"beside the base and the trained weights; got {len(options.soup_with)}")
+        self.soup_with = tuple(resolve_checkpoint(c).resolve() for c in options.soup_with)
         self.state = RecipeState.open(self.out, {"recipe": self.recipe.to_dict(), "minutes": options.minutes,
                                                  "device": options.device,
                                                  **({"init_from": str(self.init_from)} if self.init_from else {}),
-                                                 **({"blend_with": str(self.blend_base)} if options.blend_with else {})})
+                                                 **({"blend_with": str(self.blend_base)} if options.blend_with else {}),
+                                                 **({"soup_with": [str(c) for c in self.soup_with]}
+                                                    if self.soup_with else {})})
         self.data = self.out / "data"
         self.release_prefix = self.out / "release" / "yolopose"
         self.weights = self.out / "backbone" / f"{self.recipe.backbone}_imagenet.safetensors"
@@ -282,36 +298,42 @@ class Recipe:
                   f"ADD(-S) {scores['auc_add_or_s']:.1f}")
 
     def interpolate(self, last: Path) -> Path:
-        """The checkpoint to release: ``last``, or with ``interpolate`` its blend with the init (or
-        ``--blend-with``) chosen on dev (:mod:`yolopose.recipe.interpolate`); the scores and the choice go
-        to ``recipe.json``."""
-        from yolopose.recipe.interpolate import choose, write_blend
+        """The checkpoint to release: ``last``, or with ``interpolate`` the candidate chosen on dev among its
+        blends with the init (or ``--blend-with``) and its soups with the ``--soup-with`` checkpoints too
+        (:mod:`yolopose.recipe.interpolate`); the scores and the choice go to ``recipe.json``."""
+        from yolopose.recipe.interpolate import choose, soup_label, write_blend, write_soup
 
         spec = self.recipe.interpolate
         if spec is None:
             return last
         folder = self.out / "interpolate"
-        candidates = {0.0: self.blend_base, **{float(w): last if w == 1 else folder / f"w{w:g}" / "yolopose"
-                                               for w in spec.weights}}
+        candidates = {"0": self.blend_base, **{f"{w:g}": last if w == 1 else folder / f"w{w:g}" / "yolopose"
+                                               for w in spec.weights},
+                      **{soup_label(v): folder / soup_label(v) / "yolopose" for v in spec.soups}}
         record = self.state.data.setdefault("interpolation", {"base": str(self.blend_base), "scores": {}})
         if not self.state.done("interpolate"):
-            self._say(f"interpolate: score w = {', '.join(f'{w:g}' for w in candidates)} (0: the base) on "
-                      f"{', '.join(spec.splits)}")
+            self._say(f"interpolate: score {', '.join(candidates)} (0: the base) on {', '.join(spec.splits)}")
             with StepTimer(self.state, "interpolate"):
-                for w, path in candidates.items():
-                    if 0 < w < 1 and not path.with_suffix(".json").is_file():
-                        write_blend(self.blend_base, last, w, path)
-                    row = record["scores"].setdefault(f"{w:g}", {})
+                for label, path in candidates.items():
+                    if path not in (last, self.blend_base) and not path.with_suffix(".json").is_file():
+                        if label.startswith("soup_"):
+                            vector = next(v for v in spec.soups if soup_label(v) == label)
+                            write_soup([self.blend_base, *self.soup_with, last], list(vector), path)
+                        else:
+                            write_blend(self.blend_base, last, float(label), path)
+                    row = record["scores"].setdefault(label, {})
                     for name in spec.splits:
                         if name not in row:
-                            row[name] = self._evaluate(path, name, folder / "eval" / f"w{w:g}" / name, spec.images)
+                            out = folder / "eval" / (label if label.startswith("soup_") else f"w{label}") / name
+                            row[name] = self._evaluate(path, name, out, spec.images)
                             self.state.save()
-                record["chosen"] = choose({float(w): row for w, row in record["scores"].items()}, spec.max_drop)
+                chosen = choose(record["scores"], spec.max_drop, base="0")
+                record["chosen"] = chosen if chosen.startswith("soup_") else float(chosen)
             chosen = record["chosen"]
-            self._say(f"interpolate: release the blend with trained share {chosen:g}: "
+            self._say(f"interpolate: release {chosen if isinstance(chosen, str) else f'the blend w = {chosen:g}'}: "
                       + "; ".join(f"{s} {v['auc_add_s']:.1f} / {v['auc_add_or_s']:.1f}"
-                                  for s, v in record["scores"][f"{chosen:g}"].items()))
-        return candidates[record["chosen"]]
+                                  for s, v in record["scores"][chosen_label(chosen)].items()))
+        return candidates[chosen_label(record["chosen"])]
 
     def release(self, last: Path) -> Path:
         """Calibrate the threshold on ``val`` and write the fp16 release file with it."""
