@@ -131,10 +131,11 @@ def test_plan_fits_the_budget_and_refuses_one_too_small():
 def test_plan_leaves_time_for_the_weight_interpolation():
     recipe = load_recipe("finetune")
     spec = recipe.interpolate
-    assert spec.evaluations() == 5 * 4 and recipe.interpolation_s(10.0) == 20 * 10.0 * spec.images / recipe.dev_eval_images
+    assert spec.evaluations() == (4 + 3 + 1) * 4  # 4 blends, 3 soups and the base on 4 splits
+    assert recipe.interpolation_s(10.0) == 32 * 10.0 * spec.images / recipe.dev_eval_images
     without = parse_recipe({k: v for k, v in recipe.to_dict().items() if k != "interpolate"})
     a, b = (make_plan(r, budget_s=7200, elapsed_s=600, images_per_s=30.0, eval_s=10.0) for r in (recipe, without))
-    assert b.train_s - a.train_s == pytest.approx(200.0, abs=2 * recipe.batch / 30.0)
+    assert b.train_s - a.train_s == pytest.approx(320.0, abs=2 * recipe.batch / 30.0)
 
 
 def test_plan_gives_a_faster_phase_its_share_of_iterations_and_fills_the_time():
@@ -460,7 +461,8 @@ def test_a_toy_fine_tune_chain_releases_a_soup_of_its_members(tmp_path, ycb_root
     out = tmp_path / "chain"
     args = ["recipe", "--out", str(out), "--minutes", "30", "--config", str(config), "--init-from", str(init),
             "--no-progress"]
-    assert main(args) == 2 and "soups weigh 1 --soup-with checkpoint(s)" in capsys.readouterr().err
+    assert main([*args, "--soup-with", str(earlier), str(init)]) == 2
+    assert "soups weigh 1 --soup-with checkpoint(s)" in capsys.readouterr().err
     assert main([*args, "--soup-with", str(earlier)]) == 0
     record = json.loads((out / "recipe.json").read_text())["interpolation"]
     assert set(record["scores"]) == {"0", "1", "soup_0.4_0.3_0.3", "soup_0_0_1"}

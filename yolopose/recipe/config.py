@@ -35,8 +35,8 @@ a phase that fits the translation head on the trained network; absent = everythi
 ``(1 - w) * base + w * trained`` (base: the init, or ``--blend-with``) whose ``w`` (of ``weights``, and 0)
 scores best on the first ``images`` images of the ``splits``, among those that lose at most ``max_drop``
 AUC points against the base on any of them (:mod:`yolopose.recipe.interpolate`). ``soups`` adds candidates
-that also weigh earlier fine-tunes of a chain (``--soup-with``): each a weight vector over (base,
-*soup-with, trained) summing to 1.
+that also weigh earlier fine-tunes of a chain: each a weight vector over (base, *``--soup-with``, trained)
+summing to 1, scored only when ``--soup-with`` names those checkpoints.
 """
 
 from __future__ import annotations

@@ -78,7 +78,7 @@ class Recipe:
         if options.soup_with and not soups:
             raise ValueError(f"--soup-with names members of an interpolate step's soups; recipe {self.recipe.name} "
                              "has no interpolate.soups")
-        if any(len(v) != len(options.soup_with) + 2 for v in soups):
+        if options.soup_with and any(len(v) != len(options.soup_with) + 2 for v in soups):
             raise ValueError(f"recipe {self.recipe.name}'s soups weigh {len(soups[0]) - 2} --soup-with checkpoint(s) "
                              f"beside the base and the trained weights; got {len(options.soup_with)}")
         self.soup_with = tuple(resolve_checkpoint(c).resolve() for c in options.soup_with)
@@ -307,9 +307,10 @@ class Recipe:
         if spec is None:
             return last
         folder = self.out / "interpolate"
+        soups = spec.soups if self.soup_with else ()  # a soup's members beyond the base come from --soup-with
         candidates = {"0": self.blend_base, **{f"{w:g}": last if w == 1 else folder / f"w{w:g}" / "yolopose"
                                                for w in spec.weights},
-                      **{soup_label(v): folder / soup_label(v) / "yolopose" for v in spec.soups}}
+                      **{soup_label(v): folder / soup_label(v) / "yolopose" for v in soups}}
         record = self.state.data.setdefault("interpolation", {"base": str(self.blend_base), "scores": {}})
         if not self.state.done("interpolate"):
             self._say(f"interpolate: score {', '.join(candidates)} (0: the base) on {', '.join(spec.splits)}")
@@ -317,7 +318,7 @@ class Recipe:
                 for label, path in candidates.items():
                     if path not in (last, self.blend_base) and not path.with_suffix(".json").is_file():
                         if label.startswith("soup_"):
-                            vector = next(v for v in spec.soups if soup_label(v) == label)
+                            vector = next(v for v in soups if soup_label(v) == label)
                             write_soup([self.blend_base, *self.soup_with, last], list(vector), path)
                         else:
                             write_blend(self.blend_base, last, float(label), path)
