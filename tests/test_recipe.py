@@ -403,11 +403,18 @@ def test_the_chosen_blend_is_the_best_mean_that_loses_little_anywhere():
         choose({0.0: row((1, 1), (1, 1)), 0.5: {"dev": scores[0.5]["dev"]}}, 0.3)
 
 
-def test_a_toy_fine_tune_releases_the_blend_it_chose_on_dev(tmp_path, ycb_root, capsys):
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory, ycb_root) -> Path:
+    """A finished toy recipe run that the fine-tune tests start from (read only)."""
+    first = tmp_path_factory.mktemp("toy_run") / "first"
+    assert main(["recipe", "--out", str(first), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    return first
+
+
+def test_a_toy_fine_tune_releases_the_blend_it_chose_on_dev(tmp_path, toy_run, capsys):
     from yolopose.recipe.interpolate import choose
 
-    first = tmp_path / "first"
-    assert main(["recipe", "--out", str(first), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    first = toy_run
     data = _toy()
     data["interpolate"] = {"weights": [0.5, 1.0], "splits": ["dev"], "images": 2}
     config = tmp_path / "toy_finetune.json"
@@ -444,14 +451,13 @@ def test_a_toy_fine_tune_releases_the_blend_it_chose_on_dev(tmp_path, ycb_root, 
     assert main([*args, "--soup-with", str(init)]) == 2 and "has no interpolate.soups" in capsys.readouterr().err
 
 
-def test_a_toy_fine_tune_chain_releases_a_soup_of_its_members(tmp_path, ycb_root, capsys):
+def test_a_toy_fine_tune_chain_releases_a_soup_of_its_members(tmp_path, toy_run, capsys):
     """A third fine-tune scores soups of the base, an earlier fine-tune and its trained weights."""
     import torch
 
     from yolopose.checkpoint_format import read_checkpoint
 
-    first = tmp_path / "first"
-    assert main(["recipe", "--out", str(first), "--minutes", "30", "--config", "toy", "--no-progress"]) == 0
+    first = toy_run
     init, earlier = first / "release" / "yolopose", latest_checkpoint(first / "train" / "2_all_terms")
     data = _toy()
     data["interpolate"] = {"weights": [1.0], "splits": ["dev"], "images": 2, "max_drop": 100.0,
