@@ -100,6 +100,11 @@ def soup_label(weights: list[float] | tuple[float, ...]) -> str:
     return "soup_" + "_".join(f"{w:g}" for w in weights)
 
 
+def chosen_label(chosen: str | float) -> str:
+    """The scores key of ``recipe.json``'s ``interpolation.chosen``: a blend's weight (a number) or a soup's label."""
+    return chosen if isinstance(chosen, str) else f"{chosen:g}"
+
+
 def trained_share(label: str | float) -> float:
     """The trained weights' share of a candidate: a blend's ``w`` (``"0.25"``, or a float), a soup's last weight."""
     if isinstance(label, str) and label.startswith("soup_"):

@@ -85,10 +85,10 @@ def write_curve(folder: Path, curve: list[dict], title: str) -> Path:
 
 def interpolation_markdown(record: dict) -> list[str]:
     """The weight interpolation's table (each candidate against each dev split's AUCs) and its choice."""
-    from yolopose.recipe.interpolate import trained_share
+    from yolopose.recipe.interpolate import chosen_label, trained_share
 
     scores, chosen = record["scores"], record["chosen"]
-    chosen_key = chosen if isinstance(chosen, str) else f"{chosen:g}"
+    chosen_key = chosen_label(chosen)
     splits = list(next(iter(scores.values())))
     base = f" (`{Path(record['base']).name}`)" if "base" in record else ""
     released = (f"the soup `{chosen}` (weights of the base, the `--soup-with` checkpoints and the trained weights)"

@@ -52,11 +52,6 @@ class RecipeOptions:
     soup_with: tuple[Path, ...] = ()  # further members of the interpolate step's soups (earlier fine-tunes)
 
 
-def chosen_label(chosen: str | float) -> str:
-    """The scores key of ``recipe.json``'s ``interpolation.chosen``: a blend's weight (a number) or a soup's label."""
-    return chosen if isinstance(chosen, str) else f"{chosen:g}"
-
-
 class Recipe:
     """One recipe folder; :meth:`run` does whatever its ``recipe.json`` does not record as done."""
 
@@ -301,7 +296,7 @@ class Recipe:
         """The checkpoint to release: ``last``, or with ``interpolate`` the candidate chosen on dev among its
         blends with the init (or ``--blend-with``) and its soups with the ``--soup-with`` checkpoints too
         (:mod:`yolopose.recipe.interpolate`); the scores and the choice go to ``recipe.json``."""
-        from yolopose.recipe.interpolate import choose, soup_label, write_blend, write_soup
+        from yolopose.recipe.interpolate import choose, chosen_label, soup_label, write_blend, write_soup
 
         spec = self.recipe.interpolate
         if spec is None:
@@ -328,7 +323,7 @@ class Recipe:
                             out = folder / "eval" / (label if label.startswith("soup_") else f"w{label}") / name
                             row[name] = self._evaluate(path, name, out, spec.images)
                             self.state.save()
-                chosen = choose(record["scores"], spec.max_drop, base="0")
+                chosen = choose({label: record["scores"][label] for label in candidates}, spec.max_drop, base="0")
                 record["chosen"] = chosen if chosen.startswith("soup_") else float(chosen)
             chosen = record["chosen"]
             self._say(f"interpolate: release {chosen if isinstance(chosen, str) else f'the blend w = {chosen:g}'}: "
