@@ -190,6 +190,7 @@ def _interpolation(entry: dict, where: str) -> InterpolationSpec:
     unknown = set(entry) - set(InterpolationSpec.__dataclass_fields__)
     if unknown:
         raise ValueError(f"{where}: unknown keys {sorted(unknown)}; it has {sorted(InterpolationSpec.__dataclass_fields__)}")
+
     def number(w: object) -> bool:
         return isinstance(w, (int, float)) and not isinstance(w, bool)
 
