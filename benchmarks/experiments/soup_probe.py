@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 
 from interpolation_probe import score
-from yolopose.recipe.interpolate import mean_score, write_soup
+from yolopose.recipe.interpolate import mean_score, soup_label, write_soup
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
             parser.error(f"--soup {text}: {len(weights)} weights for {len(members)} members")
         weights = [w / sum(weights) for w in weights]
         label = " + ".join(f"{w:.2f} {name}" for (name, _), w in zip(members, weights) if w > 0)
-        prefix = args.out / ("soup_" + "_".join(f"{w:.3f}" for w in weights)) / "yolopose"
+        prefix = args.out / soup_label([round(w, 3) for w in weights]) / "yolopose"
         if not prefix.with_suffix(".json").is_file():
             write_soup([path for _, path in members], weights, prefix)
         candidates.append((label, prefix, prefix.parent.name))

@@ -302,29 +302,29 @@ class Recipe:
         if spec is None:
             return last
         folder = self.out / "interpolate"
-        soups = spec.soups if self.soup_with else ()  # a soup's members beyond the base come from --soup-with
+        # a soup's members beyond the base come from --soup-with: without them, no soup is a candidate
+        soups = {soup_label(v): v for v in spec.soups} if self.soup_with else {}
         candidates = {"0": self.blend_base, **{f"{w:g}": last if w == 1 else folder / f"w{w:g}" / "yolopose"
                                                for w in spec.weights},
-                      **{soup_label(v): folder / soup_label(v) / "yolopose" for v in soups}}
+                      **{label: folder / label / "yolopose" for label in soups}}
         record = self.state.data.setdefault("interpolation", {"base": str(self.blend_base), "scores": {}})
         if not self.state.done("interpolate"):
             self._say(f"interpolate: score {', '.join(candidates)} (0: the base) on {', '.join(spec.splits)}")
             with StepTimer(self.state, "interpolate"):
                 for label, path in candidates.items():
                     if path not in (last, self.blend_base) and not path.with_suffix(".json").is_file():
-                        if label.startswith("soup_"):
-                            vector = next(v for v in soups if soup_label(v) == label)
-                            write_soup([self.blend_base, *self.soup_with, last], list(vector), path)
+                        if label in soups:
+                            write_soup([self.blend_base, *self.soup_with, last], list(soups[label]), path)
                         else:
                             write_blend(self.blend_base, last, float(label), path)
                     row = record["scores"].setdefault(label, {})
                     for name in spec.splits:
                         if name not in row:
-                            out = folder / "eval" / (label if label.startswith("soup_") else f"w{label}") / name
+                            out = folder / "eval" / (label if label in soups else f"w{label}") / name
                             row[name] = self._evaluate(path, name, out, spec.images)
                             self.state.save()
                 chosen = choose({label: record["scores"][label] for label in candidates}, spec.max_drop, base="0")
-                record["chosen"] = chosen if chosen.startswith("soup_") else float(chosen)
+                record["chosen"] = chosen if chosen in soups else float(chosen)
             chosen = record["chosen"]
             self._say(f"interpolate: release {chosen if isinstance(chosen, str) else f'the blend w = {chosen:g}'}: "
                       + "; ".join(f"{s} {v['auc_add_s']:.1f} / {v['auc_add_or_s']:.1f}"
