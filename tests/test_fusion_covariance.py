@@ -138,14 +138,22 @@ def test_calibrate_fusion_reads_yolopose_csvs_of_a_rendered_split(ycb_root, tmp_
             rows.append(PoseEstimate(sample.scene_id, sample.im_id, obj.obj_id, 0.9, obj.R, obj.t + 0.02 * ray, 0.1))
     csv = write_bop_csv(tmp_path / "val.csv", rows)
     out = tmp_path / "calibration.json"
-    assert main(["calibrate-fusion", "--data", str(data), "--camera", "scene", "val", str(csv), "--camera", "wrist",
-                 "val", str(csv), "--out", str(out)]) == 0
+    cameras = ["--camera", "scene", "val", str(csv), "--camera", "wrist", "val", str(csv)]
+    assert main(["calibrate-fusion", "--data", str(data), *cameras, "--no-support-plane", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     scene = result["uncertainty"]["scene"]
     assert scene["depth"] == pytest.approx(1.4826 * 0.02, rel=1e-3) and scene["lateral"] < 1e-5  # CSV: micrometres
     assert scene["rotation"] < 1e-4
     assert result["cameras"]["scene"]["depth_bias"] == pytest.approx(0.02, rel=1e-3)
-    assert out.with_suffix(".md").is_file() and "| scene | val |" in capsys.readouterr().out
+    assert result["cameras"]["scene"]["plane_gap"] is None
+    assert out.with_suffix(".md").is_file() and "| scene | val | off |" in capsys.readouterr().out
+    # by default the estimates are first put back onto the table, as the loop's estimator does: the
+    # resting objects' 2 cm depth error goes (within the renders' contact penetration)
+    assert main(["calibrate-fusion", "--data", str(data), *cameras, "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["cameras"]["scene"]["plane_gap"] == 0.04 and result["cameras"]["wrist"]["plane_gap"] == 0.1
+    assert abs(result["cameras"]["scene"]["depth_bias"]) < 0.002 and result["uncertainty"]["scene"]["depth"] < 0.003
+    assert "| scene | val | 0.04 |" in capsys.readouterr().out
     assert main(["calibrate-fusion", "--data", str(data), "--camera", "hand", "val", str(csv), "--out", str(out)]) == 2
     assert "--camera names each of ['scene', 'wrist'] at most once" in capsys.readouterr().err
 

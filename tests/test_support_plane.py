@@ -53,3 +53,23 @@ def test_estimator_without_calibration_says_how_to_fix_it():
     est.set_support_plane(_camera(), 0.0)
     T, h = est._calibration()
     assert T.shape == (4, 4) and h == 0.0
+
+
+def test_looks_of_another_camera_get_their_own_gap():
+    """The wrist camera's looks (estimated under ``view``) are put back from farther than the fixed camera's."""
+    from ycb_grasp.estimators.learned import YOLOPoseEstimator
+    from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, DEFAULT_VIEW_MAX_GAP
+
+    est = YOLOPoseEstimator.__new__(YOLOPoseEstimator)  # the planes are chosen without the network
+    est._env, est._plane, est.support_plane = None, None, True
+    est.max_plane_gap, est.view_plane_gap = DEFAULT_MAX_GAP, DEFAULT_VIEW_MAX_GAP
+    fixed, wrist = _camera(), _camera(tilt_deg=0.0, height=0.3)
+    est.set_support_plane(fixed, 0.0)
+    T, h, gap = est._plane_for(None)
+    np.testing.assert_array_equal(T, fixed)
+    assert (h, gap) == (0.0, DEFAULT_MAX_GAP)
+    T, h, gap = est._plane_for(wrist)
+    np.testing.assert_array_equal(T, wrist)
+    assert (h, gap) == (0.0, DEFAULT_VIEW_MAX_GAP) and DEFAULT_VIEW_MAX_GAP > DEFAULT_MAX_GAP
+    assert est._plane_for(None)[2] == DEFAULT_MAX_GAP  # the view ends with the block
+    assert YOLOPoseEstimator.run_label({"view_plane_gap": 0.06, "max_plane_gap": DEFAULT_MAX_GAP}) == "yolopose-vgap0.06"

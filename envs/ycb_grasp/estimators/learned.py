@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_batch, check_inputs
-from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, refine_on_plane
+from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, DEFAULT_VIEW_MAX_GAP, refine_on_plane
 from ycb_grasp.plugins import Option
 from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, models_root
 
@@ -62,6 +62,8 @@ class YOLOPoseEstimator(PoseEstimator):
         support_plane: refine estimates onto the table plane (needs :meth:`bind` to an env, or
             :meth:`set_support_plane`).
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
+        view_plane_gap: the same for images estimated under :meth:`~ycb_grasp.estimators.base.PoseEstimator.view`
+            (another camera: the wrist camera's looks), whose depth errs more.
         runtime: what runs the network: ``auto`` (OpenVINO on the CPU, torch on a GPU), ``torch``
             or ``openvino`` (:mod:`yolopose.engine.runtime`).
         precision: ``auto`` (bf16 where the device runs it natively), ``bf16``, ``fp32``, or ``int8``
@@ -77,7 +79,8 @@ class YOLOPoseEstimator(PoseEstimator):
     def __init__(self, checkpoint: str | os.PathLike | None = None,
                  score_threshold: float | None = None, device: str = "cpu",
                  models_root: str | os.PathLike | None = None, support_plane: bool = True,
-                 max_plane_gap: float = DEFAULT_MAX_GAP, runtime: str = "auto", precision: str = "auto",
+                 max_plane_gap: float = DEFAULT_MAX_GAP, view_plane_gap: float = DEFAULT_VIEW_MAX_GAP,
+                 runtime: str = "auto", precision: str = "auto",
                  num_threads: int | None = None) -> None:
         if score_threshold is not None and not 0.0 <= score_threshold < 1.0:
             raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
@@ -94,6 +97,7 @@ class YOLOPoseEstimator(PoseEstimator):
             score_threshold = ckpt.score_threshold  # the calibrated one, else yolopose's default
         self.score_threshold, self.models_root = float(score_threshold), models_root
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
+        self.view_plane_gap = float(view_plane_gap)
         self._models: dict[int, ObjectModel] = {}
         self._extents: dict[int, np.ndarray] = {}
         self._hulls: dict[int, np.ndarray] = {}
@@ -120,11 +124,15 @@ class YOLOPoseEstimator(PoseEstimator):
     @classmethod
     def run_label(cls, kwargs: dict) -> str:
         """Run name for ``ycb-grasp evaluate``: ``-noplane`` marks runs without support-plane refinement,
-        ``-thr<P>`` a score threshold other than the checkpoint's, ``-<runtime>`` / ``-<precision>`` others
-        than ``auto`` (e.g. ``yolopose-thr0.15-int8``)."""
+        ``-thr<P>`` a score threshold other than the checkpoint's, ``-gap<M>`` / ``-vgap<M>`` support-plane
+        gaps other than the defaults, ``-<runtime>`` / ``-<precision>`` others than ``auto`` (e.g.
+        ``yolopose-thr0.15-int8``)."""
         label = cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
         if kwargs.get("score_threshold") is not None:
             label += f"-thr{float(kwargs['score_threshold']):g}"
+        for key, default, part in (("max_plane_gap", DEFAULT_MAX_GAP, "gap"), ("view_plane_gap", DEFAULT_VIEW_MAX_GAP, "vgap")):
+            if kwargs.get(key, default) != default:
+                label += f"-{part}{float(kwargs[key]):g}"
         for key in ("runtime", "precision"):
             if kwargs.get(key, "auto") != "auto":
                 label += f"-{kwargs[key]}"
@@ -196,16 +204,19 @@ class YOLOPoseEstimator(PoseEstimator):
         per_image = predict(self.model, images, Ks, score_threshold=self.score_threshold, precision=self.precision)
         return [self._estimates(d, K, plane) for d, K, plane in zip(per_image, Ks, planes)]
 
-    def _plane_for(self, view: np.ndarray | None) -> tuple[np.ndarray, float] | None:
-        """The support plane of an image taken at ``view`` (None: the current view), or None without refinement."""
+    def _plane_for(self, view: np.ndarray | None) -> tuple[np.ndarray, float, float] | None:
+        """(camera -> world, table z, max gap) of an image taken at ``view`` (None: the current view), or None
+        without refinement."""
         if not self.support_plane:
             return None
-        if view is None:
-            return self._calibration()
-        with self.view(view):
-            return self._calibration()
+        if view is not None:
+            with self.view(view):
+                return self._plane_for(None)
+        gap = self.max_plane_gap if self.view_T_world_cam is None else self.view_plane_gap
+        return (*self._calibration(), gap)
 
-    def _estimates(self, detections: list, K: np.ndarray, plane: tuple[np.ndarray, float] | None) -> list[Estimate]:
+    def _estimates(self, detections: list, K: np.ndarray,
+                   plane: tuple[np.ndarray, float, float] | None) -> list[Estimate]:
         """One image's detections -> estimates, best score first (EPnP poses for ``yolopose-epnp``)."""
         from yolopose.geometry.pnp import PnPError, solve_ibb_epnp
 
@@ -219,7 +230,8 @@ class YOLOPoseEstimator(PoseEstimator):
                     continue  # no consistent pose from the keypoints: this detection is a miss
                 R, t = res.R, res.t
             if plane is not None:
-                t = refine_on_plane(R, t, self.hull(d.obj_id), *plane, max_gap=self.max_plane_gap)
+                T_world_cam, table_height, gap = plane
+                t = refine_on_plane(R, t, self.hull(d.obj_id), T_world_cam, table_height, max_gap=gap)
             out.append(Estimate(d.obj_id, d.score, R, t))
         return out
 

@@ -19,6 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 DEFAULT_MAX_GAP = 0.04  # m: estimates farther from the table than this are not moved
+#: m: the same for the looks of another camera, the wrist camera at pre-grasp poses: looking down from
+#: 0.2-0.4 m, its depth errs by several centimetres (focal-normalised depth codes of a wide lens), so
+#: resting objects are put back from farther (chosen on the protocol's ``dev_wrist`` split).
+DEFAULT_VIEW_MAX_GAP = 0.10
 
 
 def lowest_point_height(R: np.ndarray, t: np.ndarray, points: np.ndarray, T_world_cam: np.ndarray) -> float:

@@ -19,6 +19,10 @@ Rotation: ``rotation`` = the median angle of the rotation error, reduced to the 
 equivalent of the truth for the symmetric objects (as the tolerance maps' predictions reduce it,
 :func:`ycb_grasp.tools.tolerance_predict.reduced`), radians.
 
+The loop's estimator moves its estimates onto the table (its support plane, with one gap for the fixed
+camera and one for the wrist camera's looks); ``plane_gaps`` applies the same to the held-out estimates, so
+that the sigmas describe what the fusion receives (``ycb-grasp calibrate-fusion`` does so by default).
+
 Misses are counted, not used. Calibrate on splits nothing was tuned on and that are not scored:
 the protocol's ``val`` (fixed camera) and ``val_wrist`` (wrist camera; :mod:`yolopose.recipe.protocol`).
 
@@ -82,22 +86,29 @@ def view_errors(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def calibrate(cameras: dict[str, tuple[str | os.PathLike, str]], dataset: str | os.PathLike,
-              score_threshold: float = 0.0) -> dict[str, Any]:
-    """``cameras``: camera name -> (results CSV, split of ``dataset`` it ran on). Returns the output file's dict."""
+              score_threshold: float = 0.0, plane_gaps: dict[str, float | None] | None = None) -> dict[str, Any]:
+    """``cameras``: camera name -> (results CSV, split of ``dataset`` it ran on). Returns the output file's dict.
+
+    ``plane_gaps``: camera name -> the support plane's ``max_gap`` (m) the loop's estimator applies to that
+    camera's estimates (:func:`ycb_grasp.tools.heldout_errors.csv_errors`), so that the sigmas are those of
+    the estimates the fusion receives; a camera not named, or None, is calibrated on the network's poses.
+    """
     from ycb_grasp.tools.heldout_errors import csv_errors
 
+    gaps = plane_gaps or {}
     details = {}
     for camera, (csv, split) in cameras.items():
-        details[camera] = {"csv": Path(csv).name, "split": split,
-                           **view_errors(csv_errors(csv, dataset, split, score_threshold))}
+        details[camera] = {"csv": Path(csv).name, "split": split, "plane_gap": gaps.get(camera),
+                           **view_errors(csv_errors(csv, dataset, split, score_threshold, gaps.get(camera)))}
     return {"uncertainty": {c: {k: d[k] for k in ("lateral", "depth", "rotation")} for c, d in details.items()},
             "score_threshold": score_threshold, "cameras": details}
 
 
 def markdown(result: dict[str, Any]) -> str:
-    lines = ["| camera | split | estimates | missed | lateral sigma (mm) | depth sigma (mm) | depth bias (mm) | "
-             "median rotation error (deg) |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| camera | split | support plane gap (m) | estimates | missed | lateral sigma (mm) | depth sigma (mm) | "
+             "depth bias (mm) | median rotation error (deg) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for camera, d in result["cameras"].items():
-        lines.append(f"| {camera} | {d['split']} | {d['estimates']} | {d['missed']} | {1000 * d['lateral']:.1f} | "
+        gap = "off" if d.get("plane_gap") is None else f"{d['plane_gap']:g}"
+        lines.append(f"| {camera} | {d['split']} | {gap} | {d['estimates']} | {d['missed']} | {1000 * d['lateral']:.1f} | "
                      f"{1000 * d['depth']:.1f} | {1000 * d['depth_bias']:+.1f} | {np.degrees(d['rotation']):.1f} |")
     return "\n".join(lines) + "\n"

@@ -27,6 +27,10 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--score-threshold", type=float, default=0.0, metavar="P",
                    help="use estimates scoring at least P, the threshold the estimator runs with in the loop "
                         "(default: 0)")
+    p.add_argument("--no-support-plane", dest="support_plane", action="store_false",
+                   help="calibrate on the network's poses as they are; by default each estimate is first moved onto "
+                        "the table as the loop's estimator does, with its default gaps for the scene and the wrist "
+                        "camera (ycb_grasp.estimators.support_plane)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE.json", help="the calibration file to write")
     p.set_defaults(handler=_run)
 
@@ -36,9 +40,11 @@ def _run(args: argparse.Namespace) -> int:
     unknown = sorted(set(names) - set(CAMERAS))
     if unknown or len(set(names)) != len(names):
         raise ValueError(f"--camera names each of {list(CAMERAS)} at most once; got {names}")
+    from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, DEFAULT_VIEW_MAX_GAP
     from ycb_grasp.tools.fusion_calibration import calibrate, markdown
 
-    result = calibrate({name: (csv, split) for name, split, csv in args.camera}, args.data, args.score_threshold)
+    gaps = {"scene": DEFAULT_MAX_GAP, "wrist": DEFAULT_VIEW_MAX_GAP} if args.support_plane else None
+    result = calibrate({name: (csv, split) for name, split, csv in args.camera}, args.data, args.score_threshold, gaps)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     table = markdown(result)

@@ -24,14 +24,21 @@ from typing import Any
 import numpy as np
 
 from ycbv import CLASS_NAMES
+from ycb_grasp.estimators.support_plane import refine_on_plane
+from ycb_grasp.sim.objects import load_model
 from ycb_grasp.tools.pose_errors import pose_errors
 
 
 def csv_errors(csv_path: str | os.PathLike, dataset: str | os.PathLike, split: str = "test",
-               score_threshold: float = 0.0) -> list[dict[str, Any]]:
+               score_threshold: float = 0.0, plane_gap: float | None = None) -> list[dict[str, Any]]:
     """Per annotated object of the images in a ``yolopose eval`` CSV: ``object``, ``obj_id``, ``t_cam`` and the
     error fields of its class's best-scoring estimate above ``score_threshold`` (null: missed); see the module
-    docstring."""
+    docstring.
+
+    ``plane_gap``: first move each estimate onto the table (``z_world = 0``, the renders' table top) as the
+    loop's estimator does with its support plane and this ``max_gap`` (m;
+    :func:`ycb_grasp.estimators.support_plane.refine_on_plane`); None: the network's poses as they are.
+    """
     from yolopose.data.bop import BopDataset
     from yolopose.data.bop_results import read_bop_csv
 
@@ -45,6 +52,14 @@ def csv_errors(csv_path: str | os.PathLike, dataset: str | os.PathLike, split: s
             best[key] = e
     images = {(e.scene_id, e.im_id) for e in rows}
     cams: dict[int, dict[str, Any]] = {}
+    hulls: dict[int, np.ndarray] = {}
+
+    def hull(obj_id: int) -> np.ndarray:
+        """(V, 3) convex-hull vertices of the YCB model, metres: the candidate lowest points on the table."""
+        if obj_id not in hulls:
+            hulls[obj_id] = np.asarray(load_model(obj_id).trimesh().convex_hull.vertices)
+        return hulls[obj_id]
+
     out = []
     for sample in BopDataset(dataset, split):
         if (sample.scene_id, sample.im_id) not in images:
@@ -58,14 +73,19 @@ def csv_errors(csv_path: str | os.PathLike, dataset: str | os.PathLike, split: s
                              "cam_R_w2c, so the table frame is unknown; predictions from held-out errors need a "
                              "dataset rendered by `ycb-grasp render-dataset`")
         R_world_cam = np.asarray(cam["cam_R_w2c"], dtype=np.float64).reshape(3, 3).T
+        T_world_cam = np.eye(4)
+        T_world_cam[:3, :3] = R_world_cam
+        T_world_cam[:3, 3] = -R_world_cam @ np.asarray(cam["cam_t_w2c"], dtype=np.float64) / 1000.0
         for obj in sample.objects:
             est = best.get((sample.scene_id, sample.im_id, obj.obj_id))
             rec = {"object": CLASS_NAMES[obj.obj_id - 1], "obj_id": obj.obj_id, "t_cam": np.asarray(obj.t).tolist(),
                    "err_t_table": None, "err_r_obj": None, "err_t_cam": None}
             if est is not None:
-                dt, dr = pose_errors(obj.R, obj.t, est.R, est.t, R_world_cam)
-                rec.update(err_t_table=dt.tolist(), err_r_obj=dr.tolist(),
-                           err_t_cam=(np.asarray(est.t, dtype=np.float64) - obj.t).tolist())
+                t_est = np.asarray(est.t, dtype=np.float64)
+                if plane_gap is not None:
+                    t_est = refine_on_plane(est.R, t_est, hull(obj.obj_id), T_world_cam, 0.0, max_gap=plane_gap)
+                dt, dr = pose_errors(obj.R, obj.t, est.R, t_est, R_world_cam)
+                rec.update(err_t_table=dt.tolist(), err_r_obj=dr.tolist(), err_t_cam=(t_est - obj.t).tolist())
             out.append(rec)
     if not out:
         raise ValueError(f"no annotated object of {dataset}/{split} is in an image of {csv_path}")
