@@ -81,7 +81,11 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--split", default="test", help="--errors-csv: the dataset split (default: test)")
     g.add_argument("--score-threshold", type=float, default=0.0, metavar="P",
                    help="--errors-csv: ignore estimates scoring below P, as the estimator in the loop does (the "
-                        "shipped checkpoint runs at 0.40) (default: 0.0, every estimate, as yolopose eval scores them)")
+                        "checkpoint's calibrated threshold, in its metadata) (default: 0.0, every estimate, as yolopose "
+                        "eval scores them)")
+    g.add_argument("--no-support-plane", dest="support_plane", action="store_false",
+                   help="--errors-csv: score the network's poses as they are; by default each estimate is first moved "
+                        "onto the table as the loop's estimator does (its fixed-camera gap)")
     g.add_argument("--replay", action="store_true",
                    help="records without err_t_table/err_r_obj: replay their episodes' resets (the run's run.json "
                         "next to them) to measure the errors")
@@ -119,9 +123,11 @@ def _run_predict(args: argparse.Namespace) -> int:
         raise ValueError("--dataset only applies with --errors-csv")
     out = args.prediction_out or args.out / "prediction"
     check_output_folder(out, "--prediction-out")
+    from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP
+
     result = predict_runs(args.out, args.predict, out, errors_csv=args.errors_csv, dataset=args.dataset,
                           split=args.split, score_threshold=args.score_threshold, replay=args.replay, workers=args.workers,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, plane_gap=DEFAULT_MAX_GAP if args.support_plane else None)
     for label, run in result["runs"].items():
         t = run["overall"]
         print(f"{label}: predicted {100 * t['predicted']:.1f} %, measured {100 * t['measured']:.1f} % "

@@ -257,19 +257,21 @@ def plot_prediction(result: dict[str, Any], path: Path) -> None:
 def predict_runs(map_path: str | os.PathLike, runs: Sequence[str | os.PathLike], out: str | os.PathLike,
                  errors_csv: str | os.PathLike | None = None, dataset: str | os.PathLike | None = None,
                  split: str = "test", score_threshold: float = 0.0, replay: bool = False, workers: int = 1,
-                 progress: bool = True) -> dict[str, Any]:
+                 progress: bool = True, plane_gap: float | None = None) -> dict[str, Any]:
     """Predicted against measured success for each run in ``runs`` (``episodes.jsonl`` files or run folders);
     writes ``out/prediction.{json,md,png}`` and returns the JSON's dict.
 
     Errors come from the records, from a replay of their resets (``replay``, for records without the
-    error fields) or, with ``errors_csv`` and ``dataset``, from held-out estimates (module docstring).
+    error fields) or, with ``errors_csv`` and ``dataset``, from held-out estimates (module docstring),
+    moved onto the table with the support plane's ``plane_gap`` first when it is given
+    (:func:`ycb_grasp.tools.heldout_errors.csv_errors`).
 
     Raises:
         ValueError: a missing map or records file, records without error fields (and no ``replay`` or CSV),
             a replay that does not reproduce its records, a dataset without camera poses.
     """
     tmap = load_map(map_path)
-    held_out = csv_errors(errors_csv, dataset, split, score_threshold) if errors_csv is not None else None
+    held_out = csv_errors(errors_csv, dataset, split, score_threshold, plane_gap) if errors_csv is not None else None
     result: dict[str, Any] = {"threshold": tmap["threshold"], "runs": {}}
     loaded = []
     for run in runs:
