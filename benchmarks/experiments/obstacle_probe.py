@@ -23,6 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ycb_grasp.estimators.base import Estimate
+from ycb_grasp.estimators.oracle import OracleEstimator
 from ycb_grasp.policies.api import ScriptedPolicy
 from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec
 
@@ -35,11 +36,13 @@ class SwappingPolicy(ScriptedPolicy):
     def __init__(self, variant: str) -> None:
         super().__init__()
         self.variant = variant
+        self.oracle = OracleEstimator()
 
     def reset(self, env, obs) -> None:
         u = env.unwrapped
         p = u.perception
-        truth = {e.obj_id: e for e in _ground_truth(u)}
+        self.oracle.bind(env)
+        truth = {e.obj_id: e for e in self.oracle.ground_truth()}
         target_id = u.target_obj_id
         if self.variant == "obstacles=truth":
             p.estimates = [p.target_estimate] + [e for i, e in truth.items() if i != target_id]
@@ -49,11 +52,6 @@ class SwappingPolicy(ScriptedPolicy):
             p.estimates = [true_target] + [e for e in p.estimates if e.obj_id != target_id]
             p.target_estimate = true_target
         super().reset(env, obs)
-
-
-def _ground_truth(u) -> list[Estimate]:
-    return [Estimate(u.object_models[int(i)].obj_id, 1.0, T[:3, :3], T[:3, 3])
-            for i in u.active for T in [u.object_pose_cam(int(i))]]
 
 
 def main() -> None:
