@@ -366,6 +366,44 @@ def test_yolopose_in_the_env_handles_a_miss_and_records_latency(ycb_root, tiny_c
         env.close()
 
 
+def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny_checkpoint, monkeypatch):
+    """Detections of known scores (the network's output replaced): the target's best one above the lower bar is kept
+    when none passes the threshold (0.5 for this checkpoint); the other objects still need the threshold."""
+    import yolopose.models.inference as inference
+    from yolopose.models.inference import Detection
+    from ycb_grasp.estimators.learned import YOLOPoseEstimator
+    from ycb_grasp.vector import batchable
+
+    asked = []
+
+    def fake_predict(model, images, Ks, score_threshold, precision):
+        asked.append(score_threshold)
+        target, other = env.unwrapped.target_obj_id, next(m.obj_id for m in env.unwrapped.object_models
+                                                          if m.obj_id != env.unwrapped.target_obj_id)
+        det = [(other, 0.9), (other + 1, 0.25), (target, 0.2), (target, 0.16), (target, 0.1)]
+        return [[Detection(i, None, p, np.zeros(4), np.eye(3), np.array([0.0, 0.0, 0.8]), np.zeros((32, 2)))
+                 for i, p in det if p > score_threshold] for _ in images]
+
+    kwargs = {"checkpoint": str(tiny_checkpoint), "target_score_threshold": 0.15, "support_plane": False}
+    env = make_env(estimator="yolopose", estimator_kwargs=kwargs)
+    try:
+        monkeypatch.setattr(inference, "predict", fake_predict)
+        obs, info = env.reset(seed=0)
+        u = env.unwrapped
+        assert asked == [0.15] and info["target_detected"] and u.target_estimate.score == 0.2
+        assert sorted((e.obj_id, e.score) for e in u.pose_estimates) == sorted(
+            [(u.target_obj_id, 0.2), (next(e.obj_id for e in u.pose_estimates if e.score == 0.9), 0.9)])
+        assert not batchable(u.estimator) and batchable(make_estimator("yolopose", checkpoint=str(tiny_checkpoint)))
+    finally:
+        env.close()
+    assert YOLOPoseEstimator.run_label({"target_score_threshold": 0.15}) == "yolopose-tthr0.15"
+    with pytest.raises(ValueError, match="target_score_threshold must be in"):
+        make_estimator("yolopose", checkpoint=str(tiny_checkpoint), target_score_threshold=0.6)
+    unbound = make_estimator("yolopose", checkpoint=str(tiny_checkpoint), target_score_threshold=0.1, support_plane=False)
+    with pytest.raises(ValueError, match="needs the episode's target"):
+        unbound.estimate(np.zeros((48, 64, 3), np.uint8), np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]))
+
+
 def test_yolopose_uses_the_checkpoints_calibrated_threshold(tiny_checkpoint, tmp_path):
     from yolopose.cli import main as yolopose_main
 

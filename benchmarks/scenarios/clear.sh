@@ -9,6 +9,7 @@ common=(--scenario clear --ordering nearest_first random --workers "$workers" --
 for estimator in oracle yolopose; do
   ycb-grasp evaluate --estimator "$estimator" --out "$out" "${common[@]}"
 done
+ycb-grasp evaluate --estimator yolopose --target-score-threshold 0.15 --out "$out" "${common[@]}"
 for estimator in oracle yolopose; do
   ycb-grasp evaluate --estimator "$estimator" --scene-seed 7 --out "$out/fresh_scenes" "${common[@]}"
 done

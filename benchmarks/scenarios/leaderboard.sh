@@ -20,3 +20,6 @@ for scenario in clutter shift; do
   run "$scenario" --estimator yolopose --no-support-plane
   run "$scenario" --estimator yolopose-epnp
 done
+for scenario in pick clutter shift; do
+  run "$scenario" --estimator yolopose --target-score-threshold 0.15
+done

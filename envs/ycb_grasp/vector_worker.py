@@ -69,8 +69,9 @@ class RemoteEstimator(PoseEstimator):
 
 def batchable(estimator: PoseEstimator) -> bool:
     """Whether one instance of ``estimator`` in the main process can serve every worker: it reads no
-    ground truth and keeps no per-episode randomness (it does not override ``reset``)."""
-    return not estimator.uses_ground_truth and type(estimator).reset is PoseEstimator.reset
+    ground truth nor the episode's target and keeps no per-episode randomness (it does not override ``reset``)."""
+    return (not estimator.uses_ground_truth and not estimator.reads_target
+            and type(estimator).reset is PoseEstimator.reset)
 
 
 def _make_pose_env(env_kwargs: dict[str, Any], estimator: PoseEstimator) -> gym.Env:

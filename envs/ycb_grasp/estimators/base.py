@@ -144,6 +144,9 @@ class PoseEstimator(ABC):
 
     name: ClassVar[str]
     uses_ground_truth: ClassVar[bool] = False
+    #: Whether the estimates depend on the bound env's episode target (``target_obj_id``, what the task
+    #: looks for; never object state). Such an estimator runs in each env of a vector env.
+    reads_target: bool = False
     #: (4, 4) OpenCV camera -> world pose (m) of the camera whose images are estimated now
     #: (:meth:`set_view`); None = the bound env's fixed camera (the default).
     view_T_world_cam: np.ndarray | None = None

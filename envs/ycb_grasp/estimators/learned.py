@@ -61,6 +61,10 @@ class YOLOPoseEstimator(PoseEstimator):
         models_root: folder of the YCB models (bounding boxes for ``"epnp"``, vertices for the plane).
         support_plane: refine estimates onto the table plane (needs :meth:`bind` to an env, or
             :meth:`set_support_plane`).
+        target_score_threshold: when no detection of the episode's target (the bound env's
+            ``target_obj_id``: the object the task asks for, which it says is on the table) exceeds
+            ``score_threshold``, keep its best one above this lower score instead; the other objects keep
+            ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env.
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
         view_plane_gap: the same for images estimated under :meth:`~ycb_grasp.estimators.base.PoseEstimator.view`
             (another camera: the wrist camera's looks), whose depth errs more.
@@ -78,7 +82,8 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def __init__(self, checkpoint: str | os.PathLike | None = None,
                  score_threshold: float | None = None, device: str = "cpu",
-                 models_root: str | os.PathLike | None = None, support_plane: bool = True,
+                 models_root: str | os.PathLike | None = None, target_score_threshold: float | None = None,
+                 support_plane: bool = True,
                  max_plane_gap: float = DEFAULT_MAX_GAP, view_plane_gap: float = DEFAULT_VIEW_MAX_GAP,
                  runtime: str = "auto", precision: str = "auto",
                  num_threads: int | None = None) -> None:
@@ -96,6 +101,11 @@ class YOLOPoseEstimator(PoseEstimator):
         if score_threshold is None:
             score_threshold = ckpt.score_threshold  # the calibrated one, else yolopose's default
         self.score_threshold, self.models_root = float(score_threshold), models_root
+        if target_score_threshold is not None and not 0.0 <= target_score_threshold <= self.score_threshold:
+            raise ValueError(f"target_score_threshold must be in [0, score_threshold = {self.score_threshold:g}] (a "
+                             f"lower bar for the task's target), got {target_score_threshold}")
+        self.target_score_threshold = None if target_score_threshold is None else float(target_score_threshold)
+        self.reads_target = self.target_score_threshold is not None
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self.view_plane_gap = float(view_plane_gap)
         self._models: dict[int, ObjectModel] = {}
@@ -112,6 +122,8 @@ class YOLOPoseEstimator(PoseEstimator):
         Option("--score-threshold", "score_threshold", "keep detections with class probability above P (default: the "
                "checkpoint's calibrated threshold)", float, "P"),
         Option("--device", "device", "torch device of the network, cpu or cuda", str, "DEV"),
+        Option("--target-score-threshold", "target_score_threshold", "keep the episode's target down to score P when "
+               "no detection of it reaches the score threshold (the run is labelled <name>-tthr<P>)", float, "P"),
         Option("--no-support-plane", "support_plane", "do not refine estimates onto the table plane (the run is "
                "labelled <name>-noplane)", const=False),
     )
@@ -130,6 +142,8 @@ class YOLOPoseEstimator(PoseEstimator):
         label = cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
         if kwargs.get("score_threshold") is not None:
             label += f"-thr{float(kwargs['score_threshold']):g}"
+        if kwargs.get("target_score_threshold") is not None:
+            label += f"-tthr{float(kwargs['target_score_threshold']):g}"
         for key, default, part in (("max_plane_gap", DEFAULT_MAX_GAP, "gap"), ("view_plane_gap", DEFAULT_VIEW_MAX_GAP, "vgap")):
             if kwargs.get(key, default) != default:
                 label += f"-{part}{float(kwargs[key]):g}"
@@ -201,8 +215,30 @@ class YOLOPoseEstimator(PoseEstimator):
         from yolopose.models.inference import predict
 
         planes = [self._plane_for(view) for view in views]
-        per_image = predict(self.model, images, Ks, score_threshold=self.score_threshold, precision=self.precision)
-        return [self._estimates(d, K, plane) for d, K, plane in zip(per_image, Ks, planes)]
+        target = self._target()
+        low = self.score_threshold if target is None else self.target_score_threshold
+        per_image = predict(self.model, images, Ks, score_threshold=low, precision=self.precision)
+        return [self._estimates(self._kept(d, target), K, plane) for d, K, plane in zip(per_image, Ks, planes)]
+
+    def _target(self) -> int | None:
+        """The obj_id whose detections may score down to ``target_score_threshold`` (None: off)."""
+        if self.target_score_threshold is None:
+            return None
+        target = getattr(self._env, "target_obj_id", None)
+        if target is None:
+            raise ValueError("target_score_threshold needs the episode's target: bind(env) to a YCBGrasp env "
+                             "(a vector env runs such an estimator in each env)")
+        return int(target)
+
+    def _kept(self, detections: list, target: int | None) -> list:
+        """Detections above ``score_threshold``, and the target's best one above the lower bar when none of
+        its own is (``detections`` were taken down to that bar)."""
+        if target is None:
+            return detections
+        kept = [d for d in detections if d.score > self.score_threshold]
+        if not any(d.obj_id == target for d in kept):
+            kept += sorted((d for d in detections if d.obj_id == target), key=lambda d: -d.score)[:1]
+        return kept
 
     def _plane_for(self, view: np.ndarray | None) -> tuple[np.ndarray, float, float] | None:
         """(camera -> world, table z, max gap) of an image taken at ``view`` (None: the current view), or None
