@@ -136,15 +136,16 @@ class YOLOPoseEstimator(PoseEstimator):
     @classmethod
     def run_label(cls, kwargs: dict) -> str:
         """Run name for ``ycb-grasp evaluate``: ``-noplane`` marks runs without support-plane refinement,
-        ``-thr<P>`` a score threshold other than the checkpoint's, ``-gap<M>`` / ``-vgap<M>`` support-plane
-        gaps other than the defaults, ``-<runtime>`` / ``-<precision>`` others than ``auto`` (e.g.
+        ``-thr<P>`` a score threshold other than the checkpoint's, ``-tthr<P>`` the target's lower bar,
+        ``-gap<M>`` / ``-vgap<M>`` support-plane gaps other than the defaults, ``-<runtime>`` / ``-<precision>`` others than ``auto`` (e.g.
         ``yolopose-thr0.15-int8``)."""
         label = cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
         if kwargs.get("score_threshold") is not None:
             label += f"-thr{float(kwargs['score_threshold']):g}"
         if kwargs.get("target_score_threshold") is not None:
             label += f"-tthr{float(kwargs['target_score_threshold']):g}"
-        for key, default, part in (("max_plane_gap", DEFAULT_MAX_GAP, "gap"), ("view_plane_gap", DEFAULT_VIEW_MAX_GAP, "vgap")):
+        gaps = (("max_plane_gap", DEFAULT_MAX_GAP, "gap"), ("view_plane_gap", DEFAULT_VIEW_MAX_GAP, "vgap"))
+        for key, default, part in gaps:
             if kwargs.get(key, default) != default:
                 label += f"-{part}{float(kwargs[key]):g}"
         for key in ("runtime", "precision"):
