@@ -374,7 +374,7 @@ def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny
     from ycb_grasp.estimators.learned import YOLOPoseEstimator
     from ycb_grasp.vector import batchable
 
-    asked = []
+    asked = []  # the score thresholds the network was run with
 
     def fake_predict(model, images, Ks, score_threshold, precision):
         asked.append(score_threshold)
@@ -390,10 +390,18 @@ def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny
         monkeypatch.setattr(inference, "predict", fake_predict)
         obs, info = env.reset(seed=0)
         u = env.unwrapped
-        assert asked == [0.15] and info["target_detected"] and u.target_estimate.score == 0.2
+        assert asked[0] == 0.15 and info["target_detected"] and u.target_estimate.score == 0.2
         assert sorted((e.obj_id, e.score) for e in u.pose_estimates) == sorted(
             [(u.target_obj_id, 0.2), (next(e.obj_id for e in u.pose_estimates if e.score == 0.9), 0.9)])
-        assert not batchable(u.estimator) and batchable(make_estimator("yolopose", checkpoint=str(tiny_checkpoint)))
+        assert batchable(u.estimator) and u.estimator.reads_target
+        # a batch takes each image's own target: the second image's task looks for the object of score 0.9
+        rgb, other = u.render_camera(), next(e.obj_id for e in u.pose_estimates if e.score == 0.9)
+        first, second = u.estimator.estimate_batch([rgb, rgb], u.K, targets=[None, other])
+        assert {e.obj_id for e in first} == {u.target_obj_id, other} and [e.obj_id for e in second] == [other]
+        with u.estimator.target(other):
+            assert [e.obj_id for e in u.estimator.estimate(rgb, u.K)] == [other]
+        with pytest.raises(ValueError, match="one obj_id .* per image; got 1 for 2"):
+            u.estimator.estimate_batch([rgb, rgb], u.K, targets=[other])
     finally:
         env.close()
     assert YOLOPoseEstimator.run_label({"target_score_threshold": 0.15}) == "yolopose-tthr0.15"

@@ -38,6 +38,21 @@ class PixelEstimator(PoseEstimator):
         return out
 
 
+class TargetPixelEstimator(PixelEstimator):
+    """:class:`PixelEstimator` whose estimate of the episode's target moves with its obj_id: it must be told
+    the target of every frame, also when a vector env estimates the frames in its main process."""
+
+    name = "target-pixels"
+    reads_target = True
+
+    def estimate(self, rgb, K):
+        target = self.task_target(self._env)
+        if target is None:
+            raise ValueError("no episode target for this frame")
+        return [Estimate(e.obj_id, e.score, e.R, e.t + (0.001 * target if e.obj_id == target else 0.0))
+                for e in super().estimate(rgb, K)]
+
+
 #: A factory that builds its env with an estimator of its own instead of the one it is given; a lambda is
 #: pickled by value, so its worker does not import this module (nor stable-baselines3 and torch with it).
 IGNORES_ITS_ESTIMATOR = lambda estimator: pose_env_factory(  # noqa: E731
@@ -49,9 +64,9 @@ def _make():
                             scenario="shift", flat_slots=True)
 
 
-def _plain_run(make, seed, actions):
+def _plain_run(make, seed, actions, estimator_class=PixelEstimator):
     """(observations, rewards, dones, infos) of a plain env stepped as an SB3 worker steps it."""
-    env = make(PixelEstimator())
+    env = make(estimator_class())
     obs, _ = env.reset(seed=seed)
     observations, rewards, dones, infos = [obs], [], [], []
     for a in actions:
@@ -77,11 +92,12 @@ def _same_info(a: dict, b: dict) -> None:
             np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
 
 
-def test_batched_estimates_give_the_plain_envs_observations_rewards_and_infos(ycb_root):
+@pytest.mark.parametrize("estimator_class", [PixelEstimator, TargetPixelEstimator])
+def test_batched_estimates_give_the_plain_envs_observations_rewards_and_infos(ycb_root, estimator_class):
     make = _make()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (STEPS, 2, 4)).astype(np.float32)
-    venv = BatchedEstimateVecEnv([make, make], PixelEstimator())
+    venv = BatchedEstimateVecEnv([make, make], estimator_class())
     try:
         assert venv.batched and venv.num_envs == 2 and venv.batch == "all"
         venv.seed(SEED)
@@ -101,7 +117,7 @@ def test_batched_estimates_give_the_plain_envs_observations_rewards_and_infos(yc
     finally:
         venv.close()
     for k in range(2):
-        observations, rewards, dones, infos = _plain_run(make, SEED + k, actions[:, k])
+        observations, rewards, dones, infos = _plain_run(make, SEED + k, actions[:, k], estimator_class)
         for step, obs in enumerate(observations):
             for key in obs:
                 np.testing.assert_array_equal(vec_obs[step][key][k], obs[key], err_msg=f"env {k} step {step} {key}")

@@ -16,10 +16,11 @@ estimator (``tests/test_vector_env.py``).
 
 The estimator must be one that the main process can run for every env: it reads only the image, K
 and the camera pose (plus the table height, sent by the workers at start), never the simulator's
-state nor the episode's target (``reads_target``), and keeps no per-episode randomness (it does not
-override ``reset``). The others (``oracle``, ``noisy``, ``offset``: they read the worker's simulator;
-``yolopose`` with a ``target_score_threshold``) are built in each worker, with the same name and
-arguments, and run there as in a plain env; :attr:`BatchedEstimateVecEnv.batched` says which.
+state, and keeps no per-episode randomness (it does not override ``reset``). An estimator that reads the
+episode's target (``reads_target``: ``yolopose`` with a ``target_score_threshold``) gets each frame's
+target with it. The others (``oracle``, ``noisy``, ``offset``: they read the worker's simulator) are built
+in each worker, with the same name and arguments, and run there as in a plain env;
+:attr:`BatchedEstimateVecEnv.batched` says which.
 
 ``estimator_latency`` in the info of a batched estimate is the wall-clock seconds of the batch call
 that computed it (all the frames of that call report the same), not the wait in the worker.
@@ -129,9 +130,8 @@ class BatchedEstimateVecEnv(VecEnv):
             if estimator_kwargs:
                 raise ValueError("estimator_kwargs only apply to an estimator given by name, not an instance")
             if not batchable(estimator):
-                raise ValueError(f"the {estimator.name!r} instance reads the simulator or the episode's target, or keeps "
-                                 "per-episode randomness, so one instance cannot serve every worker; pass its name to "
-                                 "build one per worker")
+                raise ValueError(f"the {estimator.name!r} instance reads the simulator or keeps per-episode randomness, "
+                                 "so one instance cannot serve every worker; pass its name to build one per worker")
             self.estimator: PoseEstimator | None = estimator
         elif isinstance(estimator, str):
             built = make_estimator(estimator, **(estimator_kwargs or {}))
@@ -223,8 +223,9 @@ class BatchedEstimateVecEnv(VecEnv):
             return [("failed", "this vector env runs its estimator in the workers; a worker asked for an estimate")] * len(frames)
         start = time.perf_counter()
         try:
+            targets = {"targets": [f.target_obj_id for _, f in frames]} if self.estimator.reads_target else {}
             out = self.estimator.estimate_batch([f.rgb for _, f in frames], [f.K for _, f in frames],
-                                                [f.T_world_cam for _, f in frames])
+                                                [f.T_world_cam for _, f in frames], **targets)
         except Exception:
             return [("failed", traceback.format_exc())] * len(frames)
         seconds = time.perf_counter() - start

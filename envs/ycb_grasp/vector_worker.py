@@ -34,11 +34,13 @@ class Frame:
         rgb: (H, W, 3) uint8 image.
         K: (3, 3) intrinsics, pixels.
         T_world_cam: (4, 4) OpenCV camera -> world (table) frame of the camera that took it, metres.
+        target_obj_id: the obj_id the worker's episode looks for (None: the env has none).
     """
 
     rgb: np.ndarray
     K: np.ndarray
     T_world_cam: np.ndarray
+    target_obj_id: int | None = None
 
 
 class RemoteEstimator(PoseEstimator):
@@ -59,7 +61,8 @@ class RemoteEstimator(PoseEstimator):
         check_inputs(rgb, K)
         if self._env is None:
             raise RuntimeError("a RemoteEstimator estimates the frames of the env it is bound to: bind(env) first")
-        self._conn.send(("frame", Frame(rgb, np.asarray(K, dtype=np.float64), self.camera_pose(self._env.T_world_cam))))
+        self._conn.send(("frame", Frame(rgb, np.asarray(K, dtype=np.float64), self.camera_pose(self._env.T_world_cam),
+                                        self.task_target(self._env))))
         kind, payload = self._conn.recv()
         if kind != "estimates":
             raise RuntimeError(f"the vector env's estimator failed on this frame:\n{payload}")
@@ -69,9 +72,9 @@ class RemoteEstimator(PoseEstimator):
 
 def batchable(estimator: PoseEstimator) -> bool:
     """Whether one instance of ``estimator`` in the main process can serve every worker: it reads no
-    ground truth nor the episode's target and keeps no per-episode randomness (it does not override ``reset``)."""
-    return (not estimator.uses_ground_truth and not estimator.reads_target
-            and type(estimator).reset is PoseEstimator.reset)
+    ground truth and keeps no per-episode randomness (it does not override ``reset``); the episode's target
+    comes with each frame."""
+    return not estimator.uses_ground_truth and type(estimator).reset is PoseEstimator.reset
 
 
 def _make_pose_env(env_kwargs: dict[str, Any], estimator: PoseEstimator) -> gym.Env:

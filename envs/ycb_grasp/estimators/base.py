@@ -120,6 +120,16 @@ def check_batch(images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarr
     return images, Ks, [None if v is None else check_view(v) for v in views]
 
 
+def check_targets(targets: Sequence[int | None] | None, n: int) -> list[int | None]:
+    """One target obj_id (or None) per image of a batch of ``n``; ValueError on another count."""
+    if targets is None:
+        return [None] * n
+    targets = list(targets)
+    if len(targets) != n:
+        raise ValueError(f"targets: one obj_id (or None) per image; got {len(targets)} for {n} images")
+    return [None if t is None else int(t) for t in targets]
+
+
 def check_view(T_world_cam: np.ndarray) -> np.ndarray:
     """``T_world_cam`` as a (4, 4) float64 copy; ValueError unless it is a finite rigid camera -> world transform."""
     T = np.array(T_world_cam, dtype=np.float64)
@@ -144,9 +154,12 @@ class PoseEstimator(ABC):
 
     name: ClassVar[str]
     uses_ground_truth: ClassVar[bool] = False
-    #: Whether the estimates depend on the bound env's episode target (``target_obj_id``, what the task
-    #: looks for; never object state). Such an estimator runs in each env of a vector env.
+    #: Whether the estimates depend on the episode's target (the obj_id the task looks for, never object
+    #: state): :meth:`task_target` during a batch, else the bound env's ``target_obj_id``. A vector env
+    #: then passes each frame's target to :meth:`estimate_batch`.
     reads_target: bool = False
+    #: The obj_id the images of a :meth:`target` block are for; None = the bound env's target.
+    target_obj_id_override: int | None = None
     #: (4, 4) OpenCV camera -> world pose (m) of the camera whose images are estimated now
     #: (:meth:`set_view`); None = the bound env's fixed camera (the default).
     view_T_world_cam: np.ndarray | None = None
@@ -171,6 +184,25 @@ class PoseEstimator(ABC):
         finally:
             self.view_T_world_cam = previous
 
+    @contextmanager
+    def target(self, obj_id: int | None) -> Iterator["PoseEstimator"]:
+        """``with estimator.target(obj_id): estimator.estimate(rgb, K)``: the images of the block are for a task
+        that looks for ``obj_id`` (None: the bound env's target); the previous one after it."""
+        previous = self.target_obj_id_override
+        self.target_obj_id_override = None if obj_id is None else int(obj_id)
+        try:
+            yield self
+        finally:
+            self.target_obj_id_override = previous
+
+    def task_target(self, env: Any) -> int | None:
+        """The obj_id the current images are for: the :meth:`target` block's, else ``env.target_obj_id`` (None
+        without an env or a target)."""
+        if self.target_obj_id_override is not None:
+            return self.target_obj_id_override
+        target = getattr(env, "target_obj_id", None)
+        return None if target is None else int(target)
+
     def camera_pose(self, fixed_T_world_cam: np.ndarray) -> np.ndarray:
         """(4, 4) camera -> world of the camera that took the image: the view's, else ``fixed_T_world_cam``."""
         return self.view_T_world_cam if self.view_T_world_cam is not None else np.asarray(fixed_T_world_cam, np.float64)
@@ -186,7 +218,8 @@ class PoseEstimator(ABC):
         """Estimates for one (H, W, 3) uint8 RGB image with intrinsics ``K`` (3, 3, pixels)."""
 
     def estimate_batch(self, images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarray],
-                       views: Sequence[np.ndarray | None] | None = None) -> list[list[Estimate]]:
+                       views: Sequence[np.ndarray | None] | None = None,
+                       targets: Sequence[int | None] | None = None) -> list[list[Estimate]]:
         """Estimates for several images at once, e.g. the frames of a vector env's cameras.
 
         Args:
@@ -194,6 +227,8 @@ class PoseEstimator(ABC):
             Ks: one (3, 3) intrinsics matrix (pixels) for all, or one per image.
             views: per image, the (4, 4) OpenCV camera -> world pose (m) of the camera that took it
                 (:meth:`view`), or None for the current view; None = the current view for all.
+            targets: per image, the obj_id its task looks for (:meth:`target`; read by estimators with
+                :attr:`reads_target`), or None for the bound env's; None = the bound env's for all.
 
         Returns:
             One list of estimates per image, as :meth:`estimate` returns them. This default
@@ -201,13 +236,15 @@ class PoseEstimator(ABC):
             call for the batch (``yolopose``).
         """
         images, Ks, views = check_batch(images, Ks, views)
+        targets = check_targets(targets, len(images))
         out = []
-        for rgb, K, view in zip(images, Ks, views):
-            if view is None:
-                out.append(self.estimate(rgb, K))
-            else:
-                with self.view(view):
+        for rgb, K, view, target in zip(images, Ks, views, targets):
+            with self.target(target):
+                if view is None:
                     out.append(self.estimate(rgb, K))
+                else:
+                    with self.view(view):
+                        out.append(self.estimate(rgb, K))
         return out
 
     def close(self) -> None:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_batch, check_inputs
+from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_batch, check_inputs, check_targets
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, DEFAULT_VIEW_MAX_GAP, refine_on_plane
 from ycb_grasp.plugins import Option
 from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, models_root
@@ -64,7 +64,8 @@ class YOLOPoseEstimator(PoseEstimator):
         target_score_threshold: when no detection of the episode's target (the bound env's
             ``target_obj_id``: the object the task asks for, which it says is on the table) exceeds
             ``score_threshold``, keep its best one above this lower score instead; the other objects keep
-            ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env.
+            ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env (or
+            :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or ``targets`` in :meth:`estimate_batch`).
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
         view_plane_gap: the same for images estimated under :meth:`~ycb_grasp.estimators.base.PoseEstimator.view`
             (another camera: the wrist camera's looks), whose depth errs more.
@@ -205,31 +206,35 @@ class YOLOPoseEstimator(PoseEstimator):
         return self._estimate_checked([rgb], [np.asarray(K, dtype=np.float64)], [None])[0]
 
     def estimate_batch(self, images: Sequence[np.ndarray], Ks: np.ndarray | Sequence[np.ndarray],
-                       views: Sequence[np.ndarray | None] | None = None) -> list[list[Estimate]]:
+                       views: Sequence[np.ndarray | None] | None = None,
+                       targets: Sequence[int | None] | None = None) -> list[list[Estimate]]:
         """One network call for all the images (:meth:`PoseEstimator.estimate_batch`); each image's
-        estimates are refined onto the table under its own view's camera pose."""
-        return self._estimate_checked(*check_batch(images, Ks, views))
+        estimates are refined onto the table under its own view's camera pose, and kept with its own target."""
+        images, Ks, views = check_batch(images, Ks, views)
+        return self._estimate_checked(images, Ks, views, check_targets(targets, len(images)))
 
-    def _estimate_checked(self, images: list[np.ndarray], Ks: list[np.ndarray],
-                          views: list[np.ndarray | None]) -> list[list[Estimate]]:
+    def _estimate_checked(self, images: list[np.ndarray], Ks: list[np.ndarray], views: list[np.ndarray | None],
+                          targets: list[int | None] | None = None) -> list[list[Estimate]]:
         """:meth:`estimate_batch` on inputs already validated (one entry per image in each list)."""
         from yolopose.models.inference import predict
 
         planes = [self._plane_for(view) for view in views]
-        target = self._target()
-        low = self.score_threshold if target is None else self.target_score_threshold
+        kept = [self._target(t) for t in (targets or [None] * len(images))]
+        low = self.score_threshold if self.target_score_threshold is None else self.target_score_threshold
         per_image = predict(self.model, images, Ks, score_threshold=low, precision=self.precision)
-        return [self._estimates(self._kept(d, target), K, plane) for d, K, plane in zip(per_image, Ks, planes)]
+        return [self._estimates(self._kept(d, target), K, plane)
+                for d, K, plane, target in zip(per_image, Ks, planes, kept)]
 
-    def _target(self) -> int | None:
-        """The obj_id whose detections may score down to ``target_score_threshold`` (None: off)."""
+    def _target(self, given: int | None) -> int | None:
+        """The obj_id whose detections may score down to ``target_score_threshold`` (None: off): ``given``,
+        else :meth:`~ycb_grasp.estimators.base.PoseEstimator.task_target`."""
         if self.target_score_threshold is None:
             return None
-        target = getattr(self._env, "target_obj_id", None)
+        target = given if given is not None else self.task_target(self._env)
         if target is None:
-            raise ValueError("target_score_threshold needs the episode's target: bind(env) to a YCBGrasp env "
-                             "(a vector env runs such an estimator in each env)")
-        return int(target)
+            raise ValueError("target_score_threshold needs the episode's target: bind(env) to a YCBGrasp env, or "
+                             "estimate under estimator.target(obj_id)")
+        return target
 
     def _kept(self, detections: list, target: int | None) -> list:
         """Detections above ``score_threshold``, and the target's best one above the lower bar when none of
