@@ -473,7 +473,7 @@ def test_yolopose_takes_the_envs_object_models_at_bind(ycb_root, tiny_checkpoint
     try:
         est = env.unwrapped.estimator
         ids = {m.obj_id for m in env.unwrapped.object_models}
-        assert set(est._models) == ids and set(est._hulls) == ids
+        assert set(est._models) == ids and all("hull_vertices" in est._models[i].__dict__ for i in ids)  # computed
         monkeypatch.setattr(learned, "load_model", lambda *a, **k: pytest.fail("a mesh was read after bind"))
         for obj_id in ids:
             assert est.hull(obj_id).shape[1] == 3 and est.extents(obj_id).shape == (3,)

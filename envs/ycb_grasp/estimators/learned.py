@@ -111,7 +111,6 @@ class YOLOPoseEstimator(PoseEstimator):
         self.view_plane_gap = float(view_plane_gap)
         self._models: dict[int, ObjectModel] = {}
         self._extents: dict[int, np.ndarray] = {}
-        self._hulls: dict[int, np.ndarray] = {}
         self._env = None
         self._plane: tuple[np.ndarray, float] | None = None
 
@@ -185,9 +184,7 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def hull(self, obj_id: int) -> np.ndarray:
         """(V, 3) convex-hull vertices of an object's model, metres (cached): its candidate lowest points."""
-        if obj_id not in self._hulls:
-            self._hulls[obj_id] = np.asarray(self.object_model(obj_id).trimesh().convex_hull.vertices)
-        return self._hulls[obj_id]
+        return self.object_model(obj_id).hull_vertices
 
     def extents(self, obj_id: int) -> np.ndarray:
         """(3,) bounding-box size of an object's model, metres (cached)."""

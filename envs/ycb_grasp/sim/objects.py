@@ -181,13 +181,19 @@ class ObjectModel:
         return hi - lo
 
     @cached_property
+    def hull_vertices(self) -> np.ndarray:
+        """(H, 3) the vertices on the mesh's convex hull, model frame, metres: every extreme point of the
+        model (its lowest point in any pose, its farthest pair) is one of them."""
+        from scipy.spatial import ConvexHull
+
+        return self.vertices[ConvexHull(self.vertices).vertices]
+
+    @cached_property
     def diameter(self) -> float:
         """Largest distance between two mesh vertices, metres (BOP's model diameter)."""
-        from scipy.spatial import ConvexHull
         from scipy.spatial.distance import pdist
 
-        hull = self.vertices[ConvexHull(self.vertices).vertices]
-        return float(pdist(hull).max())
+        return float(pdist(self.hull_vertices).max())
 
     @cached_property
     def sha256(self) -> str:

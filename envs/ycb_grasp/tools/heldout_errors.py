@@ -52,13 +52,7 @@ def csv_errors(csv_path: str | os.PathLike, dataset: str | os.PathLike, split: s
             best[key] = e
     images = {(e.scene_id, e.im_id) for e in rows}
     cams: dict[int, dict[str, Any]] = {}
-    hulls: dict[int, np.ndarray] = {}
-
-    def hull(obj_id: int) -> np.ndarray:
-        """(V, 3) convex-hull vertices of the YCB model, metres: the candidate lowest points on the table."""
-        if obj_id not in hulls:
-            hulls[obj_id] = np.asarray(load_model(obj_id).trimesh().convex_hull.vertices)
-        return hulls[obj_id]
+    models: dict[int, Any] = {}  # obj_id -> ObjectModel, for the support plane's candidate lowest points
 
     out = []
     for sample in BopDataset(dataset, split):
@@ -83,7 +77,10 @@ def csv_errors(csv_path: str | os.PathLike, dataset: str | os.PathLike, split: s
             if est is not None:
                 t_est = np.asarray(est.t, dtype=np.float64)
                 if plane_gap is not None:
-                    t_est = refine_on_plane(est.R, t_est, hull(obj.obj_id), T_world_cam, 0.0, max_gap=plane_gap)
+                    if obj.obj_id not in models:
+                        models[obj.obj_id] = load_model(obj.obj_id)
+                    t_est = refine_on_plane(est.R, t_est, models[obj.obj_id].hull_vertices, T_world_cam, 0.0,
+                                            max_gap=plane_gap)
                 dt, dr = pose_errors(obj.R, obj.t, est.R, t_est, R_world_cam)
                 rec.update(err_t_table=dt.tolist(), err_r_obj=dr.tolist(), err_t_cam=(t_est - obj.t).tolist())
             out.append(rec)
