@@ -408,7 +408,7 @@ def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny
     with pytest.raises(ValueError, match="target_score_threshold must be in"):
         make_estimator("yolopose", checkpoint=str(tiny_checkpoint), target_score_threshold=0.6)
     unbound = make_estimator("yolopose", checkpoint=str(tiny_checkpoint), target_score_threshold=0.1, support_plane=False)
-    with pytest.raises(ValueError, match="needs the episode's target"):
+    with pytest.raises(ValueError, match="need the episode's target"):
         unbound.estimate(np.zeros((48, 64, 3), np.uint8), np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]))
 
 

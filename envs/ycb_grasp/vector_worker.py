@@ -72,9 +72,10 @@ class RemoteEstimator(PoseEstimator):
 
 def batchable(estimator: PoseEstimator) -> bool:
     """Whether one instance of ``estimator`` in the main process can serve every worker: it reads no
-    ground truth and keeps no per-episode randomness (it does not override ``reset``); the episode's target
-    comes with each frame."""
-    return not estimator.uses_ground_truth and type(estimator).reset is PoseEstimator.reset
+    ground truth, needs no env's own scene (``renders_scene``) and keeps no per-episode randomness (it does
+    not override ``reset``); the episode's target comes with each frame."""
+    return (not estimator.uses_ground_truth and not estimator.renders_scene
+            and type(estimator).reset is PoseEstimator.reset)
 
 
 def _make_pose_env(env_kwargs: dict[str, Any], estimator: PoseEstimator) -> gym.Env:

@@ -158,6 +158,10 @@ class PoseEstimator(ABC):
     #: state): :meth:`task_target` during a batch, else the bound env's ``target_obj_id``. A vector env
     #: then passes each frame's target to :meth:`estimate_batch`.
     reads_target: bool = False
+    #: Whether the estimates need the bound env's own compiled scene (never its state), e.g. to render it
+    #: (render-and-compare refinement): one instance then cannot serve several envs, and a vector env
+    #: builds one per worker.
+    renders_scene: bool = False
     #: The obj_id the images of a :meth:`target` block are for; None = the bound env's target.
     target_obj_id_override: int | None = None
     #: (4, 4) OpenCV camera -> world pose (m) of the camera whose images are estimated now

@@ -66,6 +66,10 @@ class YOLOPoseEstimator(PoseEstimator):
             ``score_threshold``, keep its best one above this lower score instead; the other objects keep
             ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env (or
             :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or ``targets`` in :meth:`estimate_batch`).
+        refine: refine the task's target (as ``target_score_threshold`` finds it) in the fixed camera's images
+            by render-and-compare (:mod:`ycb_grasp.estimators.render_compare`; ~2 s per image on the CPU);
+            needs :meth:`bind` to an env, whose compiled scene it renders. Images of other cameras
+            (:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`) are not refined.
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
         view_plane_gap: the same for images estimated under :meth:`~ycb_grasp.estimators.base.PoseEstimator.view`
             (another camera: the wrist camera's looks), whose depth errs more.
@@ -84,7 +88,7 @@ class YOLOPoseEstimator(PoseEstimator):
     def __init__(self, checkpoint: str | os.PathLike | None = None,
                  score_threshold: float | None = None, device: str = "cpu",
                  models_root: str | os.PathLike | None = None, target_score_threshold: float | None = None,
-                 support_plane: bool = True,
+                 support_plane: bool = True, refine: bool = False,
                  max_plane_gap: float = DEFAULT_MAX_GAP, view_plane_gap: float = DEFAULT_VIEW_MAX_GAP,
                  runtime: str = "auto", precision: str = "auto",
                  num_threads: int | None = None) -> None:
@@ -106,7 +110,10 @@ class YOLOPoseEstimator(PoseEstimator):
             raise ValueError(f"target_score_threshold must be in [0, score_threshold = {self.score_threshold:g}] (a "
                              f"lower bar for the task's target), got {target_score_threshold}")
         self.target_score_threshold = None if target_score_threshold is None else float(target_score_threshold)
-        self.reads_target = self.target_score_threshold is not None
+        self.refine = bool(refine)
+        self.reads_target = self.target_score_threshold is not None or self.refine
+        self.renders_scene = self.refine
+        self._refiner = None  # the RenderCompareRefiner, built at the first refined image
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self.view_plane_gap = float(view_plane_gap)
         self._models: dict[int, ObjectModel] = {}
@@ -124,6 +131,8 @@ class YOLOPoseEstimator(PoseEstimator):
         Option("--device", "device", "torch device of the network, cpu or cuda", str, "DEV"),
         Option("--target-score-threshold", "target_score_threshold", "keep the episode's target down to score P when "
                "no detection of it reaches the score threshold (the run is labelled <name>-tthr<P>)", float, "P"),
+        Option("--refine", "refine", "refine the target's estimate by render-and-compare against the camera image "
+               "(the run is labelled <name>-refine)", const=True),
         Option("--no-support-plane", "support_plane", "do not refine estimates onto the table plane (the run is "
                "labelled <name>-noplane)", const=False),
     )
@@ -136,7 +145,8 @@ class YOLOPoseEstimator(PoseEstimator):
     @classmethod
     def run_label(cls, kwargs: dict) -> str:
         """Run name for ``ycb-grasp evaluate``: ``-noplane`` marks runs without support-plane refinement,
-        ``-thr<P>`` a score threshold other than the checkpoint's, ``-tthr<P>`` the target's lower bar,
+        ``-thr<P>`` a score threshold other than the checkpoint's, ``-tthr<P>`` the target's lower bar, ``-refine``
+        render-and-compare refinement,
         ``-gap<M>`` / ``-vgap<M>`` support-plane gaps other than the defaults, ``-<runtime>`` / ``-<precision>`` others than ``auto`` (e.g.
         ``yolopose-thr0.15-int8``)."""
         label = cls.name + ("-noplane" if kwargs.get("support_plane") is False else "")
@@ -144,6 +154,8 @@ class YOLOPoseEstimator(PoseEstimator):
             label += f"-thr{float(kwargs['score_threshold']):g}"
         if kwargs.get("target_score_threshold") is not None:
             label += f"-tthr{float(kwargs['target_score_threshold']):g}"
+        if kwargs.get("refine"):
+            label += "-refine"
         gaps = (("max_plane_gap", DEFAULT_MAX_GAP, "gap"), ("view_plane_gap", DEFAULT_VIEW_MAX_GAP, "vgap"))
         for key, default, part in gaps:
             if kwargs.get(key, default) != default:
@@ -219,18 +231,40 @@ class YOLOPoseEstimator(PoseEstimator):
         kept = [self._target(t) for t in (targets or [None] * len(images))]
         low = self.score_threshold if self.target_score_threshold is None else self.target_score_threshold
         per_image = predict(self.model, images, Ks, score_threshold=low, precision=self.precision)
-        return [self._estimates(self._kept(d, target), K, plane)
-                for d, K, plane, target in zip(per_image, Ks, planes, kept)]
+        out = [self._estimates(self._kept(d, target), K, plane) for d, K, plane, target in zip(per_image, Ks, planes, kept)]
+        if self.refine:
+            out = [self._refined(e, image, K, view, target)
+                   for e, image, K, view, target in zip(out, images, Ks, views, kept)]
+        return out
+
+    def _refined(self, estimates: list[Estimate], rgb: np.ndarray, K: np.ndarray, view: np.ndarray | None,
+                 target: int) -> list[Estimate]:
+        """``estimates`` with the target's best one refined by render-and-compare (fixed-camera images only)."""
+        from ycb_grasp.estimators.render_compare import RenderCompareRefiner
+
+        if view is not None or self.view_T_world_cam is not None:
+            return estimates  # another camera's image: the refiner renders the fixed camera only
+        best = next((e for e in estimates if e.obj_id == target), None)
+        if best is None:
+            return estimates
+        if self._refiner is None:
+            if self._env is None:
+                raise ValueError("refine=True renders the bound env's scene: bind(env) first, or pass refine=False")
+            self._refiner = RenderCompareRefiner.from_env(self._env)
+        T_world_cam, table_height = self._calibration()
+        plane = (table_height, self.max_plane_gap) if self.support_plane else None
+        result = self._refiner.refine(rgb, K, estimates, best, self.hull(target), T_world_cam, plane)
+        return [result.estimate if e is best else e for e in estimates]
 
     def _target(self, given: int | None) -> int | None:
         """The obj_id whose detections may score down to ``target_score_threshold`` (None: off): ``given``,
         else :meth:`~ycb_grasp.estimators.base.PoseEstimator.task_target`."""
-        if self.target_score_threshold is None:
+        if not self.reads_target:
             return None
         target = given if given is not None else self.task_target(self._env)
         if target is None:
-            raise ValueError("target_score_threshold needs the episode's target: bind(env) to a YCBGrasp env, or "
-                             "estimate under estimator.target(obj_id)")
+            raise ValueError("target_score_threshold and refine need the episode's target: bind(env) to a YCBGrasp "
+                             "env, or estimate under estimator.target(obj_id)")
         return target
 
     def _kept(self, detections: list, target: int | None) -> list:
@@ -276,6 +310,9 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def close(self) -> None:
         self.model = None
+        if self._refiner is not None:
+            self._refiner.close()
+            self._refiner = None
 
 
 class YOLOPoseEPnPEstimator(YOLOPoseEstimator):

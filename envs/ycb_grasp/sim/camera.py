@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 from ycbv import CAMERA_INTRINSICS, CAMERA_WH
 
@@ -108,6 +109,15 @@ def T_world_cam_cv(pos: np.ndarray, R_world_mjcam: np.ndarray) -> np.ndarray:
     T[:3, :3] = np.asarray(R_world_mjcam).reshape(3, 3) @ MJ_TO_CV
     T[:3, 3] = pos
     return T
+
+
+def mj_camera_pose(T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pos (3,), quat (4,) wxyz) of a MuJoCo world-body camera placed at ``T_world_cam`` ((4, 4) OpenCV
+    camera -> world, metres): the inverse of :func:`T_world_cam_cv`."""
+    T = np.asarray(T_world_cam, dtype=float)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, (T[:3, :3] @ MJ_TO_CV).reshape(-1))  # OpenCV -> MuJoCo camera axes
+    return T[:3, 3].copy(), quat
 
 
 def invert(T: np.ndarray) -> np.ndarray:

@@ -95,9 +95,9 @@ class SceneLook:
         self.mat_rgba = model.mat_rgba.copy()
         self.table_matid = int(model.geom_matid[index.table_geom])
 
-    def restore(self) -> None:
-        """Put the nominal look back."""
-        m, idx = self.model, self.index
+    def restore(self, model: mujoco.MjModel | None = None) -> None:
+        """Put the nominal look back (onto ``model``, a copy of this scene's model; default: its own)."""
+        m, idx = self.model if model is None else model, self.index
         m.cam_pos[idx.camera], m.cam_quat[idx.camera] = self.cam_pos, self.cam_quat
         m.light_pos[:], m.light_dir[:], m.light_diffuse[:] = self.light_pos, self.light_dir, self.light_diffuse
         m.mat_rgba[:] = self.mat_rgba

@@ -79,7 +79,7 @@ class World:
         self.data = mujoco.MjData(self.model)
         self.gripper = Gripper(self.model, self.index, self.workspace)
         self.health = HealthMonitor()
-        self.hulls = [m.vertices[ConvexHull(m.vertices).vertices] for m in self.object_models]
+        self.hulls = [m.hull_vertices for m in self.object_models]
         self.footprints = [float(np.prod(np.sort(m.extents)[1:])) for m in self.object_models]  # m^2
         self.spawn_orientation = spawn_orientation
         self._resting = ([stable_poses(m.name, h, self.model.body_ipos[self.index.obj_body[i]])
@@ -382,10 +382,8 @@ class World:
                 and np.allclose(T[3], [0, 0, 0, 1])):
             raise ValueError("T_world_cam must be a rigid transform: an orthonormal rotation with det +1 "
                              "and last row [0, 0, 0, 1]")
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, (R @ cam.MJ_TO_CV).reshape(-1))  # OpenCV -> MuJoCo camera axes
         c = self.index.camera
-        self.model.cam_pos[c], self.model.cam_quat[c] = T[:3, 3], quat
+        self.model.cam_pos[c], self.model.cam_quat[c] = cam.mj_camera_pose(T)
         self._refresh_camera()
 
     def shift_view(self, rng: np.random.Generator, shift: ViewShift) -> None:

@@ -1,0 +1,120 @@
+"""Render-and-compare refinement: its rendering is the camera's, it pulls a perturbed pose back, it
+renders the nominal look, refuses other cameras, and the estimator option refines the target only."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import ycb_grasp
+from ycb_grasp.estimators import Estimate, OracleEstimator, make_estimator
+from ycb_grasp.estimators.render_compare import RenderCompareRefiner
+
+OBJECTS = ["003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle"]
+
+
+def scene(**kwargs):
+    env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, obs_mode="state", **kwargs)
+    env.reset(seed=4)
+    oracle = OracleEstimator()
+    oracle.bind(env)
+    return env, oracle.ground_truth()
+
+
+def add_m(model, a: Estimate, b: Estimate) -> float:
+    p = model.sample_points(500, seed=0)
+    return float(np.linalg.norm((p @ a.R.T + a.t) - (p @ b.R.T + b.t), axis=1).mean())
+
+
+def test_the_refiner_renders_the_camera_image_and_pulls_a_perturbed_pose_back(ycb_root):
+    env, truth = scene()
+    try:
+        u = env.unwrapped
+        refiner = RenderCompareRefiner.from_env(env)
+        rgb = u.render_camera()
+        drawn = refiner.render(truth, u.T_world_cam)
+        assert np.abs(drawn.astype(int) - rgb).mean() < 0.5  # the same scene, the same renderer
+        target = next(e for e in truth if e.obj_id == u.target_obj_id)
+        model = next(m for m in u.object_models if m.obj_id == target.obj_id)
+        others = [e for e in truth if e is not target]
+        # the truth is where the comparison is lowest: nothing moves it
+        kept = refiner.refine(rgb, u.K, truth, target, model.hull_vertices, u.T_world_cam)
+        assert np.array_equal(kept.estimate.R, target.R) and np.array_equal(kept.estimate.t, target.t)
+        off = Estimate(target.obj_id, target.score, Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0, 0.8])).as_matrix()
+                       @ target.R, target.t + np.array([0.007, -0.005, 0.0]))
+        result = refiner.refine(rgb, u.K, others + [off], off, model.hull_vertices, u.T_world_cam)
+        assert result.cost_after < 0.5 * result.cost_before and result.renders > 10
+        assert add_m(model, result.estimate, target) < 0.4 * add_m(model, off, target)
+        assert result.estimate.obj_id == off.obj_id and result.estimate.score == off.score
+        with pytest.raises(ValueError, match="fixed camera .*refine=False"):
+            refiner.refine(rgb[::2, ::2], u.K, truth, target, model.hull_vertices, u.T_world_cam)
+        refiner.close()
+    finally:
+        env.close()
+
+
+def test_the_refiner_renders_the_nominal_look_whatever_the_episodes_lights(ycb_root):
+    env, _ = scene(domain_randomization="lighting")
+    try:
+        world = env.unwrapped.world
+        refiner = RenderCompareRefiner.from_env(env)
+        assert not np.allclose(world.model.light_diffuse, world.look.light_diffuse)  # this episode's lights
+        assert np.allclose(refiner.model.light_diffuse, world.look.light_diffuse)
+        assert np.allclose(refiner.model.light_pos, world.look.light_pos)
+    finally:
+        env.close()
+
+
+def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkeypatch):
+    """The network's output replaced by the truth with the target's pose perturbed: ``refine=True`` moves
+    the target's estimate towards the truth and leaves the others; another camera's look is not refined."""
+    import yolopose.models.inference as inference
+    from yolopose.models.inference import Detection
+    from ycb_grasp.estimators.learned import YOLOPoseEstimator
+    from ycb_grasp.vector import batchable
+
+    env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, obs_mode="pose", estimator="yolopose",
+                   estimator_kwargs={"refine": True})
+    try:
+        u = env.unwrapped
+        oracle = OracleEstimator()
+        oracle.bind(env)
+        rotate = Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0.0, 0.8])).as_matrix()
+
+        def fake_predict(model, images, Ks, score_threshold, precision):
+            out = []
+            for e in oracle.ground_truth():
+                R, t = e.R, e.t
+                if e.obj_id == u.target_obj_id:
+                    R, t = rotate @ R, t + np.array([0.007, -0.005, 0.0])
+                out.append(Detection(e.obj_id, None, 0.9, np.zeros(4), R, t, np.zeros((32, 2))))
+            return [out for _ in images]
+
+        monkeypatch.setattr(inference, "predict", fake_predict)
+        env.reset(seed=4)
+        truth = {e.obj_id: e for e in oracle.ground_truth()}
+        est = {e.obj_id: e for e in u.pose_estimates}
+        model = next(m for m in u.object_models if m.obj_id == u.target_obj_id)
+        raw = fake_predict(None, [None], None, 0, None)[0]
+        start = next(d for d in raw if d.obj_id == u.target_obj_id)
+        start = Estimate(start.obj_id, start.score, start.R, start.t)
+        target = u.target_obj_id
+        assert add_m(model, est[target], truth[target]) < 0.5 * add_m(model, start, truth[target])
+        for obj_id, e in est.items():
+            if obj_id != target:  # as given, up to the support plane's micrometres
+                assert np.array_equal(e.R, truth[obj_id].R) and np.allclose(e.t, truth[obj_id].t, atol=2e-5)
+        with u.estimator.view(u.T_world_cam):  # another camera's image (here: the same pose) is not refined
+            looked = {e.obj_id: e for e in u.estimator.estimate(u.render_camera(), u.K)}
+        seen = looked[target]  # the network's rotation, its translation only scaled along the ray by the plane
+        assert np.array_equal(seen.R, start.R) and np.allclose(np.cross(seen.t, start.t), 0.0, atol=1e-9)
+    finally:
+        env.close()
+    assert YOLOPoseEstimator.run_label({"refine": True}) == "yolopose-refine"
+    assert not batchable(u.estimator) and u.estimator.renders_scene  # a vector env builds one per worker
+    unbound = make_estimator("yolopose", refine=True, support_plane=False)
+    with pytest.raises(ValueError, match="need the episode's target"):
+        unbound.estimate(np.zeros((48, 64, 3), np.uint8), np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]))
+    with unbound.target(3), pytest.raises(ValueError, match="bind\\(env\\) first"):
+        monkeypatch.setattr(inference, "predict", lambda *a, **k: [[Detection(3, None, 0.9, np.zeros(4), np.eye(3),
+                                                                               np.array([0, 0, 0.8]), np.zeros((32, 2)))]])
+        unbound.estimate(np.zeros((48, 64, 3), np.uint8), np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]))
