@@ -9,6 +9,8 @@ from scipy.spatial.transform import Rotation
 import ycb_grasp
 from ycb_grasp.estimators import Estimate, OracleEstimator, make_estimator
 from ycb_grasp.estimators.render_compare import RenderCompareRefiner
+from ycb_grasp.sim.randomization import ViewShift
+from ycb_grasp.sim.sensor import ImageCorruption
 
 OBJECTS = ["003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle"]
 
@@ -61,6 +63,25 @@ def test_the_refiner_renders_the_nominal_look_whatever_the_episodes_lights(ycb_r
         assert not np.allclose(world.model.light_diffuse, world.look.light_diffuse)  # this episode's lights
         assert np.allclose(refiner.model.light_diffuse, world.look.light_diffuse)
         assert np.allclose(refiner.model.light_pos, world.look.light_pos)
+    finally:
+        env.close()
+
+
+def test_the_refiner_renders_from_the_calibrated_camera_pose_after_the_camera_moved(ycb_root):
+    """The shift scenario's moved camera (nominal lights, clean images): the rendering of the truth from the env's
+    ``T_world_cam`` is the camera's image, pixel for pixel, also when the camera moves between renderings."""
+    clean = ImageCorruption(blur_px=None, white_balance=None, noise_sigma=None, jpeg_quality=None)
+    env, truth = scene(scenario="shift", image_corruption=clean,
+                       view_shift=ViewShift(light_scale=((1.0, 1.0),), light_offset=(0.0, 0.0)))
+    try:
+        u = env.unwrapped
+        assert not np.allclose(u.T_world_cam, u.world.nominal_T_world_cam, atol=1e-3)
+        refiner = RenderCompareRefiner.from_env(env)
+        assert np.array_equal(refiner.render(truth, u.T_world_cam), u.render_camera())
+        env.reset(seed=5)  # another episode, another camera pose: the same refiner follows it
+        oracle = OracleEstimator()
+        oracle.bind(env)
+        assert np.array_equal(refiner.render(oracle.ground_truth(), u.T_world_cam), u.render_camera())
     finally:
         env.close()
 

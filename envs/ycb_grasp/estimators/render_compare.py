@@ -94,6 +94,8 @@ class RenderCompareRefiner:
         self.camera_size = tuple(int(v) for v in camera_size)
         self.K = np.asarray(K, dtype=np.float64)
         self.renderer = OffscreenRenderer(self.camera_size)
+        # nothing is simulated here: island sleeping would keep resting bodies and the camera where they were
+        model.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         model.geom_group[index.gripper_geoms] = GROUP_HIDDEN
         for geoms in index.obj_visual_geoms:
             model.geom_group[geoms] = GROUP_HIDDEN
