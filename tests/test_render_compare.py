@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 import ycb_grasp
 from ycb_grasp.estimators import Estimate, OracleEstimator, make_estimator
-from ycb_grasp.estimators.render_compare import RenderCompareRefiner
+from ycb_grasp.estimators.render_compare import RenderCompareRefiner, Window
 from ycb_grasp.sim.randomization import ViewShift
 from ycb_grasp.sim.sensor import ImageCorruption
 
@@ -36,6 +36,14 @@ def test_the_refiner_renders_the_camera_image_and_pulls_a_perturbed_pose_back(yc
         rgb = u.render_camera()
         drawn = refiner.render(truth, u.T_world_cam)
         assert np.abs(drawn.astype(int) - rgb).mean() < 0.5  # the same scene, the same renderer
+        # a window around a box renders those pixels of the image: at full scale up to rounding, nearly when shrunk
+        small, large = Window.around((slice(100, 220), slice(300, 400)), 160), Window.around((slice(50, 400),
+                                                                                            slice(100, 500)), 160)
+        assert small.scale == 1.0 and small.box == (slice(20, 140), slice(30, 130)) and large.scale == 0.4
+        exact = refiner.render(truth, u.T_world_cam, small).astype(float) - small.sample(drawn)
+        assert np.abs(exact).max() <= 1.0 and np.mean(exact != 0) < 1e-3  # up to the rasteriser's rounding
+        shrunk = refiner.render(truth, u.T_world_cam, large).astype(float) - large.sample(drawn)
+        assert np.abs(shrunk[large.box]).mean() < 4.0
         target = next(e for e in truth if e.obj_id == u.target_obj_id)
         model = next(m for m in u.object_models if m.obj_id == target.obj_id)
         others = [e for e in truth if e is not target]

@@ -4,7 +4,9 @@ A model-based refiner in the spirit of DeepIM and CosyPose's, without a learned 
 what the robot believes, the table under the scene's *nominal* lights, the camera at the calibrated
 ``T_world_cam`` and every estimated object at its estimate (the gripper is not drawn: refine images
 it is not in, such as the fixed camera's at reset), and compares that with the camera image over the
-refined object's box. The comparison is robust rather than exact: both images are blurred
+refined object's box. Only a :data:`WINDOW`-pixel square around that box is rendered (a camera with
+the window's intrinsics; a larger box at a lower resolution), since the rendering's cost grows with its
+pixels. The comparison is robust rather than exact: both images are blurred
 (:data:`BLUR_SIGMA` px), the rendering's channels are scaled to the image's means in the box (light
 brighter or dimmer than the nominal one, white balance), and each pixel's absolute difference, summed
 over R, G and B, is clipped at :data:`PIXEL_CLIP` grey levels, so pixels of objects the estimator
@@ -18,8 +20,7 @@ the search moves in the pose's five free degrees; an estimate off the table also
 
 What it reads from the env, once, at :meth:`RenderCompareRefiner.from_env`: the compiled scene (the
 object meshes and textures, the table, the lights and the camera as built), i.e. what a robot knows
-before it looks; never the objects' state. Its cost: ~25 ms per rendering on the CPU (Mesa), ~85
-renderings per refined estimate. In the simulator its images and the camera's come from the same
+before it looks; never the objects' state. Its cost: RENDER_COST. In the simulator its images and the camera's come from the same
 renderer, so its gain there overstates what it would give on real images.
 """
 
@@ -35,7 +36,7 @@ import numpy as np
 
 from ycb_grasp.estimators.base import Estimate
 from ycb_grasp.estimators.support_plane import lowest_point_height, refine_on_plane
-from ycb_grasp.sim.camera import mj_camera_pose, project
+from ycb_grasp.sim.camera import mj_camera_pose, project, set_camera_intrinsics
 from ycb_grasp.sim.render import OffscreenRenderer
 from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL
 
@@ -45,6 +46,9 @@ PIXEL_CLIP = 80.0  # grey levels (0..765 over R + G + B): the most one pixel's d
 STEPS: tuple[tuple[float, float], ...] = ((6.0, 0.006), (3.0, 0.003))
 MAX_SWEEPS = 6  # sweeps over the degrees of freedom per level, at most
 BOX_PAD = 8  # px around the estimate's projected hull: the compared box
+#: px: the side of the square window rendered around the box; a box larger than it is compared at a lower
+#: resolution (rendering cost grows with the pixels drawn, so small windows are what make it fast)
+WINDOW = 160
 GAIN_RANGE = (0.25, 4.0)  # the per-channel brightness factors allowed
 
 
@@ -63,6 +67,57 @@ class Refinement:
     cost_before: float
     cost_after: float
     renders: int
+
+
+@dataclass(frozen=True)
+class Window:
+    """A square view of the image around a box, at ``scale`` window pixels per image pixel: window pixel
+    (i, j) (column, row; centres at integers) sees image point ``(x0 + (i + 0.5) / scale - 0.5, y0 + ...)``.
+
+    Attributes:
+        x0, y0: image pixel seen by the window's top-left corner (see above), pixels.
+        scale: window pixels per image pixel, in (0, 1].
+        size: the window's side, pixels.
+        box: (rows, columns) of the compared box, window pixels.
+    """
+
+    x0: float
+    y0: float
+    scale: float
+    size: int
+    box: tuple[slice, slice]
+
+    @classmethod
+    def around(cls, box: tuple[slice, slice], size: int) -> "Window":
+        """The window of side ``size`` centred on ``box`` (image pixels), shrunk to fit it when it is larger."""
+        rows, cols = box
+        h, w = rows.stop - rows.start, cols.stop - cols.start
+        scale = min(1.0, size / max(h, w))
+        span = size / scale  # image pixels the window covers
+        x0 = cols.start + w / 2 - span / 2
+        y0 = rows.start + h / 2 - span / 2
+        if scale == 1.0:  # whole pixels: the window is an exact crop of the image
+            x0, y0 = float(np.floor(x0)), float(np.floor(y0))
+
+        def inside(lo: int, hi: int, origin: float) -> slice:
+            a = int(np.ceil((lo - origin + 0.5) * scale - 0.5))
+            b = int(np.floor((hi - 1 - origin + 0.5) * scale - 0.5)) + 1
+            return slice(max(a, 0), min(b, size))
+
+        return cls(x0, y0, scale, size, (inside(rows.start, rows.stop, y0), inside(cols.start, cols.stop, x0)))
+
+    def intrinsics(self, K: np.ndarray) -> np.ndarray:
+        """(3, 3) K of the window from the image's ``K``."""
+        s = self.scale
+        return np.array([[K[0, 0] * s, 0.0, (K[0, 2] - self.x0 + 0.5) * s - 0.5],
+                         [0.0, K[1, 1] * s, (K[1, 2] - self.y0 + 0.5) * s - 0.5], [0.0, 0.0, 1.0]])
+
+    def sample(self, img: np.ndarray) -> np.ndarray:
+        """(size, size, 3) float32 window of an (H, W, 3) image, bilinear (exact at scale 1); outside it, 0."""
+        s = self.scale
+        A = np.array([[1 / s, 0.0, self.x0 + 0.5 / s - 0.5], [0.0, 1 / s, self.y0 + 0.5 / s - 0.5]])
+        return cv2.warpAffine(img.astype(np.float32), A, (self.size, self.size),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)
 
 
 def _rotation(axis: np.ndarray, degrees: float) -> np.ndarray:
@@ -94,6 +149,7 @@ class RenderCompareRefiner:
         self.camera_size = tuple(int(v) for v in camera_size)
         self.K = np.asarray(K, dtype=np.float64)
         self.renderer = OffscreenRenderer(self.camera_size)
+        self.window_renderer = OffscreenRenderer((WINDOW, WINDOW))
         # nothing is simulated here: island sleeping would keep resting bodies and the camera where they were
         model.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         model.geom_group[index.gripper_geoms] = GROUP_HIDDEN
@@ -109,9 +165,10 @@ class RenderCompareRefiner:
         world.look.restore(model)
         return cls(model, world.index, [m.obj_id for m in world.object_models], world.camera_size, world.K)
 
-    def render(self, estimates: Sequence[Estimate], T_world_cam: np.ndarray) -> np.ndarray:
+    def render(self, estimates: Sequence[Estimate], T_world_cam: np.ndarray, window: Window | None = None) -> np.ndarray:
         """(H, W, 3) uint8: the scene with ``estimates`` (camera frame; the first of each obj_id) drawn at
-        their poses and no other object, seen from ``T_world_cam`` ((4, 4) camera -> world, metres)."""
+        their poses and no other object, seen from ``T_world_cam`` ((4, 4) camera -> world, metres); with
+        ``window``, (size, size, 3): that window of the image."""
         m, d, idx = self.model, self.data, self.index
         for geoms in idx.obj_visual_geoms:
             m.geom_group[geoms] = GROUP_HIDDEN
@@ -128,10 +185,15 @@ class RenderCompareRefiner:
             d.qpos[a:a + 3] = T_world_cam[:3, :3] @ e.t + T_world_cam[:3, 3]
             d.qpos[a + 3:a + 7] = quat
             m.geom_group[idx.obj_visual_geoms[i]] = GROUP_VISUAL
-        m.cam_pos[idx.camera], m.cam_quat[idx.camera] = mj_camera_pose(T_world_cam)
+        c = idx.camera
+        m.cam_pos[c], m.cam_quat[c] = mj_camera_pose(T_world_cam)
+        if window is None:
+            set_camera_intrinsics(m, c, self.K, self.camera_size)
+        else:
+            set_camera_intrinsics(m, c, window.intrinsics(self.K), (window.size, window.size))
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        return self.renderer.rgb(m, d, idx.camera)
+        return (self.renderer if window is None else self.window_renderer).rgb(m, d, c)
 
     def refine(self, rgb: np.ndarray, K: np.ndarray, estimates: Sequence[Estimate], target: Estimate,
                hull: np.ndarray, T_world_cam: np.ndarray,
@@ -152,8 +214,10 @@ class RenderCompareRefiner:
         others = [e for e in estimates if e is not target]
         box = self._box(hull, target)
         others = [e for e in others if e.obj_id != target.obj_id and self._overlaps(e, box)]
-        observed = self._prepared(rgb, box)
-        first = self._prepared(self.render(others + [target], T_world_cam), box)
+        window = Window.around(box, WINDOW)
+        observed = window.sample(cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), BLUR_SIGMA / window.scale))
+        observed = observed[window.box]
+        first = self._blurred(self.render(others + [target], T_world_cam, window))[window.box]
         gain = np.clip(observed.reshape(-1, 3).mean(0) / np.maximum(first.reshape(-1, 3).mean(0), 1.0), *GAIN_RANGE)
 
         def cost_of(rendered: np.ndarray) -> float:
@@ -161,7 +225,7 @@ class RenderCompareRefiner:
 
         def cost(R: np.ndarray, t: np.ndarray) -> float:
             pose = Estimate(target.obj_id, target.score, R, t)
-            return cost_of(self._prepared(self.render(others + [pose], T_world_cam), box))
+            return cost_of(self._blurred(self.render(others + [pose], T_world_cam, window))[window.box])
 
         def placed(R: np.ndarray, t: np.ndarray) -> np.ndarray:
             if plane is None:
@@ -218,14 +282,10 @@ class RenderCompareRefiner:
         return cols.start - reach <= u <= cols.stop + reach and rows.start - reach <= v <= rows.stop + reach
 
     @staticmethod
-    def _prepared(img: np.ndarray, box: tuple[slice, slice]) -> np.ndarray:
-        """(h, w, 3) float32 crop of ``img`` to ``box``, blurred (as the whole image would be, up to its border)."""
-        pad = int(np.ceil(4 * BLUR_SIGMA))
-        rows, cols = box
-        r0, c0 = max(rows.start - pad, 0), max(cols.start - pad, 0)
-        crop = img[r0:rows.stop + pad, c0:cols.stop + pad].astype(np.float32)
-        blurred = cv2.GaussianBlur(crop, (0, 0), BLUR_SIGMA)
-        return blurred[rows.start - r0:rows.stop - r0, cols.start - c0:cols.stop - c0]
+    def _blurred(img: np.ndarray) -> np.ndarray:
+        """``img`` as float32, blurred by :data:`BLUR_SIGMA` pixels."""
+        return cv2.GaussianBlur(img.astype(np.float32), (0, 0), BLUR_SIGMA)
 
     def close(self) -> None:
         self.renderer.close()
+        self.window_renderer.close()

@@ -75,6 +75,17 @@ def mujoco_camera_attributes(K: np.ndarray, wh: tuple[int, int]) -> dict[str, li
     }
 
 
+def set_camera_intrinsics(model: mujoco.MjModel, camera: int, K: np.ndarray, wh: tuple[int, int]) -> None:
+    """Make compiled camera ``camera`` of ``model`` render K at (W, H) = ``wh``: the compiled form of
+    :func:`mujoco_camera_attributes` (``cam_intrinsic`` is in sensor units, pixels x sensorsize / resolution)."""
+    attrs = mujoco_camera_attributes(K, wh)
+    pitch = np.array(attrs["sensorsize"]) / np.array(attrs["resolution"])
+    model.cam_resolution[camera] = attrs["resolution"]
+    model.cam_sensorsize[camera] = attrs["sensorsize"]
+    model.cam_intrinsic[camera] = np.concatenate([np.array(attrs["focalpixel"]) * pitch,
+                                                  np.array(attrs["principalpixel"]) * pitch])
+
+
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
     """(3, 3) rotation of a MuJoCo camera at ``eye`` looking at ``target`` (world frame).
 
