@@ -97,7 +97,7 @@ def test_the_refiner_renders_from_the_calibrated_camera_pose_after_the_camera_mo
 def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkeypatch):
     """The network's output replaced by the truth with the target's pose perturbed: ``refine=True`` moves
     the target's estimate towards the truth and leaves the others; another camera's look is not refined."""
-    import yolopose.models.inference as inference
+    from yolopose.models import inference
     from yolopose.models.inference import Detection
     from ycb_grasp.estimators.learned import YOLOPoseEstimator
     from ycb_grasp.vector import batchable

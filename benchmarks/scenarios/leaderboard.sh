@@ -23,3 +23,6 @@ done
 for scenario in pick clutter shift; do
   run "$scenario" --estimator yolopose --target-score-threshold 0.15
 done
+for scenario in clutter shift pick; do
+  run "$scenario" --estimator yolopose --refine
+done

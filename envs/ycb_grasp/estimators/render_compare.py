@@ -88,7 +88,7 @@ class Window:
     box: tuple[slice, slice]
 
     @classmethod
-    def around(cls, box: tuple[slice, slice], size: int) -> "Window":
+    def around(cls, box: tuple[slice, slice], size: int) -> Window:
         """The window of side ``size`` centred on ``box`` (image pixels), shrunk to fit it when it is larger."""
         rows, cols = box
         h, w = rows.stop - rows.start, cols.stop - cols.start
