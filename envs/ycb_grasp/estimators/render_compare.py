@@ -20,7 +20,8 @@ the search moves in the pose's five free degrees; an estimate off the table also
 
 What it reads from the env, once, at :meth:`RenderCompareRefiner.from_env`: the compiled scene (the
 object meshes and textures, the table, the lights and the camera as built), i.e. what a robot knows
-before it looks; never the objects' state. Its cost: RENDER_COST. In the simulator its images and the camera's come from the same
+before it looks; never the objects' state. Its cost: a few dozen window renderings (Mesa on the CPU) per refined
+image, which put the estimate call's median at 0.3-0.4 s in the loop on 2 cores (network included). In the simulator its images and the camera's come from the same
 renderer, so its gain there overstates what it would give on real images.
 """
 
@@ -43,7 +44,7 @@ from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL
 BLUR_SIGMA = 1.5  # px: Gaussian blur of both images before they are compared
 PIXEL_CLIP = 80.0  # grey levels (0..765 over R + G + B): the most one pixel's difference costs
 #: (degrees, metres) per level of the coordinate descent, coarse to fine
-STEPS: tuple[tuple[float, float], ...] = ((6.0, 0.006), (3.0, 0.003))
+STEPS: tuple[tuple[float, float], ...] = ((6.0, 0.006), (3.0, 0.003), (1.5, 0.0015))
 MAX_SWEEPS = 6  # sweeps over the degrees of freedom per level, at most
 BOX_PAD = 8  # px around the estimate's projected hull: the compared box
 #: px: the side of the square window rendered around the box; a box larger than it is compared at a lower
