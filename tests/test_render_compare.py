@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 import ycb_grasp
 from ycb_grasp.estimators import Estimate, OracleEstimator, make_estimator
 from ycb_grasp.estimators.render_compare import RenderCompareRefiner, Window
+from ycb_grasp.estimators.support_plane import refine_on_plane
 from ycb_grasp.sim.randomization import ViewShift
 from ycb_grasp.sim.sensor import ImageCorruption
 
@@ -50,9 +51,13 @@ def test_the_refiner_renders_the_camera_image_and_pulls_a_perturbed_pose_back(yc
         # the truth is where the comparison is lowest: nothing moves it
         kept = refiner.refine(rgb, u.K, truth, target, model.hull_vertices, u.T_world_cam)
         assert np.array_equal(kept.estimate.R, target.R) and np.array_equal(kept.estimate.t, target.t)
-        off = Estimate(target.obj_id, target.score, Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0, 0.8])).as_matrix()
-                       @ target.R, target.t + np.array([0.007, -0.005, 0.0]))
-        result = refiner.refine(rgb, u.K, others + [off], off, model.hull_vertices, u.T_world_cam)
+        # a pose off by 7 deg and 9 mm, put onto the table as the estimator's support plane would
+        R_off = Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0, 0.8])).as_matrix() @ target.R
+        plane = (u.table_height, 0.04)
+        t_off = refine_on_plane(R_off, target.t + np.array([0.007, -0.005, 0.0]), model.hull_vertices, u.T_world_cam,
+                                *plane)
+        off = Estimate(target.obj_id, target.score, R_off, t_off)
+        result = refiner.refine(rgb, u.K, others + [off], off, model.hull_vertices, u.T_world_cam, plane)
         assert result.cost_after < 0.5 * result.cost_before and result.renders > 10
         assert add_m(model, result.estimate, target) < 0.4 * add_m(model, off, target)
         assert result.estimate.obj_id == off.obj_id and result.estimate.score == off.score
