@@ -99,6 +99,25 @@ def test_the_refiner_renders_from_the_calibrated_camera_pose_after_the_camera_mo
         env.close()
 
 
+def perturbed_truth(oracle: OracleEstimator, perturbed):
+    """A stand-in for the network's ``predict``: the truth, with the poses of the obj_ids ``perturbed(obj_id)``
+    picks turned by 7 degrees and moved by 9 mm."""
+    from yolopose.models.inference import Detection
+
+    rotate = Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0.0, 0.8])).as_matrix()
+
+    def predict(model, images, Ks, score_threshold, precision):
+        out = []
+        for e in oracle.ground_truth():
+            R, t = e.R, e.t
+            if perturbed(e.obj_id):
+                R, t = rotate @ R, t + np.array([0.007, -0.005, 0.0])
+            out.append(Detection(e.obj_id, None, 0.9, np.zeros(4), R, t, np.zeros((32, 2))))
+        return [out for _ in images]
+
+    return predict
+
+
 def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkeypatch):
     """The network's output replaced by the truth with the target's pose perturbed: ``refine=True`` moves
     the target's estimate towards the truth and leaves the others; another camera's look is not refined."""
@@ -113,17 +132,7 @@ def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkey
         u = env.unwrapped
         oracle = OracleEstimator()
         oracle.bind(env)
-        rotate = Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0.0, 0.8])).as_matrix()
-
-        def fake_predict(model, images, Ks, score_threshold, precision):
-            out = []
-            for e in oracle.ground_truth():
-                R, t = e.R, e.t
-                if e.obj_id == u.target_obj_id:
-                    R, t = rotate @ R, t + np.array([0.007, -0.005, 0.0])
-                out.append(Detection(e.obj_id, None, 0.9, np.zeros(4), R, t, np.zeros((32, 2))))
-            return [out for _ in images]
-
+        fake_predict = perturbed_truth(oracle, lambda obj_id: obj_id == u.target_obj_id)
         monkeypatch.setattr(inference, "predict", fake_predict)
         env.reset(seed=4)
         truth = {e.obj_id: e for e in oracle.ground_truth()}
@@ -152,3 +161,4 @@ def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkey
         monkeypatch.setattr(inference, "predict", lambda *a, **k: [[Detection(3, None, 0.9, np.zeros(4), np.eye(3),
                                                                                np.array([0, 0, 0.8]), np.zeros((32, 2)))]])
         unbound.estimate(np.zeros((48, 64, 3), np.uint8), np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]))
+

@@ -60,11 +60,13 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=126)
     ap.add_argument("--seed", type=int, default=10000)
     ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
+    ap.add_argument("--refine", action="store_true", help="yolopose with render-and-compare refinement (--refine)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
+    kwargs = {"refine": True} if args.refine else {}
     config = EpisodeConfig(scenario=args.scenario, seed=args.seed)
     for variant in args.variants:
-        runner = EpisodeRunner(config, EstimatorSpec("yolopose"))
+        runner = EpisodeRunner(config, EstimatorSpec("yolopose", kwargs))
         runner.policy = SwappingPolicy(variant)
         path = Path(args.out) / variant / "episodes.jsonl"
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,7 +76,7 @@ def main() -> None:
                 if i in done:
                     continue
                 rec = runner.run(config.episode(i))
-                rec["estimator"] = f"yolopose[{variant}]"
+                rec["estimator"] = f"{runner.spec.label}[{variant}]"
                 f.write(json.dumps(rec) + "\n")
                 f.flush()
         runner.close()
