@@ -204,3 +204,19 @@ def test_estimator_flags_come_from_the_estimators_own_declarations():
     assert spec.kwargs["checkpoint"].endswith("yolopose_cpu.safetensors") and spec.label == "yolopose-epnp-noplane-thr0.3"
     (spec,) = estimator_specs(parser.parse_args(["evaluate", "--estimator", "yolopose", "--estimator-arg", "precision=int8"]))
     assert spec.label == "yolopose-int8"  # runs that differ in their settings get their own folders
+
+
+def test_run_into_resumes_a_probes_records_and_labels_the_new_ones(ycb_root, tmp_path):
+    config = EpisodeConfig(objects=OBJECTS, num_objects=(1, 1), seed=300, control_mode="grasp", camera_size=(160, 120))
+    runner = EpisodeRunner(config, EstimatorSpec("oracle"))
+    played = []
+    run = runner.run
+    runner.run = lambda episode: played.append(episode.index) or run(episode)
+    try:
+        path = tmp_path / "probe" / "episodes.jsonl"
+        first = runner.run_into(path, [config.episode(i) for i in range(2)], label="oracle[probe]")
+        both = runner.run_into(path, [config.episode(i) for i in range(3)], label="oracle[probe]")
+    finally:
+        runner.close()
+    assert played == [0, 1, 2] and len(first) == 2 and both[:2] == first  # episodes 0 and 1 were not played again
+    assert [r["episode"] for r in both] == [0, 1, 2] and {r["estimator"] for r in both} == {"oracle[probe]"}

@@ -17,10 +17,8 @@ with a plain ``ycb-grasp evaluate --estimator yolopose`` on the same seeds. Dev 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from tqdm import tqdm
 
 from ycb_grasp.estimators.base import Estimate
 from ycb_grasp.estimators.oracle import OracleEstimator
@@ -68,19 +66,10 @@ def main() -> None:
     for variant in args.variants:
         runner = EpisodeRunner(config, EstimatorSpec("yolopose", kwargs))
         runner.policy = SwappingPolicy(variant)
-        path = Path(args.out) / variant / "episodes.jsonl"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        done = {json.loads(line)["episode"] for line in path.open()} if path.exists() else set()
-        with path.open("a") as f:
-            for i in tqdm(range(args.episodes), desc=variant):
-                if i in done:
-                    continue
-                rec = runner.run(config.episode(i))
-                rec["estimator"] = f"{runner.spec.label}[{variant}]"
-                f.write(json.dumps(rec) + "\n")
-                f.flush()
+        episodes = [config.episode(i) for i in range(args.episodes)]
+        recs = runner.run_into(Path(args.out) / variant / "episodes.jsonl", episodes, desc=variant,
+                               label=f"{runner.spec.label}[{variant}]")
         runner.close()
-        recs = [json.loads(line) for line in path.open()]
         print(f"{variant}: {sum(r['success'] for r in recs)}/{len(recs)}")
 
 

@@ -12,12 +12,9 @@ Dev seeds only::
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from tqdm import tqdm
-
-import ycb_grasp.estimators.render_compare as render_compare
+from ycb_grasp.estimators import render_compare
 from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec
 
 
@@ -46,16 +43,9 @@ def main() -> None:
         render_compare.WINDOW = args.window
     config = EpisodeConfig(scenario=args.scenario, seed=args.seed)
     runner = EpisodeRunner(config, EstimatorSpec("yolopose", {"refine": True}))
-    path = Path(args.out) / "episodes.jsonl"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    done = {json.loads(line)["episode"] for line in path.open()} if path.exists() else set()
-    with path.open("a") as f:
-        for i in tqdm(range(args.episodes), desc="refine"):
-            if i not in done:
-                f.write(json.dumps(runner.run(config.episode(i))) + "\n")
-                f.flush()
+    episodes = [config.episode(i) for i in range(args.episodes)]
+    records = runner.run_into(Path(args.out) / "episodes.jsonl", episodes, desc="refine")
     runner.close()
-    records = [json.loads(line) for line in path.open()]
     print(f"success {sum(r['success'] for r in records)}/{len(records)}")
 
 

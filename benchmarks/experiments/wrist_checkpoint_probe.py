@@ -12,11 +12,9 @@ evaluate --second-look``), to pair with a one-look run on the same seeds. Dev se
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from ycb_grasp.estimators.base import PoseEstimator
 from ycb_grasp.estimators.learned import YOLOPoseEstimator
@@ -58,13 +56,9 @@ def main() -> None:
     perception = runner.env.unwrapped.perception
     perception.estimator = PerCameraEstimator(perception.estimator, YOLOPoseEstimator(args.wrist_checkpoint))
     perception.estimator.bind(runner.env)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / "episodes.jsonl").open("w") as f:
-        for i in tqdm(range(args.episodes), desc=args.scenario):
-            f.write(json.dumps(runner.run(config.episode(i))) + "\n")
+    episodes = [config.episode(i) for i in range(args.episodes)]
+    recs = runner.run_into(Path(args.out) / "episodes.jsonl", episodes, desc=args.scenario)
     runner.close()
-    recs = [json.loads(line) for line in (out / "episodes.jsonl").open()]
     looks = [look["add"] for r in recs for look in r.get("looks", []) if look.get("add") is not None]
     print(f"{args.scenario}: {sum(r['success'] for r in recs)}/{len(recs)}, wrist looks' mean ADD "
           f"{1000 * np.mean(looks):.1f} mm")

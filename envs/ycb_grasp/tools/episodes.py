@@ -189,6 +189,27 @@ class EpisodeRunner:
         recorder.finish(rec)
         return rec
 
+    def run_into(self, path: str | os.PathLike, episodes: list[Episode], desc: str = "episodes",
+                 label: str | None = None) -> list[dict[str, Any]]:
+        """Play ``episodes`` into the JSON-lines file ``path``, resuming: episodes recorded there already are
+        skipped, each new record is appended and flushed as it ends (with ``label`` as its ``estimator``, e.g. a
+        probe's variant). Returns every record of the file. For probes; ``ycb-grasp evaluate`` keeps run folders."""
+        from tqdm import tqdm
+
+        from ycb_grasp.tools.records import load_records, record_key
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        done = {record_key(r) for r in load_records(path, repair=True)}
+        with path.open("a") as f:
+            for episode in tqdm([e for e in episodes if e.key not in done], desc=desc):
+                rec = self.run(episode)
+                if label is not None:
+                    rec["estimator"] = label
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
+        return load_records(path)
+
     def _play(self, episode: Episode, recorder: Any) -> dict[str, Any]:
         rec = self._play_episode(episode, recorder)
         if self.second_look:
