@@ -67,7 +67,7 @@ class YOLOPoseEstimator(PoseEstimator):
             ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env (or
             :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or ``targets`` in :meth:`estimate_batch`).
         refine: refine the task's target (as ``target_score_threshold`` finds it) in the fixed camera's images
-            by render-and-compare (:mod:`ycb_grasp.estimators.render_compare`; ~2 s per image on the CPU);
+            by render-and-compare (:mod:`ycb_grasp.estimators.render_compare`; 0.4-0.6 s per image on 2 cores);
             needs :meth:`bind` to an env, whose compiled scene it renders. Images of other cameras
             (:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`) are not refined.
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.

@@ -20,9 +20,10 @@ the search moves in the pose's five free degrees; an estimate off the table also
 
 What it reads from the env, once, at :meth:`RenderCompareRefiner.from_env`: the compiled scene (the
 object meshes and textures, the table, the lights and the camera as built), i.e. what a robot knows
-before it looks; never the objects' state. Its cost: a few dozen window renderings (Mesa on the CPU) per refined
-image, which put the estimate call's median at 0.3-0.4 s in the loop on 2 cores (network included). In the simulator its images and the camera's come from the same
-renderer, so its gain there overstates what it would give on real images.
+before it looks; never the objects' state. Its cost: a few dozen window renderings (Mesa on the CPU) per
+refined image, which put the estimate call's median at 0.4-0.6 s in the loop on 2 cores (network included).
+In the simulator its images and the camera's come from the same renderer, so its gain there overstates what
+it would give on real images.
 """
 
 from __future__ import annotations
