@@ -233,12 +233,12 @@ class YOLOPoseEstimator(PoseEstimator):
         per_image = predict(self.model, images, Ks, score_threshold=low, precision=self.precision)
         out = [self._estimates(self._kept(d, target), K, plane) for d, K, plane, target in zip(per_image, Ks, planes, kept)]
         if self.refine:
-            out = [self._refined(e, image, K, view, target)
-                   for e, image, K, view, target in zip(out, images, Ks, views, kept)]
+            out = [self._refined(e, image, K, view, target, plane)
+                   for e, image, K, view, target, plane in zip(out, images, Ks, views, kept, planes)]
         return out
 
     def _refined(self, estimates: list[Estimate], rgb: np.ndarray, K: np.ndarray, view: np.ndarray | None,
-                 target: int) -> list[Estimate]:
+                 target: int, plane: tuple[np.ndarray, float, float] | None) -> list[Estimate]:
         """``estimates`` with the target's best one refined by render-and-compare (fixed-camera images only)."""
         from ycb_grasp.estimators.render_compare import RenderCompareRefiner
 
@@ -251,9 +251,9 @@ class YOLOPoseEstimator(PoseEstimator):
             if self._env is None:
                 raise ValueError("refine=True renders the bound env's scene: bind(env) first, or pass refine=False")
             self._refiner = RenderCompareRefiner.from_env(self._env)
-        T_world_cam, table_height = self._calibration()
-        plane = (table_height, self.max_plane_gap) if self.support_plane else None
-        result = self._refiner.refine(rgb, K, estimates, best, self.hull(target), T_world_cam, plane)
+        # the support plane of _plane_for (camera pose, table height, gap); without it, only the camera's pose
+        T_world_cam, table = (self._calibration()[0], None) if plane is None else (plane[0], plane[1:])
+        result = self._refiner.refine(rgb, K, estimates, best, self.hull(target), T_world_cam, table)
         return [result.estimate if e is best else e for e in estimates]
 
     def _target(self, given: int | None) -> int | None:

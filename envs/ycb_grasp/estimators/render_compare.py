@@ -213,9 +213,8 @@ class RenderCompareRefiner:
                 (:func:`~ycb_grasp.estimators.support_plane.refine_on_plane`); None: no plane.
         """
         self._check_image(rgb, K)
-        others = [e for e in estimates if e is not target]
         box = self._box(hull, target)
-        others = [e for e in others if e.obj_id != target.obj_id and self._overlaps(e, box)]
+        others = [e for e in estimates if e.obj_id != target.obj_id and self._overlaps(e, box)]
         window = Window.around(box, WINDOW)
         observed = window.sample(cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), BLUR_SIGMA / window.scale))
         observed = observed[window.box]
@@ -229,15 +228,15 @@ class RenderCompareRefiner:
             pose = Estimate(target.obj_id, target.score, R, t)
             return cost_of(self._blurred(self.render(others + [pose], T_world_cam, window))[window.box])
 
-        def placed(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-            if plane is None:
-                return t
-            return refine_on_plane(R, t, hull, T_world_cam, plane[0], max_gap=plane[1])
-
         R, t = target.R, target.t
+        on_plane = plane is not None and abs(lowest_point_height(R, t, hull, T_world_cam) - plane[0]) < 1e-6
+
+        def placed(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+            """``t`` put back onto the table for rotation ``R`` when the estimate stands on it."""
+            return refine_on_plane(R, t, hull, T_world_cam, plane[0], max_gap=plane[1]) if on_plane else t
+
         before = best = cost_of(first)
         renders = 1
-        on_plane = plane is not None and abs(lowest_point_height(R, t, hull, T_world_cam) - plane[0]) < 1e-6
         axes = np.eye(3)
         for degrees, metres in STEPS:
             for _ in range(MAX_SWEEPS):
@@ -246,10 +245,9 @@ class RenderCompareRefiner:
                     for sign in (-1.0, 1.0):
                         if k < 3:
                             R2 = _rotation(axes[k], sign * degrees) @ R
-                            t2 = placed(R2, t) if on_plane else t
+                            t2 = placed(R2, t)
                         else:
-                            R2, t2 = R, t + sign * metres * axes[k - 3]
-                            t2 = placed(R2, t2) if on_plane else t2
+                            R2, t2 = R, placed(R, t + sign * metres * axes[k - 3])
                         c = cost(R2, t2)
                         renders += 1
                         if c < best - 1e-6:
