@@ -226,3 +226,39 @@ def test_a_copied_env_keeps_its_contact_log_and_drops_other_observers():
         copy.close()
     finally:
         env.close()
+
+
+def test_a_collision_record_names_the_object_touched_and_its_estimate():
+    """Seeded noisy neighbours in a small pile: the gripper touches one first; the record says which."""
+    from ycb_grasp.tools.episodes import Episode, EpisodeConfig, EpisodeRunner, EstimatorSpec
+
+    runner = EpisodeRunner(EpisodeConfig(objects=tuple(OBJECTS[:5]), scenario="clutter", control_mode="grasp",
+                                         num_objects=(4, 5)), EstimatorSpec("noisy", {"sigma_t": 0.03, "seed": 1}))
+    try:
+        rec = runner.run(Episode(1, 1, OBJECTS[1]))
+        u = runner.env.unwrapped
+        touched = u.object_models[u.task.contacts.collided_with]
+    finally:
+        runner.close()
+    assert rec["failure"] == "collision" and touched.name != rec["object"]
+    assert rec["detail"].startswith(f"touched {touched.name} first; its estimate was ")
+    assert rec["detail"].endswith(" mm off (ADD)")
+
+
+def test_perception_errors_score_every_estimate_and_name_the_missed():
+    env = make(obs_mode="pose", estimator="oracle", num_objects=(3, 3))
+    try:
+        env.reset(seed=3)
+        u = env.unwrapped
+        truths = {u.object_models[i].obj_id: (u.object_pose_cam(i), u.object_models[i]) for i in u.active}
+        assert all(v is not None and v < 1e-9 for v in u.perception.errors(truths).values())
+        dropped = u.perception.estimates.pop(0).obj_id
+        errors = u.perception.errors(truths)
+        assert errors[dropped] is None and sum(v is None for v in errors.values()) == 1
+    finally:
+        env.close()
+    from ycb_grasp.tools.episodes import collision_detail
+
+    model = u.object_models[u.active[0]]
+    assert collision_detail(model, {model.obj_id: None}).endswith("the estimator missed it")
+    assert collision_detail(model, {model.obj_id: 0.0123}) == f"touched {model.name} first; its estimate was 12 mm off (ADD)"

@@ -116,7 +116,9 @@ class Perception:
         self.estimator.reset(seed)
         self.looks, self._look_truth = [], []
 
-    def _target_points(self, obj_id: int, model: Any) -> np.ndarray:
+    def scoring_points(self, obj_id: int, model: Any) -> np.ndarray:
+        """(SCORING_POINTS, 3) points of ``model`` (an ObjectModel of ``obj_id``), model frame, m: what ADD is
+        averaged over (cached)."""
         if obj_id not in self._points:
             self._points[obj_id] = model.sample_points(SCORING_POINTS, seed=0)
         return self._points[obj_id]
@@ -130,7 +132,7 @@ class Perception:
         self.latency = self._elapsed(start)
         self.estimates = select_slots(raw, self.num_slots)
         self.target_estimate = next((e for e in self.estimates if e.obj_id == target_obj_id), None)
-        add_m, add_s_m = pose_errors(self._target_points(target_obj_id, target_model), T_cam_target[:3, :3],
+        add_m, add_s_m = pose_errors(self.scoring_points(target_obj_id, target_model), T_cam_target[:3, :3],
                                      T_cam_target[:3, 3], self.target_estimate)
         self.info = {"target_detected": self.target_estimate is not None, "target_add": add_m,
                      "target_add_s": add_s_m}
@@ -154,7 +156,7 @@ class Perception:
         estimates = select_slots(raw, self.num_slots)
         target = next((e for e in estimates if e.obj_id == target_obj_id), None)
         T_cam_target = invert(np.asarray(T_world_cam, dtype=np.float64)) @ T_world_target
-        add_m, add_s_m = pose_errors(self._target_points(target_obj_id, target_model), T_cam_target[:3, :3],
+        add_m, add_s_m = pose_errors(self.scoring_points(target_obj_id, target_model), T_cam_target[:3, :3],
                                      T_cam_target[:3, 3], target)
         self.looks.append(LookScore(camera, float(visible_fraction), target is not None,
                                     None if target is None else target.score, add_m, add_s_m, latency))
@@ -178,6 +180,16 @@ class Perception:
             T = np.asarray(T_world_estimate, dtype=np.float64)
             estimate = Estimate(obj_id, 1.0, T[:3, :3], T[:3, 3])
         return pose_errors(self._points[obj_id], T_true[:3, :3], T_true[:3, 3], estimate)
+
+    def errors(self, truths: dict[int, tuple[np.ndarray, Any]]) -> dict[int, float | None]:
+        """ADD (m) of the current estimate of each obj_id in ``truths`` (obj_id -> ((4, 4) model -> camera
+        truth, its ObjectModel)); None where the estimator returned no estimate of it."""
+        estimates = {e.obj_id: e for e in self.estimates}
+        out: dict[int, float | None] = {}
+        for obj_id, (T, model) in truths.items():
+            e = estimates.get(obj_id)
+            out[obj_id] = None if e is None else pose_errors(self.scoring_points(obj_id, model), T[:3, :3], T[:3, 3], e)[0]
+        return out
 
     def close(self) -> None:
         """Close the estimator if this object built it."""

@@ -13,7 +13,9 @@ fraction in the estimator's image, from the segmentation), ``detected``, ``add``
 when missed), ``err_t_table`` ([dx, dy, dz] m: estimate minus truth of the target's model origin,
 table frame) and ``err_r_obj`` ([rx, ry, rz] rad: rotation vector of R_truth^T R_estimate, object
 frame; both null when missed), ``latency_s``, ``success``, ``steps``, ``lift`` (m), ``failure`` (one
-of :data:`ycb_grasp.tasks.outcome.FAILURES` or null) and ``detail``. A policy with a second look
+of :data:`ycb_grasp.tasks.outcome.FAILURES` or null) and ``detail`` (why the planner found no grasp; for a
+``collision``, which object the gripper touched first and that object's ADD at the estimate, or that it was
+missed). A policy with a second look
 (``scripted`` with ``second_look=True``) adds the fields of :mod:`ycb_grasp.tools.look_records`.
 """
 
@@ -229,6 +231,8 @@ class EpisodeRunner:
             **pose_error_components(u), "latency_s": info["estimator_latency"], "success": False, "steps": 0,
             "lift": 0.0, "failure": None, "detail": None,
         }
+        others = u.perception.errors({u.object_models[i].obj_id: (u.object_pose_cam(i), u.object_models[i])
+                                      for i in u.active if i != u.task.target_index})
         if recorder is not None:
             recorder.start(self.env)
         if u.target_estimate is None:
@@ -247,11 +251,21 @@ class EpisodeRunner:
         rec.update(success=bool(info["success"]), steps=steps, lift=float(info["lift"]), failure=u.failure_cause())
         if "physics_error" in info:
             rec["detail"] = info["physics_error"]
+        elif rec["failure"] == "collision":
+            rec["detail"] = collision_detail(u.object_models[u.task.contacts.collided_with], others)
         return rec
 
     def close(self) -> None:
         self.env.close()
 
+
+
+def collision_detail(touched: Any, others_add: dict[int, float | None]) -> str:
+    """A ``collision`` record's ``detail``: the object the gripper touched first (an ObjectModel) and how the
+    estimator had it at the start (``others_add``: obj_id -> ADD in m, None = not estimated)."""
+    add = others_add.get(touched.obj_id)
+    how = "the estimator missed it" if add is None else f"its estimate was {add * 1000:.0f} mm off (ADD)"
+    return f"touched {touched.name} first; {how}"
 
 
 def pose_error_components(env: Any) -> dict[str, list[float] | None]:
