@@ -154,6 +154,7 @@ class FakeWorld:
     ([FakeContacts(gripper=[3]), FakeContacts(left=[0], gripper=[0])], "collision"),
     ([FakeContacts(left=[0], gripper=[0]), FakeContacts()], "pose_off"),
     ([FakeContacts(left=[0], right=[0], gripper=[0]), FakeContacts(gripper=[3])], "slip"),
+    ([FakeContacts(gripper=[3]), FakeContacts(left=[0], right=[0], gripper=[0, 3])], "collision"),  # touched, then held
 ])
 def test_contact_log_names_one_cause(sequence, cause):
     log = ContactLog()

@@ -14,7 +14,9 @@ Causes (a record's ``failure``; null on success):
 * ``collision``: before the target was ever held, the gripper touched another object;
 * ``pose_off``: the jaw closed without holding the target and touched nothing else first
   (the estimate put the grasp beside the object, or the object moved away);
-* ``slip``: the target was held, but lost during the lift or hold, or never lifted high enough;
+* ``slip``: the target was held, and touched nothing else first, but was lost during the lift or
+  hold, or never lifted high enough (a finger that stalls on a neighbour while descending and then
+  closes on the target too high is a ``collision``);
 * ``physics_error``: the simulation went unstable (the episode was truncated).
 
 The first three are decided before the gripper moves (by the runner), the rest from the log.
@@ -59,6 +61,6 @@ class ContactLog:
             return None
         if physics_error is not None:
             return "physics_error"
-        if self.held:
-            return "slip"
-        return "collision" if self.collided_with is not None else "pose_off"
+        if self.collided_with is not None:  # touched before any hold: the hold that may follow is not clean
+            return "collision"
+        return "slip" if self.held else "pose_off"
