@@ -195,3 +195,34 @@ def test_grasp_mode_action_rejects_unreachable_grasps():
     c = GraspPlanner().best(pose_on_table(ext, xy=(0.3, 0.0)), box_model(ext))
     with pytest.raises(ValueError, match="outside the grasp mode's range"):
         grasp_mode_action(c)
+
+
+def test_a_descent_that_stalls_on_an_unseen_neighbour_tries_another_grasp():
+    """The planner is shown the target alone (its neighbours 'missed'): in this seeded pile the first
+    grasp's finger lands on a neighbour. Without retries the hand closes there (a collision); with them
+    it rises and succeeds with another planned grasp."""
+    from ycb_grasp.policies.api import ScriptedPolicy, make_policy
+    from ycb_grasp.tools.episodes import Episode, EpisodeConfig, EpisodeRunner, EstimatorSpec
+
+    class NeighboursMissed(ScriptedPolicy):
+        def reset(self, env, obs):
+            p = env.unwrapped.perception
+            p.estimates = [p.target_estimate]
+            super().reset(env, obs)
+
+    objects = ("003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle", "010_potted_meat_can", "011_banana",
+               "004_sugar_box", "025_mug", "035_power_drill", "021_bleach_cleanser", "036_wood_block")
+    runner = EpisodeRunner(EpisodeConfig(objects=objects, scenario="clutter"), EstimatorSpec("oracle"))
+    outcomes = []
+    try:
+        for retries in (0, 2):
+            runner.policy = NeighboursMissed(retries=retries)
+            rec = runner.run(Episode(23, 23, objects[23 % len(objects)]))
+            outcomes.append((rec["success"], rec["failure"], len(runner.policy._policy.tried)))
+    finally:
+        runner.close()
+    assert outcomes == [(False, "collision", 1), (True, None, 1)]
+    assert ScriptedPolicy.run_label({"retries": 2}) == "scripted-retries2"
+    assert ScriptedPolicy.run_label({"second_look": True, "fusion": "best", "retries": 1}) == "second_look-best-retries1"
+    with pytest.raises(ValueError, match="retries must be an int >= 0"):
+        make_policy("scripted", retries=-1)

@@ -83,6 +83,8 @@ class ScriptedPolicy:
             :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
         fusion_calibration: the ``covariance`` rule's per-camera errors (``SecondLookConfig.uncertainty``):
             the JSON file `ycb-grasp calibrate-fusion` wrote, or a mapping camera -> ViewUncertainty.
+        retries: in ``ee_delta`` mode, how many other planned grasps to try when the descent stalls on
+            something above the grasp (:class:`~ycb_grasp.policies.scripted.PolicyConfig`); 0: close there.
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
     env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
@@ -92,10 +94,12 @@ class ScriptedPolicy:
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
                  max_looks: int = 2, relook_height: float = 0.22, defer: bool = True,
-                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None) -> None:
+                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None, retries: int = 0) -> None:
+        from ycb_grasp.policies.scripted import PolicyConfig
         from ycb_grasp.policies.second_look import SecondLookConfig
 
         self._policy, self._env = None, None
+        self.config = PolicyConfig(retries=retries)
         self._models: dict = {}  # obj_id -> ObjectModel, kept across episodes
         self._grasp_action: np.ndarray | None = None
         if not isinstance(second_look, bool):
@@ -109,15 +113,17 @@ class ScriptedPolicy:
 
     @classmethod
     def run_label(cls, kwargs: dict[str, Any]) -> str:
-        """``scripted``, or ``second_look`` plus the settings that differ from the defaults (e.g. ``second_look-best``)."""
+        """``scripted``, or ``second_look`` plus the settings that differ from the defaults (e.g. ``second_look-best``);
+        ``retries`` adds ``retries<K>`` to either (``scripted-retries2``)."""
         import inspect
 
-        if not kwargs.get("second_look"):
-            return "scripted"
         defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()}
+        retries = [f"retries{kwargs['retries']}"] if kwargs.get("retries", 0) != defaults["retries"] else []
+        if not kwargs.get("second_look"):
+            return "-".join(["scripted", *retries])
         parts = [f"{v}" if k == "fusion" else _label_part(k, v) for k, v in sorted(kwargs.items())
-                 if k != "second_look" and v != defaults.get(k)]
-        return "-".join(["second_look", *parts])
+                 if k not in ("second_look", "retries") and v != defaults.get(k)]
+        return "-".join(["second_look", *parts, *retries])
 
     @classmethod
     def env_kwargs(cls, kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -139,7 +145,7 @@ class ScriptedPolicy:
 
         u = env.unwrapped
         if self._env is not u:  # the planner and the models are set up once per env
-            self._policy, self._env = ScriptedGraspPolicy(env), u
+            self._policy, self._env = ScriptedGraspPolicy(env, config=self.config), u
             self._models = {m.obj_id: m for m in u.object_models}
         target = u.target_estimate
         others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]

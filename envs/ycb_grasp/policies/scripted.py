@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from ycb_grasp.policies.planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
+from ycb_grasp.sim.robot import wrap_half_turn
 from ycb_grasp.control.grasp import GraspCommand
 from ycb_grasp.sim.objects import ObjectModel
 from ycb_grasp.sim.robot import MAX_OPENING
@@ -106,6 +107,11 @@ class PolicyConfig:
         phase_timeout: a motion phase moves on after this many steps even if not converged.
         stall_steps, stall_distance: the descent also ends when the TCP moved less than
             ``stall_distance`` over the last ``stall_steps`` steps (a finger rests on something).
+        retries: when the descent stalls more than ``retry_height`` above the grasp (a finger landed
+            on something the plan did not expect: a neighbour missed or misplaced by the estimator),
+            rise and try the next planned candidate that differs from those tried by at least
+            ``retry_yaw`` in yaw or ``retry_distance`` in position, at most this many times; 0 closes
+            where the hand stalled. Only proprioception is read: the stall is the TCP not moving down.
     """
 
     position_tolerance: float = 0.004
@@ -118,6 +124,14 @@ class PolicyConfig:
     phase_timeout: int = 60
     stall_steps: int = 5
     stall_distance: float = 0.001
+    retries: int = 0
+    retry_height: float = 0.01
+    retry_yaw: float = np.deg2rad(25.0)
+    retry_distance: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.retries, int) and self.retries >= 0):
+            raise ValueError(f"retries must be an int >= 0; got {self.retries!r}")
 
 
 @dataclass
@@ -171,6 +185,8 @@ class ScriptedGraspPolicy:
         self._descent_z: list[float] = []
         self._tracking = False
         self._look: tuple[np.ndarray, float, Callable[[], None]] | None = None  # pose, yaw, callback
+        self._candidates: list[GraspCandidate] = []  # the plan's candidates, best first
+        self.tried: list[GraspCandidate] = []  # grasps whose descent stalled high, this plan
 
     # ------------------------------------------------------------------ planning
     def _T_world_cam(self, T_world_cam: np.ndarray | None) -> np.ndarray:
@@ -234,9 +250,10 @@ class ScriptedGraspPolicy:
         """
         T = np.asarray(T_world_target, dtype=np.float64)
         check_pose(T[:3, :3], T[:3, 3], "target pose")
-        grasp = self.planner.best(T, model, list(others or []), opening)
+        self._candidates = self.planner.plan(T, model, list(others or []), opening)
+        self.tried = []
         ws = self.spec.workspace
-        self.plan = GraspPlan(grasp, travel_z=float(np.clip(ws.table_height + ws.safe_z, *ws.tcp_z)))
+        self.plan = GraspPlan(self._candidates[0], travel_z=float(np.clip(ws.table_height + ws.safe_z, *ws.tcp_z)))
         self._next("approach")
         self._last_opening = np.inf
         self._descent_z = []
@@ -320,6 +337,9 @@ class ScriptedGraspPolicy:
             self._descent_z.append(float(proprio[2]))
             recent = self._descent_z[-c.stall_steps - 1:]
             stalled = len(recent) > c.stall_steps and recent[0] - recent[-1] < c.stall_distance
+            if stalled and proprio[2] > g.position[2] + c.retry_height and self._retry():
+                return self._drive(proprio, np.array([proprio[0], proprio[1], self.plan.travel_z]), proprio[3],
+                                   self.plan.grasp.opening)
             if self._arrived(proprio, g.position, g.yaw) or stalled or timeout:
                 self._next("close")
             else:
@@ -365,6 +385,26 @@ class ScriptedGraspPolicy:
                            "or leave the plan as it is")
 
     # ------------------------------------------------------------------ grasp control mode
+    def _retry(self) -> bool:
+        """After a descent stalled high: take the next candidate unlike every one tried (``approach`` it,
+        rising first), or return False when the retries are spent or none is left."""
+        c = self.config
+        self.tried.append(self.plan.grasp)
+        if len(self.tried) > c.retries:
+            return False
+
+        def unlike(a: GraspCandidate, b: GraspCandidate) -> bool:
+            return (abs(wrap_half_turn(a.yaw - b.yaw)) >= c.retry_yaw
+                    or np.linalg.norm(a.position[:2] - b.position[:2]) >= c.retry_distance)
+
+        nxt = next((g for g in self._candidates if all(unlike(g, t) for t in self.tried)), None)
+        if nxt is None:
+            return False
+        self.plan = GraspPlan(nxt, self.plan.travel_z)
+        self._next("approach")
+        self._descent_z = []
+        return True
+
     def grasp_mode_action(self) -> np.ndarray:
         """The planned grasp as a normalised ``grasp``-mode action (4,): (x, y, yaw, TCP height).
 
