@@ -376,13 +376,13 @@ def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny
 
     asked = []  # the score thresholds the network was run with
 
-    def fake_predict(model, images, Ks, score_threshold, precision):
-        asked.append(score_threshold)
+    def fake_predict(model, images, Ks, score_threshold, precision, classes):
+        asked.append((score_threshold, classes))
         target, other = env.unwrapped.target_obj_id, next(m.obj_id for m in env.unwrapped.object_models
                                                           if m.obj_id != env.unwrapped.target_obj_id)
-        det = [(other, 0.9), (other + 1, 0.25), (target, 0.2), (target, 0.16), (target, 0.1)]
-        return [[Detection(i, None, p, np.zeros(4), np.eye(3), np.array([0.0, 0.0, 0.8]), np.zeros((32, 2)))
-                 for i, p in det if p > score_threshold] for _ in images]
+        det = [(other, 0.9, 0), (other + 1, 0.25, 1), (target, 0.2, 2), (target, 0.16, 3), (target, 0.1, 4)]
+        return [[Detection(i, None, p, np.zeros(4), np.eye(3), np.array([0.0, 0.0, 0.8]), np.zeros((32, 2)), q)
+                 for i, p, q in det if p > score_threshold] for _ in images]
 
     kwargs = {"checkpoint": str(tiny_checkpoint), "target_score_threshold": 0.15, "support_plane": False}
     env = make_env(estimator="yolopose", estimator_kwargs=kwargs)
@@ -390,7 +390,7 @@ def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny
         monkeypatch.setattr(inference, "predict", fake_predict)
         obs, info = env.reset(seed=0)
         u = env.unwrapped
-        assert asked[0] == 0.15 and info["target_detected"] and u.target_estimate.score == 0.2
+        assert asked[0] == (0.15, [u.target_obj_id]) and info["target_detected"] and u.target_estimate.score == 0.2
         assert sorted((e.obj_id, e.score) for e in u.pose_estimates) == sorted(
             [(u.target_obj_id, 0.2), (next(e.obj_id for e in u.pose_estimates if e.score == 0.9), 0.9)])
         assert batchable(u.estimator) and u.estimator.reads_target
@@ -410,6 +410,30 @@ def test_a_lower_bar_for_the_target_keeps_its_best_detection_only(ycb_root, tiny
     unbound = make_estimator("yolopose", checkpoint=str(tiny_checkpoint), target_score_threshold=0.1, support_plane=False)
     with pytest.raises(ValueError, match="need the episode's target"):
         unbound.estimate(np.zeros((48, 64, 3), np.uint8), np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]))
+
+
+def test_a_query_taken_as_the_target_gives_no_other_detection(ycb_root, tiny_checkpoint, monkeypatch):
+    """The target's best query (by its probability of the target's class) may be another class's detection
+    above the threshold: under the lower bar it becomes the target, and that other detection goes."""
+    import yolopose.models.inference as inference
+    from yolopose.models.inference import Detection
+
+    def fake_predict(model, images, Ks, score_threshold, precision, classes):
+        target = classes[0]
+        others = [m.obj_id for m in env.unwrapped.object_models if m.obj_id != target][:2]
+        det = [(others[0], 0.9, 0), (others[1], 0.6, 1), (target, 0.3, 1)]  # query 1: others[1] first, target second
+        return [[Detection(i, None, p, np.zeros(4), np.eye(3), np.array([0.0, 0.0, 0.8]), np.zeros((32, 2)), q)
+                 for i, p, q in det] for _ in images]
+
+    kwargs = {"checkpoint": str(tiny_checkpoint), "target_score_threshold": 0.15, "support_plane": False}
+    env = make_env(estimator="yolopose", estimator_kwargs=kwargs)
+    try:
+        monkeypatch.setattr(inference, "predict", fake_predict)
+        env.reset(seed=0)
+        u = env.unwrapped
+        assert sorted(e.score for e in u.pose_estimates) == [0.3, 0.9] and u.target_estimate.score == 0.3
+    finally:
+        env.close()
 
 
 def test_yolopose_uses_the_checkpoints_calibrated_threshold(tiny_checkpoint, tmp_path):

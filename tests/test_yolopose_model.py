@@ -457,6 +457,13 @@ def test_select_postprocessing():
     assert idx1.tolist() == [0] and lab1.tolist() == [0]
     assert sc1.item() == pytest.approx(math.exp(5) / (math.exp(5) + math.exp(6) + 3 * math.exp(-10)), rel=1e-5)
     assert select(logits, 0.3)[1][0].numel() == 0
+    # a class known to be present: its most probable query joins, under that class, when above the threshold
+    logits[0, 0, 3], logits[0, 0, 1] = 1.0, 1.5  # query 0: class 1 first (p ~ 0.62), class 3 second (p ~ 0.38)
+    (idx0, lab0, sc0), (idx1, lab1, _) = select(logits, 0.2, classes=[3, 0])
+    p3 = math.exp(1.0) / (math.exp(1.0) + math.exp(1.5) + 3 * math.exp(-10))
+    assert idx0.tolist() == [0, 1, 0] and lab0.tolist() == [1, 2, 3] and sc0[2].item() == pytest.approx(p3, rel=1e-5)
+    assert idx1.tolist() == [0] and lab1.tolist() == [0]  # class 0 is query 0's best already: nothing added
+    assert select(logits, 0.4, classes=[3, None])[0][1].tolist() == [1, 2]  # p3 < 0.4: not added
 
 
 def test_predict_decodes_outputs_in_original_pixels(small_model):

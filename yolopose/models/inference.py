@@ -40,6 +40,8 @@ class Detection:
         R: (3, 3) rotation model frame (bbox-centred) -> camera frame.
         t: (3,) translation of the model-frame origin in the camera frame, metres.
         keypoints: (32, 2) predicted IBB keypoints in pixels (x, y).
+        query: index of the decoder query it came from (-1: unknown). One query gives one detection,
+            except that ``predict(classes=...)`` may add a second one under another class.
     """
 
     obj_id: int
@@ -49,6 +51,7 @@ class Detection:
     R: np.ndarray
     t: np.ndarray
     keypoints: np.ndarray
+    query: int = -1
 
 
 def as_image_list(images: np.ndarray | Sequence[np.ndarray]) -> tuple[list[np.ndarray], bool]:
@@ -88,21 +91,34 @@ def as_camera_list(K: np.ndarray | Sequence[np.ndarray], n: int) -> list[np.ndar
     return list(Ks)
 
 
-def select(logits: torch.Tensor, score_threshold: float,
-           class_loss: str = "softmax") -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+def select(logits: torch.Tensor, score_threshold: float, class_loss: str = "softmax",
+           classes: Sequence[int | None] | None = None) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     """(B, N, num_logits) logits -> per image (query indices, class indices 0..C-1, scores) above the threshold.
 
     Score = probability of the best real class (:func:`yolopose.models.heads.class_probabilities`:
-    softmax without the no-object class, or the focal model's sigmoid).
+    softmax without the no-object class, or the focal model's sigmoid). ``classes``: per image a class
+    index (or None) whose most probable query is kept too, labelled with that class and scored by its
+    probability of it, when that exceeds the threshold and the query's best class is another one.
     """
-    scores, labels = class_probabilities(logits, class_loss).max(-1)  # (B, N)
+    probs = class_probabilities(logits, class_loss)  # (B, N, C)
+    scores, labels = probs.max(-1)  # (B, N)
     keep = scores > score_threshold
-    return [(k.nonzero()[:, 0], labels[b, k], scores[b, k]) for b, k in enumerate(keep)]
+    out = [(k.nonzero()[:, 0], labels[b, k], scores[b, k]) for b, k in enumerate(keep)]
+    for b, c in enumerate(classes or []):
+        if c is None:
+            continue
+        q = int(probs[b, :, c].argmax())
+        if probs[b, q, c] > score_threshold and labels[b, q] != c:
+            idx, lab, sc = out[b]
+            out[b] = (torch.cat([idx, idx.new_tensor([q])]), torch.cat([lab, lab.new_tensor([c])]),
+                      torch.cat([sc, probs[b, q, c].reshape(1).to(sc.dtype)]))
+    return out
 
 
 @torch.inference_mode()
 def predict(model, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Sequence[np.ndarray],
-            score_threshold: float = DEFAULT_SCORE_THRESHOLD, precision: str = "auto") -> list[Detection] | list[list[Detection]]:
+            score_threshold: float = DEFAULT_SCORE_THRESHOLD, precision: str = "auto",
+            classes: Sequence[int | None] | None = None) -> list[Detection] | list[list[Detection]]:
     """Run ``model`` on uint8 RGB images with original-image intrinsics ``K`` (pixels).
 
     Args:
@@ -114,6 +130,9 @@ def predict(model, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Se
         score_threshold: keep detections whose class probability exceeds this, in [0, 1).
         precision: ``auto`` (bfloat16 autocast where the device runs it natively, see
             :mod:`yolopose.precision`), ``bf16`` or ``fp32``.
+        classes: per image an obj_id known to be in it (or None): its most probable query is also
+            returned as a detection of it (scored by its probability of that class, above the threshold)
+            when that query's best class is another one, so one query may give two detections.
 
     Returns:
         For a single image, its list of :class:`Detection`; otherwise one list per image.
@@ -122,10 +141,14 @@ def predict(model, images: np.ndarray | Sequence[np.ndarray], K: np.ndarray | Se
         raise ValueError(f"score_threshold must be in [0, 1), got {score_threshold}")
     items, single = as_image_list(images)
     Ks = as_camera_list(K, len(items))
+    if classes is not None and len(classes) != len(items):
+        raise ValueError(f"classes needs one obj_id (or None) per image: {len(classes)} for {len(items)} images")
     out = network_outputs(model, resize_batch(items, model.config.image_size), precision)
+    indices = None if classes is None else [None if c is None else int(c) - 1 for c in classes]
+    selected = select(out["pred_logits"], score_threshold, model.config.loss.class_loss, indices)
     results = [
         _detections(out, b, idx, labels, scores, items[b].shape[:2], Ks[b], model.class_names)
-        for b, (idx, labels, scores) in enumerate(select(out["pred_logits"], score_threshold, model.config.loss.class_loss))
+        for b, (idx, labels, scores) in enumerate(selected)
     ]
     return results[0] if single else results
 
@@ -171,6 +194,7 @@ def _detections(out: dict, b: int, idx: torch.Tensor, labels: torch.Tensor, scor
             R=R[i],
             t=t[i],
             keypoints=kps[i],
+            query=int(q),
         )
-        for i, (c, s) in enumerate(zip(labels, scores))
+        for i, (q, c, s) in enumerate(zip(idx, labels, scores))
     ]

@@ -63,8 +63,9 @@ class YOLOPoseEstimator(PoseEstimator):
             :meth:`set_support_plane`).
         target_score_threshold: when no detection of the episode's target (the bound env's
             ``target_obj_id``: the object the task asks for, which it says is on the table) exceeds
-            ``score_threshold``, keep its best one above this lower score instead; the other objects keep
-            ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env (or
+            ``score_threshold``, keep the query with the highest probability of the target's class instead,
+            as the target, when that probability exceeds this lower score (whatever the query's best class);
+            the other objects keep ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env (or
             :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or ``targets`` in :meth:`estimate_batch`).
         refine: refine the task's target (as ``target_score_threshold`` finds it) in the fixed camera's images
             by render-and-compare (:mod:`ycb_grasp.estimators.render_compare`; 0.4-0.6 s per image on 2 cores);
@@ -230,7 +231,8 @@ class YOLOPoseEstimator(PoseEstimator):
         planes = [self._plane_for(view) for view in views]
         kept = [self._target(t) for t in (targets or [None] * len(images))]
         low = self.score_threshold if self.target_score_threshold is None else self.target_score_threshold
-        per_image = predict(self.model, images, Ks, score_threshold=low, precision=self.precision)
+        classes = kept if self.target_score_threshold is not None else None  # the target's best query too
+        per_image = predict(self.model, images, Ks, score_threshold=low, precision=self.precision, classes=classes)
         out = [self._estimates(self._kept(d, target), K, plane) for d, K, plane, target in zip(per_image, Ks, planes, kept)]
         if self.refine:
             out = [self._refined(e, image, K, view, target, plane)
@@ -269,12 +271,15 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def _kept(self, detections: list, target: int | None) -> list:
         """Detections above ``score_threshold``, and the target's best one above the lower bar when none of
-        its own is (``detections`` were taken down to that bar)."""
+        its own is (``detections`` were taken down to that bar, with the query most probably the target's
+        among them whatever its best class). A query taken as the target gives no other detection."""
         if target is None:
             return detections
         kept = [d for d in detections if d.score > self.score_threshold]
         if not any(d.obj_id == target for d in kept):
-            kept += sorted((d for d in detections if d.obj_id == target), key=lambda d: -d.score)[:1]
+            best = max((d for d in detections if d.obj_id == target), key=lambda d: d.score, default=None)
+            if best is not None:
+                kept = [d for d in kept if d.query != best.query or d.query < 0] + [best]
         return kept
 
     def _plane_for(self, view: np.ndarray | None) -> tuple[np.ndarray, float, float] | None:
