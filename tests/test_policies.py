@@ -222,7 +222,7 @@ def test_a_descent_that_stalls_on_an_unseen_neighbour_tries_another_grasp():
     finally:
         runner.close()
     assert outcomes == [(False, "collision", 1), (True, None, 1)]
-    assert ScriptedPolicy.run_label({"retries": 2}) == "scripted-retries2"
+    assert ScriptedPolicy.run_label({"retries": 2}) == "scripted" and ScriptedPolicy.run_label({"retries": 0}) == "scripted-retries0"
     assert ScriptedPolicy.run_label({"second_look": True, "fusion": "best", "retries": 1}) == "second_look-best-retries1"
     with pytest.raises(ValueError, match="retries must be an int >= 0"):
         make_policy("scripted", retries=-1)

@@ -84,7 +84,7 @@ class ScriptedPolicy:
         fusion_calibration: the ``covariance`` rule's per-camera errors (``SecondLookConfig.uncertainty``):
             the JSON file `ycb-grasp calibrate-fusion` wrote, or a mapping camera -> ViewUncertainty.
         retries: in ``ee_delta`` mode, how many other planned grasps to try when the descent stalls on
-            something above the grasp (:class:`~ycb_grasp.policies.scripted.PolicyConfig`); 0: close there.
+            something above the grasp (:class:`~ycb_grasp.policies.scripted.PolicyConfig`; default 2); 0: close there.
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
     env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
@@ -94,7 +94,7 @@ class ScriptedPolicy:
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
                  max_looks: int = 2, relook_height: float = 0.22, defer: bool = True,
-                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None, retries: int = 0) -> None:
+                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None, retries: int = 2) -> None:
         from ycb_grasp.policies.scripted import PolicyConfig
         from ycb_grasp.policies.second_look import SecondLookConfig
 
@@ -114,11 +114,11 @@ class ScriptedPolicy:
     @classmethod
     def run_label(cls, kwargs: dict[str, Any]) -> str:
         """``scripted``, or ``second_look`` plus the settings that differ from the defaults (e.g. ``second_look-best``);
-        ``retries`` adds ``retries<K>`` to either (``scripted-retries2``)."""
+        a ``retries`` other than the default adds ``retries<K>`` to either (``scripted-retries0``)."""
         import inspect
 
         defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()}
-        retries = [f"retries{kwargs['retries']}"] if kwargs.get("retries", 0) != defaults["retries"] else []
+        retries = [f"retries{kwargs['retries']}"] if kwargs.get("retries", defaults["retries"]) != defaults["retries"] else []
         if not kwargs.get("second_look"):
             return "-".join(["scripted", *retries])
         parts = [f"{v}" if k == "fusion" else _label_part(k, v) for k, v in sorted(kwargs.items())

@@ -110,8 +110,8 @@ class PolicyConfig:
         retries: when the descent stalls more than ``retry_height`` above the grasp (a finger landed
             on something the plan did not expect: a neighbour missed or misplaced by the estimator),
             rise and try the next planned candidate that differs from those tried by at least
-            ``retry_yaw`` in yaw or ``retry_distance`` in position, at most this many times; 0 closes
-            where the hand stalled. Only proprioception is read: the stall is the TCP not moving down.
+            ``retry_yaw`` in yaw or ``retry_distance`` in position, at most this many times (default 2; on
+            ground truth it changes nothing, see docs/grasping.md); 0 closes where the hand stalled. Only proprioception is read: the stall is the TCP not moving down.
     """
 
     position_tolerance: float = 0.004
@@ -124,7 +124,7 @@ class PolicyConfig:
     phase_timeout: int = 60
     stall_steps: int = 5
     stall_distance: float = 0.001
-    retries: int = 0
+    retries: int = 2
     retry_height: float = 0.01
     retry_yaw: float = np.deg2rad(25.0)
     retry_distance: float = 0.02

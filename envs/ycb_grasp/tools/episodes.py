@@ -137,7 +137,7 @@ class PolicySpec:
 
     @property
     def is_default(self) -> bool:
-        return self.name == "scripted" and not self.kwargs
+        return self.name == "scripted" and self.label == "scripted"  # no argument that changes what it does
 
     @property
     def label(self) -> str:
