@@ -26,3 +26,6 @@ done
 for scenario in clutter shift pick; do
   run "$scenario" --estimator yolopose --refine
 done
+for scenario in clutter shift pick; do
+  run "$scenario" --estimator yolopose --refine --target-score-threshold 0.15
+done
