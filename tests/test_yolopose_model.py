@@ -489,6 +489,26 @@ def test_predict_decodes_outputs_in_original_pixels(small_model):
     assert small_model.training is False
 
 
+def test_predict_names_queries_and_adds_a_known_class(small_model):
+    from yolopose.models.inference import predict
+
+    img = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    plain = predict(small_model, img, K_640, score_threshold=0.0, precision="fp32")
+    n = small_model.config.num_queries
+    assert [d.query for d in plain] == list(range(n))
+    with torch.no_grad():
+        probs = small_model(preprocess([img], small_model.config.image_size))["pred_logits"][0].softmax(-1)[:, :-1]
+    unlabelled = sorted(set(range(probs.shape[1])) - set(probs.argmax(-1).tolist()))
+    c = unlabelled[0]  # no query's best class: its most probable query joins as a second detection
+    dets = predict(small_model, img, K_640, score_threshold=0.0, precision="fp32", classes=[c + 1])
+    extra = dets[-1]
+    assert len(dets) == n + 1 and extra.obj_id == c + 1 and extra.query == int(probs[:, c].argmax())
+    assert extra.score == pytest.approx(float(probs[extra.query, c]), rel=1e-5)
+    np.testing.assert_allclose(extra.t, dets[extra.query].t)  # the same query's pose
+    with pytest.raises(ValueError, match="one obj_id .* per image"):
+        predict(small_model, [img, img], K_640, classes=[c + 1])
+
+
 def test_predict_batches_and_sizes(small_model):
     rng = np.random.default_rng(1)
     a = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
