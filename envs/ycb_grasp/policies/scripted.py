@@ -33,10 +33,9 @@ import mujoco
 import numpy as np
 
 from ycb_grasp.policies.planner import GraspCandidate, GraspPlanner, GripperGeometry, PlannerConfig, check_pose
-from ycb_grasp.sim.robot import wrap_half_turn
 from ycb_grasp.control.grasp import GraspCommand
 from ycb_grasp.sim.objects import ObjectModel
-from ycb_grasp.sim.robot import MAX_OPENING
+from ycb_grasp.sim.robot import MAX_OPENING, wrap_half_turn
 from ycb_grasp.sim.scene import Workspace
 from ycb_grasp.control.ee_delta import MAX_DELTA_POS, MAX_DELTA_YAW, action_towards, next_targets
 
@@ -110,8 +109,9 @@ class PolicyConfig:
         retries: when the descent stalls more than ``retry_height`` above the grasp (a finger landed
             on something the plan did not expect: a neighbour missed or misplaced by the estimator),
             rise and try the next planned candidate that differs from those tried by at least
-            ``retry_yaw`` in yaw or ``retry_distance`` in position, at most this many times (default 2; on
-            ground truth it changes nothing, see docs/grasping.md); 0 closes where the hand stalled. Only proprioception is read: the stall is the TCP not moving down.
+            ``retry_yaw`` in yaw or ``retry_distance`` in position, at most this many times (default 2;
+            on ground truth it changed nothing, see docs/grasping.md); 0 closes where the hand stalled.
+            Only proprioception is read: the stall is the TCP not moving down.
     """
 
     position_tolerance: float = 0.004
@@ -384,7 +384,6 @@ class ScriptedGraspPolicy:
         raise RuntimeError("the look callback kept asking for looks without moving; it must end with replan() "
                            "or leave the plan as it is")
 
-    # ------------------------------------------------------------------ grasp control mode
     def _retry(self) -> bool:
         """After a descent stalled high: take the next candidate unlike every one tried (``approach`` it,
         rising first), or return False when the retries are spent or none is left."""
@@ -405,6 +404,7 @@ class ScriptedGraspPolicy:
         self._descent_z = []
         return True
 
+    # ------------------------------------------------------------------ grasp control mode
     def grasp_mode_action(self) -> np.ndarray:
         """The planned grasp as a normalised ``grasp``-mode action (4,): (x, y, yaw, TCP height).
 
