@@ -65,8 +65,9 @@ class YOLOPoseEstimator(PoseEstimator):
             ``target_obj_id``: the object the task asks for, which it says is on the table) exceeds
             ``score_threshold``, keep the query with the highest probability of the target's class instead,
             as the target, when that probability exceeds this lower score (whatever the query's best class);
-            the other objects keep ``score_threshold``. None (default): every object alike. Needs :meth:`bind` to an env (or
-            :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or ``targets`` in :meth:`estimate_batch`).
+            the other objects keep ``score_threshold``. None (default): every object alike. Needs
+            :meth:`bind` to an env (or :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or
+            ``targets`` in :meth:`estimate_batch`).
         refine: refine the task's target (as ``target_score_threshold`` finds it) in the fixed camera's images
             by render-and-compare (:mod:`ycb_grasp.estimators.render_compare`; 0.4-0.6 s per image on 2 cores);
             needs :meth:`bind` to an env, whose compiled scene it renders. Images of other cameras
