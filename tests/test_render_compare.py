@@ -106,7 +106,7 @@ def perturbed_truth(oracle: OracleEstimator, perturbed):
 
     rotate = Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0.0, 0.8])).as_matrix()
 
-    def predict(model, images, Ks, score_threshold, precision):
+    def predict(model, images, Ks, score_threshold, precision, classes=None):
         out = []
         for e in oracle.ground_truth():
             R, t = e.R, e.t
