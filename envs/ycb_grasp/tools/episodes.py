@@ -231,8 +231,7 @@ class EpisodeRunner:
             **pose_error_components(u), "latency_s": info["estimator_latency"], "success": False, "steps": 0,
             "lift": 0.0, "failure": None, "detail": None,
         }
-        others = u.perception.errors({u.object_models[i].obj_id: (u.object_pose_cam(i), u.object_models[i])
-                                      for i in u.active if i != u.task.target_index})
+        poses_at_estimate = {i: u.object_pose_cam(i) for i in u.active}  # a collision's detail scores against them
         if recorder is not None:
             recorder.start(self.env)
         if u.target_estimate is None:
@@ -252,7 +251,9 @@ class EpisodeRunner:
         if "physics_error" in info:
             rec["detail"] = info["physics_error"]
         elif rec["failure"] == "collision":
-            rec["detail"] = collision_detail(u.object_models[u.task.contacts.collided_with], others)
+            i = u.task.contacts.collided_with
+            touched = u.object_models[i]
+            rec["detail"] = collision_detail(touched, u.perception.errors({touched.obj_id: (poses_at_estimate[i], touched)}))
         return rec
 
     def close(self) -> None:
