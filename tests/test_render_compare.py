@@ -1,5 +1,6 @@
-"""Render-and-compare refinement: its rendering is the camera's, it pulls a perturbed pose back, it
-renders the nominal look, refuses other cameras, and the estimator option refines the target only."""
+"""Render-and-compare refinement: its rendering is the camera's, it pulls a perturbed pose back in the
+fixed camera's and in the wrist camera's images, it renders the nominal look, refuses a K that is not the
+image's, and the estimator option refines the target only, in every camera's image."""
 
 import gymnasium as gym
 import numpy as np
@@ -61,8 +62,41 @@ def test_the_refiner_renders_the_camera_image_and_pulls_a_perturbed_pose_back(yc
         assert result.cost_after < 0.5 * result.cost_before and result.renders > 10
         assert add_m(model, result.estimate, target) < 0.4 * add_m(model, off, target)
         assert result.estimate.obj_id == off.obj_id and result.estimate.score == off.score
-        with pytest.raises(ValueError, match="fixed camera .*refine=False"):
-            refiner.refine(rgb[::2, ::2], u.K, truth, target, model.hull_vertices, u.T_world_cam)
+        with pytest.raises(ValueError, match="not the intrinsics of a 160x120 image"):
+            refiner.refine(rgb[::4, ::4], u.K, truth, target, model.hull_vertices, u.T_world_cam)
+        refiner.close()
+    finally:
+        env.close()
+
+
+def test_the_refiner_pulls_a_perturbed_pose_back_in_a_wrist_look(ycb_root):
+    """The wrist camera above the target, the hand open (as at the second look): the same refiner, given the wrist
+    image, its K and its pose, renders what the wrist camera sees and moves a pose off by 7 degrees and 7 mm most
+    of the way back."""
+    env, _ = scene(wrist_camera=True, control_mode="grasp")
+    try:
+        u = env.unwrapped
+        oracle = OracleEstimator()
+        oracle.bind(env)
+        target_world = u.object_pose_world(u.task.target_index)
+        assert u.move_hand_to(target_world[:3, 3] + np.array([0.0, 0.0, 0.20]), 0.3) is None
+        T_world_wrist = u.T_world_wrist
+        with oracle.view(T_world_wrist):
+            truth = oracle.ground_truth()
+        rgb, K = u.render_wrist(), u.K_wrist
+        assert not np.allclose(K, u.K)
+        refiner = RenderCompareRefiner.from_env(env)
+        target = next(e for e in truth if e.obj_id == u.target_obj_id)
+        model = next(m for m in u.object_models if m.obj_id == target.obj_id)
+        R_off = Rotation.from_rotvec(np.deg2rad(7) * np.array([0.6, 0, 0.8])).as_matrix() @ target.R
+        off = Estimate(target.obj_id, target.score, R_off, target.t + np.array([0.007, 0.0, 0.0]))
+        others = [e for e in truth if e is not target]
+        window = Window.around(refiner._box(model.hull_vertices, target, K, (rgb.shape[1], rgb.shape[0])), 160)
+        drawn = refiner.render(truth, T_world_wrist, window, K).astype(float)
+        assert np.abs(drawn - window.sample(rgb))[window.box].mean() < 2.0  # the wrist camera's view, the fingers aside
+        result = refiner.refine(rgb, K, others + [off], off, model.hull_vertices, T_world_wrist)
+        assert result.cost_after < 0.5 * result.cost_before
+        assert add_m(model, result.estimate, target) < 0.4 * add_m(model, off, target)
         refiner.close()
     finally:
         env.close()
@@ -120,7 +154,8 @@ def perturbed_truth(oracle: OracleEstimator, perturbed):
 
 def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkeypatch):
     """The network's output replaced by the truth with the target's pose perturbed: ``refine=True`` moves
-    the target's estimate towards the truth and leaves the others; another camera's look is not refined."""
+    the target's estimate towards the truth and leaves the others; a look under another camera's view is refined
+    in that camera's frame."""
     from yolopose.models import inference
     from yolopose.models.inference import Detection
     from ycb_grasp.estimators.learned import YOLOPoseEstimator
@@ -146,10 +181,9 @@ def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkey
         for obj_id, e in est.items():
             if obj_id != target:  # as given, up to the support plane's micrometres
                 assert np.array_equal(e.R, truth[obj_id].R) and np.allclose(e.t, truth[obj_id].t, atol=2e-5)
-        with u.estimator.view(u.T_world_cam):  # another camera's image (here: the same pose) is not refined
+        with u.estimator.view(u.T_world_cam):  # a look under a view (here: the fixed camera's pose) is refined too
             looked = {e.obj_id: e for e in u.estimator.estimate(u.render_camera(), u.K)}
-        seen = looked[target]  # the network's rotation, its translation only scaled along the ray by the plane
-        assert np.array_equal(seen.R, start.R) and np.allclose(np.cross(seen.t, start.t), 0.0, atol=1e-9)
+        assert add_m(model, looked[target], truth[target]) < 0.5 * add_m(model, start, truth[target])
     finally:
         env.close()
     assert YOLOPoseEstimator.run_label({"refine": True}) == "yolopose-refine"

@@ -274,7 +274,10 @@ def test_the_cli_refuses_a_second_look_for_another_policy_and_bad_settings(tmp_p
     assert "--second-look is an option of the scripted policy, not of --policy sb3" in capsys.readouterr().err
     assert main(["evaluate", "--estimator", "oracle", "--second-look", "--policy-arg", "fusion=mean", "--episodes", "1",
                  "--out", str(tmp_path)]) == 2
-    assert "fusion rule must be one of ['weighted', 'best', 'last', 'covariance']" in capsys.readouterr().err
+    assert "fusion rule must be one of ['weighted', 'best', 'last', 'covariance', 'compare']" in capsys.readouterr().err
+    assert main(["evaluate", "--estimator", "oracle", "--second-look", "--policy-arg", "fusion=compare", "--episodes",
+                 "1", "--out", str(tmp_path)]) == 2
+    assert "fusion='compare' needs an estimator that weighs hypotheses by render-and-compare" in capsys.readouterr().err
 
 
 def test_clear_defers_an_object_once_without_spending_an_attempt(ycb_root):

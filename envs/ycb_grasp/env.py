@@ -478,10 +478,12 @@ class YCBGraspEnv(gym.Env):
         return self.world.visible_fraction(self.task.target_index, camera)
 
     # ------------------------------------------------------------------ looks from the wrist camera
-    def look_wrist(self) -> Look:
+    def look_wrist(self, hypotheses: dict[int, np.ndarray] | None = None) -> Look:
         """Run the estimator on the wrist camera's image now, under its view (poses in the wrist camera's
         frame), leaving the observation's slots as they are; the target's scores are kept in
         ``perception.looks`` (:meth:`Perception.look <ycb_grasp.perception.Perception.look>`).
+        ``hypotheses`` (obj_id -> (4, 4) model -> world, m: earlier estimates) go to the estimator
+        (:meth:`~ycb_grasp.estimators.base.PoseEstimator.hypotheses`).
 
         Raises:
             RuntimeError: without ``obs_mode="pose"`` or without ``wrist_camera=True`` (the message says which).
@@ -492,7 +494,7 @@ class YCBGraspEnv(gym.Env):
         i = self.task.target_index
         return self.perception.look("wrist", self.render_wrist(), self.K_wrist.copy(), self.T_world_wrist,
                                     self.target_obj_id, self.object_pose_world(i), self.object_models[i],
-                                    self.target_visible_fraction("wrist"))
+                                    self.target_visible_fraction("wrist"), hypotheses)
 
     def move_hand_to(self, pos: np.ndarray, yaw: float, opening: float = MAX_OPENING) -> str | None:
         """``grasp`` mode: take the hand to a TCP pose ``pos`` (3,) m, ``yaw`` rad (table frame), e.g. to look

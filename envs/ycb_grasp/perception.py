@@ -138,7 +138,8 @@ class Perception:
                      "target_add_s": add_s_m}
 
     def look(self, camera: str, rgb: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, target_obj_id: int,
-             T_world_target: np.ndarray, target_model: Any, visible_fraction: float) -> Look:
+             T_world_target: np.ndarray, target_model: Any, visible_fraction: float,
+             hypotheses: dict[int, np.ndarray] | None = None) -> Look:
         """Estimate on an image of another camera without changing the slots; score and keep the target's estimate.
 
         Args:
@@ -148,9 +149,11 @@ class Perception:
             target_obj_id, T_world_target, target_model: the target and its true (4, 4) model -> world
                 pose now (for the score only), its ObjectModel.
             visible_fraction: the target's visible fraction in that image.
+            hypotheses: obj_id -> (4, 4) model -> world: earlier estimates for the estimator to weigh against
+                the image (:meth:`~ycb_grasp.estimators.base.PoseEstimator.hypotheses`), or None.
         """
         start = time.perf_counter()
-        with self.estimator.view(T_world_cam):
+        with self.estimator.view(T_world_cam), self.estimator.hypotheses(hypotheses):
             raw = self.estimator.estimate(rgb, K)
         latency = self._elapsed(start)
         estimates = select_slots(raw, self.num_slots)

@@ -130,16 +130,16 @@ def check_targets(targets: Sequence[int | None] | None, n: int) -> list[int | No
     return [None if t is None else int(t) for t in targets]
 
 
-def check_view(T_world_cam: np.ndarray) -> np.ndarray:
-    """``T_world_cam`` as a (4, 4) float64 copy; ValueError unless it is a finite rigid camera -> world transform."""
+def check_view(T_world_cam: np.ndarray, what: str = "a view's camera -> world transform T_world_cam") -> np.ndarray:
+    """``T_world_cam`` as a (4, 4) float64 copy; ValueError (naming ``what``) unless it is a finite rigid transform."""
     T = np.array(T_world_cam, dtype=np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise ValueError(f"a view needs the camera's (4, 4) camera -> world transform (metres), got shape {T.shape}"
+        raise ValueError(f"{what} must be a (4, 4) transform (metres), got shape {T.shape}"
                          + ("" if T.shape != (4, 4) else " with NaN or inf"))
     R = T[:3, :3]
     if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1.0, atol=1e-6)
             and np.allclose(T[3], [0, 0, 0, 1])):
-        raise ValueError("a view's T_world_cam must be a rigid transform (orthonormal rotation with det +1, last row "
+        raise ValueError(f"{what} must be a rigid transform (orthonormal rotation with det +1, last row "
                          f"[0, 0, 0, 1]); got {T.tolist()}")
     return T
 
@@ -167,6 +167,12 @@ class PoseEstimator(ABC):
     #: (4, 4) OpenCV camera -> world pose (m) of the camera whose images are estimated now
     #: (:meth:`set_view`); None = the bound env's fixed camera (the default).
     view_T_world_cam: np.ndarray | None = None
+    #: obj_id -> (4, 4) model -> world pose (m): earlier views' estimates of objects in the images of a
+    #: :meth:`hypotheses` block (None: none given).
+    hypotheses_world: dict[int, np.ndarray] | None = None
+    #: Whether :meth:`estimate` weighs the :meth:`hypotheses` against the image (render-and-compare: the
+    #: ``yolopose`` estimators with ``refine=True``); the others ignore them.
+    compares_hypotheses: bool = False
     #: Seconds the last :meth:`estimate` took where it was computed, for an estimator whose estimates are
     #: computed elsewhere (:class:`ycb_grasp.vector.RemoteEstimator`: the vector env's batch call in its
     #: main process); None (the default): the caller times the call itself.
@@ -198,6 +204,19 @@ class PoseEstimator(ABC):
             yield self
         finally:
             self.target_obj_id_override = previous
+
+    @contextmanager
+    def hypotheses(self, poses_world: dict[int, np.ndarray] | None) -> Iterator["PoseEstimator"]:
+        """``with estimator.view(T_world_wrist), estimator.hypotheses({obj_id: T_world_obj}): estimator.estimate(...)``:
+        earlier estimates of objects ((4, 4) model -> world, m), which an estimator that
+        :attr:`compares_hypotheses` weighs against the block's images (the rest ignore them); the previous ones after it."""
+        previous = self.hypotheses_world
+        self.hypotheses_world = None if poses_world is None else {int(k): check_view(v, f"hypothesis of obj_id {k} (model -> world)")
+                                                                for k, v in poses_world.items()}
+        try:
+            yield self
+        finally:
+            self.hypotheses_world = previous
 
     def task_target(self, env: Any) -> int | None:
         """The obj_id the current images are for: the :meth:`target` block's, else ``env.target_obj_id`` (None

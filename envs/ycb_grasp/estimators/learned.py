@@ -30,6 +30,7 @@ import numpy as np
 from ycb_grasp.estimators.base import Estimate, PoseEstimator, check_batch, check_inputs, check_targets
 from ycb_grasp.estimators.support_plane import DEFAULT_MAX_GAP, DEFAULT_VIEW_MAX_GAP, refine_on_plane
 from ycb_grasp.plugins import Option
+from ycb_grasp.sim.camera import invert
 from ycb_grasp.sim.objects import ObjectModel, find_model_files, load_model, models_root
 
 #: The shipped checkpoint (``.safetensors`` + ``.json``), package data of ``ycb_grasp.assets``.
@@ -68,10 +69,12 @@ class YOLOPoseEstimator(PoseEstimator):
             the other objects keep ``score_threshold``. None (default): every object alike. Needs
             :meth:`bind` to an env (or :meth:`~ycb_grasp.estimators.base.PoseEstimator.target`, or
             ``targets`` in :meth:`estimate_batch`).
-        refine: refine the task's target (as ``target_score_threshold`` finds it) in the fixed camera's images
-            by render-and-compare (:mod:`ycb_grasp.estimators.render_compare`; 0.4-0.6 s per image on 2 cores);
-            needs :meth:`bind` to an env, whose compiled scene it renders. Images of other cameras
-            (:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`) are not refined.
+        refine: refine the task's target (as ``target_score_threshold`` finds it) by render-and-compare
+            (:mod:`ycb_grasp.estimators.render_compare`; 0.4-0.6 s per image on 2 cores), in the fixed camera's
+            images and in those of another camera's :meth:`~ycb_grasp.estimators.base.PoseEstimator.view` (the
+            wrist looks), where a :meth:`~ycb_grasp.estimators.base.PoseEstimator.hypotheses` pose of the
+            target is refined too and the better match kept; needs :meth:`bind` to an env, whose compiled scene
+            it renders.
         max_plane_gap: estimates whose lowest point is farther than this (m) from the table are not moved.
         view_plane_gap: the same for images estimated under :meth:`~ycb_grasp.estimators.base.PoseEstimator.view`
             (another camera: the wrist camera's looks), whose depth errs more.
@@ -114,7 +117,7 @@ class YOLOPoseEstimator(PoseEstimator):
         self.target_score_threshold = None if target_score_threshold is None else float(target_score_threshold)
         self.refine = bool(refine)
         self.reads_target = self.target_score_threshold is not None or self.refine
-        self.renders_scene = self.refine
+        self.renders_scene = self.compares_hypotheses = self.refine
         self._refiner = None  # the RenderCompareRefiner, built at the first refined image
         self.support_plane, self.max_plane_gap = bool(support_plane), float(max_plane_gap)
         self.view_plane_gap = float(view_plane_gap)
@@ -242,11 +245,16 @@ class YOLOPoseEstimator(PoseEstimator):
 
     def _refined(self, estimates: list[Estimate], rgb: np.ndarray, K: np.ndarray, view: np.ndarray | None,
                  target: int, plane: tuple[np.ndarray, float, float] | None) -> list[Estimate]:
-        """``estimates`` with the target's best one refined by render-and-compare (fixed-camera images only)."""
+        """``estimates`` with the target's best one refined by render-and-compare, in the image's own camera (the
+        fixed one, or the camera of ``view`` / of the current :meth:`~ycb_grasp.estimators.base.PoseEstimator.view`).
+        With a :meth:`~ycb_grasp.estimators.base.PoseEstimator.hypotheses` pose of the target, that pose is refined
+        in the image too, and the refined pose that matches the image better (lower cost) replaces the estimate
+        (its score stays the network's)."""
         from ycb_grasp.estimators.render_compare import RenderCompareRefiner
 
-        if view is not None or self.view_T_world_cam is not None:
-            return estimates  # another camera's image: the refiner renders the fixed camera only
+        if view is not None:
+            with self.view(view):
+                return self._refined(estimates, rgb, K, None, target, plane)
         best = next((e for e in estimates if e.obj_id == target), None)
         if best is None:
             return estimates
@@ -257,6 +265,14 @@ class YOLOPoseEstimator(PoseEstimator):
         # the support plane of _plane_for (camera pose, table height, gap); without it, only the camera's pose
         T_world_cam, table = (self._calibration()[0], None) if plane is None else (plane[0], plane[1:])
         result = self._refiner.refine(rgb, K, estimates, best, self.hull(target), T_world_cam, table)
+        prior = (self.hypotheses_world or {}).get(target)
+        if prior is not None:  # an earlier view's estimate, refined in this image: the better match wins
+            T = invert(T_world_cam) @ prior
+            start = Estimate(target, best.score, T[:3, :3], T[:3, 3])
+            other = self._refiner.refine(rgb, K, [e for e in estimates if e is not best] + [start], start,
+                                         self.hull(target), T_world_cam, table)
+            if other.cost_after < result.cost_after:
+                result = other
         return [result.estimate if e is best else e for e in estimates]
 
     def _target(self, given: int | None) -> int | None:

@@ -2,9 +2,12 @@
 
 A model-based refiner in the spirit of DeepIM and CosyPose's, without a learned comparison: it renders
 what the robot believes, the table under the scene's *nominal* lights, the camera at the calibrated
-``T_world_cam`` and every estimated object at its estimate (the gripper is not drawn: refine images
-it is not in, such as the fixed camera's at reset), and compares that with the camera image over the
-refined object's box. Only a :data:`WINDOW`-pixel square around that box is rendered (a camera with
+``T_world_cam`` with the image's intrinsics ``K`` and every estimated object at its estimate, and
+compares that with the camera image over the refined object's box. Any camera's image is refined: the
+fixed camera's, or the wrist camera's at a look (the estimator's
+:meth:`~ycb_grasp.estimators.base.PoseEstimator.view`). The gripper is not drawn: it is not in the
+fixed camera's image at reset, and in a wrist look the open fingers cover under 1 % of the image, at its
+top and bottom edges (:mod:`ycb_grasp.sim.wrist_camera`), where the clipped cost bounds what they add. Only a :data:`WINDOW`-pixel square around that box is rendered (a camera with
 the window's intrinsics; a larger box at a lower resolution), since the rendering's cost grows with its
 pixels. The comparison is robust rather than exact: both images are blurred
 (:data:`BLUR_SIGMA` px), the rendering's channels are scaled to the image's means in the box (light
@@ -132,15 +135,15 @@ def _rotation(axis: np.ndarray, degrees: float) -> np.ndarray:
 
 
 class RenderCompareRefiner:
-    """Refines estimates of the images of one env's fixed camera (see the module docstring).
+    """Refines estimates of one env's camera images (see the module docstring).
 
     Args:
         model: a compiled scene of :func:`ycb_grasp.sim.scene.build_model`, owned by the refiner (its
             geom groups, camera and object placements are changed at every rendering).
         index: its :class:`~ycb_grasp.sim.scene.SceneIndex`.
         object_ids: the obj_id of each of the model's objects (``index.obj_body`` order).
-        camera_size: (W, H) of the fixed camera's images, pixels.
-        K: (3, 3) intrinsics of those images: images of another K are refused.
+        camera_size: (W, H) of the fixed camera's images, pixels: the size :meth:`render` draws whole.
+        K: (3, 3) intrinsics of those images, for :meth:`render`; :meth:`refine` takes each image's own.
     """
 
     def __init__(self, model: mujoco.MjModel, index, object_ids: Sequence[int], camera_size: tuple[int, int],
@@ -167,10 +170,12 @@ class RenderCompareRefiner:
         world.look.restore(model)
         return cls(model, world.index, [m.obj_id for m in world.object_models], world.camera_size, world.K)
 
-    def render(self, estimates: Sequence[Estimate], T_world_cam: np.ndarray, window: Window | None = None) -> np.ndarray:
+    def render(self, estimates: Sequence[Estimate], T_world_cam: np.ndarray, window: Window | None = None,
+               K: np.ndarray | None = None) -> np.ndarray:
         """(H, W, 3) uint8: the scene with ``estimates`` (camera frame; the first of each obj_id) drawn at
-        their poses and no other object, seen from ``T_world_cam`` ((4, 4) camera -> world, metres); with
-        ``window``, (size, size, 3): that window of the image."""
+        their poses and no other object, seen from ``T_world_cam`` ((4, 4) camera -> world, metres) through
+        the fixed camera's lens; with ``window``, (size, size, 3): that window of an image of intrinsics ``K``
+        (None: the fixed camera's)."""
         m, d, idx = self.model, self.data, self.index
         for geoms in idx.obj_visual_geoms:
             m.geom_group[geoms] = GROUP_HIDDEN
@@ -192,7 +197,7 @@ class RenderCompareRefiner:
         if window is None:
             set_camera_intrinsics(m, c, self.K, self.camera_size)
         else:
-            set_camera_intrinsics(m, c, window.intrinsics(self.K), (window.size, window.size))
+            set_camera_intrinsics(m, c, window.intrinsics(self.K if K is None else K), (window.size, window.size))
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
         return (self.renderer if window is None else self.window_renderer).rgb(m, d, c)
@@ -203,8 +208,8 @@ class RenderCompareRefiner:
         """Refine ``target`` (one of ``estimates``, all in the camera frame of ``rgb``).
 
         Args:
-            rgb: (H, W, 3) uint8 image of the fixed camera.
-            K: (3, 3) its intrinsics (must be the env camera's).
+            rgb: (H, W, 3) uint8 image of a camera of the scene (the fixed one, the wrist camera).
+            K: (3, 3) its intrinsics, pixels.
             estimates: every estimate of the image (the others are drawn where they overlap the box).
             target: the estimate to refine.
             hull: (V, 3) the target model's convex-hull vertices, model frame, metres.
@@ -212,13 +217,13 @@ class RenderCompareRefiner:
             plane: (table height, largest gap), metres, to keep candidates on the table
                 (:func:`~ycb_grasp.estimators.support_plane.refine_on_plane`); None: no plane.
         """
-        self._check_image(rgb, K)
-        box = self._box(hull, target)
-        others = [e for e in estimates if e.obj_id != target.obj_id and self._overlaps(e, box)]
+        K = self._check_image(rgb, K)
+        box = self._box(hull, target, K, rgb.shape[1::-1])
+        others = [e for e in estimates if e.obj_id != target.obj_id and self._overlaps(e, box, K)]
         window = Window.around(box, WINDOW)
         observed = window.sample(cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), BLUR_SIGMA / window.scale))
         observed = observed[window.box]
-        first = self._blurred(self.render(others + [target], T_world_cam, window))[window.box]
+        first = self._blurred(self.render(others + [target], T_world_cam, window, K))[window.box]
         gain = np.clip(observed.reshape(-1, 3).mean(0) / np.maximum(first.reshape(-1, 3).mean(0), 1.0), *GAIN_RANGE)
 
         def cost_of(rendered: np.ndarray) -> float:
@@ -226,7 +231,7 @@ class RenderCompareRefiner:
 
         def cost(R: np.ndarray, t: np.ndarray) -> float:
             pose = Estimate(target.obj_id, target.score, R, t)
-            return cost_of(self._blurred(self.render(others + [pose], T_world_cam, window))[window.box])
+            return cost_of(self._blurred(self.render(others + [pose], T_world_cam, window, K))[window.box])
 
         R, t = target.R, target.t
         on_plane = plane is not None and abs(lowest_point_height(R, t, hull, T_world_cam) - plane[0]) < 1e-6
@@ -257,27 +262,36 @@ class RenderCompareRefiner:
                     break
         return Refinement(Estimate(target.obj_id, target.score, R, t), before, best, renders)
 
-    def _check_image(self, rgb: np.ndarray, K: np.ndarray) -> None:
-        w, h = self.camera_size
-        if np.shape(rgb)[:2] != (h, w) or not np.allclose(K, self.K, atol=1e-6):
-            raise ValueError(f"render-and-compare refines images of the env's fixed camera ({w}x{h}, its K); got an "
-                             f"image of shape {np.shape(rgb)} and K {np.asarray(K).tolist()}. Refine only that "
-                             "camera's images, or pass refine=False")
+    @staticmethod
+    def _check_image(rgb: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """``K`` as float64 (3, 3), after checking that ``rgb`` is an (H, W, 3) image whose principal point lies inside it."""
+        K = np.asarray(K, dtype=np.float64)
+        shape = np.shape(rgb)
+        if len(shape) != 3 or shape[2] != 3 or K.shape != (3, 3) or not np.isfinite(K).all():
+            raise ValueError(f"render-and-compare refines (H, W, 3) images with a finite (3, 3) K; got an image of shape "
+                             f"{shape} and K of shape {K.shape}")
+        h, w = shape[:2]
+        if not (K[0, 0] > 0 and K[1, 1] > 0 and 0 <= K[0, 2] < w and 0 <= K[1, 2] < h):
+            raise ValueError(f"K {K.tolist()} is not the intrinsics of a {w}x{h} image (positive focal lengths, the "
+                             "principal point inside the image): pass the K of the image given, or refine=False")
+        return K
 
-    def _box(self, hull: np.ndarray, e: Estimate) -> tuple[slice, slice]:
-        """(rows, columns) of the compared box: the projected hull of ``e``, padded, inside the image."""
-        w, h = self.camera_size
-        uv = project(self.K, hull @ e.R.T + e.t)
+    @staticmethod
+    def _box(hull: np.ndarray, e: Estimate, K: np.ndarray, wh: tuple[int, int]) -> tuple[slice, slice]:
+        """(rows, columns) of the compared box: the projected hull of ``e``, padded, inside the (W, H) = ``wh`` image."""
+        w, h = wh
+        uv = project(K, hull @ e.R.T + e.t)
         x0, y0 = np.clip(np.floor(uv.min(0)) - BOX_PAD, 0, [w - 1, h - 1]).astype(int)
         x1, y1 = np.clip(np.ceil(uv.max(0)) + BOX_PAD, [x0 + 1, y0 + 1], [w, h]).astype(int)
         return slice(y0, y1), slice(x0, x1)
 
-    def _overlaps(self, e: Estimate, box: tuple[slice, slice]) -> bool:
+    @staticmethod
+    def _overlaps(e: Estimate, box: tuple[slice, slice], K: np.ndarray) -> bool:
         """Whether the projected centre of ``e`` comes within its own size of the box (it may occlude it)."""
         if e.t[2] <= 0:
             return False
-        u, v = project(self.K, e.t[None])[0]
-        reach = 0.15 * self.K[0, 0] / e.t[2]  # px: a 0.15 m radius around the centre, the largest YCB half-size
+        u, v = project(K, e.t[None])[0]
+        reach = 0.15 * K[0, 0] / e.t[2]  # px: a 0.15 m radius around the centre, the largest YCB half-size
         rows, cols = box
         return cols.start - reach <= u <= cols.stop + reach and rows.start - reach <= v <= rows.stop + reach
 

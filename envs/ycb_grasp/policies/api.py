@@ -180,6 +180,10 @@ class ScriptedPolicy:
         if not getattr(u, "wrist_camera", False):
             raise ValueError("second_look=True needs an env built with wrist_camera=True (and obs_mode='pose'); "
                              "ycb-grasp evaluate --second-look builds it so")
+        if self.look_config.fusion == "compare" and not getattr(u.estimator, "compares_hypotheses", False):
+            raise ValueError(f"fusion='compare' needs an estimator that weighs hypotheses by render-and-compare "
+                             f"(yolopose with --refine); {u.estimator.name!r} does not: add --refine or choose "
+                             "another fusion rule")
         T = u.T_world_cam
         errors = self.look_config.view_uncertainty("scene")
         self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, errors) for e in u.pose_estimates])
@@ -193,7 +197,7 @@ class ScriptedPolicy:
         """One wrist look at the hand's current pose, added to the views."""
         from ycb_grasp.policies.fusion import to_world
 
-        look = self._env.look_wrist()
+        look = self._env.look_wrist(self._views.hypotheses())
         errors = self.look_config.view_uncertainty(look.camera)
         self._views.add(look.index, [to_world(e, look.T_world_cam, errors) for e in look.estimates])
 

@@ -20,6 +20,14 @@ the world frame and fuses them per object). It sees estimates only, never the si
   ``min_score`` (no view was confident), the object may be put behind the others
   (:meth:`AttemptViews.confident`).
 
+* **Compare** (``fusion="compare"``; an estimator that refines by render-and-compare, ``yolopose`` with
+  ``refine=True``): each wrist look hands the estimator the fused target so far
+  (:meth:`AttemptViews.hypotheses`); it refines both that pose and its own estimate of the target in the
+  wrist image and keeps the one that matches the image better. The target's fused estimate is then the
+  latest wrist look's (a look that missed the target leaves the earlier one); the other objects are fused
+  by ``weighted``. The close, unoccluded wrist view judges between the fixed camera's pose and the wrist
+  network's, rather than averaging them.
+
 The ground-truth estimators score every estimate 1, so with them the hand looks again only when a wrist
 look missed the target (``noisy`` with ``miss_rate`` > 0), and never defers. Units: metres, radians.
 """
@@ -33,10 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ycb_grasp.choices import CAMERAS
-from ycb_grasp.policies.fusion import ViewUncertainty, WorldEstimate, check_rule, fuse_views, load_uncertainties
+from ycb_grasp.policies.fusion import (FUSION_RULES, ViewUncertainty, WorldEstimate, fuse_views,
+                                       load_uncertainties)
 from ycb_grasp.sim.objects import ObjectModel
 
 RELOOK_REACH = 0.15  # m: objects whose centre lies this close (table plane) to the look point count for its height
+#: The fusion rules of a second look: :data:`~ycb_grasp.policies.fusion.FUSION_RULES`, and ``compare``
+#: (the estimator weighs the fused target against each wrist image; module docstring).
+LOOK_FUSION_RULES = (*FUSION_RULES, "compare")
 
 
 @dataclass(frozen=True)
@@ -44,7 +56,7 @@ class SecondLookConfig:
     """How the scripted policy takes its second look.
 
     Attributes:
-        fusion: the fusion rule (:data:`ycb_grasp.policies.fusion.FUSION_RULES`).
+        fusion: the fusion rule (:data:`LOOK_FUSION_RULES`).
         min_score: the target's score below which a wrist look counts as unsure (look again) and a
             fused estimate as not confident (defer), in [0, 1].
         max_looks: wrist looks per attempt at most (1 = the second look only), >= 1.
@@ -71,7 +83,8 @@ class SecondLookConfig:
     uncertainty: Mapping[str, ViewUncertainty] | str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
-        check_rule(self.fusion)
+        if self.fusion not in LOOK_FUSION_RULES:
+            raise ValueError(f"fusion rule must be one of {list(LOOK_FUSION_RULES)}, got {self.fusion!r}")
         if self.fusion == "covariance" and self.uncertainty is None:
             raise ValueError("fusion='covariance' needs each camera's calibrated uncertainty: --policy-arg "
                              "fusion_calibration=FILE.json (written by `ycb-grasp calibrate-fusion`)")
@@ -136,7 +149,19 @@ class AttemptViews:
 
     def fused(self) -> dict[int, WorldEstimate]:
         """obj_id -> the fused estimate of every object some view saw."""
-        return fuse_views(self.views, self.config.fusion)
+        if self.config.fusion != "compare":
+            return fuse_views(self.views, self.config.fusion)
+        out = fuse_views(self.views, "weighted")
+        compared = next((e for view in reversed(self.views[1:]) for e in view if e.obj_id == self.target_obj_id), None)
+        if compared is not None:  # the latest wrist look's target: the better match of its own and the fused pose
+            out[self.target_obj_id] = compared
+        return out
+
+    def hypotheses(self) -> dict[int, np.ndarray] | None:
+        """What the next look gives the estimator to weigh (``compare`` only): {target obj_id: the fused target's
+        (4, 4) model -> world}; None for the other rules or before any view saw the target."""
+        target = self.target if self.config.fusion == "compare" else None
+        return None if target is None else {self.target_obj_id: target.T_world_obj}
 
     @property
     def target(self) -> WorldEstimate | None:
