@@ -152,6 +152,41 @@ def perturbed_truth(oracle: OracleEstimator, perturbed):
     return predict
 
 
+def test_a_hypothesis_that_matches_the_image_better_replaces_the_networks_estimate(ycb_root, monkeypatch):
+    """The network's target pose off by 7 degrees and 9 mm: a hypothesis at the truth (an earlier view's estimate)
+    wins, refined in the image, with the network's score; one 8 cm off loses to the network's refined pose."""
+    from yolopose.models import inference
+
+    env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, obs_mode="pose", estimator="yolopose",
+                   estimator_kwargs={"refine": True})
+    try:
+        u = env.unwrapped
+        oracle = OracleEstimator()
+        oracle.bind(env)
+        monkeypatch.setattr(inference, "predict", perturbed_truth(oracle, lambda obj_id: obj_id == u.target_obj_id))
+        env.reset(seed=4)
+        target = u.target_obj_id
+        truth = {e.obj_id: e for e in oracle.ground_truth()}[target]
+        model = next(m for m in u.object_models if m.obj_id == target)
+        T_truth = u.object_pose_world(u.task.target_index)
+        rgb = u.render_camera()
+        alone = next(e for e in u.estimator.estimate(rgb, u.K) if e.obj_id == target)
+        with u.estimator.hypotheses({target: T_truth}):
+            matched = next(e for e in u.estimator.estimate(rgb, u.K) if e.obj_id == target)
+        assert add_m(model, matched, truth) < 1e-3 < add_m(model, alone, truth) and matched.score == 0.9
+        T_far = T_truth.copy()
+        T_far[:3, 3] += [0.08, 0.0, 0.0]
+        with u.estimator.hypotheses({target: T_far}):
+            kept = next(e for e in u.estimator.estimate(rgb, u.K) if e.obj_id == target)
+        assert np.array_equal(kept.R, alone.R) and np.array_equal(kept.t, alone.t)
+        assert u.estimator.hypotheses_world is None  # the block's hypotheses end with it
+        with pytest.raises(ValueError, match="hypothesis of obj_id 3 .* rigid transform"):
+            with u.estimator.hypotheses({3: np.diag([1.0, 1.0, 2.0, 1.0])}):
+                pass
+    finally:
+        env.close()
+
+
 def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkeypatch):
     """The network's output replaced by the truth with the target's pose perturbed: ``refine=True`` moves
     the target's estimate towards the truth and leaves the others; a look under another camera's view is refined
@@ -187,6 +222,7 @@ def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkey
     finally:
         env.close()
     assert YOLOPoseEstimator.run_label({"refine": True}) == "yolopose-refine"
+    assert u.estimator.compares_hypotheses and not make_estimator("yolopose").compares_hypotheses
     assert not batchable(u.estimator) and u.estimator.renders_scene  # a vector env builds one per worker
     unbound = make_estimator("yolopose", refine=True, support_plane=False)
     with pytest.raises(ValueError, match="need the episode's target"):

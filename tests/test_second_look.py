@@ -177,6 +177,21 @@ def test_the_views_of_an_attempt_ask_for_another_look_while_unsure():
         SecondLookConfig(max_looks=0)
 
 
+def test_compare_takes_the_latest_wrist_looks_target_and_hands_the_fused_target_to_the_next_look():
+    first = [_view(3, 0.9, [0.0, 0.0, 0.05]), _view(5, 0.8, [0.1, 0.0, 0.05])]
+    weighted = AttemptViews(SecondLookConfig(), 3, first)
+    assert weighted.hypotheses() is None  # only compare hands hypotheses to the estimator
+    s = AttemptViews(SecondLookConfig(fusion="compare"), 3, first)
+    np.testing.assert_array_equal(s.hypotheses()[3], first[0].T_world_obj)  # before a look: the fixed camera's
+    s.add(0, [_view(3, 0.3, [0.02, 0.0, 0.05]), _view(5, 0.8, [0.12, 0.0, 0.05])])
+    fused = s.fused()
+    np.testing.assert_allclose(fused[3].T_world_obj[:3, 3], [0.02, 0.0, 0.05])  # the look's target, whatever its score
+    np.testing.assert_allclose(fused[5].T_world_obj[:3, 3], [0.11, 0.0, 0.05])  # the others: weighted
+    np.testing.assert_allclose(s.hypotheses()[3][:3, 3], [0.02, 0.0, 0.05])
+    s.add(1, [])  # a look that missed the target keeps the latest one that saw it
+    np.testing.assert_allclose(s.target.T_world_obj[:3, 3], [0.02, 0.0, 0.05])
+
+
 # ---------------------------------------------------------------------- the policy in the envs
 def test_the_fused_estimate_with_the_oracle_is_the_truth_and_the_look_is_scored(ycb_root):
     env = pose_env("oracle", control_mode="grasp")
