@@ -171,7 +171,9 @@ def test_a_hypothesis_that_matches_the_image_better_replaces_the_networks_estima
         T_truth = u.object_pose_world(u.task.target_index)
         rgb = u.render_camera()
         alone = next(e for e in u.estimator.estimate(rgb, u.K) if e.obj_id == target)
-        with u.estimator.hypotheses({target: T_truth}):
+        rounded = T_truth.copy()
+        rounded[:3, :3] *= 1 + 3e-6  # off orthonormal as a float32 network's rotations are: rigid enough
+        with u.estimator.hypotheses({target: rounded}):
             matched = next(e for e in u.estimator.estimate(rgb, u.K) if e.obj_id == target)
         assert add_m(model, matched, truth) < 1e-3 < add_m(model, alone, truth) and matched.score == 0.9
         T_far = T_truth.copy()

@@ -130,14 +130,20 @@ def check_targets(targets: Sequence[int | None] | None, n: int) -> list[int | No
     return [None if t is None else int(t) for t in targets]
 
 
-def check_view(T_world_cam: np.ndarray, what: str = "a view's camera -> world transform T_world_cam") -> np.ndarray:
-    """``T_world_cam`` as a (4, 4) float64 copy; ValueError (naming ``what``) unless it is a finite rigid transform."""
+#: How far from orthonormal a hypothesis's rotation may be: estimates of float32 networks are off by ~1e-6.
+HYPOTHESIS_ATOL = 1e-4
+
+
+def check_view(T_world_cam: np.ndarray, what: str = "a view's camera -> world transform T_world_cam",
+               atol: float = 1e-6) -> np.ndarray:
+    """``T_world_cam`` as a (4, 4) float64 copy; ValueError (naming ``what``) unless it is a finite rigid transform
+    (its rotation orthonormal with det +1 to within ``atol``)."""
     T = np.array(T_world_cam, dtype=np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ValueError(f"{what} must be a (4, 4) transform (metres), got shape {T.shape}"
                          + ("" if T.shape != (4, 4) else " with NaN or inf"))
     R = T[:3, :3]
-    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1.0, atol=1e-6)
+    if not (np.allclose(R.T @ R, np.eye(3), atol=atol) and np.isclose(np.linalg.det(R), 1.0, atol=atol)
             and np.allclose(T[3], [0, 0, 0, 1])):
         raise ValueError(f"{what} must be a rigid transform (orthonormal rotation with det +1, last row "
                          f"[0, 0, 0, 1]); got {T.tolist()}")
@@ -211,7 +217,8 @@ class PoseEstimator(ABC):
         earlier estimates of objects ((4, 4) model -> world, m), which an estimator that
         :attr:`compares_hypotheses` weighs against the block's images (the rest ignore them); the previous ones after it."""
         previous = self.hypotheses_world
-        self.hypotheses_world = None if poses_world is None else {int(k): check_view(v, f"hypothesis of obj_id {k} (model -> world)")
+        self.hypotheses_world = None if poses_world is None else {int(k): check_view(v, f"hypothesis of obj_id {k} (model -> world)",
+                                                                           HYPOTHESIS_ATOL)
                                                                 for k, v in poses_world.items()}
         try:
             yield self
