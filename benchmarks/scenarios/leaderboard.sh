@@ -29,3 +29,5 @@ done
 for scenario in clutter shift pick; do
   run "$scenario" --estimator yolopose --refine --target-score-threshold 0.15
 done
+# the scripted policy's second look from the wrist camera, render-and-compare judging in the wrist image
+run clutter --estimator yolopose --refine --target-score-threshold 0.15 --second-look --policy-arg fusion=compare
