@@ -152,19 +152,27 @@ def perturbed_truth(oracle: OracleEstimator, perturbed):
     return predict
 
 
-def test_a_hypothesis_that_matches_the_image_better_replaces_the_networks_estimate(ycb_root, monkeypatch):
-    """The network's target pose off by 7 degrees and 9 mm: a hypothesis at the truth (an earlier view's estimate)
-    wins, refined in the image, with the network's score; one 8 cm off loses to the network's refined pose."""
+def refining_env(monkeypatch):
+    """A ``yolopose --refine`` env whose network gives the truth with the target's pose perturbed
+    (:func:`perturbed_truth`), reset at seed 4: (env, its bound oracle, the stand-in ``predict``)."""
     from yolopose.models import inference
 
     env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, obs_mode="pose", estimator="yolopose",
                    estimator_kwargs={"refine": True})
+    oracle = OracleEstimator()
+    oracle.bind(env)
+    fake_predict = perturbed_truth(oracle, lambda obj_id: obj_id == env.unwrapped.target_obj_id)
+    monkeypatch.setattr(inference, "predict", fake_predict)
+    env.reset(seed=4)
+    return env, oracle, fake_predict
+
+
+def test_a_hypothesis_that_matches_the_image_better_replaces_the_networks_estimate(ycb_root, monkeypatch):
+    """The network's target pose off by 7 degrees and 9 mm: a hypothesis at the truth (an earlier view's estimate)
+    wins, refined in the image, with the network's score; one 8 cm off loses to the network's refined pose."""
+    env, oracle, _ = refining_env(monkeypatch)
     try:
         u = env.unwrapped
-        oracle = OracleEstimator()
-        oracle.bind(env)
-        monkeypatch.setattr(inference, "predict", perturbed_truth(oracle, lambda obj_id: obj_id == u.target_obj_id))
-        env.reset(seed=4)
         target = u.target_obj_id
         truth = {e.obj_id: e for e in oracle.ground_truth()}[target]
         model = next(m for m in u.object_models if m.obj_id == target)
@@ -198,15 +206,9 @@ def test_the_estimator_option_refines_the_targets_estimate_only(ycb_root, monkey
     from ycb_grasp.estimators.learned import YOLOPoseEstimator
     from ycb_grasp.vector import batchable
 
-    env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, obs_mode="pose", estimator="yolopose",
-                   estimator_kwargs={"refine": True})
+    env, oracle, fake_predict = refining_env(monkeypatch)
     try:
         u = env.unwrapped
-        oracle = OracleEstimator()
-        oracle.bind(env)
-        fake_predict = perturbed_truth(oracle, lambda obj_id: obj_id == u.target_obj_id)
-        monkeypatch.setattr(inference, "predict", fake_predict)
-        env.reset(seed=4)
         truth = {e.obj_id: e for e in oracle.ground_truth()}
         est = {e.obj_id: e for e in u.pose_estimates}
         model = next(m for m in u.object_models if m.obj_id == u.target_obj_id)
