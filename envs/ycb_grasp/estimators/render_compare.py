@@ -39,7 +39,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from ycb_grasp.estimators.base import Estimate
+from ycb_grasp.estimators.base import Estimate, check_inputs
 from ycb_grasp.estimators.support_plane import lowest_point_height, refine_on_plane
 from ycb_grasp.sim.camera import mj_camera_pose, project, set_camera_intrinsics
 from ycb_grasp.sim.render import OffscreenRenderer
@@ -264,16 +264,14 @@ class RenderCompareRefiner:
 
     @staticmethod
     def _check_image(rgb: np.ndarray, K: np.ndarray) -> np.ndarray:
-        """``K`` as float64 (3, 3), after checking that ``rgb`` is an (H, W, 3) image whose principal point lies inside it."""
+        """``K`` as float64 (3, 3), after :func:`~ycb_grasp.estimators.base.check_inputs` and a check that its
+        principal point lies inside ``rgb``."""
+        check_inputs(rgb, K)
         K = np.asarray(K, dtype=np.float64)
-        shape = np.shape(rgb)
-        if len(shape) != 3 or shape[2] != 3 or K.shape != (3, 3) or not np.isfinite(K).all():
-            raise ValueError(f"render-and-compare refines (H, W, 3) images with a finite (3, 3) K; got an image of shape "
-                             f"{shape} and K of shape {K.shape}")
-        h, w = shape[:2]
-        if not (K[0, 0] > 0 and K[1, 1] > 0 and 0 <= K[0, 2] < w and 0 <= K[1, 2] < h):
-            raise ValueError(f"K {K.tolist()} is not the intrinsics of a {w}x{h} image (positive focal lengths, the "
-                             "principal point inside the image): pass the K of the image given, or refine=False")
+        h, w = rgb.shape[:2]
+        if not (0 <= K[0, 2] < w and 0 <= K[1, 2] < h):
+            raise ValueError(f"K {K.tolist()} is not the intrinsics of a {w}x{h} image (its principal point lies "
+                             "outside it): pass the K of the image given, or refine=False")
         return K
 
     @staticmethod
