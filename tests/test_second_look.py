@@ -282,6 +282,30 @@ def test_the_default_policy_takes_no_look_and_records_no_look_fields(ycb_root):
             env.close()
 
 
+def test_grasp_mode_keeps_the_first_plan_when_no_grasp_fits_the_fused_pose(ycb_root, monkeypatch):
+    from ycb_grasp.policies.planner import NoGraspError
+
+    env = gym.make(ycb_grasp.ENV_ID, objects=OBJECTS, num_objects=3, camera_size=SMALL, obs_mode="pose",
+                   control_mode="grasp", wrist_camera=True)
+    try:
+        obs, _ = env.reset(seed=0)
+        one_look = make_policy("scripted")
+        one_look.reset(env, obs)
+        planned = one_look.act(obs)
+
+        def no_grasp(self, *args, **kwargs):
+            raise NoGraspError("no grasp fits the fused pose (stand-in)")
+
+        policy = make_policy("scripted", second_look=True)
+        monkeypatch.setattr(type(policy), "_fused_plan", no_grasp)
+        obs, _ = env.reset(seed=0)
+        policy.reset(env, obs)
+        assert policy.look_report["decision"] == "kept_plan" and policy.look_report["looks"]
+        np.testing.assert_array_equal(policy.act(obs), planned)
+    finally:
+        env.close()
+
+
 def test_the_cli_refuses_a_second_look_for_another_policy_and_bad_settings(tmp_path, capsys):
     from ycb_grasp.cli import main
 

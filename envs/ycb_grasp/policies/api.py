@@ -88,8 +88,7 @@ class ScriptedPolicy:
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
     env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
-    ``no_grasp``: no grasp fits the fused pose; ``kept_plan``: the same in ``ee_delta`` mode, where the
-    first plan goes on).
+    ``kept_plan``: no grasp fits the fused pose, and the first plan goes on).
     """
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
@@ -233,7 +232,7 @@ class ScriptedPolicy:
 
     def _look_in_grasp_mode(self, u: Any) -> None:
         """grasp mode: the hand to the pre-grasp pose and, while unsure, to the next look pose; then defer
-        (clear env, not confident) or re-plan from the fused views."""
+        (clear env, not confident) or re-plan from the fused views (the first plan stays when none fits)."""
         from ycb_grasp.policies.planner import NoGraspError
         from ycb_grasp.sim.robot import MAX_OPENING
 
@@ -251,9 +250,9 @@ class ScriptedPolicy:
                               f"{getattr(self._views.target, 'score', 0.0):.2f} < {self.look_config.min_score})")
         try:
             self._fused_plan(MAX_OPENING)
-        except NoGraspError as err:
-            self.look_report = self._views.report("no_grasp")
-            raise PolicyFailure("no_grasp", f"on the fused estimate: {err}") from err
+        except NoGraspError:
+            self.look_report = self._views.report("kept_plan")  # the first plan goes on, as in ee_delta mode
+            return
         self.look_report = self._views.report("grasp")
 
 

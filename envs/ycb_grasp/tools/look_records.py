@@ -10,7 +10,7 @@ truth) and the env's look scores (:attr:`ycb_grasp.perception.Perception.looks`,
   with the fixed camera's) and ``latency_s``;
 * ``fused_add``, ``fused_add_s`` (m): the fused target estimate the grasp was planned on, against the
   truth at the last look; ``fused_score``; ``first_score``: the fixed camera's estimate's score;
-* ``look_decision``: ``grasp``, ``defer``, ``no_grasp``, ``kept_plan`` or ``physics_error``
+* ``look_decision``: ``grasp``, ``defer``, ``kept_plan`` (no grasp fit the fused pose) or ``physics_error``
   (:class:`~ycb_grasp.policies.api.ScriptedPolicy`); null when no look ran.
 
 The first estimate's ``add`` / ``add_s`` and the fixed view's ``target_visib_fract`` keep their usual
