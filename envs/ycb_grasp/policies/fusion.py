@@ -115,9 +115,10 @@ def to_world(estimate: Estimate, T_world_cam: np.ndarray, uncertainty: ViewUncer
     return WorldEstimate(estimate.obj_id, estimate.score, T_wc @ T, cov, uncertainty.rotation)
 
 
-def check_rule(rule: str) -> str:
-    if rule not in FUSION_RULES:
-        raise ValueError(f"fusion rule must be one of {list(FUSION_RULES)}, got {rule!r}")
+def check_rule(rule: str, rules: Sequence[str] = FUSION_RULES) -> str:
+    """``rule``, or ValueError unless it is one of ``rules``."""
+    if rule not in rules:
+        raise ValueError(f"fusion rule must be one of {list(rules)}, got {rule!r}")
     return rule
 
 

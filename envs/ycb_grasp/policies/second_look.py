@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ycb_grasp.choices import CAMERAS
-from ycb_grasp.policies.fusion import (FUSION_RULES, ViewUncertainty, WorldEstimate, fuse_views,
+from ycb_grasp.policies.fusion import (FUSION_RULES, ViewUncertainty, WorldEstimate, check_rule, fuse_views,
                                        load_uncertainties)
 from ycb_grasp.sim.objects import ObjectModel
 
@@ -83,8 +83,7 @@ class SecondLookConfig:
     uncertainty: Mapping[str, ViewUncertainty] | str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
-        if self.fusion not in LOOK_FUSION_RULES:
-            raise ValueError(f"fusion rule must be one of {list(LOOK_FUSION_RULES)}, got {self.fusion!r}")
+        check_rule(self.fusion, LOOK_FUSION_RULES)
         if self.fusion == "covariance" and self.uncertainty is None:
             raise ValueError("fusion='covariance' needs each camera's calibrated uncertainty: --policy-arg "
                              "fusion_calibration=FILE.json (written by `ycb-grasp calibrate-fusion`)")
