@@ -49,6 +49,20 @@ def test_the_refiner_renders_the_camera_image_and_pulls_a_perturbed_pose_back(yc
         target = next(e for e in truth if e.obj_id == u.target_obj_id)
         model = next(m for m in u.object_models if m.obj_id == target.obj_id)
         others = [e for e in truth if e is not target]
+        # a candidate drawn alone into the drawing of the others (the refinement's rendering) is the drawing of all
+        hulls = {m.obj_id: m.hull_vertices for m in u.object_models}
+        boxes = [refiner._box(hulls[e.obj_id], e, u.K, rgb.shape[1::-1]) for e in truth]  # the whole scene
+        window = Window.around((slice(min(b[0].start for b in boxes), max(b[0].stop for b in boxes)),
+                                slice(min(b[1].start for b in boxes), max(b[1].stop for b in boxes))), 160)
+        table = refiner._window_layer([], u.T_world_cam, window, u.K)
+        hidden = 0  # pixels of a drawn object that an other object hides
+        for e in truth:
+            backdrop = refiner._window_layer([o for o in truth if o is not e], u.T_world_cam, window, u.K)
+            assert np.array_equal(refiner._drawn_over(backdrop, e, u.T_world_cam, window, u.K),
+                                  refiner.render(truth, u.T_world_cam, window, u.K))
+            alone = refiner._window_layer([e], u.T_world_cam, window, u.K)
+            hidden += int(np.sum((alone[1] > table[1]) & (backdrop[1] > alone[1])))
+        assert hidden > 100  # the composite respects occlusion (the mustard bottle stands behind the cracker box)
         # the truth is where the comparison is lowest: nothing moves it
         kept = refiner.refine(rgb, u.K, truth, target, model.hull_vertices, u.T_world_cam)
         assert np.array_equal(kept.estimate.R, target.R) and np.array_equal(kept.estimate.t, target.t)

@@ -24,7 +24,10 @@ the search moves in the pose's five free degrees; an estimate off the table also
 What it reads from the env, once, at :meth:`RenderCompareRefiner.from_env`: the compiled scene (the
 object meshes and textures, the table, the lights and the camera as built), i.e. what a robot knows
 before it looks; never the objects' state. Its cost: a few dozen window renderings (Mesa on the CPU) per
-refined image, which put the estimate call's median at 0.4-0.6 s in the loop on 2 cores (network included).
+refined image. The other objects do not move while one is refined, so they are drawn once, with their depth
+buffer, and each candidate pose is drawn alone and composited in where it is nearer: the same image as
+drawing them all (tested), for the cost of drawing one object, which in a pile of 6-10 objects is most of
+what a rendering costs.
 In the simulator its images and the camera's come from the same renderer, so its gain there overstates what
 it would give on real images.
 """
@@ -46,6 +49,8 @@ from ycb_grasp.sim.render import OffscreenRenderer
 from ycb_grasp.sim.scene import GROUP_HIDDEN, GROUP_VISUAL
 
 BLUR_SIGMA = 1.5  # px: Gaussian blur of both images before they are compared
+#: px: how far the blur reaches (the radius of OpenCV's kernel for float images, round(4 sigma))
+BLUR_REACH = int(round(4 * BLUR_SIGMA))
 PIXEL_CLIP = 80.0  # grey levels (0..765 over R + G + B): the most one pixel's difference costs
 #: (degrees, metres) per level of the coordinate descent, coarse to fine
 STEPS: tuple[tuple[float, float], ...] = ((6.0, 0.006), (3.0, 0.003), (1.5, 0.0015))
@@ -176,6 +181,30 @@ class RenderCompareRefiner:
         their poses and no other object, seen from ``T_world_cam`` ((4, 4) camera -> world, metres) through
         the fixed camera's lens; with ``window``, (size, size, 3): that window of an image of intrinsics ``K``
         (None: the fixed camera's)."""
+        self._place(estimates, T_world_cam, window, K)
+        return (self.renderer if window is None else self.window_renderer).rgb(self.model, self.data,
+                                                                                 self.index.camera)
+
+    def _window_layer(self, estimates: Sequence[Estimate], T_world_cam: np.ndarray, window: Window,
+                      K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`render` of a window, with the rendering's (size, size) depth buffer (larger is nearer)."""
+        self._place(estimates, T_world_cam, window, K)
+        return self.window_renderer.rgb_and_depth_buffer(self.model, self.data, self.index.camera)
+
+    def _drawn_over(self, backdrop: tuple[np.ndarray, np.ndarray], pose: Estimate, T_world_cam: np.ndarray,
+                    window: Window, K: np.ndarray,
+                    region: tuple[slice, slice] = (slice(None), slice(None))) -> np.ndarray:
+        """(size, size, 3) uint8, or the (rows, columns) ``region`` of it: ``pose`` drawn alone and composited into
+        ``backdrop`` (a :meth:`_window_layer` of the other objects) where it is nearer: the window :meth:`render`
+        of all of them (up to depth ties), for the cost of drawing one object (a refinement draws the pile once and
+        the candidates alone)."""
+        rgb, depth = self._window_layer([pose], T_world_cam, window, K)
+        return np.where((depth[region] > backdrop[1][region])[..., None], rgb[region], backdrop[0][region])
+
+    def _place(self, estimates: Sequence[Estimate], T_world_cam: np.ndarray, window: Window | None,
+               K: np.ndarray | None) -> None:
+        """Show ``estimates`` at their poses (and hide every other object), the camera at ``T_world_cam`` with
+        the lens of :meth:`render`."""
         m, d, idx = self.model, self.data, self.index
         for geoms in idx.obj_visual_geoms:
             m.geom_group[geoms] = GROUP_HIDDEN
@@ -200,7 +229,6 @@ class RenderCompareRefiner:
             set_camera_intrinsics(m, c, window.intrinsics(self.K if K is None else K), (window.size, window.size))
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        return (self.renderer if window is None else self.window_renderer).rgb(m, d, c)
 
     def refine(self, rgb: np.ndarray, K: np.ndarray, estimates: Sequence[Estimate], target: Estimate,
                hull: np.ndarray, T_world_cam: np.ndarray,
@@ -223,15 +251,27 @@ class RenderCompareRefiner:
         window = Window.around(box, WINDOW)
         observed = window.sample(cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), BLUR_SIGMA / window.scale))
         observed = observed[window.box]
-        first = self._blurred(self.render(others + [target], T_world_cam, window, K))[window.box]
+        backdrop = self._window_layer(others, T_world_cam, window, K)  # the others stay put: drawn once
+        # composited and blurred: the box and the blur kernel's reach around it, as far as the window goes (the
+        # box's pixels are those of the whole window blurred)
+        rows, cols = window.box
+        reach = BLUR_REACH
+        region = (slice(max(rows.start - reach, 0), rows.stop + reach),
+                  slice(max(cols.start - reach, 0), cols.stop + reach))
+        inner = (slice(rows.start - region[0].start, rows.stop - region[0].start),
+                 slice(cols.start - region[1].start, cols.stop - region[1].start))
+
+        def rendering(pose: Estimate) -> np.ndarray:
+            return self._blurred(self._drawn_over(backdrop, pose, T_world_cam, window, K, region))[inner]
+
+        first = rendering(target)
         gain = np.clip(observed.reshape(-1, 3).mean(0) / np.maximum(first.reshape(-1, 3).mean(0), 1.0), *GAIN_RANGE)
 
         def cost_of(rendered: np.ndarray) -> float:
             return float(np.minimum(np.abs(rendered * gain - observed).sum(-1), PIXEL_CLIP).mean())
 
         def cost(R: np.ndarray, t: np.ndarray) -> float:
-            pose = Estimate(target.obj_id, target.score, R, t)
-            return cost_of(self._blurred(self.render(others + [pose], T_world_cam, window, K))[window.box])
+            return cost_of(rendering(Estimate(target.obj_id, target.score, R, t)))
 
         R, t = target.R, target.t
         on_plane = plane is not None and abs(lowest_point_height(R, t, hull, T_world_cam) - plane[0]) < 1e-6
@@ -241,7 +281,7 @@ class RenderCompareRefiner:
             return refine_on_plane(R, t, hull, T_world_cam, plane[0], max_gap=plane[1]) if on_plane else t
 
         before = best = cost_of(first)
-        renders = 1
+        renders = 2  # the backdrop and the first pose
         axes = np.eye(3)
         for degrees, metres in STEPS:
             for _ in range(MAX_SWEEPS):

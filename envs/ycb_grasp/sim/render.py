@@ -77,6 +77,27 @@ class OffscreenRenderer:
         r.update_scene(data, camera)
         return r.render().copy()
 
+    def rgb_and_depth_buffer(self, model: mujoco.MjModel, data: mujoco.MjData,
+                             camera: int) -> tuple[np.ndarray, np.ndarray]:
+        """One rendering's (H, W, 3) uint8 image and its (H, W) float32 depth-buffer values (window depth in
+        [0, 1], **larger is nearer**: MuJoCo renders with a reversed depth range; not metres, see :meth:`depth`),
+        row 0 at the top: what compositing two renderings by depth needs, for the cost of one. ``mujoco.Renderer`` has no public call that reads both
+        buffers of one rendering, so this calls ``mjr_render`` and ``mjr_readPixels`` on its context."""
+        r = self._get(model)
+        r.disable_segmentation_rendering()
+        r.disable_depth_rendering()
+        r.update_scene(data, camera)
+        w, h = self.wh
+        rgb = np.empty((h, w, 3), dtype=np.uint8)
+        depth = np.empty((h, w), dtype=np.float32)
+        if r._gl_context:
+            r._gl_context.make_current()
+        mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
+        mujoco.mjr_readPixels(rgb, depth, r._rect, r._mjr_context)
+        if r._gl_context:  # EGL and OSMesa read bottom row first, as mujoco.Renderer.render flips
+            rgb, depth = rgb[::-1], depth[::-1]
+        return np.ascontiguousarray(rgb), np.ascontiguousarray(depth)
+
     def segmentation(self, model: mujoco.MjModel, data: mujoco.MjData, camera: int) -> np.ndarray:
         """(H, W) int32 geom id seen at each pixel, -1 where no geom is."""
         r = self._get(model)

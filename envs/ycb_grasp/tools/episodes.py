@@ -40,6 +40,7 @@ from ycb_grasp.estimators.registry import run_label
 from ycb_grasp.policies.api import REGISTRY as POLICY_REGISTRY
 from ycb_grasp.policies.api import PolicyFailure, make_policy, policy_env_kwargs
 from ycb_grasp.sim.objects import resolve_names
+from ycb_grasp.tools.records import plan_name
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,8 @@ class EpisodeConfig:
         camera_size: (W, H) of the image the estimator sees.
         render_settings: render preset of that image (one of :data:`ycb_grasp.choices.RENDER_PRESETS`).
         scenario: a registered scenario (:mod:`ycb_grasp.tasks.scenarios`).
+        target_visibility_below: run only the episodes whose target is less than this visible in the fixed
+            camera's image at reset (0..1; :mod:`ycb_grasp.tools.screening`); None: every episode.
     """
 
     objects: tuple[str, ...] = ()
@@ -77,6 +80,7 @@ class EpisodeConfig:
     camera_size: tuple[int, int] = CAMERA_WH
     render_settings: str = "fast"
     scenario: str = "pick"
+    target_visibility_below: float | None = None
 
     def __post_init__(self) -> None:
         make_scenario(self.scenario)  # unknown names raise, listing the installed ones
@@ -88,6 +92,10 @@ class EpisodeConfig:
             raise ValueError(f"control_mode={self.control_mode!r} is not supported; use one of {list(CONTROL_MODES)}")
         if self.render_settings not in RENDER_PRESETS:
             raise ValueError(f"render_settings={self.render_settings!r} is not a preset; use one of {list(RENDER_PRESETS)}")
+        v = self.target_visibility_below
+        if v is not None and not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
+            raise ValueError(f"target_visibility_below={v!r} is not a visible fraction in (0, 1]; e.g. 0.9 keeps the "
+                             "episodes whose target is partly hidden, 0.5 those with more than half of it hidden")
 
     def episode(self, index: int) -> Episode:
         return Episode(index, self.seed + index, self.objects[index % len(self.objects)])
@@ -98,11 +106,19 @@ class EpisodeConfig:
         d = json.loads(json.dumps(asdict(self)))
         if d["scenario"] == "pick":
             del d["scenario"]
+        if d["target_visibility_below"] is None:
+            del d["target_visibility_below"]
         return d
 
+    @property
+    def plan_name(self) -> str:
+        """The scenario's name, with ``-visib<V>`` for a plan screened by the target's visibility."""
+        return plan_name(self.scenario, self.target_visibility_below)
+
     def run_folder(self, out: str | os.PathLike, label: str) -> Path:
-        """``<out>/<label>`` for ``pick``, ``<out>/<scenario>/<label>`` for other scenarios."""
-        return Path(out) / label if self.scenario == "pick" else Path(out) / self.scenario / label
+        """``<out>/<label>`` for ``pick``, ``<out>/<plan_name>/<label>`` for other scenarios and screened plans."""
+        name = self.plan_name
+        return Path(out) / label if name == "pick" else Path(out) / name / label
 
 
 @dataclass(frozen=True)

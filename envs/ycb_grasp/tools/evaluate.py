@@ -63,6 +63,8 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
              workers: int = 1, resume: bool = False, progress: bool = True, backend: str = "local",
              ray_address: str | None = None, policy: PolicySpec = PolicySpec(), videos: int = 0) -> list[dict[str, Any]]:
     """Run (or, with ``resume``, continue) episodes ``0..episodes-1`` of one estimator; returns all its records.
+    With ``config.target_visibility_below``, those are the first ``episodes`` whose target is less than that
+    visible (:func:`ycb_grasp.tools.screening.screened_plan`, kept beside the plan's runs).
 
     Writes the run folder (:meth:`EpisodeConfig.run_folder`: ``run.json``, ``episodes.jsonl``,
     ``table.md``, ``table.json``, and MP4 replays of the first ``videos`` episodes run); the run
@@ -77,13 +79,31 @@ def evaluate(config: EpisodeConfig, spec: EstimatorSpec, episodes: int, out: str
     run_info = {"label": label, "estimator": spec.to_dict(), "episode_config": config.to_dict()}
     if not policy.is_default:  # runs of the scripted policy keep the run.json of earlier versions
         run_info["policy"] = policy.to_dict()
-    plan = [config.episode(i) for i in range(episodes)]
-    todo = _todo(plan, prepare_run(run_dir, run_info, resume))
+    recorded = prepare_run(run_dir, run_info, resume)
+    if config.target_visibility_below is None:
+        plan = [config.episode(i) for i in range(episodes)]
+    else:
+        from ycb_grasp.tools.screening import screened_plan
+
+        plan = screened_plan(config, episodes, run_dir.parent, workers, backend, ray_address, progress)
+    todo = _todo(plan, recorded)
     _append(run_dir, run_episodes(config, spec, todo, workers, backend, ray_address, policy, videos, run_dir),
             len(plan), len(todo), label, "episode", progress)
     records = load_records(run_dir / RECORDS)
+    _check_screening(config, records)
     write_object_table(records, run_dir)
     return records
+
+
+def _check_screening(config: EpisodeConfig, records: list[dict[str, Any]]) -> None:
+    """Raise when a record of a screened plan has its target as visible as the screening excluded."""
+    below = config.target_visibility_below
+    seen = [r for r in records if below is not None and r["target_visib_fract"] >= below]
+    if seen:
+        r = seen[0]
+        raise RuntimeError(f"episode seed {r['seed']} ({r['object']}) was screened as less than {below:g} visible but "
+                           f"its run saw {r['target_visib_fract']}: this run's env builds another scene than the "
+                           "screening's (an env option of the policy or estimator that changes the spawn?)")
 
 
 def _todo(plan: list[Any], recorded: list[dict[str, Any]]) -> list[Any]:

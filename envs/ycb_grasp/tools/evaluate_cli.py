@@ -66,6 +66,11 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--num-objects", nargs=2, type=int, metavar=("LO", "HI"),
                    help="objects per scene, inclusive range within 1..10 (default: the scenario's; pick: "
                         "1..min(5, #objects))")
+    p.add_argument("--target-visibility-below", type=float, metavar="V",
+                   help="run only episodes whose target is less than V visible in the fixed camera's image (0..1]: "
+                        "the scenario's episodes are screened in order (a reset each) and the first --episodes "
+                        "that qualify run; runs go to --out/<scenario>-visib<V>/ (e.g. clutter 0.9: about one "
+                        "episode in ten)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of episode 0 (default: 0)")
     p.add_argument("--control-mode", choices=CONTROL_MODES, default="ee_delta",
                    help="ee_delta: closed-loop scripted state machine (default); grasp: one grasp primitive")
@@ -162,7 +167,8 @@ def _run_cli(args: argparse.Namespace) -> int:
     objects = tuple(args.objects) if args.objects else ()
     config = EpisodeConfig(objects=objects, num_objects=tuple(args.num_objects) if args.num_objects else None,
                            seed=args.seed, control_mode=args.control_mode, camera_size=tuple(args.camera_size),
-                           render_settings=args.render_quality, scenario=args.scenario)
+                           render_settings=args.render_quality, scenario=args.scenario,
+                           target_visibility_below=args.target_visibility_below)
     specs = estimator_specs(args)
     policy = policy_spec(args)
     with backend_session(args):  # one Ray instance for every run of a sweep
@@ -208,7 +214,9 @@ def _run_clear(args: argparse.Namespace) -> int:
 
     pick_only = [flag for flag, given in (("--objects", args.objects), ("--num-objects", args.num_objects),
                                           ("--control-mode grasp", args.control_mode != "ee_delta"),
-                                          ("--video", args.video), ("--sweep", args.sweep)) if given]
+                                          ("--video", args.video), ("--sweep", args.sweep),
+                                          ("--target-visibility-below", args.target_visibility_below is not None))
+                 if given]
     if pick_only:
         raise ValueError(f"{', '.join(pick_only)} {'does' if len(pick_only) == 1 else 'do'} not apply to --scenario "
                          "clear (its scenes are fixed and it runs the grasp primitive)")

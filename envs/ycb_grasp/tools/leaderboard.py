@@ -2,7 +2,8 @@
 
 A run is a folder holding ``run.json`` and a non-empty ``episodes.jsonl`` (:mod:`ycb_grasp.tools.records`),
 one or two levels under ``out``: pick runs are ``<out>/<label>/``, other scenarios may be
-``<out>/<scenario>/<label>/``. A run's scenario is its ``episode_config["scenario"]`` (``"pick"`` when absent).
+``<out>/<scenario>/<label>/``. A run's scenario is its ``episode_config["scenario"]`` (``"pick"`` when absent),
+``<scenario>-visib<V>`` for a plan screened to targets less than V visible (:mod:`ycb_grasp.tools.screening`).
 
 Per scenario, one row per run, ordered as :func:`ycb_grasp.tools.report.run_sort_key` orders them (oracle,
 noisy by increasing sigma, the yolopose variants, then other estimators by label), with: episodes, success
@@ -34,7 +35,7 @@ from urllib.parse import quote
 import numpy as np
 
 from ycb_grasp.tasks.outcome import FAILURES
-from ycb_grasp.tools.records import RECORDS, RUN_FILE, load_records
+from ycb_grasp.tools.records import RECORDS, RUN_FILE, load_records, plan_name
 from ycb_grasp.tools.report import group_stats, pyplot, run_sort_key, success_interval
 
 DEFAULT_SCENARIO = "pick"
@@ -91,8 +92,9 @@ def find_runs(out: str | os.PathLike) -> list[Run]:
             if missing:
                 raise ValueError(f"{run_dir / RECORDS}:{n}: record lacks {', '.join(missing)}")
         rel = run_dir.relative_to(out).as_posix()
-        scenario = str((info.get("episode_config") or {}).get("scenario")
-                       or records[0].get("scenario") or DEFAULT_SCENARIO)
+        config = info.get("episode_config") or {}
+        scenario = plan_name(str(config.get("scenario") or records[0].get("scenario") or DEFAULT_SCENARIO),
+                             config.get("target_visibility_below"))
         runs.append(Run(path=rel, label=str(info.get("label") or run_dir.name), scenario=scenario, info=info,
                         records=records, videos=_videos(run_dir, rel)))
     if not runs:

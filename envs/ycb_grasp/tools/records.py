@@ -14,6 +14,12 @@ from typing import Any
 RECORDS, RUN_FILE = "episodes.jsonl", "run.json"
 
 
+def plan_name(scenario: str, target_visibility_below: float | None = None) -> str:
+    """``scenario``, or ``<scenario>-visib<V>`` for episodes screened to targets less than V visible
+    (:mod:`ycb_grasp.tools.screening`): the name of a run folder's scenario level and of its leaderboard table."""
+    return scenario if target_visibility_below is None else f"{scenario}-visib{target_visibility_below:g}"
+
+
 def load_records(path: str | os.PathLike, repair: bool = False) -> list[dict[str, Any]]:
     """Read an ``episodes.jsonl``; with ``repair``, rewrite the file for appending: drop a cut-off last
     line, and end a complete last record that lacks its newline with one.
