@@ -94,7 +94,8 @@ def screened_plan(config: EpisodeConfig, count: int, folder: str | os.PathLike, 
 def _screen(config: EpisodeConfig, state: dict[str, Any], count: int, limit: int, path: Path,
             workers: int, backend: str, ray_address: str | None, progress: bool) -> None:
     """Screen candidates from ``state["screened"]`` on, in order, until ``count`` are kept or ``limit`` are
-    screened; ``state`` (and ``path``) keep the longest fully screened prefix, also when interrupted."""
+    screened; ``state`` (and ``path``, written at each kept episode and at the end) keep the longest fully
+    screened prefix, also when interrupted."""
     from tqdm import tqdm
 
     below = config.target_visibility_below
@@ -116,6 +117,8 @@ def _screen(config: EpisodeConfig, state: dict[str, Any], count: int, limit: int
                                           "target_visib_fract": fraction})
                     bar.update()
                 state["screened"] = i + 1
+                if fraction < below:
+                    _save(path, state)  # a kill loses no kept episode
                 bar.set_postfix(screened=state["screened"])
             if len(state["kept"]) >= count:
                 break
