@@ -100,6 +100,13 @@ class EpisodeConfig:
     def episode(self, index: int) -> Episode:
         return Episode(index, self.seed + index, self.objects[index % len(self.objects)])
 
+    def make_env(self, obs_mode: str, **extra: Any) -> gym.Env:
+        """``YCBGrasp-v0`` with this configuration's scenes, control, camera and render settings;
+        ``extra`` adds env keyword arguments (the estimator, the policy's own)."""
+        return gym.make(ENV_ID, objects=list(self.objects), num_objects=self.num_objects, obs_mode=obs_mode,
+                        control_mode=self.control_mode, camera_size=self.camera_size,
+                        render_settings=self.render_settings, scenario=self.scenario, **extra)
+
     def to_dict(self) -> dict[str, Any]:
         """As ``run.json`` holds it (tuples as lists); ``scenario`` only when it is not ``pick``, so
         runs of the default task keep the configuration of runs recorded before scenarios."""
@@ -183,11 +190,8 @@ class EpisodeRunner:
             raise ValueError(f"videos must be >= 0 and needs run_dir; got videos={videos}, run_dir={run_dir}")
         self.config, self.spec, self.policy_spec = config, spec, policy
         self.videos, self.run_dir = int(videos), run_dir
-        self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
-                            obs_mode="pose", control_mode=config.control_mode, camera_size=config.camera_size,
-                            render_settings=config.render_settings, estimator=spec.name,
-                            estimator_kwargs=spec.kwargs, scenario=config.scenario,
-                            **policy_env_kwargs(policy.name, policy.kwargs))
+        self.env = config.make_env("pose", estimator=spec.name, estimator_kwargs=spec.kwargs,
+                                   **policy_env_kwargs(policy.name, policy.kwargs))
         self.policy = make_policy(policy.name, **policy.kwargs)
         self.second_look = bool(getattr(self.policy, "second_look", False))
 

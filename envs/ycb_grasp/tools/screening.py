@@ -24,9 +24,6 @@ import os
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-
-from ycb_grasp import ENV_ID
 from ycb_grasp.tools.backends import map_workers
 from ycb_grasp.tools.episodes import Episode, EpisodeConfig
 
@@ -40,9 +37,7 @@ class VisibilityScreen:
 
     def __init__(self, config: EpisodeConfig) -> None:
         self.config = config
-        self.env = gym.make(ENV_ID, objects=list(config.objects), num_objects=config.num_objects,
-                            obs_mode="state", control_mode=config.control_mode, camera_size=config.camera_size,
-                            render_settings=config.render_settings, scenario=config.scenario)
+        self.env = config.make_env("state")
 
     def visibility(self, index: int) -> tuple[int, float]:
         """(``index``, the target's visible fraction at reset, 0..1) of candidate episode ``index``."""
