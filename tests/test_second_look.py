@@ -297,11 +297,67 @@ def test_grasp_mode_keeps_the_first_plan_when_no_grasp_fits_the_fused_pose(ycb_r
             raise NoGraspError("no grasp fits the fused pose (stand-in)")
 
         policy = make_policy("scripted", second_look=True)
-        monkeypatch.setattr(type(policy), "_fused_plan", no_grasp)
+        monkeypatch.setattr(type(policy), "_plan_on_fused", no_grasp)
         obs, _ = env.reset(seed=0)
         policy.reset(env, obs)
         assert policy.look_report["decision"] == "kept_plan" and policy.look_report["looks"]
         np.testing.assert_array_equal(policy.act(obs), planned)
+    finally:
+        env.close()
+
+
+def test_a_rescue_looks_from_the_wrist_when_the_fixed_camera_missed_the_target(ycb_root):
+    from ycb_grasp.tools.episodes import EpisodeConfig, EpisodeRunner, EstimatorSpec, PolicySpec
+
+    config = EpisodeConfig(objects=tuple(OBJECTS), num_objects=(3, 3), seed=10000, camera_size=SMALL)
+    spec = EstimatorSpec("noisy", {"miss_rate": 0.5, "sigma_t": 0.0, "sigma_r": 0.0})
+    with pytest.raises(ValueError, match="needs second_look=True"):
+        make_policy("scripted", rescue=True)
+    rescue = PolicySpec("scripted", {"second_look": True, "rescue": True})
+    assert rescue.label == "second_look-rescue"
+    records = {}
+    for policy in (PolicySpec("scripted", {"second_look": True}), rescue):
+        runner = EpisodeRunner(config, spec, policy)
+        try:  # seeded: episode 1's fixed camera misses the target and the wrist finds it; episode 5's both miss it;
+            records[policy.label] = [runner.run(config.episode(i)) for i in (0, 1, 5)]  # episode 0 returns nothing
+        finally:
+            runner.close()
+    one, two = records["second_look"], records["second_look-rescue"]
+    assert [r["detected"] for r in two] == [False] * 3 and all(r["failure"] == "missed" and not r["looks"] for r in one)
+    nothing, found, hidden = two
+    assert nothing["failure"] == "missed" and "no object to look over" in nothing["detail"] and not nothing["looks"]
+    assert found["success"] and found["look_reason"] == "missed" and found["look_decision"] == "grasp"
+    assert found["looks"][0]["detected"] and found["fused_add"] < 1e-9 and found["steps"] > 20
+    assert hidden["failure"] == "missed" and hidden["look_decision"] == "missed" and hidden["steps"] > 0
+    assert hidden["looks"] == [{**hidden["looks"][0], "detected": False}] and "wrist looks" in hidden["detail"]
+
+
+def test_a_rescue_looks_above_the_target_when_no_grasp_fits_its_first_estimate(ycb_root, monkeypatch):
+    from ycb_grasp.policies.planner import NoGraspError
+    from ycb_grasp.policies.scripted import ScriptedGraspPolicy
+
+    env = pose_env("noisy", control_mode="grasp", estimator_kwargs={"sigma_t": 0.02})
+    try:
+        def no_first_grasp(self, *args, **kwargs):
+            raise NoGraspError("no grasp fits the first estimate (stand-in)")
+
+        monkeypatch.setattr(ScriptedGraspPolicy, "reset", no_first_grasp)
+        obs, info = env.reset(seed=0)
+        u = env.unwrapped
+        first = to_world(u.target_estimate, u.T_world_cam).T_world_obj
+        policy = make_policy("scripted", second_look=True)
+        with pytest.raises(Exception, match="no grasp fits the first estimate") as err:
+            policy.reset(env, obs)
+        assert err.value.kind == "no_grasp" and not u.perception.looks  # without a rescue: no look
+        policy = make_policy("scripted", second_look=True, rescue=True)
+        policy.reset(env, obs)
+        report = policy.look_report
+        assert report["reason"] == "no_grasp" and report["decision"] == "grasp" and report["looks"] == [0]
+        hand = u.gripper_state().pos  # the rescue looked from above the first estimate, at the look height
+        np.testing.assert_allclose(hand[:2], first[:2, 3], atol=3e-3)
+        assert hand[2] >= u.table_height + 0.22 - 3e-3
+        _, _, _, _, info = env.step(policy.act(obs))
+        assert info["success"]
     finally:
         env.close()
 

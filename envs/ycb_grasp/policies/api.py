@@ -3,9 +3,10 @@
 A :class:`Policy` sees what a robot would: the env's ``obs_mode="pose"`` observations (the
 estimator's poses, proprioception) and the env's calibration (``T_world_cam``), never the
 simulator's object state. ``reset(env, obs)`` is called once per episode, after the estimator
-ran and found the target; ``act(obs)`` then returns each step's action. A policy that cannot
-act on the episode raises :class:`PolicyFailure`, whose ``kind`` goes into the record
-(``no_grasp``, ``unreachable``).
+ran and found the target (also when it missed it, for a policy whose ``rescues_missed`` is true);
+``act(obs)`` then returns each step's action. A policy that cannot act on the episode raises
+:class:`PolicyFailure` from either, whose ``kind`` goes into the record (``missed``, ``no_grasp``,
+``unreachable``).
 
 Registered in the entry-point group :data:`ENTRY_POINT_GROUP` (``ycb_grasp.policies``), like
 the estimators (:mod:`ycb_grasp.plugins`); built in:
@@ -13,7 +14,8 @@ the estimators (:mod:`ycb_grasp.plugins`); built in:
 * ``scripted``: :class:`ScriptedPolicy`, the grasp planner + state machine of
   :mod:`ycb_grasp.policies.scripted` on the target's estimate (the default; both control modes);
   ``second_look=True`` adds a wrist-camera look at the pre-grasp pose, fused with the first estimate
-  (:mod:`ycb_grasp.policies.second_look`; the env needs ``wrist_camera=True``);
+  (:mod:`ycb_grasp.policies.second_look`; the env needs ``wrist_camera=True``); with ``rescue=True``
+  it also looks from the wrist when the fixed camera missed the target or no grasp fits its estimate;
 * ``sb3``: :class:`SB3GraspPolicy`, a stable-baselines3 model file trained on the target-centric
   grasp interface (:mod:`ycb_grasp.policies.target_grasp`, e.g. by ``examples/train_ppo.py``); grasp mode.
 
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
@@ -63,6 +66,8 @@ class Policy(Protocol):
 
 def _label_part(key: str, value: Any) -> str:
     """A run label's part for a non-default policy argument; a calibration file is named by its stem."""
+    if value is True:  # a switch turned on: its name (``rescue``)
+        return key
     if key == "fusion_calibration":
         return f"calibration-{Path(value).stem}" if isinstance(value, (str, os.PathLike)) else "calibration"
     return f"{key}{value}"
@@ -79,21 +84,28 @@ class ScriptedPolicy:
             ``wrist_camera=True`` (:meth:`env_kwargs`). In ``ee_delta`` mode the state machine drives
             there; in ``grasp`` mode (and ``YCBClear-v0``) the hand is taken there as the primitive's
             transit goes (``move_hand_to``).
-        fusion, min_score, max_looks, relook_height, defer, max_disagreement:
-            :class:`~ycb_grasp.policies.second_look.SecondLookConfig`.
+        fusion, min_score, max_looks, relook_height, defer, max_disagreement, rescue:
+            :class:`~ycb_grasp.policies.second_look.SecondLookConfig`. ``rescue`` needs ``second_look``:
+            where the policy would give up before moving (the fixed camera missed the target, or no
+            grasp fits its estimate), the hand goes to the rescue pose
+            (:meth:`~ycb_grasp.policies.second_look.AttemptViews.search_pose`) and looks from the wrist,
+            and the grasp is planned on the fused views; ``missed`` / ``no_grasp`` when they do not help.
         fusion_calibration: the ``covariance`` rule's per-camera errors (``SecondLookConfig.uncertainty``):
             the JSON file `ycb-grasp calibrate-fusion` wrote, or a mapping camera -> ViewUncertainty.
         retries: in ``ee_delta`` mode, how many other planned grasps to try when the descent stalls on
             something above the grasp (:class:`~ycb_grasp.policies.scripted.PolicyConfig`; default 2); 0: close there.
 
     After each :meth:`reset`, :attr:`look_report` is None without a second look, else what it did: the
-    env's look numbers (``looks``), the fused target (``fused``) and ``decision`` (``grasp``; ``defer``;
-    ``kept_plan``: no grasp fits the fused pose, and the first plan goes on).
+    env's look numbers (``looks``), the fused target (``fused``), ``decision`` (``grasp``; ``defer``;
+    ``kept_plan``: no grasp fits the fused pose, and the first plan goes on; ``missed`` / ``no_grasp``:
+    a rescue that found no target or no grasp) and ``reason`` (``pre_grasp``, or the rescue's
+    ``missed`` / ``no_grasp``).
     """
 
     def __init__(self, second_look: bool = False, fusion: str = "weighted", min_score: float = 0.5,
                  max_looks: int = 2, relook_height: float = 0.22, defer: bool = True,
-                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None, retries: int = 2) -> None:
+                 max_disagreement: float | None = 0.10, fusion_calibration: Any = None, retries: int = 2,
+                 rescue: bool = False) -> None:
         from ycb_grasp.policies.scripted import PolicyConfig
         from ycb_grasp.policies.second_look import SecondLookConfig
 
@@ -103,12 +115,20 @@ class ScriptedPolicy:
         self._grasp_action: np.ndarray | None = None
         if not isinstance(second_look, bool):
             raise TypeError(f"second_look must be True or False, got {second_look!r}")
+        if rescue and not second_look:
+            raise ValueError("rescue=True is a wrist look: it needs second_look=True (ycb-grasp evaluate --second-look)")
         self.second_look = second_look
         self.look_config = SecondLookConfig(fusion, float(min_score), max_looks, float(relook_height), defer=bool(defer),
                                             max_disagreement=None if max_disagreement is None else float(max_disagreement),
-                                            uncertainty=fusion_calibration)
+                                            uncertainty=fusion_calibration, rescue=bool(rescue))
         self.look_report: dict[str, Any] | None = None
         self._views = None
+        self._look_reason, self._look_yaw = "pre_grasp", 0.0
+
+    @property
+    def rescues_missed(self) -> bool:
+        """Whether :meth:`reset` takes episodes whose target the fixed camera missed (it looks from the wrist)."""
+        return self.second_look and self.look_config.rescue
 
     @classmethod
     def run_label(cls, kwargs: dict[str, Any]) -> str:
@@ -147,21 +167,28 @@ class ScriptedPolicy:
             self._policy, self._env = ScriptedGraspPolicy(env, config=self.config), u
             self._models = {m.obj_id: m for m in u.object_models}
         target = u.target_estimate
-        others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]
         grasp_mode = u.control_mode == "grasp"
-        self.look_report, self._views = None, None
-        try:
-            self._policy.reset(target.R, target.t, self._model(target.obj_id), others,
-                               opening=MAX_OPENING if grasp_mode else None)
-        except NoGraspError as err:
-            raise PolicyFailure("no_grasp", str(err)) from err
-        self._grasp_action = None
-        if self.second_look:
-            self._start_views(u)
-            if not grasp_mode:
-                self._policy.look_at(self._pregrasp(), self._policy.plan.grasp.yaw, self._on_arrival)
-                return
-            self._look_in_grasp_mode(u)
+        self.look_report, self._views, self._grasp_action = None, None, None
+        if target is None:
+            if not self.rescues_missed:
+                raise PolicyFailure("missed", "the estimator did not return the target")
+            self._rescue(u, obs, "missed")
+        else:
+            others = [(e.R, e.t, self._model(e.obj_id)) for e in u.pose_estimates if e is not target]
+            try:
+                self._policy.reset(target.R, target.t, self._model(target.obj_id), others,
+                                   opening=MAX_OPENING if grasp_mode else None)
+            except NoGraspError as err:
+                if not self.rescues_missed:
+                    raise PolicyFailure("no_grasp", str(err)) from err
+                self._rescue(u, obs, "no_grasp")
+            else:
+                if self.second_look:
+                    self._start_views(u, "pre_grasp", self._policy.plan.grasp.yaw)
+                    if not grasp_mode:
+                        self._policy.look_at(self._pregrasp(), self._look_yaw, self._on_arrival)
+                        return
+                    self._look_in_grasp_mode(u, self._pregrasp())
         if grasp_mode:
             try:
                 self._grasp_action = self._policy.grasp_mode_action()
@@ -172,7 +199,20 @@ class ScriptedPolicy:
         return self._grasp_action if self._grasp_action is not None else self._policy.act(obs)
 
     # ------------------------------------------------------------------ the second look
-    def _start_views(self, u: Any) -> None:
+    def _rescue(self, u: Any, obs: dict[str, Any], reason: str) -> None:
+        """No plan from the fixed camera (``reason``: ``missed`` / ``no_grasp``): look from the wrist at the
+        rescue pose; ee_delta: the state machine drives there (:meth:`ScriptedGraspPolicy.look_first`)."""
+        yaw = float(obs["proprio"][3]) if u.control_mode != "grasp" else 0.0
+        self._start_views(u, reason, yaw)
+        pos = self._look_pose(self._views.search_pose)
+        if pos is None:
+            raise PolicyFailure("missed", "the estimator found no object to look over from the wrist")
+        if u.control_mode == "grasp":
+            self._look_in_grasp_mode(u, pos)
+        else:
+            self._policy.look_first(pos, yaw, self._on_arrival)
+
+    def _start_views(self, u: Any, reason: str, yaw: float) -> None:
         from ycb_grasp.policies.fusion import to_world
         from ycb_grasp.policies.second_look import AttemptViews
 
@@ -183,6 +223,7 @@ class ScriptedPolicy:
             raise ValueError(f"fusion='compare' needs an estimator that weighs hypotheses by render-and-compare "
                              f"(yolopose with --refine); {u.estimator.name!r} does not: add --refine or choose "
                              "another fusion rule")
+        self._look_reason, self._look_yaw = reason, float(yaw)
         T = u.T_world_cam
         errors = self.look_config.view_uncertainty("scene")
         self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, errors) for e in u.pose_estimates])
@@ -200,16 +241,37 @@ class ScriptedPolicy:
         errors = self.look_config.view_uncertainty(look.camera)
         self._views.add(look.index, [to_world(e, look.T_world_cam, errors) for e in look.estimates])
 
+    def _look_pose(self, rule: Callable[..., np.ndarray | None]) -> np.ndarray | None:
+        """``rule`` (:meth:`AttemptViews.relook_pose` or :meth:`AttemptViews.search_pose`) within this hand's limits."""
+        sp = self._policy.spec
+        return rule(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi, sp.gripper.pad_half_height)
+
     def _next_look_pose(self) -> np.ndarray | None:
         """Where to look again (None: enough looks)."""
-        if not self._views.wants_another_look():
-            return None
-        sp = self._policy.spec
-        return self._views.relook_pose(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi,
-                                         sp.gripper.pad_half_height)
+        return self._look_pose(self._views.relook_pose) if self._views.wants_another_look() else None
+
+    def _report(self, decision: str) -> dict[str, Any]:
+        return {**self._views.report(decision), "reason": self._look_reason}
 
     def _fused_plan(self, opening: float | None) -> None:
-        """Re-plan from the fused poses (NoGraspError propagates, the plan unchanged)."""
+        """Re-plan from the fused poses (NoGraspError propagates, the plan unchanged). A rescue whose
+        views found no target or no grasp raises PolicyFailure (there is no first plan to keep)."""
+        from ycb_grasp.policies.planner import NoGraspError
+
+        rescue = self._look_reason != "pre_grasp"
+        if self._views.target is None:
+            self.look_report = self._report("missed")
+            raise PolicyFailure("missed", "neither the fixed camera nor the wrist looks found the target")
+        try:
+            self._plan_on_fused(opening)
+        except NoGraspError as err:
+            if not rescue:
+                raise
+            self.look_report = self._report("no_grasp")
+            raise PolicyFailure("no_grasp", f"no grasp fits the fused estimate either: {err}") from err
+        self.look_report = self._report("grasp")
+
+    def _plan_on_fused(self, opening: float | None) -> None:
         fused = self._views.fused()
         target = fused[self._views.target_obj_id]
         others = [(e.T_world_obj, self._model(e.obj_id)) for i, e in fused.items() if i != self._views.target_obj_id]
@@ -222,38 +284,36 @@ class ScriptedPolicy:
         self._look()
         pos = self._next_look_pose()
         if pos is not None:
-            self._policy.look_at(pos, self._policy.plan.grasp.yaw, self._on_arrival)
+            self._policy.look_at(pos, self._look_yaw, self._on_arrival)
             return
         try:
             self._fused_plan(None)
-            self.look_report = self._views.report("grasp")
         except NoGraspError:
-            self.look_report = self._views.report("kept_plan")  # the first plan goes on
+            self.look_report = self._report("kept_plan")  # the first plan goes on
 
-    def _look_in_grasp_mode(self, u: Any) -> None:
-        """grasp mode: the hand to the pre-grasp pose and, while unsure, to the next look pose; then defer
-        (clear env, not confident) or re-plan from the fused views (the first plan stays when none fits)."""
+    def _look_in_grasp_mode(self, u: Any, pos: np.ndarray) -> None:
+        """grasp mode: the hand to the look pose ``pos`` (the pre-grasp or rescue pose) and, while unsure, to
+        the next look pose; then defer (clear env, not confident) or re-plan from the fused views (the first
+        plan stays when none fits; a rescue fails instead)."""
         from ycb_grasp.policies.planner import NoGraspError
         from ycb_grasp.sim.robot import MAX_OPENING
 
-        yaw, pos = self._policy.plan.grasp.yaw, self._pregrasp()
+        yaw = self._look_yaw
         while pos is not None:
             err = u.move_hand_to(pos, yaw)
             if err is not None:
-                self.look_report = self._views.report("physics_error")
+                self.look_report = self._report("physics_error")
                 raise PolicyFailure("physics_error", err)
             self._look()
             pos = self._next_look_pose()
         if (self.look_config.defer and not self._views.confident() and getattr(u, "can_defer", lambda: False)()):
-            self.look_report = self._views.report("defer")
+            self.look_report = self._report("defer")
             raise DeferTarget(f"no view gave a confident estimate of the target (fused score "
                               f"{getattr(self._views.target, 'score', 0.0):.2f} < {self.look_config.min_score})")
         try:
             self._fused_plan(MAX_OPENING)
         except NoGraspError:
-            self.look_report = self._views.report("kept_plan")  # the first plan goes on, as in ee_delta mode
-            return
-        self.look_report = self._views.report("grasp")
+            self.look_report = self._report("kept_plan")  # the first plan goes on, as in ee_delta mode
 
 
 class SB3GraspPolicy:

@@ -252,13 +252,26 @@ class ScriptedGraspPolicy:
         check_pose(T[:3, :3], T[:3, 3], "target pose")
         self._candidates = self.planner.plan(T, model, list(others or []), opening)
         self.tried = []
-        ws = self.spec.workspace
-        self.plan = GraspPlan(self._candidates[0], travel_z=float(np.clip(ws.table_height + ws.safe_z, *ws.tcp_z)))
+        self.plan = GraspPlan(self._candidates[0], travel_z=self._travel_z())
         self._next("approach")
         self._last_opening = np.inf
         self._descent_z = []
         self._look = None
         return self.plan
+
+    def _travel_z(self) -> float:
+        """TCP height of the hand's travel between poses: the workspace's safe height, in its TCP range (m)."""
+        ws = self.spec.workspace
+        return float(np.clip(ws.table_height + ws.safe_z, *ws.tcp_z))
+
+    def look_first(self, pos: np.ndarray, yaw: float, on_arrival: Callable[[], None]) -> None:
+        """Look before any plan (the target unseen, or no grasp fits its estimate): as :meth:`look_at`,
+        from the pose at reset, with no plan to fall back on. ``on_arrival`` must :meth:`replan`,
+        :meth:`look_at` again or raise (e.g. :class:`~ycb_grasp.policies.api.PolicyFailure`)."""
+        self.plan, self._candidates, self.tried, self._descent_z = None, [], [], []
+        self._tracking = False
+        self._look = (np.clip(np.asarray(pos, dtype=np.float64), self._lo, self._hi), float(yaw), on_arrival)
+        self._next("to_look")
 
     def look_at(self, pos: np.ndarray, yaw: float, on_arrival: Callable[[], None]) -> None:
         """Take the fully open hand to the TCP pose ``pos`` (3,) m, ``yaw`` rad (``to_look``) and, once there
@@ -266,10 +279,10 @@ class ScriptedGraspPolicy:
         or :meth:`look_at` again; if it calls neither, the current plan goes on (``approach``).
 
         Raises:
-            RuntimeError: before a plan exists.
+            RuntimeError: before a plan exists or a :meth:`look_first` began.
         """
-        if self.plan is None:
-            raise RuntimeError("call reset(...) before look_at()")
+        if self.plan is None and self._look is None:
+            raise RuntimeError("call reset(...) or look_first(...) before look_at()")
         p = np.clip(np.asarray(pos, dtype=np.float64), self._lo, self._hi)
         self._look = (p, float(yaw), on_arrival)
         self._next("to_look")
@@ -306,25 +319,23 @@ class ScriptedGraspPolicy:
         Raises:
             RuntimeError: if :meth:`reset` has not planned a grasp yet.
         """
-        if self.plan is None:
-            raise RuntimeError("call reset(target_R_cam, target_t_cam, model) before act()")
+        looking = self.phase in ("to_look", "look") and self._look is not None
+        if self.plan is None and not looking:
+            raise RuntimeError("call reset(target_R_cam, target_t_cam, model) or look_first(...) before act()")
         proprio = np.asarray(obs["proprio"], dtype=np.float64)
         self._sync(proprio)
-        g, c = self.plan.grasp, self.config
-        above = np.array([g.position[0], g.position[1], self.plan.travel_z])
-        lifted = np.array([g.position[0], g.position[1],
-                           min(g.position[2] + c.lift_height, self.spec.workspace.tcp_z[1])])
+        c = self.config
         self._steps_in_phase += 1
         timeout = self._steps_in_phase > c.phase_timeout
-        if self.phase in ("to_look", "look"):
+        if looking:
             action = self._look_step(proprio)
             if action is not None:
                 return action
-            g = self.plan.grasp  # the callback may have re-planned
-            above = np.array([g.position[0], g.position[1], self.plan.travel_z])
-            lifted = np.array([g.position[0], g.position[1],
-                               min(g.position[2] + c.lift_height, self.spec.workspace.tcp_z[1])])
-            timeout = False
+            timeout = False  # the callback re-planned or left the plan as it was: approach it
+        g = self.plan.grasp
+        above = np.array([g.position[0], g.position[1], self.plan.travel_z])
+        lifted = np.array([g.position[0], g.position[1],
+                           min(g.position[2] + c.lift_height, self.spec.workspace.tcp_z[1])])
         if self.phase == "approach":
             # rise first, then travel: the hand never sweeps low over the table
             high = proprio[2] >= self.plan.travel_z - 0.02
@@ -367,7 +378,7 @@ class ScriptedGraspPolicy:
             if self.phase == "to_look":
                 arrived = self._arrived(proprio, pos, yaw) and abs(proprio[4] - opening) < 0.005
                 if not (arrived or self._steps_in_phase > 2 * c.phase_timeout):  # rise, travel and descend
-                    travel = max(self.plan.travel_z, pos[2])
+                    travel = max(self._travel_z(), pos[2])
                     high = proprio[2] >= travel - 0.02
                     over = np.linalg.norm(proprio[:2] - pos[:2]) < c.position_tolerance
                     goal = pos if over else (np.array([pos[0], pos[1], travel]) if high
@@ -376,6 +387,9 @@ class ScriptedGraspPolicy:
                 self._next("look")
             look = self._look
             on_arrival()
+            if self.plan is None and self._look is look:
+                raise RuntimeError("a look before any plan (look_first) must end with replan(), look_at() or an "
+                                   "exception: there is no plan to go on with")
             if self._look is look and self.phase == "look":  # neither re-planned nor moved: the plan goes on
                 self._look = None
                 self._next("approach")

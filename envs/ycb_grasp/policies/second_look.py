@@ -16,6 +16,12 @@ the world frame and fuses them per object). It sees estimates only, never the si
   :meth:`AttemptViews.relook_pose`: straight above the fused estimate of the target's centre, the TCP at
   :attr:`SecondLookConfig.relook_height` above the table, raised until the open fingertips clear the
   highest estimated object within :data:`RELOOK_REACH` of that point by :attr:`SecondLookConfig.clearance`.
+* **Rescue** (:attr:`SecondLookConfig.rescue`): where the fixed camera's estimates give no plan (the
+  target missed, or no grasp fits its estimate), the first wrist look is taken from
+  :meth:`AttemptViews.search_pose`: above the target's estimate, or, when the fixed camera missed it,
+  above the centroid of the objects it did estimate (a hidden target lies behind or under its
+  neighbours; from the look height the wrist image spans about 0.43 x 0.34 m of the table, more than a
+  ``clutter`` pile), at the height of another look.
 * **Defer** (clear the table): when after the looks the fused target's score is still below
   ``min_score`` (no view was confident), the object may be put behind the others
   (:meth:`AttemptViews.confident`).
@@ -64,6 +70,7 @@ class SecondLookConfig:
         clearance: room kept between the open fingertips and the estimated tops below them, metres.
         defer: in the clear-the-table env, defer an object whose fused estimate is not confident
             (once per object).
+        rescue: look from the wrist also where the fixed camera's estimates give no plan (module docstring).
         max_disagreement: a wrist look's estimate farther than this (metres, model origins in the
             world frame) from the fixed camera's estimate of the same object is not fused; None = fuse
             every view.
@@ -81,6 +88,7 @@ class SecondLookConfig:
     defer: bool = True
     max_disagreement: float | None = 0.10
     uncertainty: Mapping[str, ViewUncertainty] | str | os.PathLike | None = None
+    rescue: bool = False
 
     def __post_init__(self) -> None:
         check_rule(self.fusion, LOOK_FUSION_RULES)
@@ -187,7 +195,25 @@ class AttemptViews:
         target = self.target
         if target is None:
             return None
-        xy = np.clip(target.T_world_obj[:2, 3], tcp_lo[:2], tcp_hi[:2])
+        return self._pose_above(target.T_world_obj[:2, 3], model, table_height, tcp_lo, tcp_hi, pad_half_height)
+
+    def search_pose(self, model: Callable[[int], ObjectModel], table_height: float,
+                    tcp_lo: np.ndarray, tcp_hi: np.ndarray, pad_half_height: float) -> np.ndarray | None:
+        """TCP position (3,) of a rescue's first look (module docstring): :meth:`relook_pose` when some view saw
+        the target, else above the centroid (table plane) of every estimated object; None when nothing was
+        estimated. Arguments as for :meth:`relook_pose`."""
+        if self.target is not None:
+            return self.relook_pose(model, table_height, tcp_lo, tcp_hi, pad_half_height)
+        seen = list(self.fused().values())
+        if not seen:
+            return None
+        xy = np.mean([e.T_world_obj[:2, 3] for e in seen], axis=0)
+        return self._pose_above(xy, model, table_height, tcp_lo, tcp_hi, pad_half_height)
+
+    def _pose_above(self, xy: np.ndarray, model: Callable[[int], ObjectModel], table_height: float,
+                    tcp_lo: np.ndarray, tcp_hi: np.ndarray, pad_half_height: float) -> np.ndarray:
+        """The look pose above the table point ``xy`` (2,) m: at ``relook_height``, raised to clear the tops."""
+        xy = np.clip(xy, tcp_lo[:2], tcp_hi[:2])
         z = table_height + self.config.relook_height
         for e in self.fused().values():
             if np.linalg.norm(e.T_world_obj[:2, 3] - xy) < RELOOK_REACH:

@@ -133,12 +133,12 @@ class ClearRunner:
         extras, deferrals = [], []  # per attempt: the second look's fields; per deferral: the same
         while not done:
             extra = {"target_visib_fract": round(u.target_visible_fraction(), 4)} if self.second_look else {}
-            if u.target_estimate is None:
-                if self.second_look and self.policy.look_config.defer and u.can_defer():
-                    deferrals.append({"object": u.object_models[u.target_index].name, **extra,
-                                      **look_fields(env, None)})
-                    obs, info = u.defer("the fixed camera's estimate missed the target")
-                    continue
+            missed = u.target_estimate is None
+            if missed and self.second_look and self.policy.look_config.defer and u.can_defer():
+                deferrals.append({"object": u.object_models[u.target_index].name, **extra, **look_fields(env, None)})
+                obs, info = u.defer("the fixed camera's estimate missed the target")
+                continue
+            if missed and not self.policy.rescues_missed:  # with a rescue, the policy looks from the wrist
                 if self.second_look:
                     extra.update(look_fields(env, None))
                 obs, _, term, trunc, info = u.skip("missed")

@@ -3,7 +3,8 @@
 Every episode resets a seeded scene with ``obs_mode="pose"``; the estimator runs once on the first
 camera image, and the target's estimate (the best-scoring one of its obj_id) is all the policy
 gets of the target (the scripted one, :class:`~ycb_grasp.policies.scripted.ScriptedGraspPolicy`,
-gets the other estimates as obstacles). A missed target fails the episode. Episode ``i`` uses
+gets the other estimates as obstacles). A missed target fails the episode, unless the policy's
+``rescues_missed`` is true (the scripted policy's wrist-camera rescue). Episode ``i`` uses
 seed ``seed + i`` and target ``objects[i % len(objects)]``, so runs of different estimators with
 the same :class:`EpisodeConfig` see the same scenes and success rates compare pairwise.
 
@@ -237,7 +238,8 @@ class EpisodeRunner:
         if self.second_look:
             from ycb_grasp.tools.look_records import look_fields
 
-            rec.update(look_fields(self.env, self.policy.look_report if rec["detected"] else None))
+            looked = rec["detected"] or self.policy.rescues_missed  # reset() ran and set the report
+            rec.update(look_fields(self.env, self.policy.look_report if looked else None))
         return rec
 
     def _play_episode(self, episode: Episode, recorder: Any) -> dict[str, Any]:
@@ -254,19 +256,19 @@ class EpisodeRunner:
         poses_at_estimate = {i: u.object_pose_cam(i) for i in u.active}  # a collision's detail scores against them
         if recorder is not None:
             recorder.start(self.env)
-        if u.target_estimate is None:
+        if u.target_estimate is None and not getattr(self.policy, "rescues_missed", False):
             rec["failure"] = "missed"
             return rec
+        done, steps = False, 0
         try:
             self.policy.reset(self.env, obs)
-        except PolicyFailure as err:
-            rec.update(failure=err.kind, detail=err.detail)
+            while not done:
+                obs, _, terminated, truncated, info = self.env.step(self.policy.act(obs))
+                steps += 1
+                done = terminated or truncated
+        except PolicyFailure as err:  # from reset, or from a step's act (a rescue look that found nothing)
+            rec.update(failure=err.kind, detail=err.detail, steps=steps)
             return rec
-        done, steps = False, 0
-        while not done:
-            obs, _, terminated, truncated, info = self.env.step(self.policy.act(obs))
-            steps += 1
-            done = terminated or truncated
         rec.update(success=bool(info["success"]), steps=steps, lift=float(info["lift"]), failure=u.failure_cause())
         if "physics_error" in info:
             rec["detail"] = info["physics_error"]

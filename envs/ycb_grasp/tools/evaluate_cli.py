@@ -85,7 +85,9 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> None:
                    help="the scripted policy looks again with a wrist camera at the pre-grasp pose, fuses that "
                         "estimate with the first one and re-plans (its settings: --policy-arg fusion=weighted|best|"
                         "last|covariance, fusion_calibration=FILE (from calibrate-fusion; covariance needs it), "
-                        "min_score=P, max_looks=N, defer=false; the run is labelled <estimator>+second_look...)")
+                        "min_score=P, max_looks=N, defer=false, rescue=true: also look when the fixed camera "
+                        "missed the target or no grasp fits its estimate; the run is labelled "
+                        "<estimator>+second_look...)")
     p.add_argument("--camera-size", nargs=2, type=int, default=CAMERA_WH, metavar=("W", "H"),
                    help=f"camera image the estimator sees (default: {CAMERA_WH[0]} {CAMERA_WH[1]})")
     p.add_argument("--render-quality", choices=RENDER_PRESETS, default="fast",

@@ -10,8 +10,11 @@ truth) and the env's look scores (:attr:`ycb_grasp.perception.Perception.looks`,
   with the fixed camera's) and ``latency_s``;
 * ``fused_add``, ``fused_add_s`` (m): the fused target estimate the grasp was planned on, against the
   truth at the last look; ``fused_score``; ``first_score``: the fixed camera's estimate's score;
-* ``look_decision``: ``grasp``, ``defer``, ``kept_plan`` (no grasp fit the fused pose) or ``physics_error``
-  (:class:`~ycb_grasp.policies.api.ScriptedPolicy`); null when no look ran.
+* ``look_decision``: ``grasp``, ``defer``, ``kept_plan`` (no grasp fit the fused pose), ``physics_error``,
+  or a rescue's ``missed`` / ``no_grasp`` (:class:`~ycb_grasp.policies.api.ScriptedPolicy`); null when no
+  look ran;
+* ``look_reason``: why the wrist looked: ``pre_grasp`` (the second look), or a rescue's ``missed`` /
+  ``no_grasp`` (the fixed camera's estimates gave no plan); null when no look ran.
 
 The first estimate's ``add`` / ``add_s`` and the fixed view's ``target_visib_fract`` keep their usual
 fields. JSON has no inf: a missed estimate's error is null.
@@ -33,7 +36,7 @@ def look_fields(env: Any, report: dict[str, Any] | None) -> dict[str, Any]:
     u = env.unwrapped
     if report is None or not report["looks"]:
         return {"second_look": False, "looks": [], "fused_add": None, "fused_add_s": None, "fused_score": None,
-                "first_score": None, "look_decision": None}
+                "first_score": None, "look_decision": None, "look_reason": None}
     looks = []
     for i, fused_in in zip(report["looks"], report["target_fused"]):
         s = u.perception.looks[i]
@@ -45,4 +48,4 @@ def look_fields(env: Any, report: dict[str, Any] | None) -> dict[str, Any]:
     return {"second_look": True, "looks": looks, "fused_add": _m(add), "fused_add_s": _m(add_s),
             "fused_score": None if fused is None else round(fused.score, 4),
             "first_score": None if report["first_score"] is None else round(report["first_score"], 4),
-            "look_decision": report["decision"]}
+            "look_decision": report["decision"], "look_reason": report.get("reason")}
