@@ -74,3 +74,26 @@ def test_bad_visibility_bounds_and_too_few_occluded_targets_are_refused(ycb_root
     assert main(["evaluate", "--scenario", "clear", "--target-visibility-below", "0.9", "--out",
                  str(tmp_path / "c")]) == 2
     assert "--target-visibility-below does not apply to --scenario clear" in capsys.readouterr().err
+
+
+def test_a_candidate_whose_layout_does_not_settle_is_listed_and_never_kept(ycb_root, tmp_path, monkeypatch):
+    from ycb_grasp.tasks.pick import LayoutError
+
+    config = EpisodeConfig(scenario="clutter", seed=10000, target_visibility_below=0.9)
+    screen = VisibilityScreen(config)
+    try:  # seeded: candidate 854 (seed 10854) has no 10-object layout that settles
+        assert screen.visibility(854) == (854, None) and screen.visibility(853) == (853, 0.7823)
+        with pytest.raises(LayoutError, match="could not settle"):
+            screen.env.reset(seed=config.episode(854).seed, options={"target": config.episode(854).target})
+    finally:
+        screen.close()
+
+    seen = VisibilityScreen.visibility
+
+    def unsettled_first(self, index):  # CONFIG's first qualifying candidate stands in for an unsettled one
+        return (index, None) if index == 0 else seen(self, index)
+
+    monkeypatch.setattr(VisibilityScreen, "visibility", unsettled_first)
+    plan = screened_plan(CONFIG, 1, tmp_path, progress=False)
+    state = json.loads(plan_file(CONFIG, tmp_path).read_text())
+    assert state["unsettled"] == [0] and plan[0].seed != CONFIG.episode(0).seed

@@ -25,6 +25,10 @@ LIFT_SUCCESS = 0.10  # m
 HOLD_TIME = 1.0  # s
 #: Layout draws per reset before giving up.
 MAX_LAYOUT_ATTEMPTS = 50
+
+
+class LayoutError(RuntimeError):
+    """No layout of the episode's objects settled in :data:`MAX_LAYOUT_ATTEMPTS` draws (that seed has no scene)."""
 #: Most objects a scene spawns (the ``clutter`` scenario's 10), and the default upper bound.
 MAX_OBJECTS = 10
 DEFAULT_MAX_OBJECTS = 5
@@ -62,7 +66,7 @@ class PickTask:
         objects that roll away while it settles are dropped as long as ``lo`` stay.
 
         Raises:
-            RuntimeError: no layout settled in :data:`MAX_LAYOUT_ATTEMPTS` draws.
+            LayoutError: no layout settled in :data:`MAX_LAYOUT_ATTEMPTS` draws.
         """
         w = self.world
         lo, hi = count
@@ -73,7 +77,7 @@ class PickTask:
             if w.spawn(rng, chosen, randomized_parts, area, min_count=lo):
                 break
         else:
-            raise RuntimeError(f"could not settle a layout of {n} objects in {MAX_LAYOUT_ATTEMPTS} attempts; "
+            raise LayoutError(f"could not settle a layout of {n} objects in {MAX_LAYOUT_ATTEMPTS} attempts; "
                                "use fewer or smaller objects")
         if pile:
             self.retarget(chosen[0])

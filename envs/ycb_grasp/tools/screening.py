@@ -10,7 +10,8 @@ episode is the one an unscreened run of that seed and target plays: the same sce
 
 The screening runs on the evaluation's backend and workers and is kept beside the runs of the plan
 (``<out>/<scenario>-visib<V>/plan-<digest of the episode configuration>.json``: the candidates screened and those
-kept, with their visible fractions), so the runs of other estimators and policies on the same plan, a resumed run
+kept, with their visible fractions, and as ``unsettled`` the candidates whose layout did not settle, which have no
+scene and are never kept), so the runs of other estimators and policies on the same plan, a resumed run
 and a longer one screen only candidates not seen before. The scene of an episode does not depend on the
 estimator or the policy (the wrist camera a second look adds included), so the screen builds the env without
 either; :func:`ycb_grasp.tools.evaluate.evaluate` checks every record against the screening.
@@ -39,10 +40,16 @@ class VisibilityScreen:
         self.config = config
         self.env = config.make_env("state")
 
-    def visibility(self, index: int) -> tuple[int, float]:
-        """(``index``, the target's visible fraction at reset, 0..1) of candidate episode ``index``."""
+    def visibility(self, index: int) -> tuple[int, float | None]:
+        """(``index``, the target's visible fraction at reset, 0..1) of candidate episode ``index``; None when
+        that seed's layout does not settle (:class:`~ycb_grasp.tasks.pick.LayoutError`: it has no scene)."""
+        from ycb_grasp.tasks.pick import LayoutError
+
         e = self.config.episode(index)
-        self.env.reset(seed=e.seed, options={"target": e.target})
+        try:
+            self.env.reset(seed=e.seed, options={"target": e.target})
+        except LayoutError:
+            return index, None
         return index, round(self.env.unwrapped.target_visible_fraction(), 4)
 
     def close(self) -> None:
@@ -94,7 +101,7 @@ def _screen(config: EpisodeConfig, state: dict[str, Any], count: int, limit: int
     from tqdm import tqdm
 
     below = config.target_visibility_below
-    done: dict[int, float] = {}
+    done: dict[int, float | None] = {}
     results = map_workers(screening_worker, (config,), "visibility",
                           [(i,) for i in range(state["screened"], limit)], backend=backend, workers=workers,
                           address=ray_address)
@@ -106,13 +113,15 @@ def _screen(config: EpisodeConfig, state: dict[str, Any], count: int, limit: int
             while state["screened"] in done and len(state["kept"]) < count:
                 i = state["screened"]
                 fraction = done.pop(i)
-                if fraction < below:
+                if fraction is None:  # no scene: listed, never kept
+                    state.setdefault("unsettled", []).append(i)
+                elif fraction < below:
                     e = config.episode(i)
                     state["kept"].append({"candidate": i, "seed": e.seed, "target": e.target,
                                           "target_visib_fract": fraction})
                     bar.update()
                 state["screened"] = i + 1
-                if fraction < below:
+                if fraction is not None and fraction < below:
                     _save(path, state)  # a kill loses no kept episode
                 bar.set_postfix(screened=state["screened"])
             if len(state["kept"]) >= count:
