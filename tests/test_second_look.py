@@ -177,6 +177,22 @@ def test_the_views_of_an_attempt_ask_for_another_look_while_unsure():
         SecondLookConfig(max_looks=0)
 
 
+def test_a_rescue_looks_over_the_target_else_over_its_neighbours_on_the_spawn_box_else_over_the_box():
+    box = SimpleNamespace(vertices=np.array([[0, 0, -0.02], [0, 0, 0.02]]))
+    args = (lambda obj_id: box, 0.0, np.array([-0.3, -0.3, 0.02]), np.array([0.3, 0.36, 0.45]), 0.02)
+    area = ((-0.2, 0.1), (-0.2, 0.2))
+    cfg = SecondLookConfig(rescue=True)
+    seen = AttemptViews(cfg, 3, [_view(3, 0.9, [0.05, 0.05, 0.02]), _view(5, 0.9, [-0.1, 0.0, 0.02])])
+    np.testing.assert_allclose(seen.search_pose(*args, area=area), seen.relook_pose(*args))
+    np.testing.assert_allclose(seen.search_pose(*args, area=area)[:2], [0.05, 0.05])
+    neighbours = [_view(5, 0.9, [-0.1, 0.0, 0.02]), _view(7, 0.8, [0.0, 0.1, 0.02]), _view(9, 0.7, [0.0, 0.3, 0.02])]
+    hidden = AttemptViews(cfg, 3, neighbours)  # obj 9 rests outside the box (e.g. in clear's place zone): left out
+    assert hidden.relook_pose(*args) is None
+    np.testing.assert_allclose(hidden.search_pose(*args, area=area), [-0.05, 0.05, 0.22])
+    alone = AttemptViews(cfg, 3, [_view(9, 0.7, [0.0, 0.3, 0.02])])
+    np.testing.assert_allclose(alone.search_pose(*args, area=area), [-0.05, 0.0, 0.22])
+
+
 def test_compare_takes_the_latest_wrist_looks_target_and_hands_the_fused_target_to_the_next_look():
     first = [_view(3, 0.9, [0.0, 0.0, 0.05]), _view(5, 0.8, [0.1, 0.0, 0.05])]
     weighted = AttemptViews(SecondLookConfig(), 3, first)
@@ -318,14 +334,13 @@ def test_a_rescue_looks_from_the_wrist_when_the_fixed_camera_missed_the_target(y
     records = {}
     for policy in (PolicySpec("scripted", {"second_look": True}), rescue):
         runner = EpisodeRunner(config, spec, policy)
-        try:  # seeded: episode 1's fixed camera misses the target and the wrist finds it; episode 5's both miss it;
-            records[policy.label] = [runner.run(config.episode(i)) for i in (0, 1, 5)]  # episode 0 returns nothing
+        try:  # seeded: episode 1's fixed camera misses the target and the wrist finds it; episode 5's both miss it
+            records[policy.label] = [runner.run(config.episode(i)) for i in (1, 5)]
         finally:
             runner.close()
     one, two = records["second_look"], records["second_look-rescue"]
-    assert [r["detected"] for r in two] == [False] * 3 and all(r["failure"] == "missed" and not r["looks"] for r in one)
-    nothing, found, hidden = two
-    assert nothing["failure"] == "missed" and "no object to look over" in nothing["detail"] and not nothing["looks"]
+    assert [r["detected"] for r in two] == [False] * 2 and all(r["failure"] == "missed" and not r["looks"] for r in one)
+    found, hidden = two
     assert found["success"] and found["look_reason"] == "missed" and found["look_decision"] == "grasp"
     assert found["looks"][0]["detected"] and found["fused_add"] < 1e-9 and found["steps"] > 20
     assert hidden["failure"] == "missed" and hidden["look_decision"] == "missed" and hidden["steps"] > 0
@@ -360,6 +375,23 @@ def test_a_rescue_looks_above_the_target_when_no_grasp_fits_its_first_estimate(y
         assert info["success"]
     finally:
         env.close()
+
+
+def test_clear_rescues_a_missed_object_when_it_comes_round_again(ycb_root):
+    from ycb_grasp.tools.clear_eval import ClearConfig, ClearRunner
+    from ycb_grasp.tools.episodes import EstimatorSpec, PolicySpec
+
+    config = ClearConfig(scenes=2, camera_size=SMALL)
+    spec = EstimatorSpec("noisy", {"miss_rate": 0.4, "sigma_t": 0.0, "sigma_r": 0.0})
+    runner = ClearRunner(config, spec, PolicySpec("scripted", {"second_look": True, "rescue": True}))
+    try:  # seeded: scene 1's power drill is missed, deferred, missed again when it is the last one, and rescued
+        rec = runner.run(config.plan()[1])
+    finally:
+        runner.close()
+    assert [d["object"] for d in rec["deferrals"]] == ["035_power_drill"] and rec["placed"] == 5
+    last = rec["picks"][-1]
+    assert last["object"] == "035_power_drill" and last["placed"] and last["look_reason"] == "missed"
+    assert [p["look_reason"] for p in rec["picks"][:-1]] == ["pre_grasp"] * 4
 
 
 def test_the_cli_refuses_a_second_look_for_another_policy_and_bad_settings(tmp_path, capsys):

@@ -204,9 +204,10 @@ class ScriptedPolicy:
         rescue pose; ee_delta: the state machine drives there (:meth:`ScriptedGraspPolicy.look_first`)."""
         yaw = float(obs["proprio"][3]) if u.control_mode != "grasp" else 0.0
         self._start_views(u, reason, yaw)
-        pos = self._look_pose(self._views.search_pose)
-        if pos is None:
-            raise PolicyFailure("missed", "the estimator found no object to look over from the wrist")
+        ws = self._policy.spec.workspace
+        m = ws.settled_margin
+        pos = self._look_pose(self._views.search_pose,
+                              area=((ws.spawn_x[0] - m, ws.spawn_x[1] + m), (ws.spawn_y[0] - m, ws.spawn_y[1] + m)))
         if u.control_mode == "grasp":
             self._look_in_grasp_mode(u, pos)
         else:
@@ -241,10 +242,12 @@ class ScriptedPolicy:
         errors = self.look_config.view_uncertainty(look.camera)
         self._views.add(look.index, [to_world(e, look.T_world_cam, errors) for e in look.estimates])
 
-    def _look_pose(self, rule: Callable[..., np.ndarray | None]) -> np.ndarray | None:
-        """``rule`` (:meth:`AttemptViews.relook_pose` or :meth:`AttemptViews.search_pose`) within this hand's limits."""
+    def _look_pose(self, rule: Callable[..., np.ndarray | None], **extra: Any) -> np.ndarray | None:
+        """``rule`` (:meth:`AttemptViews.relook_pose` or :meth:`AttemptViews.search_pose`, with ``extra``) within
+        this hand's limits."""
         sp = self._policy.spec
-        return rule(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi, sp.gripper.pad_half_height)
+        return rule(self._model, sp.workspace.table_height, self._policy._lo, self._policy._hi,
+                    sp.gripper.pad_half_height, **extra)
 
     def _next_look_pose(self) -> np.ndarray | None:
         """Where to look again (None: enough looks)."""

@@ -19,9 +19,10 @@ the world frame and fuses them per object). It sees estimates only, never the si
 * **Rescue** (:attr:`SecondLookConfig.rescue`): where the fixed camera's estimates give no plan (the
   target missed, or no grasp fits its estimate), the first wrist look is taken from
   :meth:`AttemptViews.search_pose`: above the target's estimate, or, when the fixed camera missed it,
-  above the centroid of the objects it did estimate (a hidden target lies behind or under its
-  neighbours; from the look height the wrist image spans about 0.43 x 0.34 m of the table, more than a
-  ``clutter`` pile), at the height of another look.
+  above the centroid of the objects it did estimate on the workspace's spawn box (a hidden target lies
+  behind or under its neighbours; from the look height the wrist image spans about 0.43 x 0.34 m of the
+  table, more than a ``clutter`` pile), or above the box's centre when it estimated none there, at the
+  height of another look.
 * **Defer** (clear the table): when after the looks the fused target's score is still below
   ``min_score`` (no view was confident), the object may be put behind the others
   (:meth:`AttemptViews.confident`).
@@ -198,16 +199,18 @@ class AttemptViews:
         return self._pose_above(target.T_world_obj[:2, 3], model, table_height, tcp_lo, tcp_hi, pad_half_height)
 
     def search_pose(self, model: Callable[[int], ObjectModel], table_height: float,
-                    tcp_lo: np.ndarray, tcp_hi: np.ndarray, pad_half_height: float) -> np.ndarray | None:
+                    tcp_lo: np.ndarray, tcp_hi: np.ndarray, pad_half_height: float,
+                    area: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
         """TCP position (3,) of a rescue's first look (module docstring): :meth:`relook_pose` when some view saw
-        the target, else above the centroid (table plane) of every estimated object; None when nothing was
-        estimated. Arguments as for :meth:`relook_pose`."""
+        the target, else above the centroid (table plane) of the estimated objects within ``area`` ((x range,
+        y range) m: where objects rest, the workspace's spawn box), or above its centre when none is.
+        Other arguments as for :meth:`relook_pose`."""
         if self.target is not None:
             return self.relook_pose(model, table_height, tcp_lo, tcp_hi, pad_half_height)
-        seen = list(self.fused().values())
-        if not seen:
-            return None
-        xy = np.mean([e.T_world_obj[:2, 3] for e in seen], axis=0)
+        (x0, x1), (y0, y1) = area
+        seen = [e.T_world_obj[:2, 3] for e in self.fused().values()
+                if x0 <= e.T_world_obj[0, 3] <= x1 and y0 <= e.T_world_obj[1, 3] <= y1]
+        xy = np.mean(seen, axis=0) if seen else np.array([(x0 + x1) / 2, (y0 + y1) / 2])
         return self._pose_above(xy, model, table_height, tcp_lo, tcp_hi, pad_half_height)
 
     def _pose_above(self, xy: np.ndarray, model: Callable[[int], ObjectModel], table_height: float,
