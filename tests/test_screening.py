@@ -77,20 +77,23 @@ def test_bad_visibility_bounds_and_too_few_occluded_targets_are_refused(ycb_root
 
 
 def test_a_candidate_whose_layout_does_not_settle_is_listed_and_never_kept(ycb_root, tmp_path, monkeypatch):
+    from ycb_grasp.sim.world import World
     from ycb_grasp.tasks.pick import LayoutError
 
-    config = EpisodeConfig(scenario="clutter", seed=10000, target_visibility_below=0.9)
-    screen = VisibilityScreen(config)
-    try:  # seeded: candidate 854 (seed 10854) has no 10-object layout that settles
-        assert screen.visibility(854) == (854, None) and screen.visibility(853) == (853, 0.7823)
-        with pytest.raises(LayoutError, match="could not settle"):
-            screen.env.reset(seed=config.episode(854).seed, options={"target": config.episode(854).target})
+    screen = VisibilityScreen(CONFIG)
+    try:
+        assert screen.visibility(0)[1] is not None
+        with monkeypatch.context() as m:  # no draw settles (as for seed 10854 of clutter's 10-object piles)
+            m.setattr(World, "spawn", lambda self, *args, **kwargs: False)
+            assert screen.visibility(0) == (0, None)
+            with pytest.raises(LayoutError, match="could not settle"):
+                screen.env.reset(seed=CONFIG.episode(0).seed, options={"target": CONFIG.episode(0).target})
     finally:
         screen.close()
 
     seen = VisibilityScreen.visibility
 
-    def unsettled_first(self, index):  # CONFIG's first qualifying candidate stands in for an unsettled one
+    def unsettled_first(self, index):
         return (index, None) if index == 0 else seen(self, index)
 
     monkeypatch.setattr(VisibilityScreen, "visibility", unsettled_first)
