@@ -123,7 +123,7 @@ class ScriptedPolicy:
                                             uncertainty=fusion_calibration, rescue=bool(rescue))
         self.look_report: dict[str, Any] | None = None
         self._views = None
-        self._look_reason, self._look_yaw = "pre_grasp", 0.0
+        self._look_yaw = 0.0
 
     @property
     def rescues_missed(self) -> bool:
@@ -204,10 +204,7 @@ class ScriptedPolicy:
         rescue pose; ee_delta: the state machine drives there (:meth:`ScriptedGraspPolicy.look_first`)."""
         yaw = float(obs["proprio"][3]) if u.control_mode != "grasp" else 0.0
         self._start_views(u, reason, yaw)
-        ws = self._policy.spec.workspace
-        m = ws.settled_margin
-        pos = self._look_pose(self._views.search_pose,
-                              area=((ws.spawn_x[0] - m, ws.spawn_x[1] + m), (ws.spawn_y[0] - m, ws.spawn_y[1] + m)))
+        pos = self._look_pose(self._views.search_pose, area=self._policy.spec.workspace.settled_box())
         if u.control_mode == "grasp":
             self._look_in_grasp_mode(u, pos)
         else:
@@ -224,10 +221,11 @@ class ScriptedPolicy:
             raise ValueError(f"fusion='compare' needs an estimator that weighs hypotheses by render-and-compare "
                              f"(yolopose with --refine); {u.estimator.name!r} does not: add --refine or choose "
                              "another fusion rule")
-        self._look_reason, self._look_yaw = reason, float(yaw)
+        self._look_yaw = float(yaw)
         T = u.T_world_cam
         errors = self.look_config.view_uncertainty("scene")
-        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, errors) for e in u.pose_estimates])
+        self._views = AttemptViews(self.look_config, u.target_obj_id, [to_world(e, T, errors) for e in u.pose_estimates],
+                                   reason)
 
     def _pregrasp(self) -> np.ndarray:
         """The pre-grasp pose: above the planned grasp at the travel height (TCP, world frame, m)."""
@@ -253,26 +251,22 @@ class ScriptedPolicy:
         """Where to look again (None: enough looks)."""
         return self._look_pose(self._views.relook_pose) if self._views.wants_another_look() else None
 
-    def _report(self, decision: str) -> dict[str, Any]:
-        return {**self._views.report(decision), "reason": self._look_reason}
-
     def _fused_plan(self, opening: float | None) -> None:
         """Re-plan from the fused poses (NoGraspError propagates, the plan unchanged). A rescue whose
         views found no target or no grasp raises PolicyFailure (there is no first plan to keep)."""
         from ycb_grasp.policies.planner import NoGraspError
 
-        rescue = self._look_reason != "pre_grasp"
         if self._views.target is None:
-            self.look_report = self._report("missed")
+            self.look_report = self._views.report("missed")
             raise PolicyFailure("missed", "neither the fixed camera nor the wrist looks found the target")
         try:
             self._plan_on_fused(opening)
         except NoGraspError as err:
-            if not rescue:
+            if self._views.reason == "pre_grasp":
                 raise
-            self.look_report = self._report("no_grasp")
+            self.look_report = self._views.report("no_grasp")
             raise PolicyFailure("no_grasp", f"no grasp fits the fused estimate either: {err}") from err
-        self.look_report = self._report("grasp")
+        self.look_report = self._views.report("grasp")
 
     def _plan_on_fused(self, opening: float | None) -> None:
         fused = self._views.fused()
@@ -292,7 +286,7 @@ class ScriptedPolicy:
         try:
             self._fused_plan(None)
         except NoGraspError:
-            self.look_report = self._report("kept_plan")  # the first plan goes on
+            self.look_report = self._views.report("kept_plan")  # the first plan goes on
 
     def _look_in_grasp_mode(self, u: Any, pos: np.ndarray) -> None:
         """grasp mode: the hand to the look pose ``pos`` (the pre-grasp or rescue pose) and, while unsure, to
@@ -305,18 +299,18 @@ class ScriptedPolicy:
         while pos is not None:
             err = u.move_hand_to(pos, yaw)
             if err is not None:
-                self.look_report = self._report("physics_error")
+                self.look_report = self._views.report("physics_error")
                 raise PolicyFailure("physics_error", err)
             self._look()
             pos = self._next_look_pose()
         if (self.look_config.defer and not self._views.confident() and getattr(u, "can_defer", lambda: False)()):
-            self.look_report = self._report("defer")
+            self.look_report = self._views.report("defer")
             raise DeferTarget(f"no view gave a confident estimate of the target (fused score "
                               f"{getattr(self._views.target, 'score', 0.0):.2f} < {self.look_config.min_score})")
         try:
             self._fused_plan(MAX_OPENING)
         except NoGraspError:
-            self.look_report = self._report("kept_plan")  # the first plan goes on, as in ee_delta mode
+            self.look_report = self._views.report("kept_plan")  # the first plan goes on, as in ee_delta mode
 
 
 class SB3GraspPolicy:

@@ -128,10 +128,12 @@ class AttemptViews:
         config: the second look's settings.
         target_obj_id: the attempt's target.
         first: the fixed camera's estimates in the world frame.
+        reason: why the wrist looks: ``pre_grasp`` (the second look), or a rescue's ``missed`` / ``no_grasp``.
     """
 
-    def __init__(self, config: SecondLookConfig, target_obj_id: int, first: Sequence[WorldEstimate]) -> None:
-        self.config, self.target_obj_id = config, int(target_obj_id)
+    def __init__(self, config: SecondLookConfig, target_obj_id: int, first: Sequence[WorldEstimate],
+                 reason: str = "pre_grasp") -> None:
+        self.config, self.target_obj_id, self.reason = config, int(target_obj_id), reason
         self.views: list[list[WorldEstimate]] = [list(first)]
         self.look_indices: list[int] = []  # the env's numbers of the wrist looks (Perception.looks)
         self.target_fused: list[bool] = []  # per wrist look: its estimate of the target entered the fusion
@@ -226,8 +228,8 @@ class AttemptViews:
 
     def report(self, decision: str) -> dict:
         """What the attempt's records need of these views (no ground truth): the env's look numbers, the
-        fused target (:class:`WorldEstimate` or None), the ``decision`` taken and the first view's score
-        of the target (None when it missed it)."""
+        fused target (:class:`WorldEstimate` or None), the ``decision`` taken, the first view's score
+        of the target (None when it missed it) and the looks' ``reason``."""
         first = next((e.score for e in self.views[0] if e.obj_id == self.target_obj_id), None)
         return {"looks": list(self.look_indices), "fused": self.target, "decision": decision, "first_score": first,
-                "target_fused": list(self.target_fused)}
+                "target_fused": list(self.target_fused), "reason": self.reason}

@@ -122,6 +122,11 @@ class Workspace:
     table_height: float = 0.0
     table_half: tuple[float, float] = (0.5, 0.5)
 
+    def settled_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(x range, y range), m: the spawn box grown by ``settled_margin``, where settled object centres lie."""
+        e = self.settled_margin
+        return (self.spawn_x[0] - e, self.spawn_x[1] + e), (self.spawn_y[0] - e, self.spawn_y[1] + e)
+
 
 @dataclass
 class SceneIndex:

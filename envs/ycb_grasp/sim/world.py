@@ -239,10 +239,10 @@ class World:
         """(len(active),) bool: the object centre lies over the area and the spawn box, grown by the
         workspace's ``settled_margin`` (in the camera's view and the gripper's reach), above the table."""
         xyz = self.data.qpos[self.index.obj_qpos[self.active][:, None] + np.arange(3)]
-        ws = self.workspace
-        e = ws.settled_margin
-        x = (min(area.x[0], ws.spawn_x[0]) - e, max(area.x[1], ws.spawn_x[1]) + e)
-        y = (min(area.y[0], ws.spawn_y[0]) - e, max(area.y[1], ws.spawn_y[1]) + e)
+        e = self.workspace.settled_margin
+        (bx0, bx1), (by0, by1) = self.workspace.settled_box()
+        x = (min(area.x[0] - e, bx0), max(area.x[1] + e, bx1))
+        y = (min(area.y[0] - e, by0), max(area.y[1] + e, by1))
         return ((xyz[:, 0] > x[0]) & (xyz[:, 0] < x[1]) & (xyz[:, 1] > y[0]) & (xyz[:, 1] < y[1])
                 & (xyz[:, 2] > self.table_height))
 

@@ -25,13 +25,13 @@ LIFT_SUCCESS = 0.10  # m
 HOLD_TIME = 1.0  # s
 #: Layout draws per reset before giving up.
 MAX_LAYOUT_ATTEMPTS = 50
+#: Most objects a scene spawns (the ``clutter`` scenario's 10), and the default upper bound.
+MAX_OBJECTS = 10
+DEFAULT_MAX_OBJECTS = 5
 
 
 class LayoutError(RuntimeError):
     """No layout of the episode's objects settled in :data:`MAX_LAYOUT_ATTEMPTS` draws (that seed has no scene)."""
-#: Most objects a scene spawns (the ``clutter`` scenario's 10), and the default upper bound.
-MAX_OBJECTS = 10
-DEFAULT_MAX_OBJECTS = 5
 
 
 class PickTask:

@@ -195,6 +195,7 @@ class EpisodeRunner:
                                    **policy_env_kwargs(policy.name, policy.kwargs))
         self.policy = make_policy(policy.name, **policy.kwargs)
         self.second_look = bool(getattr(self.policy, "second_look", False))
+        self.rescues_missed = bool(getattr(self.policy, "rescues_missed", False))  # reset() takes missed targets
 
     def run(self, episode: Episode) -> dict[str, Any]:
         """Play one episode (recording its replay when it is one of the first ``videos``); returns its
@@ -238,7 +239,7 @@ class EpisodeRunner:
         if self.second_look:
             from ycb_grasp.tools.look_records import look_fields
 
-            looked = rec["detected"] or self.policy.rescues_missed  # reset() ran and set the report
+            looked = rec["detected"] or self.rescues_missed  # reset() ran and set the report
             rec.update(look_fields(self.env, self.policy.look_report if looked else None))
         return rec
 
@@ -256,7 +257,7 @@ class EpisodeRunner:
         poses_at_estimate = {i: u.object_pose_cam(i) for i in u.active}  # a collision's detail scores against them
         if recorder is not None:
             recorder.start(self.env)
-        if u.target_estimate is None and not getattr(self.policy, "rescues_missed", False):
+        if u.target_estimate is None and not self.rescues_missed:
             rec["failure"] = "missed"
             return rec
         done, steps = False, 0

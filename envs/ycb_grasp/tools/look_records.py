@@ -48,4 +48,4 @@ def look_fields(env: Any, report: dict[str, Any] | None) -> dict[str, Any]:
     return {"second_look": True, "looks": looks, "fused_add": _m(add), "fused_add_s": _m(add_s),
             "fused_score": None if fused is None else round(fused.score, 4),
             "first_score": None if report["first_score"] is None else round(report["first_score"], 4),
-            "look_decision": report["decision"], "look_reason": report.get("reason")}
+            "look_decision": report["decision"], "look_reason": report["reason"]}
